@@ -28,10 +28,15 @@ Bounded QP (ProxSuite dense, built once, warm-started)
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import NDArray
 
 from limb.errors import DependencyError, InputError, SolverError
+
+if TYPE_CHECKING:  # online.dual_qp imports this module
+    from online.dual_qp import DualQP
 
 FloatArray = NDArray[np.float64]
 
@@ -374,9 +379,10 @@ class FusionQP(_BoundedQP):
 
 
 def make_solver(kind: str, n: int, f_max: FloatArray, areas: FloatArray, sigma: float,
-                **kw: float) -> ClosedForm | ProxQP | DaqpQP | QpsolversBackend:
-    """``closed-form``, ``qp`` (ProxSuite), ``daqp`` (DAQP's native interface) or
-    ``qp:<qpsolvers name>`` (e.g. ``qp:daqp``)."""
+                **kw: float) -> ClosedForm | ProxQP | DaqpQP | DualQP | QpsolversBackend:
+    """``closed-form``, ``qp`` (ProxSuite), ``daqp`` (DAQP's native interface), ``dual``
+    (compiled dual Newton, :class:`online.dual_qp.DualQP`) or ``qp:<qpsolvers name>``
+    (e.g. ``qp:daqp``)."""
     A = np.asarray(areas, dtype=float)
     if kind == "closed-form":
         return ClosedForm(A**2)
@@ -385,7 +391,11 @@ def make_solver(kind: str, n: int, f_max: FloatArray, areas: FloatArray, sigma: 
         return ProxQP(n, f_max, stress, **kw)  # type: ignore[arg-type]
     if kind == "daqp":
         return DaqpQP(n, f_max, stress, **kw)  # type: ignore[arg-type]
+    if kind == "dual":
+        from online.dual_qp import DualQP
+
+        return DualQP(n, f_max, stress, **kw)  # type: ignore[arg-type]
     if kind.startswith("qp:"):
         return QpsolversBackend(kind[3:], n, f_max, stress, **kw)  # type: ignore[arg-type]
-    raise SolverError(f"unknown solver {kind!r}; choose closed-form, qp, daqp, or "
+    raise SolverError(f"unknown solver {kind!r}; choose closed-form, qp, daqp, dual, or "
                       "qp:<backend> (e.g. qp:daqp, qp:quadprog)")

@@ -1,7 +1,7 @@
 """``limb estimate``: muscle, ligament and knee-contact forces for a whole trial.
 
     limb estimate --kinematics ik.mot --external-loads grf.mot [--loads-xml grf.xml]
-        [--table TABLE|default] [--solver closed-form|qp|qp:<backend>] [--model DIR]
+        [--table TABLE|default] [--solver closed-form|qp|daqp|dual|qp:<backend>] [--model DIR]
         [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r] -o forces.sto
 
 Inputs: ``.mot``/``.sto`` (OpenSim) or ``.csv`` tables. The kinematics hold the leg coordinates
@@ -54,8 +54,9 @@ def register(subparsers: Any) -> None:
                         "the cached default table (built on first use: minutes); omitted: "
                         "coefficients computed directly")
     p.add_argument("--solver", default="closed-form",
-                   help="closed-form (default), qp (ProxSuite), daqp (exact, faster) or "
-                   "qp:<backend> (qpsolvers)")
+                   help="closed-form (default), qp (ProxSuite), daqp (exact, faster), dual "
+                   "(exact, compiled dual Newton: fastest bounded solver) or qp:<backend> "
+                   "(qpsolvers)")
     p.add_argument("--model", metavar="DIR", help="model folder (default: the shipped limb)")
     p.add_argument("--lock", metavar="NAME=DEG", type=_lock, action="append",
                    help="lock a coordinate at a value [deg] (repeatable)")
