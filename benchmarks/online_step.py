@@ -10,11 +10,13 @@ and flagged, as in use). Measured per sample (median, p99 [us]):
   tick does: checks, four-bar, Pinocchio Jacobians and gravity, table lookup, solve, knee);
 - ``qp``: the same with the ProxSuite QP;
 - ``daqp``: the same QP with DAQP's native interface (exact active set);
+- ``dual``: the same QP solved exactly in its 6-dimensional dual (compiled semismooth Newton,
+  :class:`online.dual_qp.DualQP`);
 - ``direct``: the closed-form step without a table (coefficients recomputed with Pinocchio);
 - ``slsqp``: the QP of the same sample solved by scipy's SLSQP (coefficients from the table);
 - ``batch_samples_per_s``: :meth:`ForceEstimator.run` (compiled closed form) over the trial;
 
-The tick keys (``closed_form_*``, ``qp_*``, ``daqp_*``, ``batch_samples_per_s``) are over the
+The tick keys (``closed_form_*``, ``qp_*``, ``daqp_*``, ``dual_*``, ``batch_samples_per_s``) are over the
 samples the table serves (in band); ``*_all_*`` include the out-of-band samples, whose
 coefficients are recomputed with Pinocchio (that path alone: ``direct_*``).
 - ``opensim_so_ms_per_frame``: OpenSim 4.6 static optimisation on subject01 (when the
@@ -101,7 +103,7 @@ def main() -> int:
     inband = np.array([table.in_band(q) for q in Q])
     out["out_of_band_fraction"] = float(1.0 - inband.mean())
     for key, solver, rep in (("closed_form", "closed-form", 2), ("qp", "qp", 1),
-                             ("daqp", "daqp", 1)):
+                             ("daqp", "daqp", 1), ("dual", "dual", 1)):
         est = cf if solver == "closed-form" else ForceEstimator(model, table, solver=solver)
         ts = np.array(time_steps(est, Q, F, P, M, rep)).reshape(rep, -1)
         # the keys: ticks served by the table (in band); *_all_*: every tick, including the
@@ -162,6 +164,7 @@ def main() -> int:
             out["opensim_so_ms_per_frame"] = so
             out["opensim_so_over_closed_form"] = so * 1e3 / out["closed_form_p50_us"]  # type: ignore[operator]
             out["opensim_so_over_qp"] = so * 1e3 / out["qp_p50_us"]  # type: ignore[operator]
+            out["opensim_so_over_dual"] = so * 1e3 / out["dual_p50_us"]  # type: ignore[operator]
         else:
             out["opensim_so_ms_per_frame"] = None
     out["slsqp_over_qp"] = out["slsqp_p50_us"] / out["qp_p50_us"]  # type: ignore[operator]

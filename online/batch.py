@@ -12,9 +12,15 @@ array of coefficients. Samples are independent: chunks of them run in parallel (
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
+from limb.errors import InputError
 from online import chain, kernel
 from online.table import _lookup_kernel
 
@@ -56,17 +62,22 @@ def _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_col
 @numba.njit(cache=True, parallel=True, nogil=True)
 def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb, use_table, t_kn, t_klo, t_khi,  # type: ignore[no-untyped-def]  # noqa: E501
                       t_nodes, t_inv, t_band, t_B, t_dB, t_row_base, t_cut_start, t_cut_coord,
-                      t_cut_value, t_cut_stride, t_centres, t_M, t_pa, t_pb, t_ccols, t_scale,
+                      t_cut_value, t_cut_stride, t_centres, t_pa, t_pb, t_Mg, t_gcols, t_gstart,
+                      t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, t_scale,
                       w, f_max, lo, hi, knee_index, fb, q_cols, v_cols, q_locked, iq_tx, iq_ty,
                       parent, R0, p0, axis, revolute, mass, com, supports, foot, gravity,
-                      forces, act, tau, res, knee, flags, nchunk):
+                      forces, act, tau, res, knee, flags, nchunk, mark_direct):
     """``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb[fb_index[i]]`` (computed directly);
-    otherwise the table (``use_table``), whose band the caller has checked."""
+    otherwise the table (``use_table``). With ``mark_direct``, a finite sample the table cannot
+    serve (out of the model's range or the band) is not solved: ``flags[i] |= NEED_DIRECT``
+    and its outputs are left as they are (the caller computes its coefficients and runs it
+    again with ``fb_index``); without, it is solved with zero coefficients (flagged by the
+    solve)."""
     N, n = Q.shape
     nj = q_locked.shape[0]
     m = forces.shape[1]
-    K = t_M.shape[1]
-    P = t_M.shape[2]
+    K = t_gmono.shape[1]
+    P = t_gcols.shape[0]
     nm = n * m
     for ch in numba.prange(nchunk):
         q_full = q_locked.copy()
@@ -89,12 +100,25 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb, use_table, t_kn, t_klo,
                 Ci = Cfb[k]
                 Ti = Tfb[k]
             else:
-                if not (use_table and _lookup_kernel(
-                        Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB,
-                        t_row_base, t_cut_start, t_cut_coord, t_cut_value, t_cut_stride,
-                        t_centres, t_M, t_pa, t_pb, t_ccols, nm, t_scale, Cf, Tf, Ls, wk, d,
-                        buf, False)):
-                    # not finite (or a band miss the caller did not foresee): no coefficients
+                served = use_table
+                finite = True
+                for j in range(n):
+                    x = Q[i, j]
+                    if not math.isfinite(x):
+                        finite = False
+                        served = False
+                    elif not (lo[j] <= x <= hi[j]):
+                        served = False
+                served = served and _lookup_kernel(
+                    Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB,
+                    t_row_base, t_cut_start, t_cut_coord, t_cut_value, t_cut_stride,
+                    t_centres, t_pa, t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff,
+                    t_gcoef, t_ccols, nm, t_scale, Cf, Tf, Ls, wk, d, buf, False)
+                if not served:
+                    if mark_direct and finite:
+                        flags[i] |= NEED_DIRECT
+                        continue
+                    # not finite (the solve flags it): no coefficients
                     Cs.fill(0.0)
                     Ts.fill(0.0)
                 Ci = Cs
@@ -111,8 +135,9 @@ NEED_DIRECT = 1 << 10
 
 @numba.njit(cache=True, nogil=True)
 def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB,  # type: ignore[no-untyped-def]  # noqa: E501
-         t_row_base, t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_M, t_pa,
-         t_pb, t_ccols, t_scale, w, f_max, lo, hi, knee_index, fb, q_cols, v_cols, q_locked,
+         t_row_base, t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa, t_pb,
+         t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, t_scale, w, f_max,
+         lo, hi, knee_index, fb, q_cols, v_cols, q_locked,
          iq_tx, iq_ty, parent, R0, p0, axis, revolute, mass, com, supports, foot, gravity,
          q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee):
     """One streaming tick in one compiled call (the table path): checks and four-bar, the
@@ -132,8 +157,9 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
     tau[knee_index] -= pose[2] * tf[iq_tx] + pose[3] * tf[iq_ty]
     if fl & kernel.OUT_OF_RANGE or not _lookup_kernel(
             q, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base, t_cut_start,
-            t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_M, t_pa, t_pb, t_ccols,
-            C.shape[0] * C.shape[1], t_scale, C.reshape(-1), T.reshape(-1), L, wk, d, buf,
+            t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa, t_pb, t_Mg, t_gcols,
+            t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, C.shape[0] * C.shape[1],
+            t_scale, C.reshape(-1), T.reshape(-1), L, wk, d, buf,
             False):
         return fl | NEED_DIRECT
     if solve:
@@ -142,3 +168,116 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
         fl |= kernel.finish(C, T, forces, f_max, tau, tf, iq_tx, iq_ty, q[knee_index], pose,
                             fb, act, res, knee, True)
     return fl
+
+
+# ----------------------------------------------------------------------------- packed tick
+# Each array argument of a numba call is unboxed on every call (~80 ns each on this VM): the
+# 60-argument ``tick`` spent about half of a 9 us step there. ``tick_packed`` takes the
+# addresses and shapes of its arrays in two int64 arrays and views them in place
+# (``numba.carray``); :class:`TickPack` keeps the arrays alive and checks their types once.
+
+TICK_ARRAYS: tuple[tuple[str, str, int], ...] = (
+    ("t_nodes", "float64", 1), ("t_inv", "float64", 1), ("t_band", "int64", 1),
+    ("t_B", "float64", 2), ("t_dB", "float64", 2), ("t_row_base", "int64", 1),
+    ("t_cut_start", "int64", 1), ("t_cut_coord", "int64", 1), ("t_cut_value", "float64", 1),
+    ("t_cut_stride", "int64", 1), ("t_centres", "float64", 2), ("t_pa", "int64", 1),
+    ("t_pb", "int64", 1), ("t_Mg", "float32", 1), ("t_gcols", "int64", 1),
+    ("t_gstart", "int64", 1), ("t_gmono", "int64", 2), ("t_gnmono", "int64", 1),
+    ("t_goff", "int64", 1), ("t_ccols", "int64", 1),
+    ("w", "float64", 1), ("f_max", "float64", 1), ("lo", "float64", 1), ("hi", "float64", 1),
+    ("fb", "float64", 1), ("q_cols", "int64", 1), ("v_cols", "int64", 1),
+    ("q_locked", "float64", 1), ("parent", "int64", 1), ("R0", "float64", 3),
+    ("p0", "float64", 2), ("axis", "float64", 2), ("revolute", "bool", 1),
+    ("mass", "float64", 1), ("com", "float64", 2), ("supports", "bool", 2),
+    ("gravity", "float64", 1), ("q_full", "float64", 1), ("pose", "float64", 1),
+    ("tf", "float64", 1), ("Rw", "float64", 3), ("ow", "float64", 2), ("work", "float64", 2),
+    ("C", "float64", 2), ("T", "float64", 2), ("L", "float64", 1), ("wk", "float64", 1),
+    ("d", "float64", 1), ("buf", "float64", 1), ("tau", "float64", 1),
+    ("forces", "float64", 1), ("act", "float64", 1), ("res", "float64", 1),
+    ("knee", "float64", 1),
+)
+"""The arrays of :func:`tick` in :func:`tick_packed`'s order: name, dtype, ndim."""
+
+TICK_SCALARS: tuple[str, ...] = ("t_kn", "t_klo", "t_khi", "t_scale", "knee_index", "iq_tx",
+                                 "iq_ty", "foot", "t_gcoef")
+"""The scalars of :func:`tick` in the packed float64 vector (the integers stored exactly)."""
+
+
+class TickPack:
+    """The arguments of :func:`tick_packed`: ``addr`` (k,) and ``shape`` (k, 3) int64 for the
+    arrays of :data:`TICK_ARRAYS` and ``scalars`` (float64) for :data:`TICK_SCALARS`.
+
+    Every array is checked once here (C-contiguous, dtype, ndim) and referenced by the pack, so
+    the addresses stay valid while the pack lives. The compiled tick reads and writes the
+    arrays themselves: the caller's output buffers (e.g. ``C``, ``forces``) are updated in
+    place."""
+
+    def __init__(self, arrays: dict[str, np.ndarray], scalars: dict[str, float]):
+        missing = [nm for nm, _, _ in TICK_ARRAYS if nm not in arrays]
+        missing += [nm for nm in TICK_SCALARS if nm not in scalars]
+        if missing:
+            raise InputError(f"TickPack: missing {', '.join(missing)}")
+        self.arrays = []
+        self.addr = np.zeros(len(TICK_ARRAYS), dtype=np.int64)
+        self.shape = np.zeros((len(TICK_ARRAYS), 3), dtype=np.int64)
+        for j, (nm, dt, nd) in enumerate(TICK_ARRAYS):
+            a = arrays[nm]
+            if (not isinstance(a, np.ndarray) or a.dtype != np.dtype(dt) or a.ndim != nd
+                    or not a.flags["C_CONTIGUOUS"] or a.size == 0):
+                raise InputError(f"TickPack: {nm} must be a non-empty C-contiguous {dt} array "
+                                 f"with {nd} dimension(s)")
+            self.arrays.append(a)
+            self.addr[j] = a.ctypes.data
+            self.shape[j, :nd] = a.shape
+        self.scalars = np.array([float(scalars[nm]) for nm in TICK_SCALARS])
+
+
+@intrinsic
+def _ptr(typingctx, addr):  # type: ignore[no-untyped-def]
+    """An int64 address as a ``void*`` (for ``numba.carray``)."""
+    if not isinstance(addr, types.Integer):
+        return None
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+
+    return types.voidptr(addr), codegen
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _v1(a, s, j, dt):  # type: ignore[no-untyped-def]
+    return numba.carray(_ptr(a[j]), (s[j, 0],), dt)  # type: ignore[call-arg]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _v2(a, s, j, dt):  # type: ignore[no-untyped-def]
+    return numba.carray(_ptr(a[j]), (s[j, 0], s[j, 1]), dt)  # type: ignore[call-arg]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _v3(a, s, j, dt):  # type: ignore[no-untyped-def]
+    return numba.carray(_ptr(a[j]), (s[j, 0], s[j, 1], s[j, 2]), dt)  # type: ignore[call-arg]
+
+
+@numba.njit(cache=True, nogil=True)
+def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
+    """:func:`tick` with its arrays given by a :class:`TickPack` (``a`` = addr, ``s`` =
+    shape, ``sc`` = scalars): eight arguments to unbox instead of sixty."""
+    f8, i8, f4, b1 = np.float64, np.int64, np.float32, np.bool_
+    return tick(q, Fe, Pe, Me, solve, int(sc[0]), sc[1], sc[2],
+                _v1(a, s, 0, f8), _v1(a, s, 1, f8), _v1(a, s, 2, i8), _v2(a, s, 3, f8),
+                _v2(a, s, 4, f8), _v1(a, s, 5, i8), _v1(a, s, 6, i8), _v1(a, s, 7, i8),
+                _v1(a, s, 8, f8), _v1(a, s, 9, i8), _v2(a, s, 10, f8), _v1(a, s, 11, i8),
+                _v1(a, s, 12, i8), _v1(a, s, 13, f4), _v1(a, s, 14, i8), _v1(a, s, 15, i8),
+                _v2(a, s, 16, i8), _v1(a, s, 17, i8), _v1(a, s, 18, i8), int(sc[8]),
+                _v1(a, s, 19, i8), sc[3],
+                _v1(a, s, 20, f8), _v1(a, s, 21, f8), _v1(a, s, 22, f8), _v1(a, s, 23, f8),
+                int(sc[4]), _v1(a, s, 24, f8), _v1(a, s, 25, i8), _v1(a, s, 26, i8),
+                _v1(a, s, 27, f8), int(sc[5]), int(sc[6]), _v1(a, s, 28, i8),
+                _v3(a, s, 29, f8), _v2(a, s, 30, f8), _v2(a, s, 31, f8), _v1(a, s, 32, b1),
+                _v1(a, s, 33, f8), _v2(a, s, 34, f8), _v2(a, s, 35, b1), int(sc[7]),
+                _v1(a, s, 36, f8), _v1(a, s, 37, f8), _v1(a, s, 38, f8), _v1(a, s, 39, f8),
+                _v3(a, s, 40, f8), _v2(a, s, 41, f8), _v2(a, s, 42, f8), _v2(a, s, 43, f8),
+                _v2(a, s, 44, f8), _v1(a, s, 45, f8), _v1(a, s, 46, f8), _v1(a, s, 47, f8),
+                _v1(a, s, 48, f8), _v1(a, s, 49, f8), _v1(a, s, 50, f8), _v1(a, s, 51, f8),
+                _v1(a, s, 52, f8), _v1(a, s, 53, f8))

@@ -169,26 +169,36 @@ class ForceEstimator:
         self._knee = np.zeros(4)
         self._wrench = np.zeros(6)
         self.result = StepResult(self._F, self._act, self._tau, self._res, self._knee, 0, 0.0)
-        # the one-call compiled tick (table path, see online.batch.tick)
-        self._tick_args: tuple[Any, ...] | None = None
+        # the one-call compiled tick (table path, see online.batch.tick / tick_packed)
+        self._tick_pack: Any | None = None
         if table is not None:
             from online import batch
 
-            self._tick = batch.tick
+            self._tick = batch.tick_packed
             ch = self._chain
             tb = table
-            K, P = tb._k_M.shape[1], tb._k_M.shape[2]
-            self._tick_args = (
-                tb.knee_index, tb.knee_range[0], tb.knee_range[1], tb._k_nodes, tb._k_inv,
-                tb._k_band, tb._B, tb._dB, tb._k_row_base, tb._k_cut_start, tb._k_cut_coord,
-                tb._k_cut_value, tb._k_cut_stride, tb._k_centres, tb._k_M, tb._k_pa, tb._k_pb,
-                tb._k_ccols, KNEE_TRANSLATION_SCALE, self._w, self.f_max, self._lo, self._hi,
-                self._k, self._fb, self._q_cols, self._v_cols, model._q_locked, self._iq_tx,
-                self._iq_ty, ch.parent, ch.R0, ch.p0, ch.axis, ch.revolute, ch.mass, ch.com,
-                ch.supports, ch.foot, ch.gravity, self._q_full, self._pose, self._tau_full,
-                np.empty((model.nv, 3, 3)), np.empty((model.nv, 3)), self._work, self.C,
-                self.Ctxy, self.L, np.empty(K), np.empty(self.n), np.empty(P), self._tau,
-                self._F, self._act, self._res, self._knee)
+            K, P = tb._k_K, tb._k_P
+            arrays = dict(
+                t_nodes=tb._k_nodes, t_inv=tb._k_inv, t_band=tb._k_band, t_B=tb._B,
+                t_dB=tb._dB, t_row_base=tb._k_row_base, t_cut_start=tb._k_cut_start,
+                t_cut_coord=tb._k_cut_coord, t_cut_value=tb._k_cut_value,
+                t_cut_stride=tb._k_cut_stride, t_centres=tb._k_centres, t_pa=tb._k_pa,
+                t_pb=tb._k_pb, t_Mg=tb._k_Mg, t_gcols=tb._k_gcols, t_gstart=tb._k_gstart,
+                t_gmono=tb._k_gmono, t_gnmono=tb._k_gnmono, t_goff=tb._k_goff,
+                t_ccols=tb._k_ccols, w=self._w,
+                f_max=self.f_max, lo=self._lo, hi=self._hi, fb=self._fb, q_cols=self._q_cols,
+                v_cols=self._v_cols, q_locked=model._q_locked, parent=ch.parent, R0=ch.R0,
+                p0=ch.p0, axis=ch.axis, revolute=ch.revolute, mass=ch.mass, com=ch.com,
+                supports=ch.supports, gravity=ch.gravity, q_full=self._q_full,
+                pose=self._pose, tf=self._tau_full, Rw=np.empty((model.nv, 3, 3)),
+                ow=np.empty((model.nv, 3)), work=self._work, C=self.C, T=self.Ctxy, L=self.L,
+                wk=np.empty(K), d=np.empty(self.n), buf=np.empty(P), tau=self._tau,
+                forces=self._F, act=self._act, res=self._res, knee=self._knee)
+            scalars = dict(t_kn=tb.knee_index, t_klo=tb.knee_range[0],
+                           t_khi=tb.knee_range[1], t_scale=KNEE_TRANSLATION_SCALE,
+                           knee_index=self._k, iq_tx=self._iq_tx, iq_ty=self._iq_ty,
+                           foot=ch.foot, t_gcoef=tb._k_gcoef)
+            self._tick_pack = batch.TickPack(arrays, scalars)
 
     # ------------------------------------------------------------------ streaming
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),
@@ -217,9 +227,9 @@ class ForceEstimator:
             raise InputError(f"step needs q ({self.n},) and force, point, moment (3,), got "
                              f"{qa.shape}, {Fe.shape}, {Pe.shape}, {Me.shape}")
         dyn = v is not None and a is not None
-        if (self._tick_args is not None and tau_full is None and not dyn
-                and hill_forces is None):
-            fl = self._tick(qa, Fe, Pe, Me, self._closed_form, *self._tick_args)
+        pk = self._tick_pack
+        if pk is not None and tau_full is None and not dyn and hill_forces is None:
+            fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape, pk.scalars)
             if not fl & (_NEED_DIRECT | FLAG_NONFINITE | FLAG_KNEE):
                 if not self._closed_form:
                     F = self._F
@@ -329,58 +339,76 @@ class ForceEstimator:
 
     def _run_compiled(self, Q: FloatArray, Fa: FloatArray, Pa: FloatArray, Ma: FloatArray
                       ) -> BatchResult:
-        """The compiled closed form over a trial (:mod:`online.batch`). Rows outside the
-        model's ranges or the table's band get their coefficients computed directly first
-        (flagged ``FLAG_OUT_OF_RANGE`` / ``FLAG_OUT_OF_BAND``)."""
+        """The compiled closed form over a trial (:mod:`online.batch`), in two passes: the
+        samples the table serves, then those outside the model's ranges or the table's band,
+        with their coefficients computed directly (flagged ``FLAG_OUT_OF_RANGE`` /
+        ``FLAG_OUT_OF_BAND``)."""
         from online import batch
 
         t0 = time.perf_counter()
         N = Q.shape[0]
         out = BatchResult.empty(N, self.m, self.n, self.names)
-        finite = np.all(np.isfinite(Q), axis=1)
-        inrange = finite & np.all((Q >= self._lo) & (Q <= self._hi), axis=1)
-        out.flags[finite & ~inrange] |= FLAG_OUT_OF_RANGE
+        Q, Fa, Pa, Ma = (np.ascontiguousarray(x) for x in (Q, Fa, Pa, Ma))
         tb = self.table
+        no_fb = np.full(N, -1, dtype=np.int64)
+        empty_fb = np.zeros((1, self.n, self.m)), np.zeros((1, 2, self.m))
         if tb is not None:
-            inband = np.zeros(N, dtype=bool)
-            if inrange.any():
-                inband[inrange] = tb.in_band_batch(Q[inrange])
-            out.flags[inrange & ~inband] |= FLAG_OUT_OF_BAND
-            direct = finite & ~inband
+            # pass 1: every sample the table serves; the others are marked NEED_DIRECT
+            self._batch_kernel(Q, Fa, Pa, Ma, no_fb, *empty_fb, self._table_args(tb), out,
+                               True)
+            rows = np.flatnonzero(out.flags & batch.NEED_DIRECT)
+            out.flags[rows] &= ~batch.NEED_DIRECT
+            inrange = np.all((Q[rows] >= self._lo) & (Q[rows] <= self._hi), axis=1)
+            out.flags[rows[inrange]] |= FLAG_OUT_OF_BAND
         else:
-            direct = finite
-        rows = np.flatnonzero(direct)
-        fb_index = np.full(N, -1, dtype=np.int64)
-        fb_index[rows] = np.arange(rows.size)
-        Cfb = np.zeros((max(rows.size, 1), self.n, self.m))
-        Tfb = np.zeros((max(rows.size, 1), 2, self.m))
-        for k, i in enumerate(rows):
-            try:
-                geo = self.paths.at(Q[i], check=False)
-            except InputError:
-                continue  # the four-bar cannot close here: the compiled loop flags it
-            Cfb[k] = geo.C
-            Tfb[k] = geo.C_knee_translation
-        if tb is not None:
-            targs = (True, tb.knee_index, tb.knee_range[0], tb.knee_range[1], tb._k_nodes,
-                     tb._k_inv, tb._k_band, tb._B, tb._dB, tb._k_row_base, tb._k_cut_start,
-                     tb._k_cut_coord, tb._k_cut_value, tb._k_cut_stride, tb._k_centres,
-                     tb._k_M, tb._k_pa, tb._k_pb, tb._k_ccols, KNEE_TRANSLATION_SCALE)
-        else:
-            targs = self._no_table_args()
-        ch = self._chain
-        import numba
-
-        batch.closed_form_batch(
-            np.ascontiguousarray(Q), np.ascontiguousarray(Fa), np.ascontiguousarray(Pa),
-            np.ascontiguousarray(Ma), fb_index, Cfb, Tfb, *targs, self._w, self.f_max,
-            self._lo, self._hi, self._k, self._fb, self._q_cols, self._v_cols,
-            self.model._q_locked, self._iq_tx, self._iq_ty, ch.parent, ch.R0, ch.p0, ch.axis,
-            ch.revolute, ch.mass, ch.com, ch.supports, ch.foot, ch.gravity, out.forces,
-            out.activations, out.tau, out.residual, out.knee, out.flags,
-            max(1, min(N, 4 * numba.get_num_threads())))
+            rows = np.arange(N)
+        if rows.size:
+            # pass 2: the coefficients of the remaining samples computed directly
+            Cfb = np.zeros((rows.size, self.n, self.m))
+            Tfb = np.zeros((rows.size, 2, self.m))
+            finite = np.all(np.isfinite(Q[rows]), axis=1)
+            for k, i in enumerate(rows):
+                if not finite[k]:
+                    continue  # flagged and NaN by the compiled loop
+                try:
+                    geo = self.paths.at(Q[i], check=False)
+                except InputError:
+                    continue  # the four-bar cannot close here: the compiled loop flags it
+                Cfb[k] = geo.C
+                Tfb[k] = geo.C_knee_translation
+            sub = BatchResult.empty(rows.size, self.m, self.n, self.names)
+            sub.flags[:] = out.flags[rows]
+            self._batch_kernel(Q[rows], Fa[rows], Pa[rows], Ma[rows],
+                               np.arange(rows.size, dtype=np.int64), Cfb, Tfb,
+                               self._no_table_args(), sub, False)
+            for name in ("forces", "activations", "tau", "residual", "knee", "flags"):
+                getattr(out, name)[rows] = getattr(sub, name)
         out.time_us[:] = (time.perf_counter() - t0) * 1e6 / max(N, 1)
         return out
+
+    def _table_args(self, tb: Any) -> tuple[Any, ...]:
+        return (True, tb.knee_index, tb.knee_range[0], tb.knee_range[1], tb._k_nodes,
+                tb._k_inv, tb._k_band, tb._B, tb._dB, tb._k_row_base, tb._k_cut_start,
+                tb._k_cut_coord, tb._k_cut_value, tb._k_cut_stride, tb._k_centres,
+                tb._k_pa, tb._k_pb, *tb._grouped(), KNEE_TRANSLATION_SCALE)
+
+    def _batch_kernel(self, Q: FloatArray, Fa: FloatArray, Pa: FloatArray, Ma: FloatArray,
+                      fb_index: NDArray[np.int64], Cfb: FloatArray, Tfb: FloatArray,
+                      targs: tuple[Any, ...], out: BatchResult, mark_direct: bool) -> None:
+        """One call of :func:`online.batch.closed_form_batch` writing into ``out``."""
+        import numba
+
+        from online import batch
+
+        ch = self._chain
+        N = Q.shape[0]
+        batch.closed_form_batch(  # type: ignore[call-arg]
+            Q, Fa, Pa, Ma, fb_index, Cfb, Tfb, *targs, self._w, self.f_max, self._lo,
+            self._hi, self._k, self._fb, self._q_cols, self._v_cols, self.model._q_locked,
+            self._iq_tx, self._iq_ty, ch.parent, ch.R0, ch.p0, ch.axis, ch.revolute, ch.mass,
+            ch.com, ch.supports, ch.foot, ch.gravity, out.forces, out.activations, out.tau,
+            out.residual, out.knee, out.flags, max(1, min(N, 4 * numba.get_num_threads())),
+            mark_direct)
 
     def _no_table_args(self) -> tuple[Any, ...]:
         """Placeholder table arrays (of the right types) for a batch without a table."""
@@ -388,8 +416,10 @@ class ForceEstimator:
         f2 = np.zeros((2, 2))
         return (False, self._k, 0.0, 0.0, np.zeros(2), np.zeros(2), np.zeros(0, np.int64),
                 f2, f2, i1, np.zeros(3, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                np.zeros(0, np.int64), np.zeros((1, self.n)), np.zeros((1, 1, 1), np.float32),
-                np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), 1.0)
+                np.zeros(0, np.int64), np.zeros((1, self.n)), np.zeros(0, np.int64),
+                np.zeros(0, np.int64), np.zeros(1, np.float32), np.zeros(1, np.int64),
+                np.zeros(1, np.int64), np.zeros((0, 1), np.int64), np.zeros(0, np.int64),
+                np.zeros(0, np.int64), 0, np.zeros(0, np.int64), 1.0)
 
     def _fail(self, flags: int, t0: float) -> StepResult:
         r = self.result

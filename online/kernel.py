@@ -21,7 +21,7 @@ import math
 import numba
 import numpy as np
 
-_jit = numba.njit(cache=True, nogil=True, fastmath=False)
+_jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
 # flags (same bits as online.estimator)
 NONFINITE = 1

@@ -39,8 +39,13 @@ Interpolation
 
 Cost
     One lookup: a bisection in the knee nodes, the box test, the cells, and one (2K) x P
-    matrix-vector product (K = 28, P = 161 stored values for the 6-coordinate, 43-muscle limb:
-    structurally zero entries of C are not stored).
+    matrix-vector product (K = 28, P = 187 stored values for the 6-coordinate, 43-muscle limb:
+    structurally zero entries of C are not stored). At load the columns are regrouped by the
+    monomials they use (:func:`group_columns`): a hip-only muscle has no ankle terms, a
+    cross term of a hip and an ankle coordinate is zero for every muscle. An entry is dropped
+    when its largest value times the largest its monomial can be in the band is at most
+    ``PRUNE_TOL`` = 1e-9 m (1e-5 of the 0.1 mm accuracy target); for the default table 1777 of
+    the 5236 products remain.
 
 Band membership
     ``q`` is in the band when ``theta_lo <= theta <= theta_hi`` and, with the node boxes
@@ -91,6 +96,8 @@ KNEE_TRANSLATION_SCALE: Final[float] = 0.05
 """[m]: the knee-translation coefficient rows (dimensionless) are stored times this lever, so
 the build tolerance [m] means a comparable accuracy for them; :meth:`lookup` undoes it."""
 """Bumped when the default build settings change, so that cached default tables are rebuilt."""
+PRUNE_TOL: Final[float] = 1e-9
+"""[m] the largest contribution of a dropped (column, monomial) entry, see :func:`group_columns`."""
 _ARRAYS: Final[tuple[str, ...]] = (
     "theta_nodes", "mean_nodes", "box", "half_width", "ranges", "knee_range", "centres", "M",
     "row_base", "cut_start", "cut_coord", "cut_value", "cut_stride", "pairs", "columns",
@@ -227,7 +234,13 @@ class CoefficientTable:
         self._k_cut_value = np.asarray(a.cut_value, dtype=np.float64)
         self._k_cut_stride = a.cut_stride.astype(np.int64)
         self._k_centres = np.ascontiguousarray(a.centres, dtype=np.float64)
-        self._k_M = np.ascontiguousarray(a.M)  # float32 or float64 as stored
+        # the compiled lookup reads the coefficients grouped by the monomials they use, in
+        # float32 (a float64 table is rounded once here: < 1e-8 m)
+        bound = self._monomial_bound()
+        g = group_columns(a.M, bound, nc, PRUNE_TOL)
+        self._k_gcols, self._k_gstart, self._k_gmono, self._k_gnmono, self._k_goff = g[:5]
+        self._k_Mg, self._k_gcoef = g[5], int(g[6])
+        self._k_K, self._k_P = self.K, int(cols.size)
         self._k_pa = self._pa.astype(np.int64)
         self._k_pb = self._pb.astype(np.int64)
         self._k_ccols = self._ccols.astype(np.int64)
@@ -235,6 +248,15 @@ class CoefficientTable:
         self._k_d = np.empty(n)
         self._k_buf = np.empty(cols.size)
         self._k_T = np.empty((2, m))
+
+    def _monomial_bound(self) -> FloatArray:
+        """(K,) an upper bound of each monomial ``|w_k(d)|`` in the band: ``|d_j|`` at most
+        the widest node box along ``j`` (the knee: the widest node spacing)."""
+        a = self._a
+        dmax = np.max(a.box[:, 1, :] - a.box[:, 0, :], axis=0).astype(float)
+        dmax[self.knee_index] = float(np.max(np.diff(a.theta_nodes))) if self._N > 1 else 0.0
+        dmax = np.maximum(dmax, 0.0)
+        return np.concatenate([[1.0], dmax, dmax[self._pa] * dmax[self._pb]])
 
     # ------------------------------------------------------------------ loading
     @classmethod
@@ -311,12 +333,17 @@ class CoefficientTable:
         C-contiguous float64 arrays.
         """
         T = self._k_T if out_T is None else out_T
-        return bool(_lookup_kernel(
+        return bool(_lookup_kernel(  # type: ignore[call-arg]
             q, self.knee_index, self.knee_range[0], self.knee_range[1], self._k_nodes,
             self._k_inv, self._k_band, self._B, self._dB, self._k_row_base, self._k_cut_start,
             self._k_cut_coord, self._k_cut_value, self._k_cut_stride, self._k_centres,
-            self._k_M, self._k_pa, self._k_pb, self._k_ccols, self._nm, KNEE_TRANSLATION_SCALE,
+            self._k_pa, self._k_pb, *self._grouped(), self._nm, KNEE_TRANSLATION_SCALE,
             out_C.reshape(-1), T.reshape(-1), out_L, self._k_w, self._k_d, self._k_buf))
+
+    def _grouped(self) -> tuple[Any, ...]:
+        """The grouped-coefficient arguments of the compiled lookup, in its order."""
+        return (self._k_Mg, self._k_gcols, self._k_gstart, self._k_gmono, self._k_gnmono,
+                self._k_goff, self._k_gcoef, self._k_ccols)
 
     # ------------------------------------------------------------------ batch
     def in_band_batch(self, Q: ArrayLike) -> NDArray[np.bool_]:
@@ -399,11 +426,11 @@ class CoefficientTable:
             )
         T = np.empty((N, 2, m))
         ok = np.empty(N, dtype=np.bool_)
-        _lookup_batch_kernel(
+        _lookup_batch_kernel(  # type: ignore[call-arg]
             np.ascontiguousarray(Q), self.knee_index, self.knee_range[0], self.knee_range[1],
             self._k_nodes, self._k_inv, self._k_band, self._B, self._dB, self._k_row_base,
             self._k_cut_start, self._k_cut_coord, self._k_cut_value, self._k_cut_stride,
-            self._k_centres, self._k_M, self._k_pa, self._k_pb, self._k_ccols, self._nm,
+            self._k_centres, self._k_pa, self._k_pb, *self._grouped(), self._nm,
             KNEE_TRANSLATION_SCALE, C.reshape(N, n * m), T.reshape(N, 2 * m), L, ok,
             with_lengths)
         if with_knee_translation:
@@ -464,6 +491,50 @@ class CoefficientTable:
         return "\n".join(lines)
 
 
+def group_columns(M: NDArray[Any], bound: FloatArray, nc: int, tol: float
+                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
+                             NDArray[np.int64], NDArray[np.int64], NDArray[np.float32], int]:
+    """The expansion coefficients ``M`` (rows, K, P) regrouped for the compiled lookup.
+
+    Entry ``(k, c)`` is kept when ``max_rows |M[:, k, c]| * bound[k] > tol`` [m]; columns with
+    the same kept monomials form a group (coefficient columns ``c < nc`` before length
+    columns). Returns ``gcols`` (P,) the original column of each grouped position, ``gstart``
+    (G+1,) the groups' position ranges, ``gmono`` (G, K) their monomials (first ``gnmono[g]``
+    valid), ``gnmono`` (G,), ``goff`` (G,) the offset of group ``g``'s block (rows, K_g, P_g)
+    in ``Mg`` (flat float32), and the number of coefficient groups."""
+    R, K, P = M.shape
+    peak = np.abs(M).max(axis=0) if R else np.zeros((K, P))
+    keep = (peak * bound[:, None]) > tol
+    keep[0, :] = True  # the constant term always
+    groups: dict[tuple[bool, tuple[int, ...]], list[int]] = {}
+    for c in range(P):
+        groups.setdefault((c >= nc, tuple(np.flatnonzero(keep[:, c]).tolist())), []).append(c)
+    order = sorted(groups, key=lambda kv: (kv[0], -len(groups[kv])))
+    G = len(order)
+    gcols = np.empty(P, dtype=np.int64)
+    gstart = np.zeros(G + 1, dtype=np.int64)
+    gmono = np.full((G, K), -1, dtype=np.int64)
+    gnmono = np.zeros(G, dtype=np.int64)
+    goff = np.zeros(G, dtype=np.int64)
+    blocks = []
+    pos = off = 0
+    for g, key in enumerate(order):
+        cols = groups[key]
+        mono = list(key[1])
+        gcols[pos:pos + len(cols)] = cols
+        pos += len(cols)
+        gstart[g + 1] = pos
+        gmono[g, :len(mono)] = mono
+        gnmono[g] = len(mono)
+        goff[g] = off
+        blk = np.ascontiguousarray(M[:, mono][:, :, cols], dtype=np.float32)
+        blocks.append(blk.ravel())
+        off += blk.size
+    Mg = np.concatenate(blocks) if blocks else np.zeros(1, dtype=np.float32)
+    ncoef = sum(1 for key in order if not key[0])
+    return gcols, gstart, gmono, gnmono, goff, Mg.astype(np.float32, copy=False), ncoef
+
+
 def _cache_dir() -> Path:
     env = os.environ.get("LIMB_CACHE")
     return Path(env) if env else Path.home() / ".cache" / "limb"
@@ -516,15 +587,17 @@ def default_table(model: LimbModel | None = None) -> Path:
     return path
 
 
-_jit = numba.njit(cache=True, nogil=True)
+_jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
 
 @_jit
 def _lookup_kernel(q, kn, klo, khi, nodes, inv_dth, band, B, dB, row_base, cut_start,  # type: ignore[no-untyped-def]  # noqa: E501
-                   cut_coord, cut_value, cut_stride, centres, M, pa, pb, ccols, nm, scale,
-                   outC, outT, outL, w, d, buf, lengths=True):
+                   cut_coord, cut_value, cut_stride, centres, pa, pb, Mg, gcols, gstart, gmono,
+                   gnmono, goff, gcoef, ccols, nm, scale, outC, outT, outL, w, d, buf,
+                   lengths=True):
     """One lookup (see the module documentation); False if out of band or not finite.
-    Without ``lengths`` only the coefficient columns are evaluated (``outL`` untouched)."""
+    Without ``lengths`` only the coefficient columns are evaluated (``outL`` untouched).
+    The coefficients are grouped as :func:`group_columns` returns them."""
     theta = q[kn]
     if not (klo <= theta <= khi):  # also NaN
         return False
@@ -554,9 +627,9 @@ def _lookup_kernel(q, kn, klo, khi, nodes, inv_dth, band, B, dB, row_base, cut_s
         if q[cut_coord[z]] >= cut_value[z]:
             r1 += cut_stride[z]
     n = q.shape[0]
-    K = M.shape[1]
     nc = ccols.shape[0]
-    P = M.shape[2] if lengths else nc
+    G = gstart.shape[0] - 1 if lengths else gcoef
+    P = gstart[G]
     for c in range(P):
         buf[c] = 0.0
     npair = pa.shape[0]
@@ -572,42 +645,50 @@ def _lookup_kernel(q, kn, klo, khi, nodes, inv_dth, band, B, dB, row_base, cut_s
             w[1 + j] = wt * d[j]
         for p in range(npair):
             w[1 + n + p] = wt * d[pa[p]] * d[pb[p]]
-        Mr = M[r]
-        for k in range(K):
-            wk = w[k]
-            Mk = Mr[k, :P]
-            for c in range(P):
-                buf[c] += wk * Mk[c]
+        for g in range(G):
+            c0 = gstart[g]
+            Pg = gstart[g + 1] - c0
+            Kg = gnmono[g]
+            base = goff[g] + r * Kg * Pg
+            bg = buf[c0:c0 + Pg]
+            for kk in range(Kg):
+                wk = w[gmono[g, kk]]
+                o = base + kk * Pg
+                Mk = Mg[o:o + Pg]
+                for c in range(Pg):
+                    bg[c] += wk * Mk[c]
     for c in range(outC.shape[0]):
         outC[c] = 0.0
     for c in range(outT.shape[0]):
         outT[c] = 0.0
-    for c in range(nc):
-        idx = ccols[c]
-        if idx < nm:
-            outC[idx] = buf[c]
+    for pos in range(P):
+        col = gcols[pos]
+        if col < nc:
+            idx = ccols[col]
+            if idx < nm:
+                outC[idx] = buf[pos]
+            else:
+                outT[idx - nm] = buf[pos] / scale
         else:
-            outT[idx - nm] = buf[c] / scale
-    if lengths:
-        for c in range(P - nc):
-            outL[c] = buf[nc + c]
+            outL[col - nc] = buf[pos]
     return True
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv_dth, band, B, dB, row_base, cut_start,  # type: ignore[no-untyped-def]  # noqa: E501
-                         cut_coord, cut_value, cut_stride, centres, M, pa, pb, ccols, nm, scale,
-                         C, T, L, ok, lengths):
+                         cut_coord, cut_value, cut_stride, centres, pa, pb, Mg, gcols, gstart,
+                         gmono, gnmono, goff, gcoef, ccols, nm, scale, C, T, L, ok, lengths):
     N, n = Q.shape
-    K = M.shape[1]
-    P = M.shape[2]
+    K = gmono.shape[1]
+    P = gcols.shape[0]
     for s in numba.prange(N):
         w = np.empty(K)
         d = np.empty(n)
         buf = np.empty(P)
         good = _lookup_kernel(Q[s], kn, klo, khi, nodes, inv_dth, band, B, dB, row_base,
-                              cut_start, cut_coord, cut_value, cut_stride, centres, M, pa, pb,
-                              ccols, nm, scale, C[s], T[s], L[s], w, d, buf, lengths)
+                              cut_start, cut_coord, cut_value, cut_stride, centres, pa, pb, Mg,
+                              gcols, gstart, gmono, gnmono, goff, gcoef, ccols, nm, scale, C[s],
+                              T[s], L[s], w, d, buf, lengths)
         ok[s] = good
         if not good:
             for c in range(C.shape[1]):

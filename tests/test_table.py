@@ -300,7 +300,7 @@ def test_compiled_tick_equals_the_general_path(table, limb_model, solver):
 
     fast = ForceEstimator(limb_model, table, solver=solver)
     slow = ForceEstimator(limb_model, table, solver=solver)
-    slow._tick_args = None  # the general path: Pinocchio calls, separate kernels
+    slow._tick_pack = None  # the general path: Pinocchio calls, separate kernels
     Q = table.sample_in_band(np.random.default_rng(11), 8)
     F, P, M = np.array([15.0, 240.0, -5.0]), np.array([0.1, -0.85, 0.1]), np.zeros(3)
     for q in Q:
@@ -314,3 +314,36 @@ def test_compiled_tick_equals_the_general_path(table, limb_model, solver):
         assert np.abs(a.knee - b.knee).max() < 1e-3 * max(1.0, np.abs(b.knee).max())
     out = np.radians([40.0, 0.0, 0.0, 100.0, 0.0, 0.0])  # out of this table's band
     assert fast.step(out, F, P, M).flags == slow.step(out, F, P, M).flags
+
+
+def _dense_lookup(table, q):
+    """The module docstring's formula on the stored (ungrouped) expansions, in numpy."""
+    ok, i, t, r0, r1 = table._batch_locate(q[None, :])
+    assert ok[0]
+    a = table._a
+    pa, pb = table._pa, table._pb
+    f = np.zeros(a.M.shape[2])
+    for r, wt in ((int(r0[0]), 1.0 - float(t[0])), (int(r1[0]), float(t[0]))):
+        d = q - a.centres[r]
+        w = np.concatenate([[1.0], d, d[pa] * d[pb]])
+        f += wt * (w @ a.M[r].astype(float))
+    return f
+
+
+def test_grouped_lookup_equals_the_dense_expansions(table, limb_model):
+    """The load-time regrouping (dropped entries below PRUNE_TOL) changes the lookup by less
+    than PRUNE_TOL per dropped monomial, and some entries are dropped at all."""
+    from online.table import PRUNE_TOL
+
+    assert table._k_Mg.size < table._a.M.size  # hip x ankle cross terms are zero, dropped
+    assert table._k_gcoef >= 2
+    n, m = table.n, table.m
+    C, L, T = np.zeros((n, m)), np.zeros(m), np.zeros((2, m))
+    cols = table._cols
+    worst = 0.0
+    for q in table.sample_in_band(np.random.default_rng(5), 200):
+        assert table.lookup(q, C, L, T)
+        f = _dense_lookup(table, q)
+        got = np.concatenate([C.ravel(), T.ravel() * 0.05, L])
+        worst = max(worst, float(np.abs(got[cols] - f).max()))
+    assert worst < table.K * PRUNE_TOL + 1e-7  # float32 products: ~1e-8 m

@@ -1,0 +1,83 @@
+"""online.batch: the packed one-call tick (TickPack / tick_packed)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from limb.errors import InputError
+from offline_tables.fdof import generic_squat
+from offline_tables.table import BuildSettings, build_table
+from online import batch
+from online.estimator import ForceEstimator
+from online.table import CoefficientTable
+
+
+@pytest.fixture(scope="module")
+def small_table_estimator(tmp_path_factory, limb_model) -> ForceEstimator:  # type: ignore[no-untyped-def]
+    fd = dataclasses.replace(generic_squat(limb_model.coordinates),
+                             knee_range=(math.radians(30.0), math.radians(70.0)))
+    path = tmp_path_factory.mktemp("table") / "tiny.npz"
+    build_table(limb_model, fd, path, progress=False,
+                settings=BuildSettings(knee_step=math.radians(4.0), check_points=50,
+                                       refinements=1))
+    return ForceEstimator(limb_model, CoefficientTable.load(path, limb_model))
+
+
+def _pack_inputs(est: ForceEstimator) -> tuple[dict[str, np.ndarray], dict[str, float]]:
+    pk = est._tick_pack
+    assert pk is not None
+    arrays = {nm: a for (nm, _, _), a in zip(batch.TICK_ARRAYS, pk.arrays, strict=True)}
+    scalars = dict(zip(batch.TICK_SCALARS, pk.scalars.tolist(), strict=True))
+    return arrays, scalars
+
+
+def test_pack_addresses_are_the_estimators_buffers(small_table_estimator: ForceEstimator) -> None:
+    est = small_table_estimator
+    arrays, _ = _pack_inputs(est)
+    assert arrays["C"] is est.C and arrays["forces"] is est._F and arrays["tau"] is est._tau
+    pk = est._tick_pack
+    assert pk is not None
+    j = [nm for nm, _, _ in batch.TICK_ARRAYS].index("C")
+    assert pk.addr[j] == est.C.ctypes.data
+    assert tuple(pk.shape[j, :2]) == est.C.shape
+
+
+def test_packed_tick_equals_unpacked(small_table_estimator: ForceEstimator) -> None:
+    est = small_table_estimator
+    arrays, sc = _pack_inputs(est)
+    q = est.table.sample_in_band(np.random.default_rng(3), 1)[0]
+    F, P, M = np.array([5.0, -300.0, 10.0]), np.array([0.05, -0.9, 0.0]), np.zeros(3)
+    fl = est._tick(q, F, P, M, True, est._tick_pack.addr, est._tick_pack.shape,
+                   est._tick_pack.scalars)
+    packed = (est.C.copy(), est._F.copy(), est._knee.copy())
+    est.C.fill(0.0)
+    est._F.fill(0.0)
+    args = []
+    for nm in batch.tick.py_func.__code__.co_varnames[5:batch.tick.py_func.__code__.co_argcount]:
+        args.append(arrays[nm] if nm in arrays else
+                    (int(sc[nm]) if nm not in ("t_klo", "t_khi", "t_scale") else sc[nm]))
+    fl2 = batch.tick(q, F, P, M, True, *args)
+    assert fl == fl2
+    assert np.array_equal(packed[0], est.C) and np.array_equal(packed[1], est._F)
+    assert np.array_equal(packed[2], est._knee)
+    assert np.all(np.isfinite(packed[1]))
+
+
+def test_pack_rejects_wrong_arrays(small_table_estimator: ForceEstimator) -> None:
+    arrays, sc = _pack_inputs(small_table_estimator)
+    bad = dict(arrays, C=np.asfortranarray(np.zeros((6, 43)))[:, ::2])
+    with pytest.raises(InputError, match="^TickPack: C must be a non-empty C-contiguous "
+                       "float64 array with 2 dimension"):
+        batch.TickPack(bad, sc)
+    with pytest.raises(InputError, match="^TickPack: t_Mg must be a non-empty C-contiguous "
+                       "float32 array with 1 dimension"):
+        batch.TickPack(dict(arrays, t_Mg=arrays["t_Mg"].astype(np.float64)), sc)
+    del arrays["knee"]
+    sc2 = dict(sc)
+    del sc2["foot"]
+    with pytest.raises(InputError, match="^TickPack: missing knee, foot$"):
+        batch.TickPack(arrays, sc2)
