@@ -16,8 +16,8 @@ and flagged, as in use). Measured per sample (median, p99 [us]):
 - ``slsqp``: the QP of the same sample solved by scipy's SLSQP (coefficients from the table);
 - ``batch_samples_per_s``: :meth:`ForceEstimator.run` (compiled closed form) over the trial;
 
-The tick keys (``closed_form_*``, ``qp_*``, ``daqp_*``, ``dual_*``, ``batch_samples_per_s``) are over the
-samples the table serves (in band); ``*_all_*`` include the out-of-band samples, whose
+The tick keys (``closed_form_*``, ``qp_*``, ``daqp_*``, ``dual_*``, ``batch_samples_per_s``)
+are over the samples the table serves (in band); ``*_all_*`` include the out-of-band samples, whose
 coefficients are recomputed with Pinocchio (that path alone: ``direct_*``).
 - ``opensim_so_ms_per_frame``: OpenSim 4.6 static optimisation on subject01 (when the
   ``opensim`` package is installed; ``pip install opensim``).

@@ -239,7 +239,7 @@ def squat_online(model: Any, table: Any) -> dict[str, Any]:
     out: dict[str, Any] = {"time": kin.time, "Q": Q, "force": rl.force, "point": rl.point,
                            "files": [str(d / f"squat_{SQUAT_LOAD_KG}kg_ik.mot"),
                                      str(d / f"squat_{SQUAT_LOAD_KG}kg_loads.mot")]}
-    for solver in ("qp", "closed-form"):
+    for solver in ("qp", "dual", "closed-form"):
         est = ForceEstimator(model, table, solver=solver)
         b = BatchResult.empty(N, est.m, est.n, est.names)
         bar = _bar(N, f"online loop ({solver})", "sample")
@@ -631,7 +631,8 @@ def _summary_text(S: dict[str, Any]) -> str:
     L.append(f"1. online loop, synthetic slow squat {SQUAT_LOAD_KG} kg ({q['samples']} samples, "
              f"{q['rate_hz']:.0f} Hz, foot force {q['foot_force_N'][0]:.0f}-"
              f"{q['foot_force_N'][1]:.0f} N, knee 0-{q['knee_max_deg']:.0f} deg)")
-    for key, label in (("qp", "QP (ProxSuite)"), ("closed-form", "closed form")):
+    for key, label in (("qp", "QP (ProxSuite)"), ("dual", "QP (dual Newton)"),
+                       ("closed-form", "closed form")):
         r = q[key]
         fl = ", ".join(f"{k} {v}" for k, v in r["flags"].items() if v or k == "ok")
         L.append(f"   {label:15s} step(): median {r['timing']['median_us']:.0f} us, p99 "
@@ -750,6 +751,9 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
             "foot_force_N": [float(fmag.min()), float(fmag.max())],
             "knee_max_deg": float(np.degrees(sq["Q"][:, model.knee_index].max())),
             "qp": {"timing": sq["qp"]["timing"], "flags": sq["qp"]["flags"]},
+            "dual": {"timing": sq["dual"]["timing"], "flags": sq["dual"]["flags"],
+                     "max_abs_force_difference_to_qp_N": float(np.nanmax(np.abs(
+                         sq["dual"]["batch"].forces - sq["qp"]["batch"].forces)))},
             "closed-form": {"timing": sq["closed-form"]["timing"],
                             "flags": sq["closed-form"]["flags"]},
             "timing_note": "per-sample wall time of ForceEstimator.step (first sample left "

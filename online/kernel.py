@@ -252,7 +252,7 @@ def kkt_ok(A, a, c, tol, work):  # type: ignore[no-untyped-def]
             L[i, j] = t
     if not cholesky_solve(work, n):
         return True  # degenerate free set: no verdict
-    scale = 1e-4 * max(1.0, gmax)
+    scale = 1e-6 * max(1.0, gmax)
     for k in range(m):
         if tol < a[k] < 1.0 - tol:
             continue

@@ -21,7 +21,8 @@ Bounded QP (ProxSuite dense, built once, warm-started)
     residual are returned (reserve actuators of optimal torque ``r_opt`` = 1e-3 N m, as OpenSim's
     static optimisation adds; :func:`least_residual`) and the sample is flagged infeasible.
     ProxSuite runs on unit-normalised equality rows with ``eps_abs = 1e-10`` and a duality-gap
-    test; a warm-started result that fails a first-order (complementarity) check is solved again
+    test; a warm start is capped at 20 iterations; a result that fails a first-order
+    (complementarity, reduced gradient within 1e-6) check or the cap is solved again
     from the equality-constrained guess (:meth:`ProxQP._kkt_ok`). Checked against the exact
     active-set solvers DAQP and quadprog in the tests, single solves and a whole squat.
 """
@@ -134,7 +135,7 @@ class ProxQP(_BoundedQP):
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
                  r_opt: float = 1e-3, eps_abs: float = 1e-10, max_iter: int = 1000,
-                 reserve_tolerance: float = 1e-6):
+                 reserve_tolerance: float = 1e-6, warm_max_iter: int = 20):
         try:
             import proxsuite
         except ImportError:  # pragma: no cover
@@ -156,7 +157,10 @@ class ProxQP(_BoundedQP):
         qp = dense.QP(m, n, 0, True, dense.HessianType.Diagonal)
         qp.settings.eps_abs = eps_abs
         qp.settings.eps_rel = 0.0
-        qp.settings.max_iter = max_iter
+        # a warm start normally needs ~4 iterations; after a jump it can wander for 200+
+        # (2-3 ms) where a cold start needs ~12: cap it and restart cold
+        self._max_iter, self._warm_max_iter = max_iter, min(warm_max_iter, max_iter)
+        qp.settings.max_iter = self._warm_max_iter
         qp.settings.verbose = False
         self._warm_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._cold_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
@@ -170,6 +174,7 @@ class ProxQP(_BoundedQP):
         qp.init(np.diag(2.0 * self.c), np.zeros(m), self._A, np.zeros(n), None, None, None,
                 np.zeros(m), np.ones(m))
         self._solved_status = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        self._max_iter_status = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
         self.qp = qp
         self.iterations = 0
         self.reserve = np.zeros(n)
@@ -187,14 +192,18 @@ class ProxQP(_BoundedQP):
         self.qp.solve()
         res = self.qp.results
         self.iterations = res.info.iter
-        if res.info.status == self._solved_status and not self._kkt_ok(res.x):
+        if ((res.info.status == self._solved_status and not self._kkt_ok(res.x))
+                or res.info.status == self._max_iter_status):
             # a warm start can stop at a point that passes ProxSuite's residual and gap tests
-            # but not the bounds' complementarity (seen once in 1000 squat ticks, 5e-4 off):
-            # solve that sample again from the equality-constrained guess
+            # but not the bounds' complementarity (seen once in 1000 squat ticks, 5e-4 off; and
+            # a barely active muscle, 6e-6 at the optimum, left at 0: the check's threshold is
+            # 1e-6), or not converge within warm_max_iter: solve that sample again from the
+            # equality-constrained guess
             self.resolves += 1
-            self.qp.settings.initial_guess = self._cold_guess
+            st = self.qp.settings
+            st.initial_guess, st.max_iter = self._cold_guess, self._max_iter
             self.qp.solve()
-            self.qp.settings.initial_guess = self._warm_guess
+            st.initial_guess, st.max_iter = self._warm_guess, self._warm_max_iter
             res = self.qp.results
             self.iterations += res.info.iter
         if res.info.status == self._solved_status:

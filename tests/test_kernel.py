@@ -45,3 +45,26 @@ def test_pre_flags(limb_model):
     q2 = q.copy()
     q2[4] = 1.0  # ankle 57 deg: out of range
     assert kernel.pre(q2, z, z, z, *args) == kernel.OUT_OF_RANGE
+
+
+def test_kkt_ok_rejects_a_barely_active_muscle_put_at_zero():
+    """The exact optimum of ``min sum a^2, A a = b, 0 <= a <= 1`` built from a dual point
+    (a = clip(A^T y / 2, 0, 1)) with one muscle barely active (a_k = 5e-6): the optimum passes;
+    the same point with a_k set to 0 (a warm start seen to stop there) fails."""
+    from online.kernel import kkt_ok
+
+    rng = np.random.default_rng(4)
+    n, m = 6, 43
+    A = rng.normal(size=(n, m))
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    y = rng.normal(size=n)
+    s = A.T @ y
+    k = int(np.argmin(np.where(s > 0, s, np.inf)))
+    A[:, k] += (1e-5 - s[k]) * y / (y @ y)  # (A^T y)_k = 1e-5
+    a = np.clip(A.T @ y / 2.0, 0.0, 1.0)
+    assert abs(a[k] - 5e-6) < 1e-12 and np.sum((a > 0) & (a < 1)) >= n
+    c, work = np.ones(m), np.zeros((n, n + 1))
+    assert kkt_ok(A, a, c, 1e-6, work)
+    bad = a.copy()
+    bad[k] = 0.0
+    assert not kkt_ok(A, bad, c, 1e-6, work)

@@ -131,3 +131,20 @@ def test_warm_started_proxsuite_follows_an_exact_solver_over_a_squat(limb_model)
         assert a.flags == b.flags
         worst = max(worst, float(np.abs(a.activations - b.activations).max()))
     assert worst < 1e-6
+
+
+def test_proxsuite_warm_start_cap_restarts_cold(limb_model):
+    """A warm start that does not converge within warm_max_iter is solved again cold (with the
+    full max_iter): same answer as DAQP, counted in ``resolves``."""
+    ms = limb_model.muscles
+    fm, c = ms.max_isometric_force, np.ones(len(ms.names))
+    capped = ProxQP(limb_model.n, fm, c, warm_max_iter=1)
+    exact = QpsolversBackend("daqp", limb_model.n, fm, c)
+    F1, F2 = np.zeros(len(ms.names)), np.zeros(len(ms.names))
+    for _, q, load in LIGHT:
+        C, tau = problem(limb_model, q, load)
+        assert capped.solve(C, tau, F1) and exact.solve(C, tau, F2)
+        assert capped.feasible()
+        assert np.abs(F1 - F2).max() / fm.max() < 1e-6
+    assert capped.resolves >= 1
+    assert capped.qp.settings.max_iter == 1  # the cap is restored after the cold solve

@@ -1,0 +1,179 @@
+"""Benchmark: the bounded muscle-force QP alone, by backend and ProxSuite setting, in one run.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/qp_backends.py [--json] [--samples N]
+
+The problems are those of the online loop on the bundled squat (in-band ticks of
+:mod:`benchmarks.online_step`): ``min sum a_i^2 s.t. C diag(F_max) a = tau, 0 <= a <= 1``
+with the table's ``C`` (6 x 43) and the tick's ``tau``, solved in sequence (warm starts carry
+over). Per solve (median, p99 [us]) and mean iterations:
+
+- ``dual``: :class:`online.dual_qp.DualQP` (compiled semismooth Newton on the 6-D dual);
+- ``daqp``: :class:`online.solvers.DaqpQP` (DAQP's native interface);
+- ``proxqp``: :class:`online.solvers.ProxQP` as the estimator runs it (unit rows, eps_abs
+  1e-10, duality-gap test, warm start capped at 20 iterations then a cold restart);
+- ``prox_*``: the bare ProxSuite dense solver on the same unit-row problem, one setting
+  changed at a time (``update`` + ``solve`` timed): ``eps1e-9``, ``no_gap`` (no duality-gap
+  test), ``refine1`` (1 iterative refinement instead of 10), ``primal_ldlt`` (the PrimalLDLT
+  backend), ``equality_only`` (the bounds dropped: the floor of one warm-started solve),
+  ``sparse`` (ProxSuite's sparse backend);
+- ``max_abs_activation_difference_*``: each backend against DAQP (exact).
+
+This shows where ProxSuite's time goes on this problem (~25 us per iteration, ~4 iterations
+warm-started, whatever the setting), against the issue's 75 us p99 target.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+from typing import Any  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def problems(n_samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``C`` (N, 6, 43), ``tau`` (N, 6) of the in-band squat ticks, and ``F_max`` (43,)."""
+    from benchmarks.online_step import squat
+    from limb.model import LimbModel
+    from online.estimator import ForceEstimator
+    from online.table import CoefficientTable, default_table
+
+    model = LimbModel()
+    table = CoefficientTable.load(default_table(model), model)
+    Q, F, P, M = squat(model, n_samples)
+    est = ForceEstimator(model, table, solver="closed-form")
+    Cs, taus = [], []
+    for i in range(Q.shape[0]):
+        if table.in_band(Q[i]):
+            r = est.step(Q[i], F[i], P[i], M[i])
+            Cs.append(est.C.copy())
+            taus.append(r.tau.copy())
+    return np.array(Cs), np.array(taus), model.muscles.max_isometric_force
+
+
+def _stats(ts: list[float]) -> tuple[float, float]:
+    a = np.asarray(ts) * 1e6
+    return float(np.median(a)), float(np.percentile(a, 99))
+
+
+def _class_run(solver: Any, Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray
+               ) -> tuple[list[float], list[int], np.ndarray]:
+    out = np.zeros(fm.size)
+    X, ts, its = [], [], []
+    for i in range(min(20, len(Cs))):
+        solver.solve(Cs[i], taus[i], out)  # warm up (compilation)
+    for i in range(len(Cs)):
+        t0 = time.perf_counter()
+        solver.solve(Cs[i], taus[i], out)
+        ts.append(time.perf_counter() - t0)
+        its.append(int(solver.iterations))
+        X.append(out / fm)
+    return ts, its, np.array(X)
+
+
+def _prox_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, variant: str
+              ) -> tuple[list[float], list[int], np.ndarray]:
+    import proxsuite
+
+    m, n = fm.size, Cs.shape[1]
+    dense = proxsuite.proxqp.dense
+    box = variant != "equality_only"
+    if variant == "sparse":
+        import scipy.sparse as sps
+
+        qp: Any = proxsuite.proxqp.sparse.QP(m, n, m)
+    else:
+        backend = (dense.DenseBackend.PrimalLDLT if variant == "primal_ldlt"
+                   else dense.DenseBackend.Automatic)
+        qp = dense.QP(m, n, 0, box, dense.HessianType.Diagonal, backend)
+    st = qp.settings
+    eps = 1e-9 if variant == "eps1e-9" else 1e-10
+    st.eps_abs, st.eps_rel, st.verbose, st.max_iter = eps, 0.0, False, 1000
+    st.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+    st.check_duality_gap = variant != "no_gap"
+    st.eps_duality_gap_abs, st.eps_duality_gap_rel = eps, 0.0
+    if variant == "refine1":
+        st.nb_iterative_refinement = 1
+
+    def unit(i: int) -> tuple[np.ndarray, np.ndarray]:
+        A = Cs[i] * fm
+        rn = np.maximum(np.linalg.norm(A, axis=1), 1e-12)
+        return A / rn[:, None], taus[i] / rn
+
+    A0, b0 = unit(0)
+    H = np.diag(np.full(m, 2.0))
+    if variant == "sparse":
+        qp.init(sps.csc_matrix(H), np.zeros(m), sps.csc_matrix(A0), b0,
+                sps.csc_matrix(np.eye(m)), np.zeros(m), np.ones(m))
+    elif box:
+        qp.init(H, np.zeros(m), A0, b0, None, None, None, np.zeros(m), np.ones(m),
+                compute_preconditioner=False)
+    else:
+        qp.init(H, np.zeros(m), A0, b0, None, None, None, compute_preconditioner=False)
+    X, ts, its = [], [], []
+    for i in range(len(Cs)):
+        A, b = unit(i)
+        if variant == "sparse":
+            A = sps.csc_matrix(A)
+        t0 = time.perf_counter()
+        if variant == "sparse":
+            qp.update(A=A, b=b)
+        else:
+            qp.update(A=A, b=b, update_preconditioner=False)
+        qp.solve()
+        ts.append(time.perf_counter() - t0)
+        its.append(int(qp.results.info.iter))
+        X.append(np.array(qp.results.x))
+    return ts, its, np.array(X)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--samples", type=int, default=2000)
+    args = ap.parse_args()
+    from online.dual_qp import DualQP
+    from online.solvers import DaqpQP, ProxQP
+
+    Cs, taus, fm = problems(args.samples)
+    n, m = Cs.shape[1], fm.size
+    c = np.ones(m)
+    out: dict[str, Any] = {"problems": int(len(Cs)), "muscles": m, "coordinates": n}
+    ref = None
+    for key, make in (("daqp", lambda: DaqpQP(n, fm, c)), ("dual", lambda: DualQP(n, fm, c)),
+                      ("proxqp", lambda: ProxQP(n, fm, c))):
+        ts, its, X = _class_run(make(), Cs, taus, fm)
+        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = _stats(ts)
+        out[f"{key}_mean_iterations"] = float(np.mean(its))
+        if ref is None:
+            ref = X
+        else:
+            out[f"max_abs_activation_difference_{key}"] = float(np.abs(X - ref).max())
+    for variant in ("default", "eps1e-9", "no_gap", "refine1", "primal_ldlt", "equality_only",
+                    "sparse"):
+        ts, its, X = _prox_run(Cs, taus, fm, variant)
+        key = f"prox_{variant.replace('-', '_')}"
+        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = _stats(ts)
+        out[f"{key}_mean_iterations"] = float(np.mean(its))
+        if variant != "equality_only":
+            out[f"max_abs_activation_difference_{key}"] = float(np.abs(X - ref).max())
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:48s} {v:.4g}" if isinstance(v, float) else f"{k:48s} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
