@@ -1,0 +1,36 @@
+"""The benchmark scripts run (smoke tests on a few samples; their numbers are not asserted,
+only that they are produced and that the backends agree)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(script: str, *args: str) -> dict[str, float]:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / script), "--json", *args],
+                         capture_output=True, text=True, env=env, timeout=900, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_qp_backends_benchmark_runs_and_backends_agree() -> None:
+    d = _run("qp_backends.py", "--samples", "150")
+    assert d["problems"] > 100
+    for key in ("dual", "daqp", "proxqp", "prox_default", "prox_sparse", "prox_equality_only"):
+        assert 0 < d[f"{key}_p50_us"] <= d[f"{key}_p99_us"]
+    assert d["max_abs_activation_difference_dual"] < 1e-6
+    assert d["max_abs_activation_difference_proxqp"] < 1e-6
+
+
+def test_online_step_benchmark_keys() -> None:
+    d = _run("online_step.py", "--samples", "300", "--batch-samples", "2000", "--no-opensim")
+    for key in ("closed_form_p50_us", "closed_form_p99_us", "qp_p50_us", "qp_p99_us",
+                "batch_samples_per_s", "direct_p50_us", "slsqp_p50_us", "dual_p50_us",
+                "dual_p99_us", "daqp_p50_us"):
+        assert d[key] > 0, key
