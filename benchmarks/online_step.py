@@ -70,11 +70,12 @@ def stats(xs: list[float] | np.ndarray) -> tuple[float, float]:
 def time_steps(est, Q, F, P, M, repeat: int) -> list[float]:  # type: ignore[no-untyped-def]
     for i in range(min(200, Q.shape[0])):
         est.step(Q[i], F[i], P[i], M[i])  # warm up (numba, caches)
+    rows = [(Q[i], F[i], P[i], M[i]) for i in range(Q.shape[0])]  # the controller's arrays
     ts = []
     for _ in range(repeat):
-        for i in range(Q.shape[0]):
+        for q, f, p, m in rows:
             t0 = time.perf_counter()
-            est.step(Q[i], F[i], P[i], M[i])
+            est.step(q, f, p, m)
             ts.append((time.perf_counter() - t0) * 1e6)
     return ts
 

@@ -54,6 +54,8 @@ def _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_col
     tau[i, knee_index] -= pose[2] * tf[iq_tx] + pose[3] * tf[iq_ty]
     if not kernel.closed_form(Ci, w, tau[i], forces[i], work):
         fl |= kernel.SOLVER
+        for k in range(m):
+            forces[i, k] = np.nan
     fl |= kernel.finish(Ci, Ti, forces[i], f_max, tau[i], tf, iq_tx, iq_ty, Q[i, knee_index],
                         pose, fb, act[i], res[i], knee[i], True)
     flags[i] |= fl
@@ -165,6 +167,8 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
     if solve:
         if not kernel.closed_form(C, w, tau, forces, work):
             fl |= kernel.SOLVER
+            for k in range(forces.shape[0]):
+                forces[k] = np.nan
         fl |= kernel.finish(C, T, forces, f_max, tau, tf, iq_tx, iq_ty, q[knee_index], pose,
                             fb, act, res, knee, True)
     return fl

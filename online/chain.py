@@ -68,50 +68,53 @@ class ChainArrays:
 @_jit
 def forward(q, parent, R0, p0, axis, revolute, Rw, ow):  # type: ignore[no-untyped-def]
     """World rotation ``Rw[j]`` and origin ``ow[j]`` of every joint frame at ``q``:
-    ``oMi[j] = oMi[parent] (R0_j, p0_j) (R_joint(q_j), d_joint(q_j))``."""
+    ``oMi[j] = oMi[parent] (R0_j, p0_j) (R_joint(q_j), d_joint(q_j))``. Scalar temporaries
+    only (no allocation)."""
     nj = q.shape[0]
-    Rl = np.empty((3, 3))
-    A = np.empty((3, 3))
-    b = np.empty(3)
     for j in range(nj):
         a0, a1, a2 = axis[j, 0], axis[j, 1], axis[j, 2]
-        d0 = d1 = d2 = 0.0
         if revolute[j]:
+            # Rodrigues: R = c I + s [a]x + (1 - c) a a^T
             c, s = math.cos(q[j]), math.sin(q[j])
             t = 1.0 - c
-            Rl[0, 0] = c + a0 * a0 * t
-            Rl[0, 1] = a0 * a1 * t - a2 * s
-            Rl[0, 2] = a0 * a2 * t + a1 * s
-            Rl[1, 0] = a1 * a0 * t + a2 * s
-            Rl[1, 1] = c + a1 * a1 * t
-            Rl[1, 2] = a1 * a2 * t - a0 * s
-            Rl[2, 0] = a2 * a0 * t - a1 * s
-            Rl[2, 1] = a2 * a1 * t + a0 * s
-            Rl[2, 2] = c + a2 * a2 * t
+            l00, l01, l02 = c + a0 * a0 * t, a0 * a1 * t - a2 * s, a0 * a2 * t + a1 * s
+            l10, l11, l12 = a1 * a0 * t + a2 * s, c + a1 * a1 * t, a1 * a2 * t - a0 * s
+            l20, l21, l22 = a2 * a0 * t - a1 * s, a2 * a1 * t + a0 * s, c + a2 * a2 * t
+            d0 = d1 = d2 = 0.0
         else:
-            for r in range(3):
-                for cc in range(3):
-                    Rl[r, cc] = 1.0 if r == cc else 0.0
+            l00, l01, l02 = 1.0, 0.0, 0.0
+            l10, l11, l12 = 0.0, 1.0, 0.0
+            l20, l21, l22 = 0.0, 0.0, 1.0
             d0, d1, d2 = a0 * q[j], a1 * q[j], a2 * q[j]
-        # A = R0 Rl, b = p0 + R0 d (the joint frame in its parent joint's frame)
-        for r in range(3):
-            b[r] = p0[j, r] + R0[j, r, 0] * d0 + R0[j, r, 1] * d1 + R0[j, r, 2] * d2
-            for cc in range(3):
-                A[r, cc] = R0[j, r, 0] * Rl[0, cc] + R0[j, r, 1] * Rl[1, cc] + \
-                    R0[j, r, 2] * Rl[2, cc]
+        # A = R0 L, b = p0 + R0 d (the joint frame in its parent joint's frame)
+        r00, r01, r02 = R0[j, 0, 0], R0[j, 0, 1], R0[j, 0, 2]
+        r10, r11, r12 = R0[j, 1, 0], R0[j, 1, 1], R0[j, 1, 2]
+        r20, r21, r22 = R0[j, 2, 0], R0[j, 2, 1], R0[j, 2, 2]
+        A00 = r00 * l00 + r01 * l10 + r02 * l20
+        A01 = r00 * l01 + r01 * l11 + r02 * l21
+        A02 = r00 * l02 + r01 * l12 + r02 * l22
+        A10 = r10 * l00 + r11 * l10 + r12 * l20
+        A11 = r10 * l01 + r11 * l11 + r12 * l21
+        A12 = r10 * l02 + r11 * l12 + r12 * l22
+        A20 = r20 * l00 + r21 * l10 + r22 * l20
+        A21 = r20 * l01 + r21 * l11 + r22 * l21
+        A22 = r20 * l02 + r21 * l12 + r22 * l22
+        b0 = p0[j, 0] + r00 * d0 + r01 * d1 + r02 * d2
+        b1 = p0[j, 1] + r10 * d0 + r11 * d1 + r12 * d2
+        b2 = p0[j, 2] + r20 * d0 + r21 * d1 + r22 * d2
         pj = parent[j]
         if pj < 0:
-            for r in range(3):
-                ow[j, r] = b[r]
-                for cc in range(3):
-                    Rw[j, r, cc] = A[r, cc]
+            ow[j, 0], ow[j, 1], ow[j, 2] = b0, b1, b2
+            Rw[j, 0, 0], Rw[j, 0, 1], Rw[j, 0, 2] = A00, A01, A02
+            Rw[j, 1, 0], Rw[j, 1, 1], Rw[j, 1, 2] = A10, A11, A12
+            Rw[j, 2, 0], Rw[j, 2, 1], Rw[j, 2, 2] = A20, A21, A22
         else:
             for r in range(3):
-                ow[j, r] = ow[pj, r] + Rw[pj, r, 0] * b[0] + Rw[pj, r, 1] * b[1] + \
-                    Rw[pj, r, 2] * b[2]
-                for cc in range(3):
-                    Rw[j, r, cc] = Rw[pj, r, 0] * A[0, cc] + Rw[pj, r, 1] * A[1, cc] + \
-                        Rw[pj, r, 2] * A[2, cc]
+                P0, P1, P2 = Rw[pj, r, 0], Rw[pj, r, 1], Rw[pj, r, 2]
+                ow[j, r] = ow[pj, r] + P0 * b0 + P1 * b1 + P2 * b2
+                Rw[j, r, 0] = P0 * A00 + P1 * A10 + P2 * A20
+                Rw[j, r, 1] = P0 * A01 + P1 * A11 + P2 * A21
+                Rw[j, r, 2] = P0 * A02 + P1 * A12 + P2 * A22
 
 
 @_jit

@@ -347,7 +347,9 @@ class ForceEstimator:
 
         t0 = time.perf_counter()
         N = Q.shape[0]
-        out = BatchResult.empty(N, self.m, self.n, self.names)
+        # every row is written: pass 1 solves the served samples and the non-finite ones
+        # (NaN), pass 2 the rest
+        out = BatchResult.empty(N, self.m, self.n, self.names, nan=False)
         Q, Fa, Pa, Ma = (np.ascontiguousarray(x) for x in (Q, Fa, Pa, Ma))
         tb = self.table
         no_fb = np.full(N, -1, dtype=np.int64)
@@ -491,9 +493,12 @@ class BatchResult:
     time_us: FloatArray
 
     @classmethod
-    def empty(cls, N: int, m: int, n: int, names: tuple[str, ...]) -> BatchResult:
-        return cls(names, np.full((N, m), np.nan), np.full((N, m), np.nan),
-                   np.full((N, n), np.nan), np.full((N, n), np.nan), np.full((N, 4), np.nan),
+    def empty(cls, N: int, m: int, n: int, names: tuple[str, ...], *, nan: bool = True
+              ) -> BatchResult:
+        """Outputs for ``N`` samples: NaN (``nan=False``: uninitialised, for a writer that
+        fills every row; flags are always zero)."""
+        new = (lambda shape: np.full(shape, np.nan)) if nan else np.empty  # noqa: E731
+        return cls(names, new((N, m)), new((N, m)), new((N, n)), new((N, n)), new((N, 4)),
                    np.zeros(N, dtype=np.int64), np.zeros(N))
 
     def store(self, i: int, r: StepResult) -> None:

@@ -145,14 +145,17 @@ def cholesky_solve(work, n):  # type: ignore[no-untyped-def]
 @_jit
 def closed_form(C, w, tau, Fout, work):  # type: ignore[no-untyped-def]
     """``F = W C^T (C W C^T)^{-1} tau`` by Cholesky; ``work`` is (n, n+1) scratch. Returns
-    False if ``C W C^T`` is not positive definite."""
+    False if ``C W C^T`` is not positive definite (``Fout`` is then scratch: fill it)."""
     n, m = C.shape
     L = work
     for i in range(n):
+        # Fout holds row i of C W while the normal matrix is formed (overwritten below)
+        for k in range(m):
+            Fout[k] = C[i, k] * w[k]
         for j in range(i + 1):
             s = 0.0
             for k in range(m):
-                s += C[i, k] * w[k] * C[j, k]
+                s += Fout[k] * C[j, k]
             L[i, j] = s
     y = work[:, n]
     for i in range(n):

@@ -81,3 +81,27 @@ def test_pack_rejects_wrong_arrays(small_table_estimator: ForceEstimator) -> Non
     del sc2["foot"]
     with pytest.raises(InputError, match="^TickPack: missing knee, foot$"):
         batch.TickPack(arrays, sc2)
+
+
+def test_singular_closed_form_gives_nan_forces_and_the_solver_flag(
+        small_table_estimator: ForceEstimator) -> None:
+    """``C W C^T`` singular (all weights zero, in place: the pack sees the same array): the tick
+    and the batch return NaN forces and FLAG_SOLVER, not stale or scratch values."""
+    from online.estimator import FLAG_SOLVER
+
+    est = small_table_estimator
+    q = est.table.sample_in_band(np.random.default_rng(9), 1)[0]
+    F, P, M = np.array([5.0, 200.0, 0.0]), np.array([0.05, -0.9, 0.0]), np.zeros(3)
+    good = est.step(q, F, P, M).copy()
+    assert np.all(np.isfinite(good.forces)) and not good.flags & FLAG_SOLVER
+    w = est._w.copy()
+    try:
+        est._w[:] = 0.0
+        r = est.step(q, F, P, M)
+        assert r.flags & FLAG_SOLVER and np.all(np.isnan(r.forces))
+        b = est.run(q[None, :], F[None, :], P[None, :], M[None, :])
+        assert b.flags[0] & FLAG_SOLVER and np.all(np.isnan(b.forces[0]))
+    finally:
+        est._w[:] = w
+    again = est.step(q, F, P, M)
+    assert np.abs(again.forces - good.forces).max() < 1e-9

@@ -347,3 +347,34 @@ def test_grouped_lookup_equals_the_dense_expansions(table, limb_model):
         got = np.concatenate([C.ravel(), T.ravel() * 0.05, L])
         worst = max(worst, float(np.abs(got[cols] - f).max()))
     assert worst < table.K * PRUNE_TOL + 1e-7  # float32 products: ~1e-8 m
+
+
+def test_batch_with_table_equals_streaming_in_every_field(table, limb_model):
+    """Two-pass batch (served samples, then NEED_DIRECT ones) == streaming steps, every output
+    field and flag, with in-band, out-of-band, out-of-range and non-finite rows mixed."""
+    from online.estimator import FLAG_OUT_OF_BAND, FLAG_OUT_OF_RANGE, ForceEstimator
+
+    est = ForceEstimator(limb_model, table)
+    Q = table.sample_in_band(np.random.default_rng(8), 12)
+    Q = np.vstack([Q, np.radians([[40.0, 0, 0, 100.0, 0, 0],    # knee 100: out of this band
+                                  [40.0, 0, 0, 50.0, 60.0, 0],  # ankle 60: out of range
+                                  [np.nan, 0, 0, 50.0, 0, 0]])])
+    N = Q.shape[0]
+    F = np.tile([10.0, 250.0, -5.0], (N, 1))
+    P = np.tile([0.1, -0.85, 0.1], (N, 1))
+    M = np.tile([0.0, 0.0, 0.5], (N, 1))
+    out = est.run(Q, F, P, M)
+    assert out.flags[12] & FLAG_OUT_OF_BAND and out.flags[13] & FLAG_OUT_OF_RANGE
+    for i in range(N):
+        r = est.step(Q[i], F[i], P[i], M[i])
+        assert out.flags[i] == r.flags, i
+        for name, got, want in (("forces", out.forces[i], r.forces),
+                                ("activations", out.activations[i], r.activations),
+                                ("tau", out.tau[i], r.tau), ("residual", out.residual[i],
+                                                             r.residual),
+                                ("knee", out.knee[i], r.knee)):
+            if i == N - 1:
+                assert np.all(np.isnan(got)), name
+            else:
+                assert np.all(np.isfinite(got)), (i, name)
+                assert np.abs(got - want).max() <= 1e-8 * max(1.0, np.abs(want).max()), (i, name)
