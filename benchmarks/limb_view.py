@@ -20,7 +20,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import math  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
@@ -32,6 +31,8 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import report  # noqa: E402
 
 
 def squat(model: object, duration: float = 30.0, rate: float = 100.0) -> np.ndarray:
@@ -105,11 +106,7 @@ def main() -> int:
             out["baseline_screenshot_s"] = time.perf_counter() - t0
         else:
             out["screenshot"] = "no Chromium (apt-get install chromium)"
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:24s} {v:.3f}" if isinstance(v, float) else f"{k:24s} {v}")
+    report(out, args.json, 24, ".3f")
     return 0
 
 

@@ -23,7 +23,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
@@ -34,6 +33,8 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import report  # noqa: E402
 
 
 def main() -> int:
@@ -97,11 +98,7 @@ def main() -> int:
         out["opensim_over_limb_p50"] = ms * 1e3 / out["limb_p50_us"]  # type: ignore[operator]
     else:
         out["opensim"] = "not installed (pip install opensim to add the baseline)"
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:30s} {v:.1f}" if isinstance(v, float) else f"{k:30s} {v}")
+    report(out, args.json, 30, ".1f")
     return 0
 
 

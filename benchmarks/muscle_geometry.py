@@ -15,7 +15,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -26,9 +25,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def percentile(xs: list[float], p: float) -> float:
-    return float(np.percentile(np.asarray(xs), p))
+from benchmarks.common import percentile, report  # noqa: E402
 
 
 def main() -> int:
@@ -71,11 +68,7 @@ def main() -> int:
         out["opensim_over_limb_p50"] = out["opensim_p50_us"] / out["limb_p50_us"]  # type: ignore[operator]
     else:
         out["opensim"] = "not installed (pip install opensim to add the baseline)"
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:24s} {v:.1f}" if isinstance(v, float) else f"{k:24s} {v}")
+    report(out, args.json, 24, ".1f")
     return 0
 
 

@@ -33,7 +33,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -42,6 +41,8 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import p50_p99, report  # noqa: E402
 
 
 def squat(model, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
@@ -60,11 +61,6 @@ def squat(model, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     reps = int(np.ceil(n / Q.shape[0]))
     tile = (lambda x: np.tile(x, (reps, 1))[:n])  # noqa: E731
     return tile(Q), tile(loads.force), tile(loads.point), tile(loads.moment)
-
-
-def stats(xs: list[float] | np.ndarray) -> tuple[float, float]:
-    a = np.asarray(xs)
-    return float(np.median(a)), float(np.percentile(a, 99))
 
 
 def time_steps(est, Q, F, P, M, repeat: int) -> list[float]:  # type: ignore[no-untyped-def]
@@ -109,11 +105,11 @@ def main() -> int:
         ts = np.array(time_steps(est, Q, F, P, M, rep)).reshape(rep, -1)
         # the keys: ticks served by the table (in band); *_all_*: every tick, including the
         # out-of-band ones computed directly (see direct_*)
-        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = stats(ts[:, inband].ravel())
-        out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = stats(ts.ravel())
+        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
+        out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = p50_p99(ts.ravel())
 
     direct = ForceEstimator(model, None, solver="closed-form")
-    out["direct_p50_us"], out["direct_p99_us"] = stats(time_steps(direct, Q[:1000], F[:1000],
+    out["direct_p50_us"], out["direct_p99_us"] = p50_p99(time_steps(direct, Q[:1000], F[:1000],
                                                                   P[:1000], M[:1000], 1))
 
     # scipy SLSQP on the same per-frame QP (coefficients and tau from the estimator)
@@ -132,7 +128,7 @@ def main() -> int:
                                "jac": lambda a, Ab=Ab: Ab}],
                  options={"ftol": 1e-10, "maxiter": 200})
         ts.append((time.perf_counter() - t0) * 1e6)
-    out["slsqp_p50_us"], out["slsqp_p99_us"] = stats(ts)
+    out["slsqp_p50_us"], out["slsqp_p99_us"] = p50_p99(ts)
 
     # batch (compiled closed form) over a long trial
     def batch_rate(rows: np.ndarray) -> tuple[float, float, int]:
@@ -170,11 +166,7 @@ def main() -> int:
             out["opensim_so_ms_per_frame"] = None
     out["slsqp_over_qp"] = out["slsqp_p50_us"] / out["qp_p50_us"]  # type: ignore[operator]
     out["direct_over_closed_form"] = out["direct_p50_us"] / out["closed_form_p50_us"]  # type: ignore[operator]
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:34s} {v:.4g}" if isinstance(v, float) else f"{k:34s} {v}")
+    report(out, args.json)
     return 0
 
 

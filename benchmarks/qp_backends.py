@@ -29,7 +29,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -39,6 +38,8 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import p50_p99, report  # noqa: E402
 
 
 def problems(n_samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -62,8 +63,7 @@ def problems(n_samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _stats(ts: list[float]) -> tuple[float, float]:
-    a = np.asarray(ts) * 1e6
-    return float(np.median(a)), float(np.percentile(a, 99))
+    return p50_p99(np.asarray(ts) * 1e6)
 
 
 def _class_run(solver: Any, Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray
@@ -167,11 +167,7 @@ def main() -> int:
         out[f"{key}_mean_iterations"] = float(np.mean(its))
         if variant != "equality_only":
             out[f"max_abs_activation_difference_{key}"] = float(np.abs(X - ref).max())
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:48s} {v:.4g}" if isinstance(v, float) else f"{k:48s} {v}")
+    report(out, args.json, 48)
     return 0
 
 

@@ -19,7 +19,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -30,9 +29,7 @@ import numpy as np  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def percentile(xs: list[float], p: float) -> float:
-    return float(np.percentile(np.asarray(xs), p))
+from benchmarks.common import percentile, report  # noqa: E402
 
 
 def main() -> int:
@@ -105,11 +102,7 @@ def main() -> int:
         "batch": args.batch,
         "interpolation_error": table.meta.get("interpolation_error"),
     }
-    if args.json:
-        print(json.dumps(out))
-    else:
-        for k, v in out.items():
-            print(f"{k:22s} {v}")
+    report(out, args.json, 22, "")
     return 0
 
 
