@@ -635,7 +635,7 @@ def _summary_text(S: dict[str, Any]) -> str:
                        ("closed-form", "closed form")):
         r = q[key]
         fl = ", ".join(f"{k} {v}" for k, v in r["flags"].items() if v or k == "ok")
-        L.append(f"   {label:15s} step(): median {r['timing']['median_us']:.0f} us, p99 "
+        L.append(f"   {label:16s} step(): median {r['timing']['median_us']:.0f} us, p99 "
                  f"{r['timing']['p99_us']:.0f} us per sample; flags: {fl}")
     L.append(f"   (wall time of each step() call, first sample left out; 1-min load average "
              f"of the machine {q['load_average_1min']:.1f})")
