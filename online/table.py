@@ -44,7 +44,7 @@ Cost
     monomials they use (:func:`group_columns`): a hip-only muscle has no ankle terms, a
     cross term of a hip and an ankle coordinate is zero for every muscle. An entry is dropped
     when its largest value times the largest its monomial can be in the band is at most
-    ``PRUNE_TOL`` = 1e-9 m (1e-5 of the 0.1 mm accuracy target); for the default table 1777 of
+    ``PRUNE_TOL`` = 1e-9 m (1e-5 of the 0.1 mm accuracy target); for the default table 1775 of
     the 5236 products remain.
 
 Band membership
