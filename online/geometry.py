@@ -1,0 +1,253 @@
+"""Compiled muscle geometry: lengths ``L`` and coefficients ``C = -(dL/dq)^T`` without Pinocchio.
+
+The same quantities as :meth:`limb.paths.MusclePaths.compute` (the reference, tested to round-off),
+for the paths it can express without wrapping: fixed, conditional and moving path points whose
+moving functions are piecewise cubics (OpenSim's ``SimmSpline``) of one coordinate. The joint
+frames come from :func:`online.chain.forward`; a path segment from ``P_a`` to ``P_b`` with unit
+vector ``u`` changes its length with open-chain joint ``k`` (world axis ``s_k``, origin ``o_k``)
+by
+
+    revolute:   dl/dq_k = [k moves b] s_k . ((P_b - o_k) x u) - [k moves a] s_k . ((P_a - o_k) x u)
+    prismatic:  dl/dq_k = [k moves b] s_k . u - [k moves a] s_k . u
+
+plus, for a moving point, ``u . R_body dx/dq_c`` along its coordinate ``c``. Then
+``dL/dq = dL/dq_full G`` with ``G`` the four-bar velocity map (the knee column gains
+``dtx/dtheta`` and ``dty/dtheta`` times the knee-translation columns), ``C = -(dL/dq)^T`` and the
+knee-translation coefficients ``-(dL/d(tx, ty))^T``.
+
+:class:`GeometryArrays` packs a :class:`~limb.paths.MusclePaths` for :func:`muscle_geometry`;
+``GeometryArrays.supported(paths)`` says whether the compiled form applies (no wrapping, moving
+functions piecewise cubic). The online tick uses it when the table cannot serve a sample.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from online.chain import forward
+
+_jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+
+COND_TOL = 1e-5
+"""[rad] OpenSim's tolerance at a conditional path point's range ends (as :mod:`limb.paths`)."""
+
+
+class GeometryArrays:
+    """The constants of :func:`muscle_geometry` for a :class:`limb.paths.MusclePaths`.
+
+    Points (in path order, muscle by muscle): ``pt_joint`` (chain joint index, -1 for the
+    base), ``pt_x0`` (location in that joint's frame at coordinate 0 [m]), ``mus_start``
+    (m+1,). Conditional points: ``cond_point``, ``cond_col`` (coordinate or -1), ``cond_val``
+    (sign, lo, hi, fixed). Moving functions: ``mv_point``, ``mv_col``, ``mv_par`` (sign, fixed,
+    f(0), knot count), ``mv_axis`` (joint frame), knots ``mv_x`` and coefficients ``mv_y``,
+    ``mv_b``, ``mv_c``, ``mv_d`` (padded); ``mv_vcol`` the open-chain column of their
+    coordinate. Scratch: ``P`` (points, 3), ``dP`` (points, 3), ``active``, ``g`` (nj,),
+    ``s`` (nj, 3)."""
+
+    def __init__(self, paths: Any):
+        if not self.supported(paths):
+            raise ValueError("the compiled geometry needs paths without wrapping and with "
+                             "piecewise-cubic moving points")
+        from limb.functions import PiecewiseCubic
+
+        model = paths.model
+        pm = model.pin_model
+        self.m = paths.m
+        # pinocchio joint id -> chain index (joint j is chain j - 1; 0 is the fixed base)
+        jslot = np.array([j - 1 for j in paths._joints], dtype=np.int64)
+        self.pt_joint = np.ascontiguousarray(jslot[paths._slot])
+        self.pt_x0 = np.ascontiguousarray(paths._x0, dtype=float)
+        mop = paths._muscle_of_point
+        self.mus_start = np.searchsorted(mop, np.arange(self.m + 1)).astype(np.int64)
+        self.cond_point = np.asarray(paths._cond_idx, dtype=np.int64)
+        self.cond_col = np.asarray(paths._cond_col, dtype=np.int64)
+        self.cond_val = np.ascontiguousarray(np.column_stack(
+            [paths._cond_sign, paths._cond_lo, paths._cond_hi, paths._cond_fixed]
+        ).reshape(-1, 4), dtype=float)
+        funcs = [mv[1] for mv in paths._moving]
+        nf = len(funcs)
+        K = max([len(f.x) for f in funcs], default=2)
+        self.mv_point = np.asarray(paths._mv_point, dtype=np.int64)
+        self.mv_col = np.asarray(paths._mv_col, dtype=np.int64)
+        self.mv_axis = np.ascontiguousarray(paths._mv_axis, dtype=float).reshape(-1, 3)
+        self.mv_par = np.zeros((max(nf, 1), 4))
+        self.mv_x = np.zeros((max(nf, 1), K))
+        self.mv_y = np.zeros((max(nf, 1), K))
+        self.mv_b = np.zeros((max(nf, 1), K))
+        self.mv_c = np.zeros((max(nf, 1), K))
+        self.mv_d = np.zeros((max(nf, 1), K))
+        for i, f in enumerate(funcs):
+            assert isinstance(f, PiecewiseCubic)
+            k = len(f.x)
+            self.mv_par[i] = (paths._mv_sign[i], paths._mv_fixed[i], paths._mv_f0[i], k)
+            self.mv_x[i, :k] = f.x
+            self.mv_y[i, :k] = f.y
+            self.mv_b[i, :k] = f._b
+            self.mv_c[i, :k] = f._c
+            self.mv_d[i, :k] = f._d
+        self.mv_vcol = int(paths._mv_vcol)
+        nj = pm.njoints - 1
+        n_pts = self.pt_x0.shape[0]
+        self.P = np.zeros((n_pts, 3))
+        self.dP = np.zeros((n_pts, 3))
+        self.active = np.ones(n_pts, dtype=np.bool_)
+        self.g = np.zeros(nj)
+        self.s = np.zeros((nj, 3))
+
+    @staticmethod
+    def supported(paths: Any) -> bool:
+        """Whether :func:`muscle_geometry` can compute these paths."""
+        from limb.functions import PiecewiseCubic
+
+        return (not paths._wrapped
+                and all(isinstance(mv[1], PiecewiseCubic) for mv in paths._moving))
+
+    def arrays(self) -> tuple[Any, ...]:
+        """The arguments of :func:`muscle_geometry` after the chain's, in its order."""
+        return (self.pt_joint, self.pt_x0, self.mus_start, self.cond_point, self.cond_col,
+                self.cond_val, self.mv_point, self.mv_col, self.mv_axis, self.mv_par,
+                self.mv_x, self.mv_y, self.mv_b, self.mv_c, self.mv_d, self.mv_vcol,
+                self.P, self.dP, self.active, self.g, self.s)
+
+
+@_jit
+def _cubic(i, x, mv_par, mv_x, mv_y, mv_b, mv_c, mv_d):  # type: ignore[no-untyped-def]
+    """Value - value at 0, and derivative, of moving function ``i`` at ``x``."""
+    K = int(mv_par[i, 3])
+    if x < mv_x[i, 0]:
+        return mv_y[i, 0] + mv_b[i, 0] * (x - mv_x[i, 0]) - mv_par[i, 2], mv_b[i, 0]
+    if x > mv_x[i, K - 1]:
+        return (mv_y[i, K - 1] + mv_b[i, K - 1] * (x - mv_x[i, K - 1]) - mv_par[i, 2],
+                mv_b[i, K - 1])
+    lo, hi = 0, K
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if mv_x[i, mid] <= x:
+            lo = mid + 1
+        else:
+            hi = mid
+    k = min(max(lo - 1, 0), K - 2)
+    t = x - mv_x[i, k]
+    b, c, d = mv_b[i, k], mv_c[i, k], mv_d[i, k]
+    return mv_y[i, k] + t * (b + t * (c + t * d)) - mv_par[i, 2], b + t * (2.0 * c + 3.0 * t * d)
+
+
+@_jit
+def muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R0, p0, axis,  # type: ignore[no-untyped-def]  # noqa: E501
+                    revolute, supports, Rw, ow, pt_joint, pt_x0, mus_start, cond_point,
+                    cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par, mv_x, mv_y, mv_b,
+                    mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L):
+    """``L`` (m,) [m], ``C`` (n, m) [m] and ``T`` = ``C_txy`` (2, m) [-] at ``q`` (n,) with
+    ``q_full`` and the four-bar ``pose`` from :func:`online.kernel.pre` (see the module
+    documentation)."""
+    forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
+    nj = q_full.shape[0]
+    for k in range(nj):
+        for r in range(3):
+            s[k, r] = Rw[k, r, 0] * axis[k, 0] + Rw[k, r, 1] * axis[k, 1] + \
+                Rw[k, r, 2] * axis[k, 2]
+    npt = pt_x0.shape[0]
+    # point locations in their joint frames (moving points shifted), then in the world
+    for p in range(npt):
+        for r in range(3):
+            P[p, r] = pt_x0[p, r]
+            dP[p, r] = 0.0
+    for i in range(mv_point.shape[0]):
+        c = mv_col[i]
+        x = mv_par[i, 0] * q[c] if c >= 0 else mv_par[i, 1]
+        v, dv = _cubic(i, x, mv_par, mv_x, mv_y, mv_b, mv_c, mv_d)
+        p = mv_point[i]
+        for r in range(3):
+            P[p, r] += mv_axis[i, r] * v
+            dP[p, r] += mv_axis[i, r] * dv * mv_par[i, 0]
+    for p in range(npt):
+        j = pt_joint[p]
+        if j < 0:
+            continue
+        x0, x1, x2 = P[p, 0], P[p, 1], P[p, 2]
+        d0, d1, d2 = dP[p, 0], dP[p, 1], dP[p, 2]
+        for r in range(3):
+            P[p, r] = ow[j, r] + Rw[j, r, 0] * x0 + Rw[j, r, 1] * x1 + Rw[j, r, 2] * x2
+            dP[p, r] = Rw[j, r, 0] * d0 + Rw[j, r, 1] * d1 + Rw[j, r, 2] * d2
+    for p in range(npt):
+        active[p] = True
+    for z in range(cond_point.shape[0]):
+        c = cond_col[z]
+        v = cond_val[z, 0] * q[c] if c >= 0 else cond_val[z, 3]
+        active[cond_point[z]] = (cond_val[z, 1] - COND_TOL <= v) and \
+            (v <= cond_val[z, 2] + COND_TOL)
+    m = L.shape[0]
+    n = q.shape[0]
+    kv = v_cols[knee_index]
+    for mu in range(m):
+        for k in range(nj):
+            g[k] = 0.0
+        length = 0.0
+        prev = -1
+        for b in range(mus_start[mu], mus_start[mu + 1]):
+            if not active[b]:
+                continue
+            a = prev
+            prev = b
+            if a < 0:
+                continue
+            e0, e1, e2 = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
+            ln = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            length += ln
+            u0, u1, u2 = e0 / ln, e1 / ln, e2 / ln
+            ja, jb = pt_joint[a], pt_joint[b]
+            for k in range(nj):
+                ma = ja >= 0 and supports[k, ja]
+                mb = jb >= 0 and supports[k, jb]
+                if ma == mb:
+                    continue  # both ends or neither move with joint k: no change
+                sg = 1.0 if mb else -1.0
+                pt = b if mb else a
+                if revolute[k]:
+                    x0 = P[pt, 0] - ow[k, 0]
+                    x1 = P[pt, 1] - ow[k, 1]
+                    x2 = P[pt, 2] - ow[k, 2]
+                    g[k] += sg * (s[k, 0] * (x1 * u2 - x2 * u1) + s[k, 1] * (x2 * u0 - x0 * u2)
+                                  + s[k, 2] * (x0 * u1 - x1 * u0))
+                else:
+                    g[k] += sg * (s[k, 0] * u0 + s[k, 1] * u1 + s[k, 2] * u2)
+            g[mv_vcol] += (u0 * (dP[b, 0] - dP[a, 0]) + u1 * (dP[b, 1] - dP[a, 1])
+                           + u2 * (dP[b, 2] - dP[a, 2]))
+        L[mu] = length
+        for i in range(n):
+            C[i, mu] = -g[v_cols[i]]
+        C[knee_index, mu] = -(g[kv] + pose[2] * g[iv_tx] + pose[3] * g[iv_ty])
+        T[0, mu] = -g[iv_tx]
+        T[1, mu] = -g[iv_ty]
+
+
+def geometry_py(paths: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """Convenience (tests): ``L``, ``C``, ``C_txy`` at ``q`` by :func:`muscle_geometry`."""
+    from online import kernel
+    from online.chain import ChainArrays
+
+    model = paths.model
+    ga = GeometryArrays(paths)
+    ch = ChainArrays(model.pin_model, model.pin_model.njoints - 1)
+    q = np.ascontiguousarray(q, dtype=float)
+    q_full = model._q_locked.copy()
+    pose = np.zeros(8)
+    fb = kernel.fourbar_vector(model.fourbar)
+    fl = kernel.pre(q, np.zeros(3), np.zeros(3), np.zeros(3), model.ranges[:, 0].copy(),
+                    model.ranges[:, 1].copy(), model.knee_index, fb,
+                    model._q_cols.astype(np.int64), int(model._iq_tx), int(model._iq_ty),
+                    q_full, pose)
+    if fl & kernel.KNEE:
+        raise ValueError("the four-bar cannot close at this knee angle")
+    n, m = model.n, paths.m
+    C, T, L = np.zeros((n, m)), np.zeros((2, m)), np.zeros(m)
+    muscle_geometry(q, q_full, pose, model._v_cols.astype(np.int64), model.knee_index,
+                    int(model._iv_tx), int(model._iv_ty), ch.parent, ch.R0, ch.p0, ch.axis,
+                    ch.revolute, ch.supports, np.empty((ch.nj, 3, 3)), np.empty((ch.nj, 3)),
+                    *ga.arrays(), C, T, L)
+    return L, C, T
