@@ -18,7 +18,8 @@ and flagged, as in use). Measured per sample (median, p99 [us]):
 
 The tick keys (``closed_form_*``, ``qp_*``, ``daqp_*``, ``dual_*``, ``batch_samples_per_s``)
 are over the samples the table serves (in band); ``*_all_*`` include the out-of-band samples, whose
-coefficients are recomputed with Pinocchio (that path alone: ``direct_*``).
+coefficients the tick computes directly with the compiled geometry (:mod:`online.geometry`);
+``direct_*`` is the estimator without a table (coefficients by :mod:`limb.paths` and Pinocchio).
 - ``opensim_so_ms_per_frame``: OpenSim 4.6 static optimisation on subject01 (when the
   ``opensim`` package is installed; ``pip install opensim``).
 
@@ -104,7 +105,7 @@ def main() -> int:
         est = cf if solver == "closed-form" else ForceEstimator(model, table, solver=solver)
         ts = np.array(time_steps(est, Q, F, P, M, rep)).reshape(rep, -1)
         # the keys: ticks served by the table (in band); *_all_*: every tick, including the
-        # out-of-band ones computed directly (see direct_*)
+        # out-of-band ones, their coefficients computed directly (online.geometry)
         out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
         out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = p50_p99(ts.ravel())
 

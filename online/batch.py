@@ -22,6 +22,7 @@ from numba.extending import intrinsic
 
 from limb.errors import InputError
 from online import chain, kernel
+from online.geometry import muscle_geometry
 from online.table import _lookup_kernel
 
 
@@ -68,13 +69,18 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb, use_table, t_kn, t_klo,
                       t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, t_scale,
                       w, f_max, lo, hi, knee_index, fb, q_cols, v_cols, q_locked, iq_tx, iq_ty,
                       parent, R0, p0, axis, revolute, mass, com, supports, foot, gravity,
-                      forces, act, tau, res, knee, flags, nchunk, mark_direct):
+                      forces, act, tau, res, knee, flags, nchunk, mark_direct, has_geo,
+                      g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
+                      g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c,
+                      g_mv_d, g_mv_vcol):
     """``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb[fb_index[i]]`` (computed directly);
-    otherwise the table (``use_table``). With ``mark_direct``, a finite sample the table cannot
-    serve (out of the model's range or the band) is not solved: ``flags[i] |= NEED_DIRECT``
-    and its outputs are left as they are (the caller computes its coefficients and runs it
-    again with ``fb_index``); without, it is solved with zero coefficients (flagged by the
-    solve)."""
+    otherwise the table (``use_table``). A finite sample the table cannot serve (out of the
+    model's range or the band; every sample without a table) gets its coefficients from the
+    compiled geometry with ``has_geo`` (:func:`online.geometry.muscle_geometry`; flag
+    ``OUT_OF_BAND`` when a table was used and the sample is in range); otherwise, with
+    ``mark_direct``, it is not solved: ``flags[i] |= NEED_DIRECT`` and its outputs are left as
+    they are (the caller computes its coefficients and runs it again with ``fb_index``);
+    without, it is solved with zero coefficients (flagged by the solve)."""
     N, n = Q.shape
     nj = q_locked.shape[0]
     m = forces.shape[1]
@@ -96,6 +102,12 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb, use_table, t_kn, t_klo,
         buf = np.empty(P)
         Cf = Cs.reshape(-1)
         Tf = Ts.reshape(-1)
+        npt = g_pt_x0.shape[0]
+        gP = np.empty((npt, 3))
+        gdP = np.empty((npt, 3))
+        gact = np.empty(npt, dtype=np.bool_)
+        gg = np.empty(nj)
+        gs = np.empty((nj, 3))
         for i in range(ch * N // nchunk, (ch + 1) * N // nchunk):
             k = fb_index[i]
             if k >= 0:
@@ -117,12 +129,30 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb, use_table, t_kn, t_klo,
                     t_centres, t_pa, t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff,
                     t_gcoef, t_ccols, nm, t_scale, Cf, Tf, Ls, wk, d, buf, False)
                 if not served:
-                    if mark_direct and finite:
-                        flags[i] |= NEED_DIRECT
-                        continue
-                    # not finite (the solve flags it): no coefficients
-                    Cs.fill(0.0)
-                    Ts.fill(0.0)
+                    direct = False
+                    if has_geo and finite:
+                        for kk in range(nj):
+                            q_full[kk] = q_locked[kk]
+                        pf = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb,
+                                        q_cols, iq_tx, iq_ty, q_full, pose)
+                        if not pf & (kernel.NONFINITE | kernel.KNEE):
+                            if use_table and not pf & kernel.OUT_OF_RANGE:
+                                flags[i] |= kernel.OUT_OF_BAND
+                            muscle_geometry(Q[i], q_full, pose, v_cols, knee_index, iq_tx,
+                                            iq_ty, parent, R0, p0, axis, revolute, supports,
+                                            Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
+                                            g_cond_point, g_cond_col, g_cond_val, g_mv_point,
+                                            g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y,
+                                            g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, gP, gdP, gact,
+                                            gg, gs, Cs, Ts, Ls)
+                            direct = True
+                    if not direct:
+                        if mark_direct and finite and not has_geo:
+                            flags[i] |= NEED_DIRECT
+                            continue
+                        # not finite or the four-bar cannot close (the solve flags it)
+                        Cs.fill(0.0)
+                        Ts.fill(0.0)
                 Ci = Cs
                 Ti = Ts
             _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_cols,
@@ -141,11 +171,17 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
          t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, t_scale, w, f_max,
          lo, hi, knee_index, fb, q_cols, v_cols, q_locked,
          iq_tx, iq_ty, parent, R0, p0, axis, revolute, mass, com, supports, foot, gravity,
-         q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee):
+         q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee,
+         has_geo, g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
+         g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d,
+         g_mv_vcol, g_P, g_dP, g_active, g_g, g_s):
     """One streaming tick in one compiled call (the table path): checks and four-bar, the
     generalized forces by the compiled chain (no Pinocchio call), the table lookup and, with
-    ``solve``, the closed form and the knee split. Returns the flags; ``NEED_DIRECT`` when the
-    table cannot serve ``q`` (``tau``, ``tf``, ``pose``, ``q_full`` are then ready)."""
+    ``solve``, the closed form and the knee split. When the table cannot serve ``q`` (out of
+    the model's range or the band): with ``has_geo`` the coefficients are computed directly by
+    :func:`online.geometry.muscle_geometry` (flag ``OUT_OF_BAND`` when in range); without,
+    the flags carry ``NEED_DIRECT`` (``tau``, ``tf``, ``pose``, ``q_full`` are then ready for
+    the caller's own computation). Returns the flags."""
     n = q.shape[0]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
@@ -163,7 +199,15 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
             t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, C.shape[0] * C.shape[1],
             t_scale, C.reshape(-1), T.reshape(-1), L, wk, d, buf,
             False):
-        return fl | NEED_DIRECT
+        if not has_geo:
+            return fl | NEED_DIRECT
+        if not fl & kernel.OUT_OF_RANGE:
+            fl |= kernel.OUT_OF_BAND
+        muscle_geometry(q, q_full, pose, v_cols, knee_index, iq_tx, iq_ty, parent, R0, p0,
+                        axis, revolute, supports, Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
+                        g_cond_point, g_cond_col, g_cond_val, g_mv_point, g_mv_col, g_mv_axis,
+                        g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_P, g_dP,
+                        g_active, g_g, g_s, C, T, L)
     if solve:
         if not kernel.closed_form(C, w, tau, forces, work):
             fl |= kernel.SOLVER
@@ -199,11 +243,18 @@ TICK_ARRAYS: tuple[tuple[str, str, int], ...] = (
     ("d", "float64", 1), ("buf", "float64", 1), ("tau", "float64", 1),
     ("forces", "float64", 1), ("act", "float64", 1), ("res", "float64", 1),
     ("knee", "float64", 1),
+    ("g_pt_joint", "int64", 1), ("g_pt_x0", "float64", 2), ("g_mus_start", "int64", 1),
+    ("g_cond_point", "int64", 1), ("g_cond_col", "int64", 1), ("g_cond_val", "float64", 2),
+    ("g_mv_point", "int64", 1), ("g_mv_col", "int64", 1), ("g_mv_axis", "float64", 2),
+    ("g_mv_par", "float64", 2), ("g_mv_x", "float64", 2), ("g_mv_y", "float64", 2),
+    ("g_mv_b", "float64", 2), ("g_mv_c", "float64", 2), ("g_mv_d", "float64", 2),
+    ("g_P", "float64", 2), ("g_dP", "float64", 2), ("g_active", "bool", 1),
+    ("g_g", "float64", 1), ("g_s", "float64", 2),
 )
 """The arrays of :func:`tick` in :func:`tick_packed`'s order: name, dtype, ndim."""
 
 TICK_SCALARS: tuple[str, ...] = ("t_kn", "t_klo", "t_khi", "t_scale", "knee_index", "iq_tx",
-                                 "iq_ty", "foot", "t_gcoef")
+                                 "iq_ty", "foot", "t_gcoef", "has_geo", "g_mv_vcol")
 """The scalars of :func:`tick` in the packed float64 vector (the integers stored exactly)."""
 
 
@@ -227,9 +278,9 @@ class TickPack:
         for j, (nm, dt, nd) in enumerate(TICK_ARRAYS):
             a = arrays[nm]
             if (not isinstance(a, np.ndarray) or a.dtype != np.dtype(dt) or a.ndim != nd
-                    or not a.flags["C_CONTIGUOUS"] or a.size == 0):
-                raise InputError(f"TickPack: {nm} must be a non-empty C-contiguous {dt} array "
-                                 f"with {nd} dimension(s)")
+                    or not a.flags["C_CONTIGUOUS"]):
+                raise InputError(f"TickPack: {nm} must be a C-contiguous {dt} array with {nd} "
+                                 f"dimension(s)")
             self.arrays.append(a)
             self.addr[j] = a.ctypes.data
             self.shape[j, :nd] = a.shape
@@ -266,7 +317,7 @@ def _v3(a, s, j, dt):  # type: ignore[no-untyped-def]
 @numba.njit(cache=True, nogil=True)
 def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
     """:func:`tick` with its arrays given by a :class:`TickPack` (``a`` = addr, ``s`` =
-    shape, ``sc`` = scalars): eight arguments to unbox instead of sixty."""
+    shape, ``sc`` = scalars): eight arguments to unbox instead of eighty."""
     f8, i8, f4, b1 = np.float64, np.int64, np.float32, np.bool_
     return tick(q, Fe, Pe, Me, solve, int(sc[0]), sc[1], sc[2],
                 _v1(a, s, 0, f8), _v1(a, s, 1, f8), _v1(a, s, 2, i8), _v2(a, s, 3, f8),
@@ -284,4 +335,10 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
                 _v3(a, s, 40, f8), _v2(a, s, 41, f8), _v2(a, s, 42, f8), _v2(a, s, 43, f8),
                 _v2(a, s, 44, f8), _v1(a, s, 45, f8), _v1(a, s, 46, f8), _v1(a, s, 47, f8),
                 _v1(a, s, 48, f8), _v1(a, s, 49, f8), _v1(a, s, 50, f8), _v1(a, s, 51, f8),
-                _v1(a, s, 52, f8), _v1(a, s, 53, f8))
+                _v1(a, s, 52, f8), _v1(a, s, 53, f8),
+                sc[9] != 0.0, _v1(a, s, 54, i8), _v2(a, s, 55, f8), _v1(a, s, 56, i8),
+                _v1(a, s, 57, i8), _v1(a, s, 58, i8), _v2(a, s, 59, f8), _v1(a, s, 60, i8),
+                _v1(a, s, 61, i8), _v2(a, s, 62, f8), _v2(a, s, 63, f8), _v2(a, s, 64, f8),
+                _v2(a, s, 65, f8), _v2(a, s, 66, f8), _v2(a, s, 67, f8), _v2(a, s, 68, f8),
+                int(sc[10]), _v2(a, s, 69, f8), _v2(a, s, 70, f8), _v1(a, s, 71, b1),
+                _v1(a, s, 72, f8), _v2(a, s, 73, f8))

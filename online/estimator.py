@@ -169,6 +169,12 @@ class ForceEstimator:
         self._knee = np.zeros(4)
         self._wrench = np.zeros(6)
         self.result = StepResult(self._F, self._act, self._tau, self._res, self._knee, 0, 0.0)
+        self._geo: Any | None = None
+        self._geo_dict = self._geometry_arrays()
+        gd = self._geo_dict
+        self._batch_geo = tuple(gd[k] for k in (
+            "pt_joint", "pt_x0", "mus_start", "cond_point", "cond_col", "cond_val", "mv_point",
+            "mv_col", "mv_axis", "mv_par", "mv_x", "mv_y", "mv_b", "mv_c", "mv_d", "mv_vcol"))
         # the one-call compiled tick (table path, see online.batch.tick / tick_packed)
         self._tick_pack: Any | None = None
         if table is not None:
@@ -194,11 +200,32 @@ class ForceEstimator:
                 ow=np.empty((model.nv, 3)), work=self._work, C=self.C, T=self.Ctxy, L=self.L,
                 wk=np.empty(K), d=np.empty(self.n), buf=np.empty(P), tau=self._tau,
                 forces=self._F, act=self._act, res=self._res, knee=self._knee)
+            geo = self._geo_dict
+            arrays.update({f"g_{k}": v for k, v in geo.items() if k != "mv_vcol"})
             scalars = dict(t_kn=tb.knee_index, t_klo=tb.knee_range[0],
                            t_khi=tb.knee_range[1], t_scale=KNEE_TRANSLATION_SCALE,
                            knee_index=self._k, iq_tx=self._iq_tx, iq_ty=self._iq_ty,
-                           foot=ch.foot, t_gcoef=tb._k_gcoef)
+                           foot=ch.foot, t_gcoef=tb._k_gcoef,
+                           has_geo=float(self._geo is not None), g_mv_vcol=geo["mv_vcol"])
             self._tick_pack = batch.TickPack(arrays, scalars)
+
+    def _geometry_arrays(self) -> dict[str, Any]:
+        """The compiled direct geometry's arrays (:mod:`online.geometry`) for the tick, or
+        placeholders of the right types when these paths need the Python path (wrapping)."""
+        from online.geometry import GeometryArrays
+
+        self._geo = GeometryArrays(self.paths) if GeometryArrays.supported(self.paths) else None
+        names = ("pt_joint", "pt_x0", "mus_start", "cond_point", "cond_col", "cond_val",
+                 "mv_point", "mv_col", "mv_axis", "mv_par", "mv_x", "mv_y", "mv_b", "mv_c",
+                 "mv_d", "mv_vcol", "P", "dP", "active", "g", "s")
+        if self._geo is not None:
+            return dict(zip(names, self._geo.arrays(), strict=True))
+        i1, f2 = np.zeros(1, dtype=np.int64), np.zeros((1, 1))
+        out: dict[str, Any] = {nm: f2 for nm in names}
+        out.update(pt_joint=i1, mus_start=i1, cond_point=i1, cond_col=i1, mv_point=i1,
+                   mv_col=i1, mv_vcol=0, active=np.zeros(1, dtype=np.bool_),
+                   g=np.zeros(1))
+        return out
 
     # ------------------------------------------------------------------ streaming
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),
@@ -354,18 +381,20 @@ class ForceEstimator:
         tb = self.table
         no_fb = np.full(N, -1, dtype=np.int64)
         empty_fb = np.zeros((1, self.n, self.m)), np.zeros((1, 2, self.m))
-        if tb is not None:
-            # pass 1: every sample the table serves; the others are marked NEED_DIRECT
-            self._batch_kernel(Q, Fa, Pa, Ma, no_fb, *empty_fb, self._table_args(tb), out,
-                               True)
+        targs = self._table_args(tb) if tb is not None else self._no_table_args()
+        if tb is not None or self._geo is not None:
+            # pass 1: every sample; without the compiled geometry those the table cannot serve
+            # are marked NEED_DIRECT
+            self._batch_kernel(Q, Fa, Pa, Ma, no_fb, *empty_fb, targs, out, True)
             rows = np.flatnonzero(out.flags & batch.NEED_DIRECT)
             out.flags[rows] &= ~batch.NEED_DIRECT
-            inrange = np.all((Q[rows] >= self._lo) & (Q[rows] <= self._hi), axis=1)
-            out.flags[rows[inrange]] |= FLAG_OUT_OF_BAND
+            if tb is not None:
+                inrange = np.all((Q[rows] >= self._lo) & (Q[rows] <= self._hi), axis=1)
+                out.flags[rows[inrange]] |= FLAG_OUT_OF_BAND
         else:
             rows = np.arange(N)
         if rows.size:
-            # pass 2: the coefficients of the remaining samples computed directly
+            # pass 2: the coefficients of the remaining samples computed by limb.paths
             Cfb = np.zeros((rows.size, self.n, self.m))
             Tfb = np.zeros((rows.size, 2, self.m))
             finite = np.all(np.isfinite(Q[rows]), axis=1)
@@ -410,7 +439,7 @@ class ForceEstimator:
             self._iq_tx, self._iq_ty, ch.parent, ch.R0, ch.p0, ch.axis, ch.revolute, ch.mass,
             ch.com, ch.supports, ch.foot, ch.gravity, out.forces, out.activations, out.tau,
             out.residual, out.knee, out.flags, max(1, min(N, 4 * numba.get_num_threads())),
-            mark_direct)
+            mark_direct, self._geo is not None, *self._batch_geo)
 
     def _no_table_args(self) -> tuple[Any, ...]:
         """Placeholder table arrays (of the right types) for a batch without a table."""

@@ -246,7 +246,7 @@ def geometry_py(paths: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.float64]
         raise ValueError("the four-bar cannot close at this knee angle")
     n, m = model.n, paths.m
     C, T, L = np.zeros((n, m)), np.zeros((2, m)), np.zeros(m)
-    muscle_geometry(q, q_full, pose, model._v_cols.astype(np.int64), model.knee_index,
+    muscle_geometry(q, q_full, pose, model._v_cols.astype(np.int64), model.knee_index,  # type: ignore[call-arg]
                     int(model._iv_tx), int(model._iv_ty), ch.parent, ch.R0, ch.p0, ch.axis,
                     ch.revolute, ch.supports, np.empty((ch.nj, 3, 3)), np.empty((ch.nj, 3)),
                     *ga.arrays(), C, T, L)

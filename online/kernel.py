@@ -26,6 +26,7 @@ _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 # flags (same bits as online.estimator)
 NONFINITE = 1
 OUT_OF_RANGE = 2
+OUT_OF_BAND = 4
 SOLVER = 16
 BOUNDS = 32
 KNEE = 64

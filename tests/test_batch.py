@@ -70,10 +70,10 @@ def test_packed_tick_equals_unpacked(small_table_estimator: ForceEstimator) -> N
 def test_pack_rejects_wrong_arrays(small_table_estimator: ForceEstimator) -> None:
     arrays, sc = _pack_inputs(small_table_estimator)
     bad = dict(arrays, C=np.asfortranarray(np.zeros((6, 43)))[:, ::2])
-    with pytest.raises(InputError, match="^TickPack: C must be a non-empty C-contiguous "
+    with pytest.raises(InputError, match="^TickPack: C must be a C-contiguous "
                        "float64 array with 2 dimension"):
         batch.TickPack(bad, sc)
-    with pytest.raises(InputError, match="^TickPack: t_Mg must be a non-empty C-contiguous "
+    with pytest.raises(InputError, match="^TickPack: t_Mg must be a C-contiguous "
                        "float32 array with 1 dimension"):
         batch.TickPack(dict(arrays, t_Mg=arrays["t_Mg"].astype(np.float64)), sc)
     del arrays["knee"]

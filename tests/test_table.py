@@ -378,3 +378,27 @@ def test_batch_with_table_equals_streaming_in_every_field(table, limb_model):
             else:
                 assert np.all(np.isfinite(got)), (i, name)
                 assert np.abs(got - want).max() <= 1e-8 * max(1.0, np.abs(want).max()), (i, name)
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_compiled_tick_computes_out_of_band_samples_directly(table, limb_model, solver):
+    """Out of the band or the model's range, the tick computes the coefficients with the
+    compiled geometry (online.geometry): same flags and forces as the Pinocchio path."""
+    from online.estimator import FLAG_OUT_OF_BAND, FLAG_OUT_OF_RANGE, ForceEstimator
+
+    fast = ForceEstimator(limb_model, table, solver=solver)
+    assert fast._geo is not None
+    slow = ForceEstimator(limb_model, table, solver=solver)
+    slow._tick_pack = None
+    Q = np.radians([[40.0, 0, 0, 100.0, 20.0, 0],    # knee 100 deg: out of this table's band
+                    [10.0, 5, -5, 20.0, 0.0, 3],     # knee 20 deg: out of band
+                    [60.0, 0, 0, 50.0, -20.0, 0],    # ankle far from the band
+                    [40.0, 0, 0, 50.0, 60.0, 0]])    # ankle 60 deg: out of the model's range
+    F, P, M = np.array([15.0, 240.0, -5.0]), np.array([0.1, -0.85, 0.1]), np.zeros(3)
+    for q in Q:
+        a = fast.step(q, F, P, M).copy()
+        b = slow.step(q, F, P, M).copy()
+        assert a.flags == b.flags and a.flags & (FLAG_OUT_OF_BAND | FLAG_OUT_OF_RANGE)
+        assert np.abs(fast.C - slow.C).max() < 1e-12
+        assert np.abs(a.forces - b.forces).max() < 1e-6
+        assert np.abs(a.knee - b.knee).max() < 1e-6
