@@ -6,6 +6,8 @@ Times ``MusclePaths.at(q)`` (kinematics + four-bar + all 43 muscles' lengths and
 coefficient matrix) at random configurations; median and p99 [us]. Side by side, when
 ``opensim`` is installed, OpenSim 4.6's ``computeMomentArm`` + ``getLength`` for the same matrix
 on gait2392 (46 right-leg muscles x 6 coordinates), and the ratio. Target: p99 <= 100 us.
+``compiled_*``: the same quantities by :class:`online.geometry.CompiledGeometry` (one compiled
+call, no Pinocchio; the online tick's direct path).
 """
 
 from __future__ import annotations
@@ -56,6 +58,21 @@ def main() -> int:
         "limb_p99_us": percentile(times, 99),
         "frames": args.frames,
     }
+    # the compiled counterpart (online.geometry; what the online tick uses out of the band)
+    from online.geometry import CompiledGeometry, GeometryArrays
+
+    if GeometryArrays.supported(paths):
+        cg = CompiledGeometry(paths)
+        rows = [np.ascontiguousarray(q) for q in Q]
+        for q in rows[:200]:
+            cg.at(q)
+        ct = []
+        for q in rows:
+            t0 = time.perf_counter()
+            cg.at(q)
+            ct.append((time.perf_counter() - t0) * 1e6)
+        out["compiled_p50_us"] = statistics.median(ct)
+        out["compiled_p99_us"] = percentile(ct, 99)
     try:
         from benchmarks.opensim_baseline import compute_moment_arm_times_ms, opensim_available
     except ImportError:  # pragma: no cover
@@ -66,6 +83,9 @@ def main() -> int:
         out["opensim_p50_us"] = statistics.median(ot) * 1e3
         out["opensim_p99_us"] = percentile(ot, 99) * 1e3
         out["opensim_over_limb_p50"] = out["opensim_p50_us"] / out["limb_p50_us"]  # type: ignore[operator]
+        if "compiled_p50_us" in out:
+            out["opensim_over_compiled_p50"] = (out["opensim_p50_us"]  # type: ignore[operator]
+                                                / out["compiled_p50_us"])
     else:
         out["opensim"] = "not installed (pip install opensim to add the baseline)"
     report(out, args.json, 24, ".1f")

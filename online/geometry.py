@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from online.chain import forward
+from online.kernel import KNEE, NONFINITE, pre
 
 _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
@@ -226,28 +227,67 @@ def muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R
         T[1, mu] = -g[iv_ty]
 
 
-def geometry_py(paths: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-    """Convenience (tests): ``L``, ``C``, ``C_txy`` at ``q`` by :func:`muscle_geometry`."""
-    from online import kernel
-    from online.chain import ChainArrays
+@_jit
+def geometry_at(q, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_locked, q_full, pose,  # type: ignore[no-untyped-def]  # noqa: E501
+                v_cols, parent, R0, p0, axis, revolute, supports, Rw, ow, pt_joint, pt_x0,
+                mus_start, cond_point, cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par,
+                mv_x, mv_y, mv_b, mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L):
+    """:func:`online.kernel.pre` (checks, four-bar, ``q_full``) then :func:`muscle_geometry`;
+    returns pre's flags (``KNEE``/``NONFINITE``: nothing computed)."""
+    for k in range(q_locked.shape[0]):
+        q_full[k] = q_locked[k]
+    z = np.zeros(3)
+    fl = pre(q, z, z, z, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose)
+    if fl & (NONFINITE | KNEE):
+        return fl
+    muscle_geometry(q, q_full, pose, v_cols, knee_index, iq_tx, iq_ty, parent, R0, p0, axis,
+                    revolute, supports, Rw, ow, pt_joint, pt_x0, mus_start, cond_point,
+                    cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par, mv_x, mv_y, mv_b,
+                    mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L)
+    return fl
 
-    model = paths.model
-    ga = GeometryArrays(paths)
-    ch = ChainArrays(model.pin_model, model.pin_model.njoints - 1)
-    q = np.ascontiguousarray(q, dtype=float)
-    q_full = model._q_locked.copy()
-    pose = np.zeros(8)
-    fb = kernel.fourbar_vector(model.fourbar)
-    fl = kernel.pre(q, np.zeros(3), np.zeros(3), np.zeros(3), model.ranges[:, 0].copy(),
-                    model.ranges[:, 1].copy(), model.knee_index, fb,
-                    model._q_cols.astype(np.int64), int(model._iq_tx), int(model._iq_ty),
-                    q_full, pose)
-    if fl & kernel.KNEE:
-        raise ValueError("the four-bar cannot close at this knee angle")
-    n, m = model.n, paths.m
-    C, T, L = np.zeros((n, m)), np.zeros((2, m)), np.zeros(m)
-    muscle_geometry(q, q_full, pose, model._v_cols.astype(np.int64), model.knee_index,  # type: ignore[call-arg]
-                    int(model._iv_tx), int(model._iv_ty), ch.parent, ch.R0, ch.p0, ch.axis,
-                    ch.revolute, ch.supports, np.empty((ch.nj, 3, 3)), np.empty((ch.nj, 3)),
-                    *ga.arrays(), C, T, L)
-    return L, C, T
+
+class CompiledGeometry:
+    """``L`` (m,) [m], ``C`` (n, m) [m], ``C_txy`` (2, m) [-] at ``q`` by one compiled call on
+    preallocated buffers (:func:`geometry_at`): the compiled counterpart of
+    :meth:`limb.paths.MusclePaths.at` for paths without wrapping. Not thread-safe (one set of
+    buffers); the returned arrays are overwritten by the next call."""
+
+    def __init__(self, paths: Any):
+        from online import kernel
+        from online.chain import ChainArrays
+
+        model = paths.model
+        self.model = model
+        self._ga = GeometryArrays(paths)
+        ch = ChainArrays(model.pin_model, model.pin_model.njoints - 1)
+        n, m = model.n, paths.m
+        self.C, self.T, self.L = np.zeros((n, m)), np.zeros((2, m)), np.zeros(m)
+        self._args = (
+            model.ranges[:, 0].copy(), model.ranges[:, 1].copy(), model.knee_index,
+            kernel.fourbar_vector(model.fourbar), model._q_cols.astype(np.int64),
+            int(model._iq_tx), int(model._iq_ty), model._q_locked.copy(),
+            model._q_locked.copy(), np.zeros(8), model._v_cols.astype(np.int64), ch.parent,
+            ch.R0, ch.p0, ch.axis, ch.revolute, ch.supports, np.empty((ch.nj, 3, 3)),
+            np.empty((ch.nj, 3)), *self._ga.arrays(), self.C, self.T, self.L)
+
+    def at(self, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """``(L, C, C_txy)`` at ``q`` (n,) [rad] (float64); raises ``ValueError`` when ``q`` is
+        not finite or the four-bar cannot close."""
+        from online import kernel
+
+        qa = np.ascontiguousarray(q, dtype=float)
+        if qa.shape != (self.model.n,):
+            raise ValueError(f"q must have shape ({self.model.n},), got {qa.shape}")
+        fl = geometry_at(qa, *self._args)  # type: ignore[call-arg]
+        if fl & kernel.NONFINITE:
+            raise ValueError("q is not finite")
+        if fl & kernel.KNEE:
+            raise ValueError("the four-bar cannot close at this knee angle")
+        return self.L, self.C, self.T
+
+
+def geometry_py(paths: Any, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+    """Convenience (tests): copies of ``L``, ``C``, ``C_txy`` at ``q``."""
+    L, C, T = CompiledGeometry(paths).at(q)
+    return L.copy(), C.copy(), T.copy()

@@ -75,3 +75,20 @@ def test_unsupported_paths_are_refused(limb_model):
     with pytest.raises(ValueError, match="^the compiled geometry needs paths without wrapping"):
         GeometryArrays(paths)
     assert math.isfinite(COND_TOL)
+
+
+def test_compiled_geometry_object_reuses_buffers_and_checks_input(limb_model, paths):
+    from online.geometry import CompiledGeometry
+
+    cg = CompiledGeometry(paths)
+    q1 = np.radians([20.0, 0.0, 0.0, 40.0, 5.0, 0.0])
+    L1, C1, _ = cg.at(q1)
+    first = C1.copy()
+    L2, C2, _ = cg.at(np.radians([50.0, 5.0, 5.0, 90.0, 15.0, 2.0]))
+    assert C2 is C1 and L2 is L1  # the same preallocated buffers
+    assert np.abs(C2 - first).max() > 1e-4
+    assert np.abs(cg.at(q1)[1] - paths.at(q1).C).max() < 1e-12
+    with pytest.raises(ValueError, match="^q is not finite$"):
+        cg.at(np.array([np.nan, 0, 0, 0.5, 0, 0]))
+    with pytest.raises(ValueError, match=r"^q must have shape \(6,\), got \(5,\)$"):
+        cg.at(np.zeros(5))
