@@ -34,3 +34,9 @@ def test_online_step_benchmark_keys() -> None:
                 "batch_samples_per_s", "direct_p50_us", "slsqp_p50_us", "dual_p50_us",
                 "dual_p99_us", "daqp_p50_us"):
         assert d[key] > 0, key
+
+
+def test_muscle_geometry_benchmark_keys() -> None:
+    d = _run("muscle_geometry.py", "--frames", "300", "--opensim-frames", "2")
+    assert 0 < d["limb_p50_us"] <= d["limb_p99_us"]
+    assert 0 < d["compiled_p50_us"] <= d["compiled_p99_us"]
