@@ -207,7 +207,7 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
                         axis, revolute, supports, Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
                         g_cond_point, g_cond_col, g_cond_val, g_mv_point, g_mv_col, g_mv_axis,
                         g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_P, g_dP,
-                        g_active, g_g, g_s, C, T, L)
+                        g_active, g_g, g_s, C, T, L, True)  # frames from chain.tau_full above
     if solve:
         if not kernel.closed_form(C, w, tau, forces, work):
             fl |= kernel.SOLVER

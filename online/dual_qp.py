@@ -300,11 +300,7 @@ class DualQP(_BoundedQP):
             raise InputError("the dual QP needs positive, finite stress weights and F_max")
         if not (tol > 0 and max_iter >= 1):
             raise InputError(f"tol = {tol!r} must be > 0 and max_iter = {max_iter!r} >= 1")
-        self.m, self.n = m, n
-        self.f_max = fm
-        self.c = c
-        self.r_opt = r_opt
-        self.reserve_tolerance = reserve_tolerance
+        super().__init__(n, fm, c, r_opt, reserve_tolerance)
         self.tol = float(tol)
         self.max_iter = int(max_iter)
         self._Mb = np.zeros((7 + n, m))
@@ -314,9 +310,7 @@ class DualQP(_BoundedQP):
         self.y = self._Nb[1, :n]  # views: the kernel writes them
         self.reserve = self._Nb[2, :n]
         self._A = self._Mb[7:7 + n]
-        self.iterations = 0
         self.status = CONVERGED
-        self._feasible = True
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray) -> bool:
         """Write the forces [N] into ``out``; returns True (the fallback always answers) but

@@ -171,10 +171,9 @@ class ForceEstimator:
         self.result = StepResult(self._F, self._act, self._tau, self._res, self._knee, 0, 0.0)
         self._geo: Any | None = None
         self._geo_dict = self._geometry_arrays()
-        gd = self._geo_dict
-        self._batch_geo = tuple(gd[k] for k in (
-            "pt_joint", "pt_x0", "mus_start", "cond_point", "cond_col", "cond_val", "mv_point",
-            "mv_col", "mv_axis", "mv_par", "mv_x", "mv_y", "mv_b", "mv_c", "mv_d", "mv_vcol"))
+        from online.geometry import CONSTANTS
+
+        self._batch_geo = tuple(self._geo_dict[k] for k in CONSTANTS)
         # the one-call compiled tick (table path, see online.batch.tick / tick_packed)
         self._tick_pack: Any | None = None
         if table is not None:
@@ -212,20 +211,12 @@ class ForceEstimator:
     def _geometry_arrays(self) -> dict[str, Any]:
         """The compiled direct geometry's arrays (:mod:`online.geometry`) for the tick, or
         placeholders of the right types when these paths need the Python path (wrapping)."""
-        from online.geometry import GeometryArrays
+        from online.geometry import CONSTANTS, SCRATCH, GeometryArrays
 
         self._geo = GeometryArrays(self.paths) if GeometryArrays.supported(self.paths) else None
-        names = ("pt_joint", "pt_x0", "mus_start", "cond_point", "cond_col", "cond_val",
-                 "mv_point", "mv_col", "mv_axis", "mv_par", "mv_x", "mv_y", "mv_b", "mv_c",
-                 "mv_d", "mv_vcol", "P", "dP", "active", "g", "s")
-        if self._geo is not None:
-            return dict(zip(names, self._geo.arrays(), strict=True))
-        i1, f2 = np.zeros(1, dtype=np.int64), np.zeros((1, 1))
-        out: dict[str, Any] = {nm: f2 for nm in names}
-        out.update(pt_joint=i1, mus_start=i1, cond_point=i1, cond_col=i1, mv_point=i1,
-                   mv_col=i1, mv_vcol=0, active=np.zeros(1, dtype=np.bool_),
-                   g=np.zeros(1))
-        return out
+        if self._geo is None:
+            return GeometryArrays.placeholders()
+        return dict(zip(CONSTANTS + SCRATCH, self._geo.arrays(), strict=True))
 
     # ------------------------------------------------------------------ streaming
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),

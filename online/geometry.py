@@ -29,13 +29,19 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from limb.errors import InputError
+from limb.paths import COND_TOL
 from online.chain import forward
 from online.kernel import KNEE, NONFINITE, pre
 
 _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
-COND_TOL = 1e-5
-"""[rad] OpenSim's tolerance at a conditional path point's range ends (as :mod:`limb.paths`)."""
+CONSTANTS: tuple[str, ...] = (
+    "pt_joint", "pt_x0", "mus_start", "cond_point", "cond_col", "cond_val", "mv_point",
+    "mv_col", "mv_axis", "mv_par", "mv_x", "mv_y", "mv_b", "mv_c", "mv_d", "mv_vcol")
+"""The constant arguments of :func:`muscle_geometry` (after the chain's), in its order."""
+SCRATCH: tuple[str, ...] = ("P", "dP", "active", "g", "s")
+"""Its scratch arrays, after the constants."""
 
 
 class GeometryArrays:
@@ -52,7 +58,7 @@ class GeometryArrays:
 
     def __init__(self, paths: Any):
         if not self.supported(paths):
-            raise ValueError("the compiled geometry needs paths without wrapping and with "
+            raise InputError("the compiled geometry needs paths without wrapping and with "
                              "piecewise-cubic moving points")
         from limb.functions import PiecewiseCubic
 
@@ -109,11 +115,19 @@ class GeometryArrays:
                 and all(isinstance(mv[1], PiecewiseCubic) for mv in paths._moving))
 
     def arrays(self) -> tuple[Any, ...]:
-        """The arguments of :func:`muscle_geometry` after the chain's, in its order."""
-        return (self.pt_joint, self.pt_x0, self.mus_start, self.cond_point, self.cond_col,
-                self.cond_val, self.mv_point, self.mv_col, self.mv_axis, self.mv_par,
-                self.mv_x, self.mv_y, self.mv_b, self.mv_c, self.mv_d, self.mv_vcol,
-                self.P, self.dP, self.active, self.g, self.s)
+        """The arguments of :func:`muscle_geometry` after the chain's, in its order
+        (:data:`CONSTANTS` then :data:`SCRATCH`)."""
+        return tuple(getattr(self, nm) for nm in CONSTANTS + SCRATCH)
+
+    @staticmethod
+    def placeholders() -> dict[str, Any]:
+        """Arrays of the right types and dimensions (not a usable geometry) for kernels that
+        take the geometry's arguments when the paths need the Python path."""
+        i1, f2 = np.zeros(1, dtype=np.int64), np.zeros((1, 1))
+        out: dict[str, Any] = {nm: f2 for nm in CONSTANTS + SCRATCH}
+        out.update(pt_joint=i1, mus_start=i1, cond_point=i1, cond_col=i1, mv_point=i1,
+                   mv_col=i1, mv_vcol=0, active=np.zeros(1, dtype=np.bool_), g=np.zeros(1))
+        return out
 
 
 @_jit
@@ -142,11 +156,13 @@ def _cubic(i, x, mv_par, mv_x, mv_y, mv_b, mv_c, mv_d):  # type: ignore[no-untyp
 def muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R0, p0, axis,  # type: ignore[no-untyped-def]  # noqa: E501
                     revolute, supports, Rw, ow, pt_joint, pt_x0, mus_start, cond_point,
                     cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par, mv_x, mv_y, mv_b,
-                    mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L):
+                    mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L, frames_ready=False):
     """``L`` (m,) [m], ``C`` (n, m) [m] and ``T`` = ``C_txy`` (2, m) [-] at ``q`` (n,) with
     ``q_full`` and the four-bar ``pose`` from :func:`online.kernel.pre` (see the module
-    documentation)."""
-    forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
+    documentation). ``frames_ready``: ``Rw``/``ow`` already hold :func:`online.chain.forward`
+    at this ``q_full`` (the tick's chain computed them)."""
+    if not frames_ready:
+        forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
     nj = q_full.shape[0]
     for k in range(nj):
         for r in range(3):
@@ -272,18 +288,18 @@ class CompiledGeometry:
             np.empty((ch.nj, 3)), *self._ga.arrays(), self.C, self.T, self.L)
 
     def at(self, q: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-        """``(L, C, C_txy)`` at ``q`` (n,) [rad] (float64); raises ``ValueError`` when ``q`` is
-        not finite or the four-bar cannot close."""
+        """``(L, C, C_txy)`` at ``q`` (n,) [rad] (float64); raises :class:`InputError` when
+        ``q`` is not finite or the four-bar cannot close."""
         from online import kernel
 
         qa = np.ascontiguousarray(q, dtype=float)
         if qa.shape != (self.model.n,):
-            raise ValueError(f"q must have shape ({self.model.n},), got {qa.shape}")
+            raise InputError(f"q must have shape ({self.model.n},), got {qa.shape}")
         fl = geometry_at(qa, *self._args)  # type: ignore[call-arg]
         if fl & kernel.NONFINITE:
-            raise ValueError("q is not finite")
+            raise InputError("q is not finite")
         if fl & kernel.KNEE:
-            raise ValueError("the four-bar cannot close at this knee angle")
+            raise InputError("the four-bar cannot close at this knee angle")
         return self.L, self.C, self.T
 
 

@@ -87,9 +87,10 @@ def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
 
 
 class _BoundedQP:
-    """What the bounded-QP solvers share: the exact-solution acceptance and the least-residual
-    fallback (reserve torques), and :meth:`feasible`. Subclasses set ``f_max``, ``c``,
-    ``r_opt``, ``reserve_tolerance``, ``reserve`` (n,) and call these from ``solve``."""
+    """What the bounded-QP solvers share: their problem data (:meth:`__init__`: ``m``, ``n``,
+    ``f_max`` [N], weights ``c``, ``r_opt`` [N m], ``reserve_tolerance``, ``reserve`` (n,),
+    ``iterations``), the exact-solution acceptance and the least-residual fallback (reserve
+    torques), and :meth:`feasible`. Subclasses call these from ``solve``."""
 
     f_max: FloatArray
     c: FloatArray
@@ -97,6 +98,17 @@ class _BoundedQP:
     reserve_tolerance: float
     reserve: FloatArray
     _feasible: bool = True
+
+    def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, r_opt: float,
+                 reserve_tolerance: float):
+        self.f_max = np.asarray(f_max, dtype=float)
+        self.c = np.asarray(stress_weights, dtype=float)
+        self.m, self.n = self.f_max.size, n
+        self.r_opt = r_opt
+        self.reserve_tolerance = reserve_tolerance
+        self.reserve = np.zeros(n)
+        self.iterations = 0
+        self._feasible = True
 
     def _accept(self, a: FloatArray, out: FloatArray) -> bool:
         """An exact solution ``a`` (activations, met to the solver's tolerance)."""
@@ -141,13 +153,8 @@ class ProxQP(_BoundedQP):
         except ImportError:  # pragma: no cover
             raise DependencyError("the QP solver needs ProxSuite: pip install proxsuite") \
                 from None
-        fm = np.asarray(f_max, dtype=float)
-        m = fm.size
-        self.m, self.n = m, n
-        self.f_max = fm
-        self.r_opt = r_opt
-        self.reserve_tolerance = reserve_tolerance
-        self.c = np.asarray(stress_weights, dtype=float)
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
+        m = self.m
         self._A = np.zeros((n, m))
         self._As = np.zeros((n, m))
         self._bs = np.zeros(n)
@@ -176,9 +183,6 @@ class ProxQP(_BoundedQP):
         self._solved_status = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         self._max_iter_status = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
         self.qp = qp
-        self.iterations = 0
-        self.reserve = np.zeros(n)
-        self._feasible = True
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray) -> bool:
         """Write the forces [N] into ``out``; returns True (phase 2 always gives an answer)."""
@@ -233,19 +237,11 @@ class QpsolversBackend(_BoundedQP):
             raise DependencyError(f"QP solver {solver!r} is not installed (available: "
                                   f"{', '.join(qpsolvers.available_solvers)}); "
                                   f"pip install {solver}")
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
         self.name = solver
         self.solver = solver
-        fm = np.asarray(f_max, dtype=float)
-        self.m, self.n = fm.size, n
-        self.f_max = fm
-        self.c = np.asarray(stress_weights, float)
         self.P = np.diag(2.0 * self.c)
         self.lb, self.ub = np.zeros(self.m), np.ones(self.m)
-        self.r_opt = r_opt
-        self.reserve_tolerance = reserve_tolerance
-        self.reserve = np.zeros(n)
-        self.iterations = 0
-        self._feasible = True
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray) -> bool:
         import qpsolvers
@@ -272,12 +268,9 @@ class DaqpQP(_BoundedQP):
             import daqp
         except ImportError:  # pragma: no cover
             raise DependencyError("the daqp solver needs DAQP: pip install daqp") from None
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
         self._daqp = daqp
-        fm = np.asarray(f_max, dtype=float)
-        m = fm.size
-        self.m, self.n = m, n
-        self.f_max = fm
-        self.c = np.asarray(stress_weights, dtype=float)
+        m = self.m
         self._H = np.diag(2.0 * self.c)
         self._f = np.zeros(m)
         self._A = np.zeros((n, m))
@@ -285,11 +278,6 @@ class DaqpQP(_BoundedQP):
         self._bl = np.concatenate([np.zeros(m), np.zeros(n)])
         # sense 5: an equality (immutable active constraint); 0: an inequality / bound
         self._sense = np.concatenate([np.zeros(m, dtype=np.int32), np.full(n, 5, np.int32)])
-        self.r_opt = r_opt
-        self.reserve_tolerance = reserve_tolerance
-        self.reserve = np.zeros(n)
-        self.iterations = 0
-        self._feasible = True
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray) -> bool:
         m = self.m
@@ -327,18 +315,13 @@ class FusionQP(_BoundedQP):
 
         if weight < 0 or not np.isfinite(weight):
             raise InputError(f"fusion weight w = {weight!r} must be >= 0")
-        fm = np.asarray(f_max, dtype=float)
-        m = fm.size
-        self.m, self.n = m, n
-        self.f_max = fm
-        self.c = np.asarray(stress_weights, dtype=float)
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
+        m = self.m
         self.emg = np.asarray(emg_index, dtype=np.intp)
         if self.emg.size and (self.emg.min() < 0 or self.emg.max() >= m):
             raise InputError(f"EMG muscle indices must be in [0, {m})")
         self.weight = float(weight)
         self.rows = np.array([i for i in range(n) if i not in set(free_rows)], dtype=np.intp)
-        self.r_opt = r_opt
-        self.reserve_tolerance = reserve_tolerance
         h = 2.0 * self.c.copy()
         h[self.emg] += 2.0 * self.weight
         self._H = np.diag(h)
@@ -355,9 +338,6 @@ class FusionQP(_BoundedQP):
                 np.zeros(m), np.ones(m))
         self._solved = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         self.qp = qp
-        self.iterations = 0
-        self.reserve = np.zeros(n)
-        self._feasible = True
 
     def solve_with_targets(self, C: FloatArray, tau: FloatArray, hill_forces: FloatArray,
                            out: FloatArray) -> bool:

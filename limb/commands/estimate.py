@@ -19,23 +19,11 @@ kinematics sample (rows that cannot be computed are NaN with their flags).
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 from typing import Any
 
+from limb.commands.args import lock_argument
 from limb.errors import DataFileError, InputError
-
-
-def _lock(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    try:
-        v = float(value)
-    except ValueError:
-        v = math.nan
-    if not sep or not name or not math.isfinite(v):
-        raise argparse.ArgumentTypeError(
-            f"lock {text!r} must be COORDINATE=VALUE_DEG, e.g. subtalar_inversion=0")
-    return name, math.radians(v)
 
 
 def register(subparsers: Any) -> None:
@@ -58,7 +46,7 @@ def register(subparsers: Any) -> None:
                    "(exact, compiled dual Newton: fastest bounded solver) or qp:<backend> "
                    "(qpsolvers)")
     p.add_argument("--model", metavar="DIR", help="model folder (default: the shipped limb)")
-    p.add_argument("--lock", metavar="NAME=DEG", type=_lock, action="append",
+    p.add_argument("--lock", metavar="NAME=DEG", type=lock_argument, action="append",
                    help="lock a coordinate at a value [deg] (repeatable)")
     p.add_argument("--dynamic", action="store_true",
                    help="full dynamic model: velocities and accelerations from the kinematics "

@@ -15,20 +15,8 @@ import math
 import time
 from typing import Any
 
+from limb.commands.args import lock_argument
 from limb.errors import InputError
-
-
-def _lock(text: str) -> tuple[str, float]:
-    name, sep, value = text.partition("=")
-    try:
-        v = float(value)
-    except ValueError:
-        v = math.nan
-    if not sep or not name or not math.isfinite(v):
-        raise argparse.ArgumentTypeError(
-            f"lock {text!r} must be COORDINATE=VALUE_DEG, e.g. subtalar_inversion=0"
-        )
-    return name, math.radians(v)
 
 
 def _model(args: argparse.Namespace) -> Any:
@@ -39,7 +27,7 @@ def _model(args: argparse.Namespace) -> Any:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", metavar="DIR", help="model folder (default: the shipped limb)")
-    p.add_argument("--lock", metavar="NAME=DEG", type=_lock, action="append",
+    p.add_argument("--lock", metavar="NAME=DEG", type=lock_argument, action="append",
                    help="lock a coordinate at a value [deg] (repeatable)")
 
 
