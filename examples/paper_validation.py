@@ -5,7 +5,9 @@
 1. fDOF R^2 of every coordinate on knee flexion per load condition of the synthetic squat
    (``limb/data/squat/``, 0/6/12 kg), median (IQR) over the measurements.
 2. Table 3: FDM vs SGM and vs the purely geometric model, knee generalized force, ICC(A,1) and
-   SEM % of range per trial (``online.trial.fdm_vs_sgm``), median (IQR) over the trials.
+   SEM % of range per trial (``online.trial.fdm_vs_sgm``), median (IQR) over the trials: on
+   the closed-chain squat of the paper's protocol (``squat_closed_<L>kg``, the foot on a force
+   plate), then on the robot leg press (``squat_<L>kg``, the foot moved by the robot).
 3. Table 4: Spearman's rho between EMG and the vasti forces, per cycle and phase (knee flexing /
    extending), mean (SD): on the synthetic squat with a **synthetic** EMG (first-order low-pass
    + delay + multiplicative noise of the model's own activation), and on the real CEINMS-RT
@@ -52,8 +54,8 @@ WALK = DATA / "ceinmsrt_subj06" / "walk36_knee"
 SHORT = {"vas_lat_r": "VL", "vas_med_r": "VM"}
 
 
-def _squat_files(load: float) -> tuple[Path, Path]:
-    tag = f"{load:g}kg"
+def _squat_files(load: float, kind: str = "") -> tuple[Path, Path]:
+    tag = f"{kind}{load:g}kg"
     return SQUAT / f"squat_{tag}_ik.mot", SQUAT / f"squat_{tag}_loads.mot"
 
 
@@ -71,25 +73,31 @@ def _spearman_rows(label: str, trials: list[MuscleTrial]) -> None:
 
 
 def _noise_free_check(cutoff_hz: float) -> None:
-    """Table 3 on the L0 squat regenerated without measurement noise, drift and force noise:
+    """Table 3 on the L0 squats regenerated without measurement noise, drift and force noise:
     what is left of FDM - SGM is the inertia of the motion itself."""
     from limb.io.coordinates import coordinates_to_opensim
     from limb.io.loads import FootLoads
     from limb.io.storage import Storage
-    from limb.squat import synthetic_squat
+    from limb.model import FLOATING_COORDINATES
+    from limb.squat import closed_chain_squat, synthetic_squat
 
-    for label, kw in (("noise-free", {"noise_deg": 0.0, "force_noise_n": 0.0}),
-                      ("noise- and drift-free", {"noise_deg": 0.0, "force_noise_n": 0.0,
-                                                 "drift_deg": 0.0})):
-        tr = synthetic_squat(0.0, seed=0, **kw)  # type: ignore[arg-type]
-        labels, deg = coordinates_to_opensim(tr.q)
-        kin = Storage("squat", labels, tr.time, deg, True, {})
-        r = fdm_vs_sgm(kin, FootLoads(tr.time, tr.force, tr.point, tr.moment, "calcn_r"),
-                       cutoff_hz=cutoff_hz)
-        d = r.fdm - r.sgm
-        print(f"  check, L0 {label}: SGM ICC {r.sgm_agreement.icc:.5f} SEM "
-              f"{r.sgm_agreement.sem_percent:.3f} %, FDM - SGM (inertia) SD {d.std():.3f} N m, "
-              f"max |.| {abs(d).max():.3f} N m")
+    for squat, make in (("closed-chain squat", closed_chain_squat),
+                        ("leg press", synthetic_squat)):
+        for label, kw in (("noise-free", {"noise_deg": 0.0, "force_noise_n": 0.0}),
+                          ("noise- and drift-free", {"noise_deg": 0.0, "force_noise_n": 0.0,
+                                                     "drift_deg": 0.0})):
+            tr = make(0.0, seed=0, **kw)  # type: ignore[operator]
+            labels, deg = coordinates_to_opensim(tr.q)
+            if tr.pelvis is not None:
+                labels = FLOATING_COORDINATES + labels
+                deg = np.hstack([np.degrees(tr.pelvis[:, :3]), tr.pelvis[:, 3:], deg])
+            kin = Storage("squat", labels, tr.time, deg, True, {})
+            r = fdm_vs_sgm(kin, FootLoads(tr.time, tr.force, tr.point, tr.moment, "calcn_r"),
+                           cutoff_hz=cutoff_hz)
+            d = r.fdm - r.sgm
+            print(f"  check, {squat} L0 {label}: SGM ICC {r.sgm_agreement.icc:.6f} SEM "
+                  f"{r.sgm_agreement.sem_percent:.3f} %, FDM - SGM (inertia) SD {d.std():.3f} "
+                  f"N m, max |.| {abs(d).max():.3f} N m")
 
 
 def main() -> None:
@@ -137,22 +145,26 @@ def main() -> None:
     print(f"2. Table 3: FDM vs SGM and purely geometric model (PGM), knee generalized force, "
           f"coordinates low-passed at {args.cutoff_hz:g} Hz; ICC(A,1), SEM = SD sqrt(1 - ICC) "
           f"% of the pooled range")
-    sgm, pgm = [], []
-    for i, load in enumerate(LOADS_KG):
-        kin_p, loads_p = _squat_files(load)
-        r = fdm_vs_sgm(read_storage(kin_p), loads_from_columns(read_storage(loads_p)),
-                       cutoff_hz=args.cutoff_hz)
-        sgm.append(r.sgm_agreement)
-        pgm.append(r.pgm_agreement)
-        print(f"  L{i} ({load:4.1f} kg)  SGM ICC {r.sgm_agreement.icc:.5f} SEM "
-              f"{r.sgm_agreement.sem_percent:.3f} %   PGM ICC {r.pgm_agreement.icc:.5f} SEM "
-              f"{r.pgm_agreement.sem_percent:.3f} %   (range {r.sgm_agreement.value_range:.1f} "
-              f"N m, n = {r.sgm_agreement.n})")
-    for label, ags, paper in (("SGM", sgm, "1.000 (0.000)   0.042 (0.016)"),
-                              ("PGM", pgm, "0.999 (0.001)   0.957 (0.386)")):
-        ic, se = model_agreement_summary(ags)
-        print(f"  {label}: ICC median (IQR) {ic.median:.4f} ({ic.iqr:.4f}), SEM % median (IQR) "
-              f"{se.median:.3f} ({se.iqr:.3f}), n = {ic.n} trials   [paper: {paper}]")
+    for kind, title in (("closed_", "closed-chain squat (the paper's protocol: foot on a "
+                                    "force plate)"),
+                        ("", "robot leg press (pelvis fixed, the robot moves the foot)")):
+        print(f"  {title}")
+        sgm, pgm = [], []
+        for i, load in enumerate(LOADS_KG):
+            kin_p, loads_p = _squat_files(load, kind)
+            r = fdm_vs_sgm(read_storage(kin_p), loads_from_columns(read_storage(loads_p)),
+                           cutoff_hz=args.cutoff_hz)
+            sgm.append(r.sgm_agreement)
+            pgm.append(r.pgm_agreement)
+            print(f"    L{i} ({load:4.1f} kg)  SGM ICC {r.sgm_agreement.icc:.6f} SEM "
+                  f"{r.sgm_agreement.sem_percent:.3f} %   PGM ICC {r.pgm_agreement.icc:.5f} "
+                  f"SEM {r.pgm_agreement.sem_percent:.3f} %   (range "
+                  f"{r.sgm_agreement.value_range:.1f} N m, n = {r.sgm_agreement.n})")
+        for label, ags, paper in (("SGM", sgm, "1.000 (0.000)   0.042 (0.016)"),
+                                  ("PGM", pgm, "0.999 (0.001)   0.957 (0.386)")):
+            ic, se = model_agreement_summary(ags)
+            print(f"    {label}: ICC median (IQR) {ic.median:.4f} ({ic.iqr:.4f}), SEM % median "
+                  f"(IQR) {se.median:.3f} ({se.iqr:.3f}), n = {ic.n} trials   [paper: {paper}]")
     if args.noise_free_check:
         _noise_free_check(args.cutoff_hz)
     print()

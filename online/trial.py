@@ -159,17 +159,23 @@ class ModelAgreement:
 def fdm_vs_sgm(kinematics: Storage, loads: FootLoads | None, *,
                model_dir: str | Path | None = None, cutoff_hz: float | None = 6.0,
                coordinate: str = "knee_flexion", body: str = "calcn_r") -> ModelAgreement:
-    """FDM vs SGM (and the purely geometric model) for a fixed-base trial: ``tau_Mus`` of
-    ``coordinate`` with ``-(tau_I + tau_G + tau_Ext)``, ``-(tau_G + tau_Ext)`` and
-    ``-tau_Ext``, all on the coordinates low-passed by :func:`limb.trial.smooth_derivatives`
-    (so that the FDM-SGM difference is the inertia alone). Rows that are not finite in any
-    model are left out of the statistics."""
+    """FDM vs SGM (and the purely geometric model): ``tau_Mus`` of ``coordinate`` with
+    ``-(tau_I + tau_G + tau_Ext)``, ``-(tau_G + tau_Ext)`` and ``-tau_Ext``, all on the
+    coordinates low-passed by :func:`limb.trial.smooth_derivatives` (so that the FDM-SGM
+    difference is the inertia alone). A fixed-base trial (no ``ground_pelvis`` columns) runs
+    the estimator's fixed-pelvis model; a floating-base one (e.g. a squat on a force plate:
+    the pelvis moves, loads in the ground frame) runs :func:`limb.trial.floating_inverse_dynamics`,
+    where the SGM keeps the pelvis orientation (it turns gravity) but sets every velocity and
+    acceleration, the pelvis's included, to zero. Rows that are not finite in any model are
+    left out of the statistics."""
     from limb.stats import agreement
 
     leg = LimbModel(model_dir)
     t = kinematics.time
     N = t.shape[0]
-    Q = trial_coordinates(kinematics, leg.coordinates)
+    floating = has_pelvis(kinematics)
+    fl = LimbModel(model_dir, floating_base=True) if floating else leg
+    Q = trial_coordinates(kinematics, fl.coordinates)
     d = smooth_derivatives(t, Q, cutoff_hz)
     if loads is None:
         F = P = M = np.zeros((N, 3))
@@ -177,11 +183,20 @@ def fdm_vs_sgm(kinematics: Storage, loads: FootLoads | None, *,
         rl = resample_loads(loads, t)
         F, P, M = rl.force, rl.point, rl.moment
     j = leg.coordinate_index(coordinate)
-    est = ForceEstimator(leg, foot_body=body)
-    fdm = est.run(d.q, F, P, M, V=d.v, A=d.a).tau[:, j]
-    sgm = est.run(d.q, F, P, M).tau[:, j]
-    zero_g = LimbModel(model_dir, gravity=(0.0, 0.0, 0.0))
-    pgm = ForceEstimator(zero_g, foot_body=body).run(d.q, F, P, M).tau[:, j]
+    zero = np.zeros_like(d.q)
+    if floating:
+        fl0 = LimbModel(model_dir, floating_base=True, gravity=(0.0, 0.0, 0.0))
+        leg0 = LimbModel(model_dir, gravity=(0.0, 0.0, 0.0))
+        fdm = floating_inverse_dynamics(fl, leg, d.q, d.v, d.a, F, P, M, body).tau_muscle[:, j]
+        sgm = floating_inverse_dynamics(fl, leg, d.q, zero, zero, F, P, M, body).tau_muscle[:, j]
+        pgm = floating_inverse_dynamics(fl0, leg0, d.q, zero, zero, F, P, M,
+                                        body).tau_muscle[:, j]
+    else:
+        est = ForceEstimator(leg, foot_body=body)
+        fdm = est.run(d.q, F, P, M, V=d.v, A=d.a).tau[:, j]
+        sgm = est.run(d.q, F, P, M).tau[:, j]
+        zero_g = LimbModel(model_dir, gravity=(0.0, 0.0, 0.0))
+        pgm = ForceEstimator(zero_g, foot_body=body).run(d.q, F, P, M).tau[:, j]
     ok = np.isfinite(fdm) & np.isfinite(sgm) & np.isfinite(pgm)
     return ModelAgreement(t, fdm, sgm, pgm, agreement(fdm[ok], sgm[ok]),
                           agreement(fdm[ok], pgm[ok]), d.description)

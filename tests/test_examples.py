@@ -12,3 +12,16 @@ def test_quickstart_runs():
                          capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert out.returncode == 0, out.stderr
     assert "vas_lat_r" in out.stdout and "flags []" in out.stdout
+
+
+def test_fdm_vs_sgm_example_prints_both_squats():
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / "fdm_vs_sgm.py"),
+                          "--cutoff-hz", "3"],
+                         capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    rows = [line.split() for line in out.stdout.splitlines()
+            if line.startswith(("closed", "press"))]
+    assert [r[0] for r in rows] == ["closed"] * 3 + ["press"] * 3
+    sem = {(r[0], r[1]): float(r[6]) for r in rows}  # SEM % of the SGM
+    assert all(sem[("closed", f"{L}kg")] < 0.1 for L in (0, 6, 12))
+    assert all(sem[("press", f"{L}kg")] > sem[("closed", f"{L}kg")] for L in (0, 6, 12))
