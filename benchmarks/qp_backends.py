@@ -16,6 +16,11 @@ over). Per solve (median, p99 [us]) and mean iterations:
   test), ``refine1`` (1 iterative refinement instead of 10), ``primal_ldlt`` (the PrimalLDLT
   backend), ``equality_only`` (the bounds dropped: the floor of one warm-started solve),
   ``sparse`` (ProxSuite's sparse backend);
+- ``prox_support_only``: the bare ProxSuite dense solver on each problem reduced to the
+  muscles that are active at DAQP's optimum (about 22 of 43 here; one solver object per
+  reduced size, warm-started from the previous tick's forces and multipliers). The support is
+  known in advance here, so this is the floor of any active-set screening placed in front of
+  ProxSuite;
 - ``max_abs_activation_difference_*``: each backend against DAQP (exact).
 
 This shows where ProxSuite's time goes on this problem (~25 us per iteration, ~4 iterations
@@ -137,6 +142,48 @@ def _prox_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, variant: str
     return ts, its, np.array(X)
 
 
+def _prox_support_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, ref: np.ndarray
+                      ) -> tuple[list[float], list[int], np.ndarray]:
+    import proxsuite
+
+    m, n = fm.size, Cs.shape[1]
+    dense = proxsuite.proxqp.dense
+    solvers: dict[int, Any] = {}
+
+    def solver(k: int) -> Any:
+        if k not in solvers:
+            qp = dense.QP(k, n, 0, True, dense.HessianType.Diagonal)
+            st = qp.settings
+            st.eps_abs, st.eps_rel, st.verbose, st.max_iter = 1e-10, 0.0, False, 1000
+            st.initial_guess = proxsuite.proxqp.InitialGuess.WARM_START
+            st.check_duality_gap, st.eps_duality_gap_abs, st.eps_duality_gap_rel = True, 1e-10, 0.0
+            qp.init(np.diag(np.full(k, 2.0)), np.zeros(k), np.ones((n, k)), np.zeros(n), None,
+                    None, None, np.zeros(k), np.ones(k), compute_preconditioner=False)
+            solvers[k] = qp
+        return solvers[k]
+
+    X, ts, its = [], [], []
+    x_prev, y_prev = np.zeros(m), np.zeros(n)
+    for i in range(len(Cs)):
+        A = Cs[i] * fm
+        rn = np.maximum(np.linalg.norm(A, axis=1), 1e-12)
+        A, b = A / rn[:, None], taus[i] / rn
+        S = np.flatnonzero(ref[i] > 1e-12)
+        As = np.ascontiguousarray(A[:, S])
+        x0 = np.ascontiguousarray(x_prev[S])
+        t0 = time.perf_counter()
+        qp = solver(S.size)
+        qp.update(A=As, b=b, update_preconditioner=False)
+        qp.solve(x0, y_prev, None)
+        ts.append(time.perf_counter() - t0)
+        its.append(int(qp.results.info.iter))
+        x = np.zeros(m)
+        x[S] = qp.results.x
+        x_prev, y_prev = x, np.array(qp.results.y)
+        X.append(x)
+    return ts, its, np.array(X)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -167,6 +214,13 @@ def main() -> int:
         out[f"{key}_mean_iterations"] = float(np.mean(its))
         if variant != "equality_only":
             out[f"max_abs_activation_difference_{key}"] = float(np.abs(X - ref).max())
+    assert ref is not None
+    _prox_support_run(Cs[:20], taus[:20], fm, ref[:20])  # warm up (solver objects)
+    ts, its, X = _prox_support_run(Cs, taus, fm, ref)
+    out["prox_support_only_p50_us"], out["prox_support_only_p99_us"] = _stats(ts)
+    out["prox_support_only_mean_iterations"] = float(np.mean(its))
+    out["prox_support_only_mean_muscles"] = float(np.mean((ref > 1e-12).sum(axis=1)))
+    out["max_abs_activation_difference_prox_support_only"] = float(np.abs(X - ref).max())
     report(out, args.json, 48)
     return 0
 

@@ -22,10 +22,13 @@ def _run(script: str, *args: str) -> dict[str, float]:
 def test_qp_backends_benchmark_runs_and_backends_agree() -> None:
     d = _run("qp_backends.py", "--samples", "150")
     assert d["problems"] > 100
-    for key in ("dual", "daqp", "proxqp", "prox_default", "prox_sparse", "prox_equality_only"):
+    for key in ("dual", "daqp", "proxqp", "prox_default", "prox_sparse", "prox_equality_only",
+                "prox_support_only"):
         assert 0 < d[f"{key}_p50_us"] <= d[f"{key}_p99_us"]
     assert d["max_abs_activation_difference_dual"] < 1e-6
     assert d["max_abs_activation_difference_proxqp"] < 1e-6
+    assert d["max_abs_activation_difference_prox_support_only"] < 1e-6
+    assert 0 < d["prox_support_only_mean_muscles"] < d["muscles"]
 
 
 def test_online_step_benchmark_keys() -> None:
