@@ -58,7 +58,7 @@ def _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_col
         for k in range(m):
             forces[i, k] = np.nan
     fl |= kernel.finish(Ci, Ti, forces[i], f_max, tau[i], tf, iq_tx, iq_ty, Q[i, knee_index],
-                        pose, fb, act[i], res[i], knee[i], True)
+                        pose, fb, act[i], res[i], knee[i], True, knee_index)
     flags[i] |= fl
 
 
@@ -214,7 +214,7 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
             for k in range(forces.shape[0]):
                 forces[k] = np.nan
         fl |= kernel.finish(C, T, forces, f_max, tau, tf, iq_tx, iq_ty, q[knee_index], pose,
-                            fb, act, res, knee, True)
+                            fb, act, res, knee, True, knee_index)
     return fl
 
 

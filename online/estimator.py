@@ -102,13 +102,17 @@ class ForceEstimator:
         :meth:`step`).
     areas : cross-sectional areas A_i [m^2] (default: the muscle set's F_max / sigma).
     foot_body : the body the external load is applied to.
+    patella : route the quadriceps' pull on the tibia through the patellar ligament
+        (:mod:`online.patella`; the default). ``False``: the raw gait2392 segments act on the
+        tibia (their last point is where the patella would be), which loads the knee split
+        with the patellofemoral force.
     """
 
     def __init__(self, model: LimbModel, table: Any | None = None, *,
                  solver: str = "closed-form", areas: ArrayLike | None = None,
                  foot_body: str = "calcn_r", emg_muscles: tuple[str, ...] = (),
                  fusion_weight: float = 1.0, free_coordinates: tuple[str, ...] = (),
-                 **solver_options: float):
+                 patella: bool = True, **solver_options: float):
         self.model = model
         self.paths = MusclePaths(model)
         self.table = table
@@ -145,7 +149,10 @@ class ForceEstimator:
         self._closed_form = solver == "closed-form"
         self._w = (self.areas**2) / (self.areas**2).max()
         self._work = np.zeros((self.n, self.n + 1))
-        self._fb = kernel.fourbar_vector(fb)
+        from online.patella import no_links, patellar_links
+
+        self.patella = patellar_links(model) if patella else no_links(model)
+        self._fb = kernel.knee_vector(fb, self.patella)
         self._k = model.knee_index
         self._lo = model.ranges[:, 0].copy()
         self._hi = model.ranges[:, 1].copy()
@@ -258,7 +265,7 @@ class ForceEstimator:
                     fl |= kernel.finish(self.C, self.Ctxy, F, self.f_max, self._tau,
                                         self._tau_full, self._iv_tx, self._iv_ty, qa[self._k],
                                         self._pose, self._fb, self._act, self._res,
-                                        self._knee, False)
+                                        self._knee, False, self._k)
                 r.flags = fl
                 r.time_us = (time.perf_counter() - t0) * 1e6
                 return r
@@ -338,7 +345,7 @@ class ForceEstimator:
                 flags |= FLAG_INFEASIBLE
         flags |= kernel.finish(self.C, self.Ctxy, F, self.f_max, tau, tau_full, self._iv_tx,
                                self._iv_ty, qa[self._k], self._pose, self._fb, self._act,
-                               self._res, self._knee, self._closed_form)
+                               self._res, self._knee, self._closed_form, self._k)
         r.flags = flags
         r.time_us = (time.perf_counter() - t0) * 1e6
         return r

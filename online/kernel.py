@@ -173,8 +173,10 @@ def closed_form(C, w, tau, Fout, work):  # type: ignore[no-untyped-def]
 
 @_jit
 def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act, res, knee,
-           check_bounds):  # type: ignore[no-untyped-def]
-    """Activations, residual ``C F - tau`` and the knee forces; returns flags."""
+           check_bounds, knee_row):  # type: ignore[no-untyped-def]
+    """Activations, residual ``C F - tau`` and the knee forces; returns flags. ``fb`` is the
+    knee vector of :func:`knee_vector` (the four-bar, then optionally the patellar links),
+    ``knee_row`` the row of knee flexion in ``C``."""
     n, m = C.shape
     flags = 0
     for k in range(m):
@@ -191,6 +193,24 @@ def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act
     for k in range(m):
         Rx -= Ctxy[0, k] * Fm[k]
         Ry -= Ctxy[1, k] * Fm[k]
+    if fb.shape[0] > FOURBAR_LEN:
+        # patellar links (online.patella): muscle k pulls the tibia along its link with the
+        # tension that gives its knee moment, C_txy[:, k] -> C[knee, k] w_k(theta)
+        b = FOURBAR_LEN
+        nq = int(fb[b])
+        g0, gs, ng = fb[b + 1], fb[b + 2], int(fb[b + 3])
+        x = (theta - g0) / gs
+        i0 = min(max(int(math.floor(x)), 0), ng - 2)
+        f = min(max(x - i0, 0.0), 1.0)
+        wb = b + 4 + nq
+        for j in range(nq):
+            k = int(fb[b + 4 + j])
+            o = wb + (j * ng + i0) * 2
+            wx = (1.0 - f) * fb[o] + f * fb[o + 2]
+            wy = (1.0 - f) * fb[o + 1] + f * fb[o + 3]
+            ck = C[knee_row, k] * Fm[k]
+            Rx += Ctxy[0, k] * Fm[k] - ck * wx
+            Ry += Ctxy[1, k] * Fm[k] - ck * wy
     cs, sn = math.cos(theta), math.sin(theta)
     nx, ny = sn, cs
     knee[1] = Rx * cs - Ry * sn
@@ -270,7 +290,21 @@ def kkt_ok(A, a, c, tol, work):  # type: ignore[no-untyped-def]
     return True
 
 
+FOURBAR_LEN = 11
+"""Length of :func:`fourbar_vector`; a knee vector longer than that carries patellar links."""
+
+
+def knee_vector(fb: object, links: object | None = None) -> np.ndarray:
+    """The kernel's knee vector: :func:`fourbar_vector` then, when ``links`` (an
+    :class:`online.patella.PatellarLinks`) has muscles, its grid
+    (:meth:`~online.patella.PatellarLinks.vector`)."""
+    v = fourbar_vector(fb)
+    if links is None or len(links.muscles) == 0:  # type: ignore[attr-defined]
+        return v
+    return np.concatenate([v, links.vector()])  # type: ignore[attr-defined]
+
+
 def fourbar_vector(fb: object) -> np.ndarray:
-    """The kernel's packing of a :class:`limb.fourbar.FourBar`."""
+    """The kernel's packing of a :class:`limb.fourbar.FourBar` (:data:`FOURBAR_LEN` floats)."""
     return np.array([fb.A[0], fb.A[1], fb.B[0], fb.B[1], fb.c[0], fb.c[1],  # type: ignore[attr-defined]
                      fb.d[0], fb.d[1], fb.l_a, fb.l_p, fb.sigma], dtype=float)  # type: ignore[attr-defined]

@@ -12,7 +12,10 @@ Joint reaction
 
     where ``C_txy`` (2 x m) are the muscles' coefficients along the knee translations. The
     moment balance about the knee is the knee row of ``C F = tau_Mus`` (the muscles), so ``R``
-    passes through the four-bar's instant centre.
+    passes through the four-bar's instant centre. The quadriceps' columns are those of their
+    patellar links (:mod:`online.patella`: the pull along the patellar ligament that gives
+    each muscle's knee moment), not of their last path segment, whose end point on the tibia
+    stands for the patella and would load the tibia with the patellofemoral force.
 
 Decomposition (the plateau and the cruciates)
     With the tibial plateau normal ``n`` (the tibia's +y axis) and anterior direction ``t`` (its

@@ -11,8 +11,11 @@ from online.knee import knee_forces
 DISTAL = {"tibia_r", "talus_r", "calcn_r", "toes_r"}
 
 
-def free_body_reaction(model, paths, q, F, Fext, Pext):
-    """Force on the shank+foot from the femur, by summing every other force on that body."""
+def free_body_reaction(model, paths, q, F, Fext, Pext, links=None, C_knee=None):
+    """Force on the shank+foot from the femur, by summing every other force on that body.
+    With ``links`` (online.patella), each patellar muscle pulls the tibia along its link
+    instead of its last segment, with the tension that gives its knee moment ``C_knee[k]``
+    (lever by central differences of the insertion's world position along the four-bar)."""
     cfg = model.configuration(q)
     total = Fext.copy()
     pm = model.pin_model
@@ -26,8 +29,27 @@ def free_body_reaction(model, paths, q, F, Fext, Pext):
         v = paths._cond_sign[c] * q[paths._cond_col[c]]
         active[paths._cond_idx[c]] = (paths._cond_lo[c] - COND_TOL <= v
                                       <= paths._cond_hi[c] + COND_TOL)
+    patellar = {} if links is None else {int(k): j for j, k in enumerate(links.muscles)}
+
+    def insertion(qq, j, z):
+        T = links.insertion[j]
+        return model.configuration(qq).body_placement("tibia_r").act(np.array([T[0], T[1], z]))
+
     for k, mus in enumerate(model.muscles.muscles):
         idx = np.flatnonzero(paths._muscle_of_point == k)
+        if k in patellar:
+            j = patellar[k]
+            P = world[k][-1]
+            z = float(mus.points[-1].moving[2].value(-q[3]))
+            Tw = insertion(q, j, z)
+            u = (P - Tw) / np.linalg.norm(P - Tw)
+            h = 1e-6
+            qp, qm = q.copy(), q.copy()
+            qp[3] += h
+            qm[3] -= h
+            lever = u @ (insertion(qp, j, z) - insertion(qm, j, z)) / (2 * h)
+            total += C_knee[k] * F[k] / lever * u
+            continue
         bodies = [mus.points[i].body for i, g in enumerate(idx) if active[g]]
         W = world[k]
         for s in range(len(bodies) - 1):
@@ -39,18 +61,21 @@ def free_body_reaction(model, paths, q, F, Fext, Pext):
     return cfg.body_placement("femur_r").rotation.T @ R
 
 
+@pytest.mark.parametrize("patella", [True, False])
 @pytest.mark.parametrize("q_deg", [[30, 0, 0, 60, 10, 0], [10, 5, -5, 20, -10, 3],
                                    [70, 0, 0, 100, 20, 0]])
-def test_knee_reaction_matches_the_tibia_free_body(limb_model, q_deg):
-    est = ForceEstimator(limb_model, solver="qp")
+def test_knee_reaction_matches_the_tibia_free_body(limb_model, q_deg, patella):
+    est = ForceEstimator(limb_model, solver="qp", patella=patella)
     q = np.radians(q_deg)
     Fe, Pe, Me = foot_load(limb_model, q, 250.0, 40.0)
     r = est.step(q, Fe, Pe, Me).copy()
-    R = free_body_reaction(limb_model, est.paths, q, r.forces, Fe, Pe)
+    assert len(est.patella.muscles) == (4 if patella else 0)
+    R = free_body_reaction(limb_model, est.paths, q, r.forces, Fe, Pe,
+                           est.patella if patella else None, est.C[3].copy())
     pose = limb_model.fourbar.pose(q[3])
     N, T, acl, pcl, ok = knee_forces(R[0], R[1], pose, limb_model.fourbar.A,
                                      limb_model.fourbar.B)
-    assert r.knee == pytest.approx([N, T, acl, pcl], abs=1e-6)
+    assert r.knee == pytest.approx([N, T, acl, pcl], abs=1e-6 if not patella else 1e-3)
     # shear is the tibia-frame x component of the reaction
     c, s = math.cos(q[3]), math.sin(q[3])
     assert T == pytest.approx(R[0] * c - R[1] * s, abs=1e-9)
