@@ -90,11 +90,12 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    model_dir: str | Path | None = None, lock: Mapping[str, float] | None = None,
                    table: Any | None = None, solver: str = "closed-form",
                    dynamic: bool = False, cutoff_hz: float | None = 6.0,
-                   body: str = "calcn_r") -> TrialResult:
+                   body: str = "calcn_r", patella: bool = True) -> TrialResult:
     """Estimate muscle and knee forces for every row of ``kinematics`` (see the module
     documentation). ``loads`` in the world frame (ground for a floating-base trial, the pelvis
     frame for a fixed one), ``None`` for no external load; ``table`` an
-    :class:`online.table.CoefficientTable` or ``None`` (direct computation)."""
+    :class:`online.table.CoefficientTable` or ``None`` (direct computation); ``patella``: the
+    quadriceps pull the tibia through their patellar links (:mod:`online.patella`)."""
     leg = LimbModel(model_dir, lock=lock)
     t = kinematics.time
     N = t.shape[0]
@@ -110,7 +111,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         if outside:
             notes.append(f"{outside} kinematics samples lie outside the loads' time span "
                          f"[{loads.time[0]:.6g}, {loads.time[-1]:.6g}] s (flagged nonfinite)")
-    est = ForceEstimator(leg, table, solver=solver, foot_body=body)
+    est = ForceEstimator(leg, table, solver=solver, foot_body=body, patella=patella)
     floating = has_pelvis(kinematics)
     pelvis = None
     if floating:

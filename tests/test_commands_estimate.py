@@ -134,3 +134,18 @@ def test_bad_output_extension_and_missing_table(tmp_path, capsys):
 def test_unknown_solver_is_named(tmp_path, capsys, solver):
     rc, _, err = _run(capsys, "--kinematics", IK, "--solver", solver, "-o", tmp_path / "o.sto")
     assert rc == 2 and "unknown solver 'bogus'" in err
+
+
+def test_no_patella_changes_only_the_knee_forces(tmp_path, capsys):
+    a, b = tmp_path / "a.sto", tmp_path / "b.sto"
+    assert _run(capsys, "--kinematics", IK, "--external-loads", LOADS, "-o", a)[0] == 0
+    assert _run(capsys, "--kinematics", IK, "--external-loads", LOADS, "--no-patella",
+                "-o", b)[0] == 0
+    sa, sb = read_storage(a), read_storage(b)
+    assert any("patellar links" in c for c in sa.comments)
+    assert any("--no-patella" in c for c in sb.comments)
+    knee = [sa.labels.index(c) for c in KNEE_COLUMNS]
+    rest = [j for j in range(len(sa.labels)) if j not in knee]
+    assert np.array_equal(sa.data[:, rest], sb.data[:, rest])
+    shear = sa.labels.index("knee_contact_tangential_N")
+    assert np.abs(sb.data[:, shear]).max() > 5 * np.abs(sa.data[:, shear]).max()

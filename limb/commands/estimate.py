@@ -55,6 +55,9 @@ def register(subparsers: Any) -> None:
                    help="low-pass cutoff for --dynamic [Hz] (default 6, as OpenSim's ID "
                         "setup; <= 0: no filter)")
     p.add_argument("--body", default="calcn_r", help="body the foot load acts on")
+    p.add_argument("--no-patella", dest="patella", action="store_false",
+                   help="apply the quadriceps' last path segments to the tibia as they are "
+                        "(default: through their patellar links, online.patella)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -124,7 +127,7 @@ def _run(args: argparse.Namespace) -> int:
     res = estimate_trial(kin, loads, model_dir=args.model, lock=dict(args.lock or []),
                          table=table, solver=args.solver, dynamic=args.dynamic,
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
-                         body=args.body)
+                         body=args.body, patella=args.patella)
     notes = list(res.notes) + notes
     labels, data = res.columns()
     from online.estimator import FLAGS
@@ -136,7 +139,9 @@ def _run(args: argparse.Namespace) -> int:
         "Knee forces are the force the tibia receives from the femur, in the tibial-plateau "
         "(tibia body) frame: knee_contact_normal_N > 0 compression of the plateau, "
         "knee_contact_tangential_N > 0 pushes the tibia anteriorly, acl_force_N and "
-        "pcl_force_N > 0 tension in the cruciate link",
+        "pcl_force_N > 0 tension in the cruciate link; the quadriceps "
+        + ("pull the tibia along their patellar links (online.patella)" if args.patella
+           else "act on the tibia through their last path segments (--no-patella)"),
         "flags bit mask: " + ", ".join(f"{b} {n}" for n, b in FLAGS.items()) + " (0: ok)",
         f"mode: {res.mode}; solver: {args.solver}; model: {args.model or 'default limb'}; "
         f"table: {table_text}",
