@@ -257,6 +257,29 @@ def squat_online(model: Any, table: Any) -> dict[str, Any]:
     return out
 
 
+def model_agreement(cutoff_hz: float = 3.0) -> dict[str, Any]:
+    """Step 1b: FDM vs SGM, the 2022 paper's Table 3 (knee generalized force) on the 0 kg
+    closed-chain squat (the paper's protocol) and the 0 kg robot leg press."""
+    from limb.io.loads import loads_from_columns
+    from limb.io.storage import read_storage
+    from online.trial import fdm_vs_sgm
+
+    d = _data_dir("squat")
+    out: dict[str, Any] = {"cutoff_hz": cutoff_hz, "coordinate": "knee_flexion",
+                           "paper": {"icc": 1.000, "sem_percent": 0.042}}
+    for key, prefix in (("closed_chain", "squat_closed_"), ("leg_press", "squat_")):
+        tag = f"{prefix}{SQUAT_LOAD_KG}kg"
+        r = fdm_vs_sgm(read_storage(d / f"{tag}_ik.mot"),
+                       loads_from_columns(read_storage(d / f"{tag}_loads.mot")),
+                       cutoff_hz=cutoff_hz)
+        a = r.sgm_agreement
+        out[key] = {"file": f"{tag}_ik.mot", "icc": a.icc, "sem_percent": a.sem_percent,
+                    "range_Nm": a.value_range,
+                    "max_abs_inertia_Nm": float(np.nanmax(np.abs(r.fdm - r.sgm))),
+                    "pgm_sem_percent": r.pgm_agreement.sem_percent}
+    return out
+
+
 def ankle_identification(settings: DemoSettings, progress: bool = True) -> dict[str, Any]:
     """Step 2: identify the Hill ankle model on walk36 19-24 s and predict the whole trial."""
     from limb.ankle.geometry import limb_geometry
@@ -646,6 +669,12 @@ def _summary_text(S: dict[str, Any]) -> str:
     L.append(f"   knee (QP): contact peak {q['knee_contact_peak_N']:.0f} N, ACL peak "
              f"{q['acl_peak_N']:.0f} N, PCL peak {q['pcl_peak_N']:.0f} N; max |C F - tau| "
              f"{q['max_abs_residual_Nm']:.1e} N m")
+    g = S["fdm_vs_sgm"]
+    L.append(f"   FDM vs SGM (the paper's Table 3; knee, {SQUAT_LOAD_KG} kg, "
+             f"{g['cutoff_hz']:g} Hz): closed-chain squat ICC {g['closed_chain']['icc']:.6f}, "
+             f"SEM {g['closed_chain']['sem_percent']:.3f} % of the range (paper: 1.000, "
+             f"{g['paper']['sem_percent']:.3f} %); robot leg press ICC "
+             f"{g['leg_press']['icc']:.5f}, SEM {g['leg_press']['sem_percent']:.3f} %")
     a = S["ankle"]
     L.append(f"2. ankle: Hill model (TA, SOL, GM, GL EMG), walk36; CMA-ES {a['evaluations']} "
              f"evaluations in {a['seconds']:.1f} s on {a['window_s'][0]:g}-"
@@ -711,6 +740,9 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
     t0 = time.perf_counter()
     sq = squat_online(model, table)
     step_s["online loop"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    agree = model_agreement()
+    step_s["FDM vs SGM"] = time.perf_counter() - t0
     load1 = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
     ank = ankle_identification(settings)
@@ -769,6 +801,7 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
             "pcl_peak_N": float(np.nanmax(b.knee[:, 3])),
             "max_abs_residual_Nm": float(np.nanmax(np.abs(b.residual))),
         },
+        "fdm_vs_sgm": agree,
         "ankle": {
             "method": "cmaes", "evaluations": int(res.evaluations), "seconds": res.seconds,
             "window_s": list(IDENTIFICATION_WINDOW_S), "warmup_s": WARMUP_S,

@@ -64,12 +64,18 @@ def test_quick_demo_numbers_are_plausible(quick_run):
     assert sq["max_abs_residual_Nm"] < 1e-4
     assert all(v > 0 for v in sq["vasti_peak_N"].values())
     assert 0 < sq["knee_contact_peak_N"] < 2e4
+    assert sq["pcl_peak_N"] < 2000.0  # through the patellar links (online.patella)
     for solver in ("qp", "dual", "closed-form"):
         t = sq[solver]["timing"]
         assert 0 < t["median_us"] <= t["p99_us"] < 1e6 and t["n"] == 1000
     assert sq["closed-form"]["flags"]["nonfinite"] == 0
     # two exact solvers of the same QP: the same forces (1e-6 of F_max ~ 5 mN)
     assert sq["dual"]["max_abs_force_difference_to_qp_N"] < 0.05
+    # Table 3 on the paper's protocol, and the leg press's larger inertia beside it
+    g = S["fdm_vs_sgm"]
+    assert g["closed_chain"]["icc"] > 0.9999 and g["closed_chain"]["sem_percent"] < 0.1
+    assert g["leg_press"]["sem_percent"] > g["closed_chain"]["sem_percent"]
+    assert "FDM vs SGM" in (out / "summary.txt").read_text()
     an = S["ankle"]
     assert an["evaluations"] <= 1500
     assert an["scores"]["all"]["r"] > 0.5 and an["scores"]["all"]["n"] == 6097
