@@ -21,6 +21,8 @@ over). Per solve (median, p99 [us]) and mean iterations:
   reduced size, warm-started from the previous tick's forces and multipliers). The support is
   known in advance here, so this is the floor of any active-set screening placed in front of
   ProxSuite;
+- ``prox_default_inside_solve_*``, ``prox_equality_only_inside_solve_*``: ProxSuite's own
+  clock of its solve (``info.solve_time``), i.e. without Python or ``update``;
 - ``max_abs_activation_difference_*``: each backend against DAQP (exact).
 
 This shows where ProxSuite's time goes on this problem (~25 us per iteration, ~4 iterations
@@ -87,7 +89,7 @@ def _class_run(solver: Any, Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray
 
 
 def _prox_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, variant: str
-              ) -> tuple[list[float], list[int], np.ndarray]:
+              ) -> tuple[list[float], list[int], np.ndarray, list[float]]:
     import proxsuite
 
     m, n = fm.size, Cs.shape[1]
@@ -109,6 +111,7 @@ def _prox_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, variant: str
     st.eps_duality_gap_abs, st.eps_duality_gap_rel = eps, 0.0
     if variant == "refine1":
         st.nb_iterative_refinement = 1
+    st.compute_timings = True  # ProxSuite's own clock of its solve (info.solve_time [us])
 
     def unit(i: int) -> tuple[np.ndarray, np.ndarray]:
         A = Cs[i] * fm
@@ -125,7 +128,7 @@ def _prox_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, variant: str
                 compute_preconditioner=False)
     else:
         qp.init(H, np.zeros(m), A0, b0, None, None, None, compute_preconditioner=False)
-    X, ts, its = [], [], []
+    X, ts, its, inside = [], [], [], []
     for i in range(len(Cs)):
         A, b = unit(i)
         if variant == "sparse":
@@ -138,8 +141,9 @@ def _prox_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, variant: str
         qp.solve()
         ts.append(time.perf_counter() - t0)
         its.append(int(qp.results.info.iter))
+        inside.append(float(qp.results.info.solve_time) * 1e-6)
         X.append(np.array(qp.results.x))
-    return ts, its, np.array(X)
+    return ts, its, np.array(X), inside
 
 
 def _prox_support_run(Cs: np.ndarray, taus: np.ndarray, fm: np.ndarray, ref: np.ndarray
@@ -208,9 +212,12 @@ def main() -> int:
             out[f"max_abs_activation_difference_{key}"] = float(np.abs(X - ref).max())
     for variant in ("default", "eps1e-9", "no_gap", "refine1", "primal_ldlt", "equality_only",
                     "sparse"):
-        ts, its, X = _prox_run(Cs, taus, fm, variant)
+        ts, its, X, inside = _prox_run(Cs, taus, fm, variant)
         key = f"prox_{variant.replace('-', '_')}"
         out[f"{key}_p50_us"], out[f"{key}_p99_us"] = _stats(ts)
+        if variant in ("default", "equality_only"):
+            out[f"{key}_inside_solve_p50_us"], out[f"{key}_inside_solve_p99_us"] = \
+                _stats(inside)
         out[f"{key}_mean_iterations"] = float(np.mean(its))
         if variant != "equality_only":
             out[f"max_abs_activation_difference_{key}"] = float(np.abs(X - ref).max())

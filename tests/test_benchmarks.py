@@ -29,6 +29,7 @@ def test_qp_backends_benchmark_runs_and_backends_agree() -> None:
     assert d["max_abs_activation_difference_proxqp"] < 1e-6
     assert d["max_abs_activation_difference_prox_support_only"] < 1e-6
     assert 0 < d["prox_support_only_mean_muscles"] < d["muscles"]
+    assert 0 < d["prox_default_inside_solve_p50_us"] <= d["prox_default_p50_us"]
 
 
 def test_online_step_benchmark_keys() -> None:
