@@ -8,14 +8,14 @@ runs along the femur. Applied to the tibia as it stands, that force pushes the t
 its plateau by kilonewtons: it is the patellofemoral contact force, which in the body goes
 into the femur, not the tibia.
 
-In Delp et al. (1990), where gait2392's moving points come from, the patella is a body tied to
-the tibial tuberosity by a patellar ligament of constant length. Each moving point ``P_k``
-traces an arc about one tibial point: the least-squares circle through its path over the
-knee's range (-10 to 120 deg) has, for the default model, radius 10.0-15.1 cm and a largest
-residual of 0.7 mm.
-That centre ``T_k`` (tibia frame, sagittal x-y) is taken as the ligament's tibial insertion,
-and ``P_k -> T_k`` as the line along which muscle ``k`` pulls the tibia. The tension is the
-one that gives the tibia the muscle's own knee moment:
+In the model gait2392 derives from (Delp et al. 1990, IEEE TBME 37:757), the patella's
+position follows knee flexion and the patellar ligament keeps a constant length. Consistent
+with that, each moving point ``P_k`` traces an arc about one tibial point: the least-squares
+circle through its path over the knee's range (-10 to 120 deg) has, for the default model,
+radius 10.0-15.1 cm and a largest residual of 0.7 mm. That centre ``T_k`` (tibia frame,
+sagittal x-y) is taken as the ligament's tibial insertion, and ``P_k -> T_k`` as the line
+along which muscle ``k`` pulls the tibia. The tension is the one that gives the tibia the
+muscle's own knee moment:
 
     u_k(theta) = (P_k - T_k) / |P_k - T_k|                       (femur frame, unit)
     m_k(theta) = u_k . dT_k/dtheta = u_k . (p'(theta) + R'(theta) T_k)     [m]
@@ -31,8 +31,9 @@ tibia, femur frame) change, to
 
 The compiled knee split (:func:`online.kernel.finish`) reads ``w_k`` from a uniform grid
 over flexion (linear interpolation, 0.05 deg steps; the grid rides at the end of the kernel's
-knee vector, :func:`knee_vector`). The ratio ``F_pt / F`` (about 0.8 at 100 deg for the
-vasti) is reported by :meth:`PatellarLinks.tendon_ratio`.
+knee vector, :func:`online.kernel.knee_vector`). The ratio ``F_pt / F`` (0.65-0.86 at
+100 deg for the default model's four muscles, near 1 at 0-45 deg) is given by
+:meth:`PatellarLinks.tendon_ratio`.
 
 Muscles are taken as patellar when their last path point moves on the tibia with the knee
 angle and its path fits a circle within ``max_residual`` (5 mm); others are left as they are.
