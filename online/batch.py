@@ -164,6 +164,11 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb, use_table, t_kn, t_klo,
 NEED_DIRECT = 1 << 10
 """:func:`tick` could not use the table (out of range or band): the caller computes ``C``."""
 
+PRE_FAILED = 1 << 11
+""":func:`tick` stopped at its input checks (non-finite input, or the four-bar cannot close):
+nothing was computed. (A ``KNEE`` flag without it comes from the knee split of a computed
+sample, whose outputs stand.)"""
+
 
 @numba.njit(cache=True, nogil=True)
 def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB,  # type: ignore[no-untyped-def]  # noqa: E501
@@ -174,22 +179,26 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
          q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee,
          has_geo, g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
          g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d,
-         g_mv_vcol, g_P, g_dP, g_active, g_g, g_s):
+         g_mv_vcol, g_P, g_dP, g_active, g_g, g_s, tf_given):
     """One streaming tick in one compiled call (the table path): checks and four-bar, the
-    generalized forces by the compiled chain (no Pinocchio call), the table lookup and, with
-    ``solve``, the closed form and the knee split. When the table cannot serve ``q`` (out of
+    generalized forces by the compiled chain (no Pinocchio call; with ``tf_given``, ``tf``
+    already holds the caller's open-chain generalized forces, e.g. a floating-base inverse
+    dynamics, and ``tau = -G^T tf``), the table lookup and, with ``solve``, the closed form
+    and the knee split. When the table cannot serve ``q`` (out of
     the model's range or the band): with ``has_geo`` the coefficients are computed directly by
     :func:`online.geometry.muscle_geometry` (flag ``OUT_OF_BAND`` when in range); without,
     the flags carry ``NEED_DIRECT`` (``tau``, ``tf``, ``pose``, ``q_full`` are then ready for
-    the caller's own computation). Returns the flags."""
+    the caller's own computation). Returns the flags (with ``PRE_FAILED`` when the input
+    checks stopped it)."""
     n = q.shape[0]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
     fl = kernel.pre(q, Fe, Pe, Me, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose)
     if fl & (kernel.NONFINITE | kernel.KNEE):
-        return fl
-    chain.tau_full(q_full, Fe, Pe, Me, parent, R0, p0, axis, revolute, mass, com, supports,
-                   foot, gravity, Rw, ow, tf)
+        return fl | PRE_FAILED
+    if not tf_given:
+        chain.tau_full(q_full, Fe, Pe, Me, parent, R0, p0, axis, revolute, mass, com, supports,
+                       foot, gravity, Rw, ow, tf)
     for k in range(n):
         tau[k] = -tf[v_cols[k]]
     tau[knee_index] -= pose[2] * tf[iq_tx] + pose[3] * tf[iq_ty]
@@ -207,7 +216,7 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
                         axis, revolute, supports, Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
                         g_cond_point, g_cond_col, g_cond_val, g_mv_point, g_mv_col, g_mv_axis,
                         g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_P, g_dP,
-                        g_active, g_g, g_s, C, T, L, True)  # frames from chain.tau_full above
+                        g_active, g_g, g_s, C, T, L, not tf_given)  # frames: chain.tau_full
     if solve:
         if not kernel.closed_form(C, w, tau, forces, work):
             fl |= kernel.SOLVER
@@ -254,7 +263,8 @@ TICK_ARRAYS: tuple[tuple[str, str, int], ...] = (
 """The arrays of :func:`tick` in :func:`tick_packed`'s order: name, dtype, ndim."""
 
 TICK_SCALARS: tuple[str, ...] = ("t_kn", "t_klo", "t_khi", "t_scale", "knee_index", "iq_tx",
-                                 "iq_ty", "foot", "t_gcoef", "has_geo", "g_mv_vcol")
+                                 "iq_ty", "foot", "t_gcoef", "has_geo", "g_mv_vcol",
+                                 "tf_given")
 """The scalars of :func:`tick` in the packed float64 vector (the integers stored exactly)."""
 
 
@@ -341,4 +351,4 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
                 _v1(a, s, 61, i8), _v2(a, s, 62, f8), _v2(a, s, 63, f8), _v2(a, s, 64, f8),
                 _v2(a, s, 65, f8), _v2(a, s, 66, f8), _v2(a, s, 67, f8), _v2(a, s, 68, f8),
                 int(sc[10]), _v2(a, s, 69, f8), _v2(a, s, 70, f8), _v1(a, s, 71, b1),
-                _v1(a, s, 72, f8), _v2(a, s, 73, f8))
+                _v1(a, s, 72, f8), _v2(a, s, 73, f8), sc[11] != 0.0)

@@ -38,6 +38,7 @@ from online.solvers import make_solver
 from online.table import KNEE_TRANSLATION_SCALE
 
 _NEED_DIRECT = 1 << 10  # online.batch.NEED_DIRECT (kept here to import batch lazily)
+_PRE_FAILED = 1 << 11  # online.batch.PRE_FAILED
 
 FloatArray = NDArray[np.float64]
 
@@ -212,8 +213,10 @@ class ForceEstimator:
                            t_khi=tb.knee_range[1], t_scale=KNEE_TRANSLATION_SCALE,
                            knee_index=self._k, iq_tx=self._iq_tx, iq_ty=self._iq_ty,
                            foot=ch.foot, t_gcoef=tb._k_gcoef,
-                           has_geo=float(self._geo is not None), g_mv_vcol=geo["mv_vcol"])
+                           has_geo=float(self._geo is not None), g_mv_vcol=geo["mv_vcol"],
+                           tf_given=0.0)
             self._tick_pack = batch.TickPack(arrays, scalars)
+            self._tf_slot = batch.TICK_SCALARS.index("tf_given")
 
     def _geometry_arrays(self) -> dict[str, Any]:
         """The compiled direct geometry's arrays (:mod:`online.geometry`) for the tick, or
@@ -252,10 +255,31 @@ class ForceEstimator:
             raise InputError(f"step needs q ({self.n},) and force, point, moment (3,), got "
                              f"{qa.shape}, {Fe.shape}, {Pe.shape}, {Me.shape}")
         dyn = v is not None and a is not None
+        tf_in = None
+        if tau_full is not None:
+            tf_in = (tau_full if type(tau_full) is np.ndarray and tau_full.dtype == np.float64
+                     else np.asarray(tau_full, dtype=float))
+            if tf_in.shape != (self.model.nv,):
+                raise InputError(f"tau_full must have shape ({self.model.nv},) (Pinocchio "
+                                 f"velocity order), got {tf_in.shape}")
+            if dyn:
+                raise InputError("pass either v and a or tau_full, not both")
+            if not math.isfinite(tf_in.sum()):
+                return self._fail(FLAG_NONFINITE, t0)
         pk = self._tick_pack
-        if pk is not None and tau_full is None and not dyn and hill_forces is None:
-            fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape, pk.scalars)
-            if not fl & (_NEED_DIRECT | FLAG_NONFINITE | FLAG_KNEE):
+        if pk is not None and not dyn and hill_forces is None:
+            if tf_in is not None:
+                self._tau_full[:] = tf_in
+                pk.scalars[self._tf_slot] = 1.0
+                try:
+                    fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape,
+                                    pk.scalars)
+                finally:
+                    pk.scalars[self._tf_slot] = 0.0
+            else:
+                fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape,
+                                pk.scalars)
+            if not fl & (_NEED_DIRECT | _PRE_FAILED):
                 if not self._closed_form:
                     F = self._F
                     if not self.solver.solve(self.C, self._tau, F):
@@ -269,19 +293,9 @@ class ForceEstimator:
                 r.flags = fl
                 r.time_us = (time.perf_counter() - t0) * 1e6
                 return r
-            if fl & (FLAG_NONFINITE | FLAG_KNEE):
-                return self._fail(fl, t0)
+            if fl & _PRE_FAILED:
+                return self._fail(fl & ~_PRE_FAILED, t0)
             # out of range or band: the general path below computes C directly
-        tf_in = None
-        if tau_full is not None:
-            tf_in = np.asarray(tau_full, dtype=float)
-            if tf_in.shape != (self.model.nv,):
-                raise InputError(f"tau_full must have shape ({self.model.nv},) (Pinocchio "
-                                 f"velocity order), got {tf_in.shape}")
-            if dyn:
-                raise InputError("pass either v and a or tau_full, not both")
-            if not math.isfinite(tf_in.sum()):
-                return self._fail(FLAG_NONFINITE, t0)
         if dyn:
             va = np.asarray(v, dtype=float)
             aa = np.asarray(a, dtype=float)

@@ -105,3 +105,36 @@ def test_singular_closed_form_gives_nan_forces_and_the_solver_flag(
         est._w[:] = w
     again = est.step(q, F, P, M)
     assert np.abs(again.forces - good.forces).max() < 1e-9
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_tau_full_tick_equals_the_python_path(small_table_estimator: ForceEstimator,
+                                              limb_model, solver: str) -> None:
+    """step(q, tau_full=...) runs the compiled tick (tf given, no chain) and agrees with the
+    estimator's Python path (the same table, looked up in Python; Pinocchio out of the band)
+    in every output, in and out of the band."""
+    est = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    ref = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    ref._tick_pack = None  # the general (Python) path
+    rng = np.random.default_rng(5)
+    qs = list(est.table.sample_in_band(rng, 4)) + [np.radians([20, 3, 2, 95, 5, 1])]
+    split_flagged = 0
+    for q in qs:
+        tf = rng.normal(0.0, 30.0, limb_model.nv)
+        tf[est._v_cols[3]] -= 60.0  # an extensor demand at the knee
+        a = est.step(q, tau_full=tf).copy()
+        b = ref.step(q, tau_full=tf).copy()
+        assert a.flags == b.flags
+        assert bool(a.flags & 4) == (not est.table.in_band(q))
+        split_flagged += bool(a.flags & 64)
+        for x, y in ((a.tau, b.tau), (a.forces, b.forces), (a.knee, b.knee),
+                     (a.residual, b.residual)):
+            # the compiled lookup reads float32 coefficients (< 1e-8 m from the float64 ones)
+            assert np.allclose(x, y, rtol=1e-6, atol=1e-4), (x, y)
+    # random tau_full often leaves no valid knee split (flag 64): the sample's outputs stand,
+    # as in the Python path (they were NaN'ed by the compiled closed-form tick before)
+    assert split_flagged > 0 or solver != "closed-form"
+    assert est._tick_pack.scalars[est._tf_slot] == 0.0  # reset after each call
+    # and a NaN in tau_full is a flagged sample, the loop goes on
+    bad = np.full(limb_model.nv, np.nan)
+    assert est.step(qs[0], tau_full=bad).flags & 1
