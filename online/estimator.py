@@ -145,6 +145,7 @@ class ForceEstimator:
             raise InputError(f"foot_body {foot_body!r} is not a body of the model")
         self._foot_joint = pm.frames[pm.getFrameId(foot_body)].parentJoint
         self._data = pm.createData()
+        self._data_dyn = pm.createData()  # the dynamic path's RNEA (no allocation per tick)
         fb = model.fourbar
         # kernel constants and buffers
         self._closed_form = solver == "closed-form"
@@ -372,7 +373,7 @@ class ForceEstimator:
         af[m._iv_tx] += cfg.knee.ddp[0] * v[k] ** 2
         af[m._iv_ty] += cfg.knee.ddp[1] * v[k] ** 2
         pm = m.pin_model
-        data = pm.createData()
+        data = self._data_dyn
         return np.asarray(pin.rnea(pm, data, cfg.q_full, vf, af)
                           - pin.computeGeneralizedGravity(pm, data, cfg.q_full))
 

@@ -62,6 +62,13 @@ def test_dynamic_model_adds_inertia(limb_model):
     assert not np.allclose(static, dyn)
     still = est.step(q, v=np.zeros(6), a=np.zeros(6)).tau.copy()
     assert still == pytest.approx(static, abs=1e-9)
+    # tau_Mus = -(tau_I + tau_G + tau_Ext): the difference is limb.dynamics' tau_I, and the
+    # estimator's reused Pinocchio data give the same answer call after call
+    from limb.dynamics import inertial_torque
+
+    tau_i = inertial_torque(limb_model.configuration(q), v, a)
+    assert dyn - static == pytest.approx(-tau_i, abs=1e-9)
+    assert est.step(q, v=v, a=a).tau == pytest.approx(dyn, abs=1e-12)
 
 
 def test_bad_shapes_raise(limb_model):
