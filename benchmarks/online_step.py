@@ -12,6 +12,9 @@ and flagged, as in use). Measured per sample (median, p99 [us]):
 - ``daqp``: the same QP with DAQP's native interface (exact active set);
 - ``dual``: the same QP solved exactly in its 6-dimensional dual (compiled semismooth Newton,
   :class:`online.dual_qp.DualQP`);
+- ``dynamic``: the closed-form step with the full dynamic model (``step(q, F, P, M, v, a)``;
+  velocities and accelerations by finite differences of the squat at 40 Hz; compiled RNEA,
+  :func:`online.chain.inertial`), in-band ticks;
 - ``direct``: the closed-form step without a table (coefficients recomputed with Pinocchio);
 - ``slsqp``: the QP of the same sample solved by scipy's SLSQP (coefficients from the table);
 - ``batch_samples_per_s``: :meth:`ForceEstimator.run` (compiled closed form) over the trial;
@@ -77,6 +80,18 @@ def time_steps(est, Q, F, P, M, repeat: int) -> list[float]:  # type: ignore[no-
     return ts
 
 
+def time_dynamic_steps(est, Q, F, P, M, V, A) -> list[float]:  # type: ignore[no-untyped-def]
+    for i in range(min(200, Q.shape[0])):
+        est.step(Q[i], F[i], P[i], M[i], V[i], A[i])
+    rows = [(Q[i], F[i], P[i], M[i], V[i], A[i]) for i in range(Q.shape[0])]
+    ts = []
+    for q, f, p, m, v, a in rows:
+        t0 = time.perf_counter()
+        est.step(q, f, p, m, v, a)
+        ts.append((time.perf_counter() - t0) * 1e6)
+    return ts
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -108,6 +123,11 @@ def main() -> int:
         # out-of-band ones, their coefficients computed directly (online.geometry)
         out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
         out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = p50_p99(ts.ravel())
+
+    V = np.gradient(Q, 1.0 / 40.0, axis=0)
+    A = np.gradient(V, 1.0 / 40.0, axis=0)
+    ts_dyn = np.array(time_dynamic_steps(cf, Q, F, P, M, V, A))
+    out["dynamic_p50_us"], out["dynamic_p99_us"] = p50_p99(ts_dyn[inband])
 
     direct = ForceEstimator(model, None, solver="closed-form")
     out["direct_p50_us"], out["direct_p99_us"] = p50_p99(time_steps(direct, Q[:1000], F[:1000],

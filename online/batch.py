@@ -179,17 +179,23 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
          q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee,
          has_geo, g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
          g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d,
-         g_mv_vcol, g_P, g_dP, g_active, g_g, g_s, tf_given):
+         g_mv_vcol, g_P, g_dP, g_active, g_g, g_s, tf_given, inertia, v_in, a_in, vf, af, ti,
+         dW, dyn_given):
     """One streaming tick in one compiled call (the table path): checks and four-bar, the
-    generalized forces by the compiled chain (no Pinocchio call; with ``tf_given``, ``tf``
-    already holds the caller's open-chain generalized forces, e.g. a floating-base inverse
-    dynamics, and ``tau = -G^T tf``), the table lookup and, with ``solve``, the closed form
-    and the knee split. When the table cannot serve ``q`` (out of
-    the model's range or the band): with ``has_geo`` the coefficients are computed directly by
-    :func:`online.geometry.muscle_geometry` (flag ``OUT_OF_BAND`` when in range); without,
-    the flags carry ``NEED_DIRECT`` (``tau``, ``tf``, ``pose``, ``q_full`` are then ready for
-    the caller's own computation). Returns the flags (with ``PRE_FAILED`` when the input
-    checks stopped it)."""
+    generalized forces by the compiled chain (no Pinocchio call), the table lookup and, with
+    ``solve``, the closed form and the knee split.
+
+    With ``tf_given``, ``tf`` already holds the caller's open-chain generalized forces (e.g. a
+    floating-base inverse dynamics) and ``tau = -G^T tf``. With ``dyn_given``, the full dynamic
+    model: the inertial forces of :func:`online.chain.inertial` at ``v_in``, ``a_in`` mapped
+    through the four-bar (``v_full = G v``, ``a_full = G a + p''(theta) v_knee^2``) are taken
+    off ``tf``.
+
+    When the table cannot serve ``q`` (out of the model's range or the band): with ``has_geo``
+    the coefficients are computed directly by :func:`online.geometry.muscle_geometry` (flag
+    ``OUT_OF_BAND`` when in range); without, the flags carry ``NEED_DIRECT`` (``tau``, ``tf``,
+    ``pose``, ``q_full`` are then ready for the caller's own computation). Returns the flags
+    (with ``PRE_FAILED`` when the input checks stopped it)."""
     n = q.shape[0]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
@@ -199,6 +205,23 @@ def tick(q, Fe, Pe, Me, solve, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, 
     if not tf_given:
         chain.tau_full(q_full, Fe, Pe, Me, parent, R0, p0, axis, revolute, mass, com, supports,
                        foot, gravity, Rw, ow, tf)
+    if dyn_given:
+        if tf_given:  # (the estimator refuses both; the frames would be missing)
+            chain.forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
+        for k in range(vf.shape[0]):
+            vf[k] = 0.0
+            af[k] = 0.0
+        for k in range(n):
+            vf[v_cols[k]] = v_in[k]
+            af[v_cols[k]] = a_in[k]
+        kv, ka = v_in[knee_index], a_in[knee_index]
+        ddx, ddy = kernel.fourbar_ddp(q[knee_index], fb, pose)
+        vf[iq_tx], vf[iq_ty] = pose[2] * kv, pose[3] * kv
+        af[iq_tx] = pose[2] * ka + ddx * kv * kv
+        af[iq_ty] = pose[3] * ka + ddy * kv * kv
+        chain.inertial(vf, af, parent, axis, revolute, mass, com, inertia, Rw, ow, dW, ti)
+        for k in range(tf.shape[0]):
+            tf[k] -= ti[k]
     for k in range(n):
         tau[k] = -tf[v_cols[k]]
     tau[knee_index] -= pose[2] * tf[iq_tx] + pose[3] * tf[iq_ty]
@@ -259,12 +282,14 @@ TICK_ARRAYS: tuple[tuple[str, str, int], ...] = (
     ("g_mv_b", "float64", 2), ("g_mv_c", "float64", 2), ("g_mv_d", "float64", 2),
     ("g_P", "float64", 2), ("g_dP", "float64", 2), ("g_active", "bool", 1),
     ("g_g", "float64", 1), ("g_s", "float64", 2),
+    ("inertia", "float64", 3), ("v_in", "float64", 1), ("a_in", "float64", 1),
+    ("vf", "float64", 1), ("af", "float64", 1), ("ti", "float64", 1), ("dW", "float64", 2),
 )
 """The arrays of :func:`tick` in :func:`tick_packed`'s order: name, dtype, ndim."""
 
 TICK_SCALARS: tuple[str, ...] = ("t_kn", "t_klo", "t_khi", "t_scale", "knee_index", "iq_tx",
                                  "iq_ty", "foot", "t_gcoef", "has_geo", "g_mv_vcol",
-                                 "tf_given")
+                                 "tf_given", "dyn_given")
 """The scalars of :func:`tick` in the packed float64 vector (the integers stored exactly)."""
 
 
@@ -351,4 +376,6 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
                 _v1(a, s, 61, i8), _v2(a, s, 62, f8), _v2(a, s, 63, f8), _v2(a, s, 64, f8),
                 _v2(a, s, 65, f8), _v2(a, s, 66, f8), _v2(a, s, 67, f8), _v2(a, s, 68, f8),
                 int(sc[10]), _v2(a, s, 69, f8), _v2(a, s, 70, f8), _v1(a, s, 71, b1),
-                _v1(a, s, 72, f8), _v2(a, s, 73, f8), sc[11] != 0.0)
+                _v1(a, s, 72, f8), _v2(a, s, 73, f8), sc[11] != 0.0,
+                _v3(a, s, 74, f8), _v1(a, s, 75, f8), _v1(a, s, 76, f8), _v1(a, s, 77, f8),
+                _v1(a, s, 78, f8), _v1(a, s, 79, f8), _v2(a, s, 80, f8), sc[12] != 0.0)

@@ -11,7 +11,9 @@ and of a free moment ``M``: ``s_k . M`` (revolute only). So, in the open-chain c
     tau_G,k   = sum_{bodies b moved by k} s_k . ((c_b - o_k) x m_b g)    (= -g_pin(q_full))
     tau_Ext,k = s_k . ((P - o_k) x F + M)   (k supports the foot)
 
-which :func:`tau_full` evaluates for one sample; tested against Pinocchio.
+which :func:`tau_full` evaluates for one sample; tested against Pinocchio. :func:`inertial`
+gives the inertial generalized forces ``rnea(q, v, a) - g(q)`` by the recursive Newton-Euler
+algorithm in the world frame (also tested against Pinocchio).
 """
 
 from __future__ import annotations
@@ -52,6 +54,8 @@ class ChainArrays:
         self.revolute = revolute
         self.mass = np.array([pm.inertias[j].mass for j in range(1, nj + 1)])
         self.com = np.array([pm.inertias[j].lever for j in range(1, nj + 1)])
+        # rotational inertia about the centre of mass, joint frame [kg m^2]
+        self.inertia = np.array([pm.inertias[j].inertia for j in range(1, nj + 1)])
         # supports[k, j]: joint k moves joint j's body
         sup = np.zeros((nj, nj), dtype=np.bool_)
         for j in range(1, nj + 1):
@@ -153,6 +157,108 @@ def tau_full(q, F, P, M, parent, R0, p0, axis, revolute, mass, com, supports, fo
             else:
                 t += s0 * F[0] + s1 * F[1] + s2 * F[2]
         out[k] = t
+
+
+@_jit
+def inertial(v, a, parent, axis, revolute, mass, com, inertia, Rw, ow, W, out):  # type: ignore[no-untyped-def]  # noqa: E501
+    """Open-chain inertial generalized forces ``out = M(q) a + C(q, v) v`` (Pinocchio's
+    ``rnea(q, v, a) - g(q)``) with ``Rw``, ``ow`` from :func:`forward` at ``q`` and the fixed
+    base at rest. ``W`` (nj, 18) scratch. Forward pass, joint ``j`` of parent ``p`` (world
+    axis ``s``, ``r = o_j - o_p``):
+
+        revolute:  w_j = w_p + s v_j,  al_j = al_p + s a_j + w_p x s v_j,
+                   acc_j = acc_p + al_p x r + w_p x (w_p x r)
+        prismatic: w_j = w_p,  al_j = al_p,
+                   acc_j = acc_p + al_p x r + w_p x (w_p x r) + s a_j + 2 w_p x s v_j
+
+    body ``j`` (centre ``c = o_j + R_j com_j``, ``rho = c - o_j``, ``I = R_j I_j R_j^T``):
+    ``f = m (acc_j + al_j x rho + w_j x (w_j x rho))``, moment about ``o_j``
+    ``n = I al_j + w_j x I w_j + rho x f``; backward pass ``f_p += f_j``,
+    ``n_p += n_j + r x f_j``; ``out_j = s . n_j`` (revolute) or ``s . f_j`` (prismatic)."""
+    nj = v.shape[0]
+    for j in range(nj):
+        s0 = Rw[j, 0, 0] * axis[j, 0] + Rw[j, 0, 1] * axis[j, 1] + Rw[j, 0, 2] * axis[j, 2]
+        s1 = Rw[j, 1, 0] * axis[j, 0] + Rw[j, 1, 1] * axis[j, 1] + Rw[j, 1, 2] * axis[j, 2]
+        s2 = Rw[j, 2, 0] * axis[j, 0] + Rw[j, 2, 1] * axis[j, 1] + Rw[j, 2, 2] * axis[j, 2]
+        W[j, 15], W[j, 16], W[j, 17] = s0, s1, s2
+        p = parent[j]
+        if p < 0:
+            w0 = w1 = w2 = 0.0
+            l0 = l1 = l2 = 0.0
+            c0 = c1 = c2 = 0.0
+            r0, r1, r2 = 0.0, 0.0, 0.0
+        else:
+            w0, w1, w2 = W[p, 0], W[p, 1], W[p, 2]
+            l0, l1, l2 = W[p, 3], W[p, 4], W[p, 5]
+            c0, c1, c2 = W[p, 6], W[p, 7], W[p, 8]
+            r0, r1, r2 = ow[j, 0] - ow[p, 0], ow[j, 1] - ow[p, 1], ow[j, 2] - ow[p, 2]
+        # acc_j = acc_p + al_p x r + w_p x (w_p x r)
+        x0, x1, x2 = w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0
+        c0 += l1 * r2 - l2 * r1 + w1 * x2 - w2 * x1
+        c1 += l2 * r0 - l0 * r2 + w2 * x0 - w0 * x2
+        c2 += l0 * r1 - l1 * r0 + w0 * x1 - w1 * x0
+        qd, qdd = v[j], a[j]
+        if revolute[j]:
+            l0 += s0 * qdd + (w1 * s2 - w2 * s1) * qd
+            l1 += s1 * qdd + (w2 * s0 - w0 * s2) * qd
+            l2 += s2 * qdd + (w0 * s1 - w1 * s0) * qd
+            w0 += s0 * qd
+            w1 += s1 * qd
+            w2 += s2 * qd
+        else:
+            c0 += s0 * qdd + 2.0 * (w1 * s2 - w2 * s1) * qd
+            c1 += s1 * qdd + 2.0 * (w2 * s0 - w0 * s2) * qd
+            c2 += s2 * qdd + 2.0 * (w0 * s1 - w1 * s0) * qd
+        W[j, 0], W[j, 1], W[j, 2] = w0, w1, w2
+        W[j, 3], W[j, 4], W[j, 5] = l0, l1, l2
+        W[j, 6], W[j, 7], W[j, 8] = c0, c1, c2
+        # the body: f and its moment about o_j
+        m = mass[j]
+        h0 = Rw[j, 0, 0] * com[j, 0] + Rw[j, 0, 1] * com[j, 1] + Rw[j, 0, 2] * com[j, 2]
+        h1 = Rw[j, 1, 0] * com[j, 0] + Rw[j, 1, 1] * com[j, 1] + Rw[j, 1, 2] * com[j, 2]
+        h2 = Rw[j, 2, 0] * com[j, 0] + Rw[j, 2, 1] * com[j, 1] + Rw[j, 2, 2] * com[j, 2]
+        x0, x1, x2 = w1 * h2 - w2 * h1, w2 * h0 - w0 * h2, w0 * h1 - w1 * h0
+        f0 = m * (c0 + l1 * h2 - l2 * h1 + w1 * x2 - w2 * x1)
+        f1 = m * (c1 + l2 * h0 - l0 * h2 + w2 * x0 - w0 * x2)
+        f2 = m * (c2 + l0 * h1 - l1 * h0 + w0 * x1 - w1 * x0)
+        # I in the joint frame: b = R^T w, e = R^T al; world I w = R (I b), I al = R (I e)
+        b0 = Rw[j, 0, 0] * w0 + Rw[j, 1, 0] * w1 + Rw[j, 2, 0] * w2
+        b1 = Rw[j, 0, 1] * w0 + Rw[j, 1, 1] * w1 + Rw[j, 2, 1] * w2
+        b2 = Rw[j, 0, 2] * w0 + Rw[j, 1, 2] * w1 + Rw[j, 2, 2] * w2
+        e0 = Rw[j, 0, 0] * l0 + Rw[j, 1, 0] * l1 + Rw[j, 2, 0] * l2
+        e1 = Rw[j, 0, 1] * l0 + Rw[j, 1, 1] * l1 + Rw[j, 2, 1] * l2
+        e2 = Rw[j, 0, 2] * l0 + Rw[j, 1, 2] * l1 + Rw[j, 2, 2] * l2
+        ib0 = inertia[j, 0, 0] * b0 + inertia[j, 0, 1] * b1 + inertia[j, 0, 2] * b2
+        ib1 = inertia[j, 1, 0] * b0 + inertia[j, 1, 1] * b1 + inertia[j, 1, 2] * b2
+        ib2 = inertia[j, 2, 0] * b0 + inertia[j, 2, 1] * b1 + inertia[j, 2, 2] * b2
+        ie0 = inertia[j, 0, 0] * e0 + inertia[j, 0, 1] * e1 + inertia[j, 0, 2] * e2
+        ie1 = inertia[j, 1, 0] * e0 + inertia[j, 1, 1] * e1 + inertia[j, 1, 2] * e2
+        ie2 = inertia[j, 2, 0] * e0 + inertia[j, 2, 1] * e1 + inertia[j, 2, 2] * e2
+        # local: n_c = I e + b x I b, then to world
+        k0 = ie0 + b1 * ib2 - b2 * ib1
+        k1 = ie1 + b2 * ib0 - b0 * ib2
+        k2 = ie2 + b0 * ib1 - b1 * ib0
+        n0 = Rw[j, 0, 0] * k0 + Rw[j, 0, 1] * k1 + Rw[j, 0, 2] * k2 + h1 * f2 - h2 * f1
+        n1 = Rw[j, 1, 0] * k0 + Rw[j, 1, 1] * k1 + Rw[j, 1, 2] * k2 + h2 * f0 - h0 * f2
+        n2 = Rw[j, 2, 0] * k0 + Rw[j, 2, 1] * k1 + Rw[j, 2, 2] * k2 + h0 * f1 - h1 * f0
+        W[j, 9], W[j, 10], W[j, 11] = f0, f1, f2
+        W[j, 12], W[j, 13], W[j, 14] = n0, n1, n2
+    for j in range(nj - 1, -1, -1):
+        f0, f1, f2 = W[j, 9], W[j, 10], W[j, 11]
+        n0, n1, n2 = W[j, 12], W[j, 13], W[j, 14]
+        if revolute[j]:
+            out[j] = W[j, 15] * n0 + W[j, 16] * n1 + W[j, 17] * n2
+        else:
+            out[j] = W[j, 15] * f0 + W[j, 16] * f1 + W[j, 17] * f2
+        p = parent[j]
+        if p >= 0:
+            r0, r1, r2 = ow[j, 0] - ow[p, 0], ow[j, 1] - ow[p, 1], ow[j, 2] - ow[p, 2]
+            W[p, 9] += f0
+            W[p, 10] += f1
+            W[p, 11] += f2
+            W[p, 12] += n0 + r1 * f2 - r2 * f1
+            W[p, 13] += n1 + r2 * f0 - r0 * f2
+            W[p, 14] += n2 + r0 * f1 - r1 * f0
 
 
 def tau_full_py(chain: ChainArrays, q_full: NDArray[np.float64], F: NDArray[np.float64],

@@ -207,7 +207,10 @@ class ForceEstimator:
                 pose=self._pose, tf=self._tau_full, Rw=np.empty((model.nv, 3, 3)),
                 ow=np.empty((model.nv, 3)), work=self._work, C=self.C, T=self.Ctxy, L=self.L,
                 wk=np.empty(K), d=np.empty(self.n), buf=np.empty(P), tau=self._tau,
-                forces=self._F, act=self._act, res=self._res, knee=self._knee)
+                forces=self._F, act=self._act, res=self._res, knee=self._knee,
+                inertia=ch.inertia, v_in=np.zeros(self.n), a_in=np.zeros(self.n),
+                vf=np.zeros(model.nv), af=np.zeros(model.nv), ti=np.zeros(model.nv),
+                dW=np.zeros((model.nv, 18)))
             geo = self._geo_dict
             arrays.update({f"g_{k}": v for k, v in geo.items() if k != "mv_vcol"})
             scalars = dict(t_kn=tb.knee_index, t_klo=tb.knee_range[0],
@@ -215,9 +218,11 @@ class ForceEstimator:
                            knee_index=self._k, iq_tx=self._iq_tx, iq_ty=self._iq_ty,
                            foot=ch.foot, t_gcoef=tb._k_gcoef,
                            has_geo=float(self._geo is not None), g_mv_vcol=geo["mv_vcol"],
-                           tf_given=0.0)
+                           tf_given=0.0, dyn_given=0.0)
             self._tick_pack = batch.TickPack(arrays, scalars)
             self._tf_slot = batch.TICK_SCALARS.index("tf_given")
+            self._dyn_slot = batch.TICK_SCALARS.index("dyn_given")
+            self._v_in, self._a_in = arrays["v_in"], arrays["a_in"]
 
     def _geometry_arrays(self) -> dict[str, Any]:
         """The compiled direct geometry's arrays (:mod:`online.geometry`) for the tick, or
@@ -267,16 +272,32 @@ class ForceEstimator:
                 raise InputError("pass either v and a or tau_full, not both")
             if not math.isfinite(tf_in.sum()):
                 return self._fail(FLAG_NONFINITE, t0)
+        va = aa = None
+        if dyn:
+            va = np.asarray(v, dtype=float)
+            aa = np.asarray(a, dtype=float)
+            if va.shape != (self.n,) or aa.shape != (self.n,):
+                raise InputError(f"v and a must have shape ({self.n},), got {va.shape}, "
+                                 f"{aa.shape}")
+            if not (math.isfinite(va.sum()) and math.isfinite(aa.sum())):
+                return self._fail(FLAG_NONFINITE, t0)
         pk = self._tick_pack
-        if pk is not None and not dyn and hill_forces is None:
+        if pk is not None and hill_forces is None:
+            slot = -1
             if tf_in is not None:
                 self._tau_full[:] = tf_in
-                pk.scalars[self._tf_slot] = 1.0
+                slot = self._tf_slot
+            elif dyn:
+                self._v_in[:] = va
+                self._a_in[:] = aa
+                slot = self._dyn_slot
+            if slot >= 0:
+                pk.scalars[slot] = 1.0
                 try:
                     fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape,
                                     pk.scalars)
                 finally:
-                    pk.scalars[self._tf_slot] = 0.0
+                    pk.scalars[slot] = 0.0
             else:
                 fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape,
                                 pk.scalars)
@@ -297,14 +318,6 @@ class ForceEstimator:
             if fl & _PRE_FAILED:
                 return self._fail(fl & ~_PRE_FAILED, t0)
             # out of range or band: the general path below computes C directly
-        if dyn:
-            va = np.asarray(v, dtype=float)
-            aa = np.asarray(a, dtype=float)
-            if va.shape != (self.n,) or aa.shape != (self.n,):
-                raise InputError(f"v and a must have shape ({self.n},), got {va.shape}, "
-                                 f"{aa.shape}")
-            if not (math.isfinite(va.sum()) and math.isfinite(aa.sum())):
-                return self._fail(FLAG_NONFINITE, t0)
         flags = kernel.pre(qa, Fe, Pe, Me, self._lo, self._hi, self._k, self._fb, self._q_cols,
                            self._iq_tx, self._iq_ty, self._q_full, self._pose)
         if flags & (FLAG_NONFINITE | FLAG_KNEE):

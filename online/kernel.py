@@ -73,6 +73,31 @@ def fourbar_pose(theta, fb, pose):  # type: ignore[no-untyped-def]
 
 
 @_jit
+def fourbar_ddp(theta, fb, pose):  # type: ignore[no-untyped-def]
+    """Second derivative ``d^2 p / d theta^2`` [m/rad^2] of the tibia origin at ``theta``,
+    from ``pose`` of :func:`fourbar_pose` at the same angle (both links keep their lengths:
+    ``(C - A) . C'' + |C'|^2 = 0``, likewise for ``D``; as :meth:`limb.fourbar.FourBar.pose`).
+    Returns ``(ddpx, ddpy)``."""
+    Ax, Ay, Bx, By = fb[0], fb[1], fb[2], fb[3]
+    cx, cy, dx, dy = fb[4], fb[5], fb[6], fb[7]
+    cs, sn = math.cos(theta), math.sin(theta)
+    dpx, dpy = pose[2], pose[3]
+    Cx, Cy, Dx, Dy = pose[4], pose[5], pose[6], pose[7]
+    rcx, rcy = -sn * cx + cs * cy, -cs * cx - sn * cy
+    rdx, rdy = -sn * dx + cs * dy, -cs * dx - sn * dy
+    m11, m12 = Cx - Ax, Cy - Ay
+    m21, m22 = Dx - Bx, Dy - By
+    det = m11 * m22 - m12 * m21
+    vCx, vCy = dpx + rcx, dpy + rcy
+    vDx, vDy = dpx + rdx, dpy + rdy
+    Rcx, Rcy = cs * cx + sn * cy, -sn * cx + cs * cy
+    Rdx, Rdy = cs * dx + sn * dy, -sn * dx + cs * dy
+    r1 = -(vCx * vCx + vCy * vCy - (m11 * Rcx + m12 * Rcy))
+    r2 = -(vDx * vDx + vDy * vDy - (m21 * Rdx + m22 * Rdy))
+    return (m22 * r1 - m12 * r2) / det, (-m21 * r1 + m11 * r2) / det
+
+
+@_jit
 def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):  # type: ignore[no-untyped-def]  # noqa: E501
     """Check the sample and write ``q_full`` and the four-bar ``pose``; returns the flags
     (``NONFINITE`` means: skip the sample; ``KNEE``: the four-bar cannot close)."""

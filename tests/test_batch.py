@@ -138,3 +138,59 @@ def test_tau_full_tick_equals_the_python_path(small_table_estimator: ForceEstima
     # and a NaN in tau_full is a flagged sample, the loop goes on
     bad = np.full(limb_model.nv, np.nan)
     assert est.step(qs[0], tau_full=bad).flags & 1
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_dynamic_tick_equals_the_python_path(small_table_estimator: ForceEstimator,
+                                             limb_model, solver: str) -> None:
+    """step(q, F, P, M, v, a) runs the compiled tick with the compiled RNEA
+    (online.chain.inertial through the four-bar) and agrees with the Python path (the same
+    table; Pinocchio's RNEA), in and out of the band."""
+    est = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    ref = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    ref._tick_pack = None
+    rng = np.random.default_rng(7)
+    qs = list(est.table.sample_in_band(rng, 4)) + [np.radians([20, 3, 2, 95, 5, 1])]
+    F, P, M = np.array([5.0, 250.0, 10.0]), np.array([0.05, -0.9, 0.05]), np.zeros(3)
+    for q in qs:
+        v, a = rng.normal(0, 2.0, 6), rng.normal(0, 20.0, 6)
+        x = est.step(q, F, P, M, v, a).copy()
+        y = ref.step(q, F, P, M, v, a).copy()
+        still = est.step(q, F, P, M).tau.copy()
+        assert x.flags == y.flags
+        assert not np.allclose(x.tau, still)  # the inertia is there
+        for u, w in ((x.tau, y.tau), (x.forces, y.forces), (x.knee, y.knee)):
+            assert np.allclose(u, w, rtol=1e-6, atol=1e-4), (u, w)
+    assert est._tick_pack.scalars[est._dyn_slot] == 0.0
+    assert est.step(qs[0], F, P, M, np.full(6, np.nan), np.zeros(6)).flags & 1
+
+
+def test_compiled_rnea_equals_pinocchio(limb_model) -> None:
+    import pinocchio as pin
+
+    from online.chain import ChainArrays, forward, inertial
+
+    pm = limb_model.pin_model
+    data = pm.createData()
+    ch = ChainArrays(pm, pm.frames[pm.getFrameId("calcn_r")].parentJoint)
+    nj = ch.nj
+    Rw, ow, W, out = np.empty((nj, 3, 3)), np.empty((nj, 3)), np.empty((nj, 18)), np.empty(nj)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q, v, a = rng.normal(0, 0.5, nj), rng.normal(0, 2, nj), rng.normal(0, 5, nj)
+        forward(q, ch.parent, ch.R0, ch.p0, ch.axis, ch.revolute, Rw, ow)
+        inertial(v, a, ch.parent, ch.axis, ch.revolute, ch.mass, ch.com, ch.inertia, Rw, ow,
+                 W, out)
+        ref = pin.rnea(pm, data, q, v, a) - pin.computeGeneralizedGravity(pm, data, q)
+        assert np.abs(out - ref).max() < 1e-12 * max(1.0, np.abs(ref).max())
+
+
+def test_fourbar_ddp_equals_the_python_four_bar(limb_model) -> None:
+    from online import kernel
+
+    fb = limb_model.fourbar
+    vec = kernel.fourbar_vector(fb)
+    pose = np.zeros(8)
+    for th in np.radians(np.linspace(-10, 120, 27)):
+        assert kernel.fourbar_pose(th, vec, pose)
+        assert kernel.fourbar_ddp(th, vec, pose) == pytest.approx(fb.pose(th).ddp, abs=1e-12)

@@ -340,7 +340,9 @@ def test_live_view_plays_in_a_connecting_browser(model: LimbModel, mpaths: Muscl
     assert _child_pids() == before  # server and browser gone
     m = _masks(shot)
     assert int(m["bone"].sum()) > 3000 and int(m["red"].sum()) > 200
-    assert int(m["acl"].sum()) > 10
+    # both cruciate links drawn in their colours (34 and 72 px on a quiet machine; the ACL
+    # came out at 9 px once on a loaded one, where the shown frame depends on timing)
+    assert int(m["acl"].sum()) > 3 and int(m["pcl"].sum()) > 3
 
 
 # --------------------------------------------------------------------------- command line
