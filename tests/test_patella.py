@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from limb.errors import InputError
 from limb.io.loads import loads_from_columns
 from limb.io.storage import read_storage
 from limb.paths import MusclePaths
@@ -120,3 +121,26 @@ def test_no_links_leaves_the_four_bar_vector(limb_model):
     assert len(nl.muscles) == 0
     assert np.array_equal(kernel.knee_vector(limb_model.fourbar, nl),
                           kernel.fourbar_vector(limb_model.fourbar))
+
+
+def test_a_link_that_cannot_carry_its_moment_is_a_clear_error(limb_model, links,
+                                                              monkeypatch):
+    """A four-bar whose tibia would move the first link's insertion only along the link
+    (lever m = 0) cannot transmit that muscle's knee moment: construction names the muscle,
+    the angle and the bound."""
+    import dataclasses
+
+    T = links.insertion[0]
+    fb = limb_model.fourbar
+    real_pose = fb.pose
+
+    def pose(theta):
+        c, s = math.cos(theta), math.sin(theta)
+        dR_T = np.array([-s * T[0] + c * T[1], -c * T[0] - s * T[1]])
+        return dataclasses.replace(real_pose(theta), dp=tuple(-dR_T))
+
+    monkeypatch.setattr(type(fb), "pose", lambda self, theta: pose(theta))
+    with pytest.raises(InputError, match=r"^patellar link of rect_fem_r: lever m = \S+ m at "
+                       r"-?\d+\.\d\d deg flexion; it must stay beyond 0\.001 m over the "
+                       r"knee's range$"):
+        patellar_links(limb_model)
