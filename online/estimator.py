@@ -293,14 +293,12 @@ class ForceEstimator:
                 slot = self._dyn_slot
             if slot >= 0:
                 pk.scalars[slot] = 1.0
-                try:
-                    fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape,
-                                    pk.scalars)
-                finally:
-                    pk.scalars[slot] = 0.0
-            else:
+            try:
                 fl = self._tick(qa, Fe, Pe, Me, self._closed_form, pk.addr, pk.shape,
                                 pk.scalars)
+            finally:
+                if slot >= 0:
+                    pk.scalars[slot] = 0.0
             if not fl & (_NEED_DIRECT | _PRE_FAILED):
                 if not self._closed_form:
                     F = self._F

@@ -171,18 +171,14 @@ def patellar_links(model: LimbModel, *, step: float = GRID_STEP,
         length.append(r)
         resid.append(res)
         points.append((fx, fy, sign))
-    links = PatellarLinks(np.array(muscles, dtype=np.int64), tuple(names),
-                          np.array(ins, dtype=float).reshape(-1, 2), np.array(length),
-                          np.array(resid), float(grid[0]), float(step),
-                          np.zeros((len(muscles), ng, 2)), model, tuple(points))
-    if not muscles:
-        return links
-    poses = [model.fourbar.pose(float(th)) for th in grid]
-    dp = np.array([ps.dp for ps in poses])
-    cs, sn = np.cos(grid), np.sin(grid)
+    insertion = np.array(ins, dtype=float).reshape(-1, 2)
+    weights = np.zeros((len(muscles), ng, 2))
+    if muscles:
+        dp = np.array([model.fourbar.pose(float(th)).dp for th in grid])
+        cs, sn = np.cos(grid), np.sin(grid)
     for j in range(len(muscles)):
         fx, fy, sg = points[j]
-        T = links.insertion[j]
+        T = insertion[j]
         ex = np.asarray(fx.value(sg * grid), dtype=float) - T[0]  # type: ignore[attr-defined]
         ey = np.asarray(fy.value(sg * grid), dtype=float) - T[1]  # type: ignore[attr-defined]
         ux, uy = cs * ex + sn * ey, -sn * ex + cs * ey  # R (P - T)
@@ -194,9 +190,11 @@ def patellar_links(model: LimbModel, *, step: float = GRID_STEP,
             raise InputError(f"patellar link of {names[j]}: lever m = {lever[i]:.3g} m at "
                              f"{math.degrees(grid[i]):.2f} deg flexion; it must stay beyond "
                              f"{MIN_LEVER} m over the knee's range")
-        links.weights[j, :, 0] = ux / lever
-        links.weights[j, :, 1] = uy / lever
-    return links
+        weights[j, :, 0] = ux / lever
+        weights[j, :, 1] = uy / lever
+    return PatellarLinks(np.array(muscles, dtype=np.int64), tuple(names), insertion,
+                         np.array(length), np.array(resid), float(grid[0]), float(step),
+                         weights, model, tuple(points))
 
 
 def no_links(model: LimbModel) -> PatellarLinks:
