@@ -112,7 +112,16 @@ FLAGS: Final[dict[str, int]] = {
 
 
 def describe_flags(flags: int) -> list[str]:
-    """The names of the bits set in ``flags`` (:data:`FLAGS` order)."""
+    """The names of the bits set in ``flags``.
+
+    Parameters
+    ----------
+    flags : a bit mask of :data:`FLAGS` (bits outside it are ignored).
+
+    Returns
+    -------
+    list of str : the names of its set bits, in :data:`FLAGS` order (empty for 0).
+    """
     return [name for name, bit in FLAGS.items() if flags & bit]
 
 

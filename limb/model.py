@@ -108,14 +108,24 @@ class ModelDescription:
 class ModelIndex(Bundle):
     """Where the independent coordinates sit in Pinocchio's vectors (:meth:`LimbModel.index`).
 
-    Kernel fields: ``q_cols`` (n,) / ``v_cols`` (n,) the configuration / velocity index of
-    each independent coordinate; ``q_locked`` (nq,) [rad] the configuration with every
-    independent coordinate and knee translation at 0 and the locked coordinates at their
-    values; ``lo``/``hi`` (n,) the coordinate ranges [rad or m]; ``knee_index`` the knee
-    flexion's position in ``q``; ``iq_tx``, ``iq_ty`` / ``iv_tx``, ``iv_ty`` the knee
-    translations' configuration / velocity indices. Plain fields: ``coordinates``, ``nq``,
-    ``nv`` and ``v_index`` (every joint name -> velocity index, locked and knee joints
-    included)."""
+    The kernel fields (``q_cols`` to ``iv_ty``) declare their dtype and ndim
+    (:mod:`limb.layout`); the plain fields (``coordinates`` to ``v_index``) do not reach the
+    kernels.
+
+    Attributes
+    ----------
+    q_cols, v_cols : (n,) int64 the configuration / velocity index of each independent
+        coordinate in Pinocchio's ``q_full`` / ``v_full``.
+    q_locked : (nq,) [rad] the configuration with every independent coordinate and knee
+        translation at 0 and the locked coordinates at their values.
+    lo, hi : (n,) the coordinate ranges [rad or m].
+    knee_index : the knee flexion's position in ``q``.
+    iq_tx, iq_ty : the knee translations' configuration indices.
+    iv_tx, iv_ty : the knee translations' velocity indices.
+    coordinates : (n,) names of the independent coordinates, in ``q`` order.
+    nq, nv : sizes of Pinocchio's configuration and velocity vectors.
+    v_index : every joint name -> velocity index (locked and knee joints included).
+    """
 
     name = "model index"
     q_cols: NDArray[np.int64] = array_field("int64", 1)
@@ -145,6 +155,15 @@ class LimbModel:
     floating_base : prepend the six pelvis coordinates (OpenSim ``ground_pelvis``).
     gravity : gravity vector in the world frame [m/s^2] (the pelvis frame for a fixed base;
         default ``(0, -9.80665, 0)``, a standing subject). Set it for a seated or supine patient.
+    muscle_set : the muscle set to use instead of the folder's (:mod:`limb.muscleset`).
+
+    Raises
+    ------
+    ModelFileError : a missing or malformed model description, a URDF that is missing, that
+        Pinocchio cannot read or that lacks a coordinate or knee-translation joint.
+    InputError : ``gravity`` not 3 finite numbers; ``knee_flexion`` locked.
+    UnknownNameError : a locked name that is not a coordinate.
+    CoordinateRangeError : a locked value outside its coordinate's range.
     """
 
     def __init__(self, folder: str | Path | None = None, *, lock: Mapping[str, float] | None = None,
@@ -216,22 +235,68 @@ class LimbModel:
             int(self._iv_ty), self.coordinates, self.nq, self.nv, dict(self._iv))
 
     def index(self) -> ModelIndex:
-        """The index maps the kernels need (:class:`ModelIndex`; one object per model, its
-        arrays must not be written)."""
+        """The index maps the kernels need.
+
+        Returns
+        -------
+        :class:`ModelIndex` : one object per model, shared (its arrays must not be written).
+        """
         return self._index
 
     # ------------------------------------------------------------------ names and checks
     def coordinate_index(self, name: str) -> int:
+        """The position of coordinate ``name`` in ``q``.
+
+        Parameters
+        ----------
+        name : an independent coordinate (limb name, e.g. ``"knee_flexion"``).
+
+        Returns
+        -------
+        int : its index in :attr:`coordinates`.
+
+        Raises
+        ------
+        UnknownNameError : ``name`` is not an independent coordinate (locked ones are not).
+        """
         try:
             return self.coordinates.index(name)
         except ValueError:
             raise UnknownNameError("coordinate", name, self.coordinates) from None
 
     def joint_id(self, name: str) -> int:
+        """Pinocchio's joint id of a coordinate or knee-translation joint.
+
+        Parameters
+        ----------
+        name : a coordinate of the model (locked ones included) or ``knee_tx``/``knee_ty``
+            (an unknown name is a plain ``KeyError``).
+
+        Returns
+        -------
+        int : the joint id in :attr:`pin_model`.
+        """
         return self._jid[name]
 
     def check(self, q: ArrayLike) -> FloatArray:
-        """Return ``q`` as a float array after checking shape, finiteness and ranges."""
+        """``q`` as a float array after checking its shape and ranges.
+
+        The range test also rejects NaN; the floating-base coordinates have infinite ranges,
+        so an infinite value passes there.
+
+        Parameters
+        ----------
+        q : (n,) independent coordinates [rad or m].
+
+        Returns
+        -------
+        (n,) float array : ``q``.
+
+        Raises
+        ------
+        InputError : ``q`` does not have shape (n,).
+        CoordinateRangeError : a coordinate outside its range, or NaN.
+        """
         qa = np.asarray(q, dtype=float)
         if qa.shape != (self.n,):
             raise InputError(f"q must have shape ({self.n},) for coordinates "
@@ -244,18 +309,63 @@ class LimbModel:
         return qa
 
     def in_range(self, q: FloatArray) -> bool:
+        """Whether every coordinate lies in its range (no shape check; NaN is out of range).
+
+        Parameters
+        ----------
+        q : (n,) independent coordinates [rad or m].
+
+        Returns
+        -------
+        bool
+        """
         return bool(np.all((q >= self.ranges[:, 0]) & (q <= self.ranges[:, 1])))
 
     def neutral(self) -> FloatArray:
-        """All independent coordinates at 0 (clipped into range)."""
+        """All independent coordinates at 0 (clipped into range).
+
+        Returns
+        -------
+        (n,) coordinates [rad or m].
+        """
         return np.clip(np.zeros(self.n), self.ranges[:, 0], self.ranges[:, 1])
 
     # ------------------------------------------------------------------ maps
     def knee_pose(self, theta: float) -> FourBarPose:
+        """The four-bar's pose at knee flexion ``theta`` (:meth:`limb.fourbar.FourBar.pose`).
+
+        Parameters
+        ----------
+        theta : knee flexion [rad].
+
+        Returns
+        -------
+        :class:`~limb.fourbar.FourBarPose` : tibia origin in the femur frame and its
+            derivatives [m, m/rad, m/rad^2].
+
+        Raises
+        ------
+        InputError : the four-bar cannot close at ``theta`` (raised by ``FourBar.pose``).
+        """
         return self.fourbar.pose(theta)
 
     def full_q(self, q: FloatArray, pose: FourBarPose | None = None) -> FloatArray:
-        """Pinocchio configuration ``q_full`` of the independent coordinates ``q``."""
+        """Pinocchio configuration ``q_full`` of the independent coordinates ``q``: the locked
+        values, ``q`` in its columns and the knee translations ``p(knee_flexion)``.
+
+        Parameters
+        ----------
+        q : (n,) independent coordinates [rad or m] (not checked).
+        pose : the four-bar pose at ``q``'s knee flexion (default: computed).
+
+        Returns
+        -------
+        (nq,) configuration [rad, m].
+
+        Raises
+        ------
+        InputError : without ``pose``, the four-bar cannot close at the knee flexion.
+        """
         if pose is None:
             pose = self.fourbar.pose(float(q[self.knee_index]))
         qf = self._q_locked.copy()
@@ -264,12 +374,32 @@ class LimbModel:
         return qf
 
     def velocity_map(self, pose: FourBarPose) -> FloatArray:
-        """``G = d q_full / d q`` (nv x n)."""
+        """``G = d q_full / d q`` (see the module documentation).
+
+        Parameters
+        ----------
+        pose : the four-bar pose at the configuration's knee flexion.
+
+        Returns
+        -------
+        (nv, n) velocity map ``G`` [-, m/rad in the knee-translation rows] (a new array).
+        """
         G = self._G0.copy()
         G[self._iv_tx, self.knee_index], G[self._iv_ty, self.knee_index] = pose.dp
         return G
 
     def configuration(self, q: ArrayLike, *, check: bool = True) -> Configuration:
+        """The kinematics at ``q`` (a new :class:`Configuration`).
+
+        Parameters
+        ----------
+        q : (n,) independent coordinates [rad or m].
+        check : check ``q`` with :meth:`check` first.
+
+        Returns
+        -------
+        :class:`Configuration`.
+        """
         return Configuration(self, q, check=check)
 
 
@@ -277,8 +407,26 @@ class Configuration:
     """A limb configuration with its kinematics computed (forward kinematics, joint Jacobians,
     frame placements), in the style of pink's ``Configuration``.
 
-    Attributes: ``q`` (n,) independent coordinates; ``q_full`` Pinocchio configuration;
-    ``knee`` the four-bar pose; ``G`` the velocity map (nv x n); ``data`` Pinocchio data.
+    Parameters
+    ----------
+    model : the limb.
+    q : (n,) independent coordinates [rad or m].
+    check : check ``q`` with :meth:`LimbModel.check` first.
+    data : Pinocchio data to compute into (reused, e.g. by :meth:`limb.paths.MusclePaths.at`);
+        default a new one.
+
+    Attributes
+    ----------
+    q : (n,) independent coordinates [rad or m].
+    q_full : (nq,) Pinocchio configuration.
+    knee : the four-bar pose (:class:`~limb.fourbar.FourBarPose`).
+    G : (nv, n) the velocity map.
+    data : Pinocchio data.
+
+    Raises
+    ------
+    InputError, CoordinateRangeError : from :meth:`LimbModel.check` (with ``check``), or the
+        four-bar cannot close at the knee flexion.
     """
 
     def __init__(self, model: LimbModel, q: ArrayLike, *, check: bool = True,
@@ -293,15 +441,39 @@ class Configuration:
         pin.updateFramePlacements(model.pin_model, self.data)
 
     def body_placement(self, body: str) -> pin.SE3:
-        """World placement of a body frame (``pelvis``, ``femur_r``, ...)."""
+        """World placement of a body frame.
+
+        Parameters
+        ----------
+        body : a frame of the model (``pelvis``, ``femur_r``, ...).
+
+        Returns
+        -------
+        ``pinocchio.SE3`` : the frame's placement in the world [m].
+
+        Raises
+        ------
+        UnknownNameError : ``body`` is not a frame of the model.
+        """
         m = self.model.pin_model
         if not m.existFrame(body):
             raise UnknownNameError("body", body, [f.name for f in m.frames])
         return self.data.oMf[m.getFrameId(body)]
 
     def point_jacobian(self, body: str, point: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """World position [m] of a point fixed in ``body`` (body-frame coordinates [m]) and its
-        Jacobian in the independent coordinates (3 x n) [m/rad or m/m]."""
+        """World position of a point fixed in ``body`` and its Jacobian in the independent
+        coordinates.
+
+        Parameters
+        ----------
+        body : a frame of the model (not checked: an unknown name fails inside Pinocchio with
+            an ``IndexError``; :meth:`body_placement` checks it).
+        point : (3,) the point in the body frame [m].
+
+        Returns
+        -------
+        (p, J) : position (3,) [m] and Jacobian (3, n) [m/rad or m/m].
+        """
         m = self.model.pin_model
         fid = m.getFrameId(body)
         frame = m.frames[fid]
@@ -313,7 +485,16 @@ class Configuration:
         return p, Jp @ self.G
 
     def body_angular_jacobian(self, body: str) -> FloatArray:
-        """Angular-velocity Jacobian of a body in the world frame (3 x n)."""
+        """Angular-velocity Jacobian of a body in the world frame.
+
+        Parameters
+        ----------
+        body : a frame of the model (not checked, as in :meth:`point_jacobian`).
+
+        Returns
+        -------
+        (3, n) Jacobian [rad/rad or rad/m].
+        """
         m = self.model.pin_model
         frame = m.frames[m.getFrameId(body)]
         J = pin.getJointJacobian(m, self.data, frame.parentJoint, pin.ReferenceFrame.WORLD)

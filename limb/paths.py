@@ -44,12 +44,18 @@ COND_TOL = 1e-5
 
 @dataclass(frozen=True)
 class MuscleGeometry:
-    """Lengths ``L`` [m] (m,) and coefficients ``C = -(dL/dq)^T`` [m] (n, m) at one
-    configuration; ``moment_arms`` is ``C`` (r = -dL/dq).
+    """Lengths and coefficients of every muscle at one configuration; the property
+    ``moment_arms`` is ``C`` (r = -dL/dq).
 
-    ``C_knee_translation`` (2, m) [-] holds ``-(dL/d knee_tx, dL/d knee_ty)^T``: how a unit
-    muscle tension pushes the tibia along the femur's x and y axes (the open chain's knee
-    translations). The knee joint reaction is computed from it (see :mod:`online.knee`)."""
+    Attributes
+    ----------
+    lengths : (m,) musculotendon lengths ``L`` [m].
+    C : (n, m) coefficients ``C = -(dL/dq)^T`` [m] (rotational coordinates; [-] for the
+        floating base's translations).
+    C_knee_translation : (2, m) [-] ``-(dL/d knee_tx, dL/d knee_ty)^T``: how a unit muscle
+        tension pushes the tibia along the femur's x and y axes (the open chain's knee
+        translations). The knee joint reaction is computed from it (see :mod:`online.knee`).
+    """
 
     lengths: FloatArray
     C: FloatArray
@@ -107,6 +113,16 @@ class MusclePaths:
     """Precompiled muscle paths on a :class:`LimbModel`.
 
     Call :meth:`compute` on a :class:`Configuration` (or :meth:`at` with ``q``).
+
+    Parameters
+    ----------
+    model : the limb.
+    muscles : the muscle set (default: the model's, ``model.muscles``).
+
+    Raises
+    ------
+    ModelFileError : a path point on a body the model lacks, a path coordinate that is not a
+        coordinate of the limb (nor locked), or moving path points of more than one coordinate.
     """
 
     def __init__(self, model: LimbModel, muscles: MuscleSet | None = None):
@@ -216,7 +232,12 @@ class MusclePaths:
             self._wrapper = PathWrapper(self)
 
     def arrays(self) -> PathArrays:
-        """The paths as arrays (:class:`PathArrays`; shared, not copied: do not write)."""
+        """The paths as arrays.
+
+        Returns
+        -------
+        :class:`PathArrays` : shared, not copied (do not write).
+        """
         return PathArrays(
             tuple(self._joints), self._slot, self._x0, self._muscle_of_point, self._n_points,
             self._cond_idx, self._cond_col, self._cond_sign, self._cond_lo, self._cond_hi,
@@ -238,7 +259,22 @@ class MusclePaths:
 
     def at(self, q: FloatArray, *, check: bool = True) -> MuscleGeometry:
         """Lengths and coefficients at independent coordinates ``q`` (reuses one Pinocchio
-        data object: not thread-safe)."""
+        data object: not thread-safe).
+
+        Parameters
+        ----------
+        q : (n,) independent coordinates [rad or m].
+        check : check ``q`` (:meth:`LimbModel.check`) first.
+
+        Returns
+        -------
+        :class:`MuscleGeometry`.
+
+        Raises
+        ------
+        InputError, CoordinateRangeError : from the check (with ``check``), or the four-bar
+            cannot close (see :class:`~limb.model.Configuration`).
+        """
         return self.compute(Configuration(self.model, q, check=check, data=self._data))
 
     def _segments(self, active: NDArray[np.bool_]
@@ -266,6 +302,15 @@ class MusclePaths:
         ``data.J``), ``u . (v_k + w_k x P) = [u; P x u] . [v_k; w_k]``, so
         ``dL/dq_full = sum_segments (w_end J s_end - w_start J s_start)`` with ``s`` the support
         mask of each point's joint, then ``dL/dq = dL/dq_full G``.
+
+        Parameters
+        ----------
+        cfg : a configuration of :attr:`model` (its joint Jacobians computed).
+
+        Returns
+        -------
+        :class:`MuscleGeometry` : lengths (m,) [m], ``C`` (n, m) [m], ``C_knee_translation``
+            (2, m) [-].
         """
         data = cfg.data
         q = cfg.q
@@ -322,7 +367,18 @@ class MusclePaths:
         return MuscleGeometry(L, -dL.T, -dLf[:, self._txy].T)
 
     def world_paths(self, cfg: Configuration) -> list[FloatArray]:
-        """Active path-point world positions per muscle (for drawing), list of (k, 3)."""
+        """Active path-point world positions per muscle (for drawing; the path points only,
+        without the wrapping surfaces' tangent points).
+
+        Parameters
+        ----------
+        cfg : a configuration of :attr:`model`.
+
+        Returns
+        -------
+        list of (k, 3) arrays [m] : one per muscle, in :attr:`names` order (``k`` its active
+            points).
+        """
         X = self._x0.copy()
         q = cfg.q
         for idx, f, sign, col, axis, fixed in self._moving:

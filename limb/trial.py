@@ -303,7 +303,16 @@ class PreparedTrial:
         return self.tau_full is not None
 
     def rows(self, keep: NDArray[np.bool_] | NDArray[np.intp]) -> PreparedTrial:
-        """The trial restricted to the rows ``keep`` (a mask or indices)."""
+        """The trial restricted to some rows.
+
+        Parameters
+        ----------
+        keep : (N,) bool mask or row indices.
+
+        Returns
+        -------
+        :class:`PreparedTrial` : the kept rows (names, notes and mode unchanged).
+        """
         def sub(x: FloatArray | None) -> FloatArray | None:
             return None if x is None else x[keep]
 

@@ -99,12 +99,18 @@ class ExternalLoadsSpec:
 
 @dataclass(frozen=True, eq=False)
 class FootLoads:
-    """An external load in the ground frame: ``force`` (n, 3) [N] applied at ``point`` (n, 3)
-    [m], plus the free ``moment`` (n, 3) [N m] (the torque columns), at ``time`` (n,) [s].
+    """An external load in the ground frame. The moment about the ground origin is
+    ``point x force + moment`` (:meth:`moment_about_origin`).
 
-    ``body`` is the body it applies to ("" if unknown), ``columns`` the 9 storage columns used
-    (empty names for absent point/torque), ``description`` says which they were. The moment
-    about the ground origin is ``point x force + moment``.
+    Attributes
+    ----------
+    time : (n,) sample times [s].
+    force : (n, 3) the force [N].
+    point : (n, 3) its point of application [m].
+    moment : (n, 3) the free moment (the torque columns) [N m].
+    body : the body it applies to (``""`` if unknown).
+    columns : the 9 storage columns used (empty names for absent point/torque).
+    description : says which columns they were.
     """
 
     time: NDArray[np.float64]
@@ -116,7 +122,12 @@ class FootLoads:
     description: str = ""
 
     def moment_about_origin(self) -> NDArray[np.float64]:
-        """``point x force + moment`` (n, 3) [N m]: the load's moment about the ground origin."""
+        """The load's moment about the ground origin.
+
+        Returns
+        -------
+        (n, 3) ``point x force + moment`` [N m].
+        """
         return np.cross(self.point, self.force) + self.moment
 
 

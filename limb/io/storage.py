@@ -71,13 +71,26 @@ def _readonly(a: NDArray[np.float64]) -> NDArray[np.float64]:
 
 @dataclass(frozen=True, eq=False)
 class Storage:
-    """A table of time series: ``time`` [s] (n,) and ``data`` (n, m) with one column per label.
+    """A table of time series, one data column per label.
 
-    Values are stored as read (no unit conversion); ``in_degrees`` says whether rotational
-    columns are in degrees (OpenSim's ``inDegrees`` header field). ``header`` holds every
-    ``key=value`` (or SIMM ``key value``) header entry as text, ``comments`` the free lines,
-    ``source`` the file it was read from (empty if built in memory; used in error messages).
-    Arrays are float64 and read-only.
+    Values are stored as read (no unit conversion). Arrays are float64 and read-only.
+
+    Attributes
+    ----------
+    name : the table's name (a storage file's first header line or ``name`` entry; a CSV
+        file's stem).
+    labels : (m,) the data columns' labels (unique; time is not among them).
+    time : (n,) sample times [s].
+    data : (n, m) the values, one column per label.
+    in_degrees : whether rotational columns are in degrees (OpenSim's ``inDegrees`` header
+        field).
+    header : every ``key=value`` (or SIMM ``key value``) header entry, as text.
+    comments : the free header lines.
+    source : the file it was read from (empty if built in memory; used in error messages).
+
+    Raises
+    ------
+    InputError : ``data`` does not have shape (len(time), len(labels)), or repeated labels.
     """
 
     name: str
@@ -120,22 +133,70 @@ class Storage:
         return int(self.time.shape[0])
 
     def has(self, label: str) -> bool:
-        """Whether a data column ``label`` exists (time is not a data column)."""
+        """Whether a data column ``label`` exists (time is not a data column).
+
+        Parameters
+        ----------
+        label : a column label.
+
+        Returns
+        -------
+        bool
+        """
         return label in self.labels
 
     def index(self, label: str) -> int:
-        """Column index of ``label`` in ``data``; raises :class:`UnknownNameError`."""
+        """Column index of ``label`` in ``data``.
+
+        Parameters
+        ----------
+        label : a column label.
+
+        Returns
+        -------
+        int : the column of ``data``.
+
+        Raises
+        ------
+        UnknownNameError : no such column (the message lists the labels).
+        """
         try:
             return self.labels.index(label)
         except ValueError:
             raise UnknownNameError("column", label, self.labels) from None
 
     def column(self, label: str) -> NDArray[np.float64]:
-        """The column ``label`` (n,), read-only; raises ``UnknownNameError("column", ...)``."""
+        """The column ``label``.
+
+        Parameters
+        ----------
+        label : a column label.
+
+        Returns
+        -------
+        (n,) read-only view of ``data``, in the file's units.
+
+        Raises
+        ------
+        UnknownNameError : no such column (raised by :meth:`index`).
+        """
         return self.data[:, self.index(label)]
 
     def select(self, labels: Iterable[str]) -> Storage:
-        """A new Storage with only ``labels``, in the given order (time kept)."""
+        """A new Storage with only ``labels``, in the given order (time kept).
+
+        Parameters
+        ----------
+        labels : the columns to keep.
+
+        Returns
+        -------
+        :class:`Storage`.
+
+        Raises
+        ------
+        UnknownNameError : a label that is not a column (raised by :meth:`index`).
+        """
         wanted = tuple(labels)
         idx = [self.index(s) for s in wanted]
         return Storage(
@@ -150,9 +211,19 @@ class Storage:
         )
 
     def slice_time(self, t0: float, t1: float) -> Storage:
-        """A new Storage with the rows whose time t satisfies ``t0 <= t <= t1`` [s].
+        """A new Storage with the rows whose time t satisfies ``t0 <= t <= t1``.
 
-        Raises :class:`InputError` if ``t0 > t1`` or if no sample lies in the interval.
+        Parameters
+        ----------
+        t0, t1 : the interval's ends [s].
+
+        Returns
+        -------
+        :class:`Storage`.
+
+        Raises
+        ------
+        InputError : ``t0 > t1`` (or either is NaN), or no sample lies in the interval.
         """
         if not (t0 <= t1):
             raise InputError(f"slice_time: t0 = {t0:.6g} s must be <= t1 = {t1:.6g} s")
@@ -468,9 +539,21 @@ def write_storage(
 
 
 def read_table(path: str | os.PathLike[str]) -> Storage:
-    """Read a time table by extension: ``.sto``/``.mot`` (OpenSim) or ``.csv`` (``time`` column).
+    """Read a time table by extension: ``.sto``/``.mot`` (OpenSim, :func:`read_storage`) or
+    ``.csv`` (``time`` column, :func:`read_csv`).
 
-    Raises :class:`DataFileError` for another extension, naming the supported ones.
+    Parameters
+    ----------
+    path : the file (extension case-insensitive).
+
+    Returns
+    -------
+    :class:`Storage` : values as in the file (no unit conversion), ``source`` the path.
+
+    Raises
+    ------
+    DataFileError : another extension, naming the supported ones; or, from the readers, a
+        missing, unreadable or malformed file (the message names the file and line).
     """
     p = Path(path)
     ext = p.suffix.lower()
@@ -598,9 +681,21 @@ def write_table(path: str | os.PathLike[str], labels: Sequence[str], time: Array
     """Write a time table by extension (atomically): ``.sto``/``.mot`` (:func:`write_storage`)
     or ``.csv`` (:func:`write_csv`).
 
+    Parameters
+    ----------
+    path : the file (extension case-insensitive).
+    labels : (m,) the data columns' labels (time excluded; non-empty, no whitespace or
+        commas, unique, not ``time``).
+    time : (n,) sample times [s], finite and strictly increasing.
+    data : (n, m) the values, written as given with ``%.10g`` (NaN as ``nan``).
+    name : the storage name (first header line; ``.sto``/``.mot`` only).
+    in_degrees : recorded in the header (``inDegrees=yes|no``); the values are not converted.
+    comments : free header lines, one line each.
+
     Raises
     ------
     DataFileError : another extension, naming the supported ones.
+    InputError : from the writers: bad labels, shapes, times, name or comments.
     """
     p = Path(path)
     ext = p.suffix.lower()
