@@ -104,7 +104,8 @@ class ForceEstimator:
 
     Raises
     ------
-    InputError : bad areas, unknown foot body or EMG muscle.
+    InputError : bad areas, unknown foot body.
+    UnknownNameError : an EMG muscle or (``fusion``) a free coordinate that the model lacks.
     SolverError : unknown solver or option.
     """
 
@@ -283,13 +284,17 @@ class ForceEstimator:
         ----------
         Q : (N, n) coordinates [rad].
         force, point, moment : (N, 3) foot loads [N], [m], [N m] (default 0).
-        V, A : (N, n) velocities and accelerations (full dynamic model).
-        tau_full : (N, nv) precomputed generalized forces.
+        V, A : (N, n) velocities [rad/s] and accelerations [rad/s^2] (full dynamic model).
+        tau_full : (N, nv) precomputed open-chain generalized forces [N m, N] (see :meth:`step`).
         hill_forces : (N, len(emg_muscles)) Hill forces [N] (``fusion``).
 
         Returns
         -------
         :class:`~online.results.BatchResult`.
+
+        Raises
+        ------
+        InputError : wrong shapes (bad values are flagged, never raised).
         """
         Qa = np.asarray(Q, dtype=float)
         if Qa.ndim != 2 or Qa.shape[1] != self.n:

@@ -225,8 +225,16 @@ class MarkerIK:
     marker_set : the model markers.
     weights : marker -> weight; if given, only markers with a weight > 0 are used (as OpenSim's
         IK task set); default 1 for every marker of the set.
-    coordinate_tasks : limb coordinate -> ``(target [rad or m], weight)``.
+    coordinate_tasks : limb coordinate -> ``(target [rad or m], weight)`` (tasks on locked
+        coordinates are ignored).
     options : :class:`IKOptions`.
+
+    Raises
+    ------
+    InputError : a negative or non-finite marker weight, no marker with a weight > 0, or a
+        coordinate task whose target or weight is not finite (or the weight < 0).
+    UnknownNameError : a marker on a body the model lacks, a coordinate task on a name that
+        is not a coordinate of the model.
     """
 
     def __init__(self, model: LimbModel, marker_set: MarkerSet, *,
@@ -313,7 +321,24 @@ class MarkerIK:
         read_ik_setup`): marker tasks by name; coordinate tasks mapped to limb names (OpenSim
         signs, :data:`limb.conventions.FROM_OPENSIM`); ``default_value`` targets are 0 (the
         gait2392 defaults); tasks on coordinates the limb lacks (mtp, left leg) are ignored;
-        ``from_file`` tasks are not supported and ignored."""
+        ``from_file`` tasks are not supported and ignored.
+
+        Parameters
+        ----------
+        model : the limb.
+        marker_set : the model markers.
+        setup : the OpenSim IK setup.
+        options : :class:`IKOptions`.
+
+        Returns
+        -------
+        :class:`MarkerIK`.
+
+        Raises
+        ------
+        InputError, UnknownNameError : as the constructor (e.g. no task marker of the set
+            with a weight > 0).
+        """
         ct: dict[str, tuple[float, float]] = {}
         for os_name, (vt, v, w) in setup.coordinate_tasks.items():
             if os_name in FROM_OPENSIM:
@@ -365,12 +390,40 @@ class MarkerIK:
         return X, J
 
     def marker_positions(self, q: ArrayLike) -> FloatArray:
-        """Model marker positions (k, 3) [m] at ``q``, in :attr:`marker_names` order."""
+        """Model marker positions at ``q``.
+
+        Parameters
+        ----------
+        q : (n,) coordinates [rad or m].
+
+        Returns
+        -------
+        (k, 3) world positions [m], in :attr:`marker_names` order.
+
+        Raises
+        ------
+        InputError, CoordinateRangeError : from :meth:`LimbModel.check`, or the four-bar
+            cannot close.
+        """
         X, _ = self._kin(self.model.check(q), want_j=False)
         return X
 
     def marker_jacobian(self, q: ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Positions (k, 3) [m] and Jacobian (k, 3, n) at ``q``."""
+        """Model marker positions and their Jacobian at ``q``.
+
+        Parameters
+        ----------
+        q : (n,) coordinates [rad or m].
+
+        Returns
+        -------
+        (X, J) : positions (k, 3) [m] and Jacobian (k, 3, n) [m/rad or m/m], in
+            :attr:`marker_names` order.
+
+        Raises
+        ------
+        InputError, CoordinateRangeError : as :meth:`marker_positions`.
+        """
         X, J = self._kin(self.model.check(q))
         assert J is not None
         return X, J
@@ -420,8 +473,24 @@ class MarkerIK:
         """Solve one frame. ``y`` (k, 3) [m]: measured positions of :attr:`marker_names` (NaN
         for a missing marker); ``q0`` overrides the warm start (by default the previous
         solution extrapolated at constant velocity, ``2 q_{t-1} - q_{t-2}``, clipped to the
-        limits). Never raises for missing markers: a frame that cannot be solved returns a NaN
-        ``q`` with ``TOO_FEW_MARKERS`` (and the next frame starts cold)."""
+        limits; after a single frame the previous solution). Never raises for missing
+        markers: a frame that cannot be solved returns a NaN ``q`` with ``TOO_FEW_MARKERS``
+        (and the next frame starts cold).
+
+        Parameters
+        ----------
+        y : (k, 3) measured marker positions [m] (NaN for a missing marker).
+        q0 : (n,) start [rad or m], clipped to the limits (default: the warm start).
+
+        Returns
+        -------
+        :class:`IKFrame` : ``q``, the marker errors [m], the markers used, the iterations and
+            the :class:`IKFlags`.
+
+        Raises
+        ------
+        InputError : ``y`` not (k, 3), or ``q0`` not n finite numbers.
+        """
         Y = np.asarray(y, dtype=float)
         k, n = len(self.marker_names), self.model.n
         if Y.shape != (k, 3):
@@ -565,7 +634,25 @@ class MarkerIK:
         Every marker the IK uses must be a column of ``data``; otherwise
         :class:`~limb.errors.DataFileError` lists the missing, the expected and the present
         names, unless ``allow_missing`` (absent markers then count as missing in every frame).
-        ``time_range`` [s] keeps frames with ``t0 <= t <= t1``."""
+        ``time_range`` [s] keeps frames with ``t0 <= t <= t1``.
+
+        Parameters
+        ----------
+        data : the marker trial (:class:`limb.io.trc.MarkerData`).
+        allow_missing : let markers absent from ``data`` count as missing in every frame.
+        time_range : ``(t0, t1)`` [s], or ``None`` (every frame).
+
+        Returns
+        -------
+        :class:`IKResult` : one row per kept frame.
+
+        Raises
+        ------
+        DataFileError : a marker the IK uses is not a column of ``data`` (without
+            ``allow_missing``), or ``data``'s distances do not match its declared length unit
+            (:func:`limb.markers.check_marker_scale`).
+        InputError : ``time_range`` selects no frame.
+        """
         if not allow_missing:
             check_marker_names(self.marker_names, data.names, data.where)
         check_marker_scale(self._marker_set, data)

@@ -83,12 +83,30 @@ class Solver(Protocol):
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray,
               targets: FloatArray | None = None) -> int:
-        """Forces [N] for ``C`` (n, m) [m or -] and ``tau`` (n,) [N m or N] into ``out``
-        (m,); returns a :class:`Status`."""
+        """Forces for one sample, written into ``out``.
+
+        Parameters
+        ----------
+        C : (n, m) muscle coefficients [m or -].
+        tau : (n,) the generalized muscle forces to meet [N m or N].
+        out : (m,) the forces' buffer [N], written in place.
+        targets : (k,) Hill-model forces [N] of the EMG muscles (EMG-informed solvers; the
+            others do not use them).
+
+        Returns
+        -------
+        int : a :class:`Status` value.
+        """
         ...
 
     def info(self) -> SolveInfo:
-        """The last solve, as a value."""
+        """The last solve, as a value (it allocates: call it before the next solve; the
+        built-in solvers raise :class:`~limb.errors.InputError` before any solve).
+
+        Returns
+        -------
+        :class:`SolveInfo`.
+        """
         ...
 
     def reset(self) -> None:

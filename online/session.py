@@ -67,9 +67,31 @@ class HillModel(Protocol):
     coordinates: tuple[str, ...]
 
     def step(self, envelope: FloatArray, q: FloatArray) -> FloatArray:
+        """One sample's forces (streaming: the model keeps its state between calls).
+
+        Parameters
+        ----------
+        envelope : (channels,) the normalised EMG envelope.
+        q : (len(coordinates),) the coordinates it reads [rad].
+
+        Returns
+        -------
+        (k,) forces of :attr:`muscles` [N].
+        """
         ...
 
     def predict(self, envelope: FloatArray, Q: FloatArray) -> FloatArray:
+        """Forces over a whole record.
+
+        Parameters
+        ----------
+        envelope : (N, channels) the normalised EMG envelopes.
+        Q : (N, len(coordinates)) the coordinates it reads [rad].
+
+        Returns
+        -------
+        (N, k) forces of :attr:`muscles` [N].
+        """
         ...
 
 
@@ -79,6 +101,16 @@ class Monitor(Protocol):
     time."""
 
     def check(self, result: SessionResult) -> int:
+        """Judge one tick's result.
+
+        Parameters
+        ----------
+        result : the tick's :class:`SessionResult` (views: copy what you keep).
+
+        Returns
+        -------
+        int : a bit mask (0: nothing to report), OR'ed into :attr:`SessionResult.alarms`.
+        """
         ...
 
 
@@ -87,6 +119,12 @@ class Sink(Protocol):
     """Receives each result (copy what you keep: the arrays are views)."""
 
     def write(self, result: SessionResult) -> None:
+        """Receive one tick's result.
+
+        Parameters
+        ----------
+        result : the tick's :class:`SessionResult` (views, valid until the next tick).
+        """
         ...
 
 
@@ -105,12 +143,42 @@ class AnkleHill:
         self.coordinates = tuple(predictor.coordinates)
 
     def step(self, envelope: FloatArray, q: FloatArray) -> FloatArray:
-        """One sample's forces [N] (the predictor's view, overwritten next call)."""
+        """One sample's forces (:meth:`limb.ankle.predictor.AnklePredictor.step`).
+
+        Parameters
+        ----------
+        envelope : (k,) EMG envelope per muscle of the predictor, in its EMG unit (the
+            predictor divides by its ``emg_max``).
+        q : (len(coordinates),) the predictor's coordinates [rad].
+
+        Returns
+        -------
+        (k,) musculotendon forces [N] (the predictor's view, overwritten next call).
+
+        Raises
+        ------
+        InputError : wrong shapes (raised by the predictor).
+        """
         self.predictor.step(envelope, q)
         return self.predictor.forces
 
     def predict(self, envelope: FloatArray, Q: FloatArray) -> FloatArray:
-        """Forces (N, 4) [N] over a record (the predictor's batch path)."""
+        """Forces over a record (the predictor's batch path,
+        :meth:`limb.ankle.predictor.AnklePredictor.predict`).
+
+        Parameters
+        ----------
+        envelope : (N, k) EMG envelopes per muscle, in the predictor's EMG unit.
+        Q : (N, len(coordinates)) the predictor's coordinates [rad].
+
+        Returns
+        -------
+        (N, k) musculotendon forces [N] (k = 4 for the 2024 paper's muscles).
+
+        Raises
+        ------
+        InputError, CoordinateRangeError : invalid input (raised by the predictor's check).
+        """
         return self.predictor.predict(envelope, Q).force
 
 
@@ -187,7 +255,11 @@ class Session:
 
     Raises
     ------
-    InputError : a Hill model with a solver that cannot use it, unknown muscles or coordinates.
+    InputError : a Hill model with a solver other than ``fusion``; from
+        :class:`ForceEstimator`: bad areas, unknown foot body.
+    UnknownNameError : an EMG muscle, a Hill model's coordinate or (``fusion``) a free
+        coordinate that the model lacks.
+    SolverError : unknown solver or option (:func:`online.solvers.make_solver`).
     """
 
     def __init__(self, model: LimbModel, table: CoefficientTable | None = None, *,
@@ -226,15 +298,32 @@ class Session:
         return self.estimator.names
 
     def sample(self) -> Sample:
-        """A preallocated :class:`Sample` for this model (zeros), to fill in place."""
+        """A preallocated sample for this model, to fill in place.
+
+        Returns
+        -------
+        :class:`Sample` : ``q`` (n,) zeros, zero foot load, no ``v``/``a``, ``tau_full`` or
+            ``emg``, ``time`` 0.
+        """
         return Sample(np.zeros(self.model.n))
 
     def tick(self, sample: Sample) -> SessionResult:
-        """Run the chain for one sample; returns :attr:`result` (views on the buffers).
+        """Run the chain for one sample: envelope, Hill forces, estimator, monitors, sinks.
+
+        Parameters
+        ----------
+        sample : the tick's inputs (:class:`Sample`; without ``emg`` a Hill model's forces
+            are NaN this tick and the solver gets no targets).
+
+        Returns
+        -------
+        :class:`SessionResult` : :attr:`result` (views on the buffers, valid until the next
+            tick).
 
         Raises
         ------
-        InputError : wrong shapes (bad values are flagged, never raised).
+        InputError : wrong shapes (raised by :meth:`ForceEstimator.step`; bad values are
+            flagged, never raised).
         """
         t0 = time.perf_counter()
         r = self.result
@@ -278,6 +367,10 @@ class Session:
         -------
         :class:`~online.results.BatchResult`, one row per sample (monitors and sinks are
         per-tick parts: use :meth:`tick` for them).
+
+        Raises
+        ------
+        InputError : ``emg`` without a Hill model; wrong shapes (:meth:`ForceEstimator.run`).
         """
         HF = None if hill_forces is None else np.asarray(hill_forces, dtype=float)
         if emg is not None:

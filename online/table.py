@@ -209,6 +209,16 @@ class CoefficientTable:
 
     Use :meth:`load`; :meth:`lookup` fills preallocated ``C`` (n, m) [m] and ``L`` (m,) [m]
     without allocating per call; :meth:`lookup_batch` is the vectorised form.
+
+    Parameters
+    ----------
+    arrays : the table's arrays by name (those an artefact of :mod:`offline_tables.table`
+        holds: ``theta_nodes``, ``box``, ``M``, ``columns``, ...).
+    meta : its metadata (``coordinates`` and ``muscles`` orders, the build's records).
+
+    Raises
+    ------
+    InputError : missing arrays, or arrays whose shapes or dtype do not fit together.
     """
 
     def __init__(self, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]):
@@ -303,7 +313,12 @@ class CoefficientTable:
         self._k_T = np.empty((2, m))
 
     def arrays(self) -> TableArrays:
-        """The compiled lookup's constants (:class:`TableArrays`; shared: do not write)."""
+        """The compiled lookup's constants.
+
+        Returns
+        -------
+        :class:`TableArrays` : shared (do not write).
+        """
         return self._kernel
 
     def _monomial_bound(self) -> FloatArray:
@@ -320,10 +335,20 @@ class CoefficientTable:
     def load(cls, path: str | os.PathLike[str], model: LimbModel) -> CoefficientTable:
         """Load and check a table for ``model`` once.
 
-        Raises :class:`~limb.errors.ArtefactError` (``missing``, ``truncated``, ``corrupted``,
-        ``version``, ``mismatch``: another kind or table format, ``stale``: built for another
-        URDF, muscle set, four-bar, coordinate/muscle order or locked coordinates), each with
-        a rebuild hint.
+        Parameters
+        ----------
+        path : the table file (``.npz`` or ``.json`` artefact).
+        model : the limb it must have been built for (:func:`model_identity`).
+
+        Returns
+        -------
+        :class:`CoefficientTable`.
+
+        Raises
+        ------
+        ArtefactError : ``missing``, ``truncated``, ``corrupted``, ``version``, ``mismatch``
+            (another kind or table format), ``stale`` (built for another URDF, muscle set,
+            four-bar, coordinate/muscle order or locked coordinates), each with a rebuild hint.
         """
         hint = rebuild_hint(path)
         expect: dict[str, object] = {"table_format_version": TABLE_FORMAT_VERSION}
@@ -333,7 +358,17 @@ class CoefficientTable:
 
     @classmethod
     def from_artefact(cls, art: Artefact) -> CoefficientTable:
-        """A table from an already loaded and checked artefact."""
+        """A table from an already loaded and checked artefact.
+
+        Parameters
+        ----------
+        art : the artefact (:func:`limb.artefact.load_artefact`; its arrays and meta are used,
+            not checked against a model).
+
+        Returns
+        -------
+        :class:`CoefficientTable`.
+        """
         return cls(dict(art.arrays), dict(art.meta))
 
     # ------------------------------------------------------------------ streaming
@@ -365,7 +400,20 @@ class CoefficientTable:
         return True
 
     def in_band(self, q: ArrayLike) -> bool:
-        """Whether ``q`` (n,) [rad] is inside the tabled band (and its cell was tabled)."""
+        """Whether ``q`` is inside the tabled band (and its cell was tabled).
+
+        Parameters
+        ----------
+        q : (n,) coordinates [rad], in :attr:`coordinates` order.
+
+        Returns
+        -------
+        bool : ``False`` also for a non-finite ``q``.
+
+        Raises
+        ------
+        InputError : ``q`` does not have shape (n,).
+        """
         qa = np.asarray(q, dtype=float)
         if qa.shape != (self.n,):
             raise InputError(f"q must have shape ({self.n},) for coordinates "
@@ -385,9 +433,18 @@ class CoefficientTable:
         (the knee-translation coefficients ``C_txy``) at ``q`` (n,) [rad] in place (compiled,
         no allocation).
 
-        Returns ``False`` (outputs untouched) when ``q`` is out of band or not finite: the
-        caller then computes them directly. ``q`` must be a float64 (n,) array; the outputs
-        C-contiguous float64 arrays.
+        Parameters
+        ----------
+        q : (n,) float64 coordinates [rad] (not checked).
+        out_C : (n, m) C-contiguous float64, the coefficients [m].
+        out_L : (m,) float64, the lengths [m].
+        out_T : (2, m) C-contiguous float64, the knee-translation coefficients [-], or
+            ``None`` (computed into a scratch buffer).
+
+        Returns
+        -------
+        bool : ``False`` (outputs untouched) when ``q`` is out of band or not finite: the
+            caller then computes them directly.
         """
         T = self._k_T if out_T is None else out_T
         return bool(lookup_kernel(  # type: ignore[call-arg]
@@ -396,7 +453,20 @@ class CoefficientTable:
 
     # ------------------------------------------------------------------ batch
     def in_band_batch(self, Q: ArrayLike) -> NDArray[np.bool_]:
-        """Vectorised :meth:`in_band` over ``Q`` (N, n) [rad]."""
+        """Vectorised :meth:`in_band`.
+
+        Parameters
+        ----------
+        Q : (N, n) coordinates [rad].
+
+        Returns
+        -------
+        (N,) bool.
+
+        Raises
+        ------
+        InputError : ``Q`` does not have shape (N, n).
+        """
         return self._batch_locate(self._check_batch(Q))[0]
 
     def _check_batch(self, Q: ArrayLike) -> FloatArray:
@@ -454,14 +524,27 @@ class CoefficientTable:
         with_knee_translation: bool = False,
         with_lengths: bool = True,
     ) -> Any:
-        """Vectorised lookup over ``Q`` (N, n) [rad] (compiled, parallel over samples).
+        """Vectorised lookup (compiled, parallel over samples).
 
-        Returns ``C`` (N, n, m) [m], ``L`` (N, m) [m] and ``in_band`` (N,) — with
-        ``with_knee_translation`` also ``C_txy`` (N, 2, m) before ``in_band``; rows out of band
-        are NaN (compute them directly). ``out_C``/``out_L`` (C-contiguous float64) are filled
-        instead of allocating. ``chunk`` is kept for compatibility (unused). With
-        ``with_lengths=False`` the lengths are not evaluated (``L`` is left unset): the force
-        estimation does not need them.
+        Parameters
+        ----------
+        Q : (N, n) coordinates [rad].
+        out_C : (N, n, m) C-contiguous float64 filled instead of allocating, or ``None``.
+        out_L : (N, m) C-contiguous float64 filled instead of allocating, or ``None``.
+        chunk : kept for compatibility (unused).
+        with_knee_translation : also return ``C_txy``.
+        with_lengths : ``False``: the lengths are not evaluated (``L`` is left unset in the
+            rows in band): the force estimation does not need them.
+
+        Returns
+        -------
+        (C, L, in_band) or (C, L, C_txy, in_band) : ``C`` (N, n, m) [m], ``L`` (N, m) [m],
+            ``C_txy`` (N, 2, m) [-] (with ``with_knee_translation``), ``in_band`` (N,) bool;
+            rows out of band are NaN (compute them directly).
+
+        Raises
+        ------
+        InputError : ``Q`` not (N, n), or ``out_C``/``out_L`` of other shapes.
         """
         Q = self._check_batch(Q)
         N = Q.shape[0]
@@ -484,9 +567,19 @@ class CoefficientTable:
 
     # ------------------------------------------------------------------ sampling
     def sample_in_band(self, rng: np.random.Generator, size: int) -> FloatArray:
-        """``size`` random configurations (size, n) [rad] inside the band: knee uniform over the
-        knee span, each other coordinate uniform in its interpolated box, rejected if its cell
-        was not tabled at both nodes (rare, next to a cell edge)."""
+        """Random configurations inside the band: knee uniform over the knee span, each other
+        coordinate uniform in its interpolated box, rejected if its cell was not tabled at
+        both nodes (rare, next to a cell edge).
+
+        Parameters
+        ----------
+        rng : the generator drawn from.
+        size : how many configurations.
+
+        Returns
+        -------
+        (size, n) coordinates [rad].
+        """
         out = np.empty((0, self.n))
         lo, hi = self.knee_range
         a = self._a
@@ -505,7 +598,12 @@ class CoefficientTable:
         return out[:size]
 
     def info(self) -> str:
-        """A human-readable summary of the table (orders, band, grid, hashes, errors)."""
+        """A human-readable summary of the table (orders, band, grid, hashes, errors).
+
+        Returns
+        -------
+        str : several lines.
+        """
         meta = self.meta
         lo, hi = self.knee_range
         lines = [

@@ -54,7 +54,17 @@ __all__ = ["TrialResult", "estimate_trial", "fdm_vs_sgm", "flag_counts"]
 
 
 def flag_counts(flags: NDArray[np.int64]) -> dict[str, int]:
-    """``{"ok": rows without flags, <flag name>: rows with that bit}``."""
+    """How many rows carry each flag.
+
+    Parameters
+    ----------
+    flags : (N,) bit masks (:data:`limb.conventions.FLAGS`).
+
+    Returns
+    -------
+    dict : ``{"ok": rows without flags, <flag name>: rows with that bit}``, every name of
+        :data:`~limb.conventions.FLAGS` present (0 when no row has it).
+    """
     out = {"ok": int(np.count_nonzero(flags == 0))}
     for name, bit in FLAGS.items():
         out[name] = int(np.count_nonzero(flags & bit))
@@ -91,9 +101,14 @@ class TrialResult:
     source: str = ""
 
     def columns(self) -> tuple[list[str], FloatArray]:
-        """Labels and data of the results file: ``<muscle>_force_N``, the knee columns,
-        ``tau_<coordinate>_Nm``, ``residual_<coordinate>_Nm``, the pelvis loads
-        ``pelvis_<...>_load_Nm`` / ``_load_N`` (floating base), ``flags``."""
+        """Labels and data of the results file.
+
+        Returns
+        -------
+        (labels, data) : ``<muscle>_force_N``, the knee columns, ``tau_<coordinate>_Nm``,
+            ``residual_<coordinate>_Nm``, the pelvis loads ``pelvis_<...>_load_Nm`` /
+            ``_load_N`` (floating base), ``flags``; data (N, len(labels)) [N, N m or N, -].
+        """
         b = self.batch
         labels = [f"{n}_force_N" for n in b.names] + list(KNEE_COLUMNS)
         labels += [f"tau_{c}_Nm" for c in self.coordinates]
@@ -110,7 +125,17 @@ class TrialResult:
     def header(self, program: str = "limb estimate", extra: tuple[str, ...] = ()
                ) -> list[str]:
         """The results file's comment lines: units, signs, the flag legend, what ran, the
-        notes (the same for ``limb estimate`` and a Python user of :func:`estimate_trial`)."""
+        notes (the same for ``limb estimate`` and a Python user of :func:`estimate_trial`).
+
+        Parameters
+        ----------
+        program : the name the first line starts with.
+        extra : more lines, after the notes.
+
+        Returns
+        -------
+        list of str : one comment line each (for :func:`limb.io.storage.write_table`).
+        """
         lines = [
             f"{program}: muscle forces <muscle>_force_N [N]; knee forces [N]; generalized "
             "muscle forces tau_<coordinate>_Nm = -(tau_I + tau_G + tau_Ext) [N m or N]; "
@@ -203,7 +228,28 @@ def fdm_vs_sgm(kinematics: Storage, loads: FootLoads | None, *,
     the pelvis moves, loads in the ground frame) runs :func:`limb.trial.floating_inverse_dynamics`,
     where the SGM keeps the pelvis orientation (it turns gravity) but sets every velocity and
     acceleration, the pelvis's included, to zero. Rows that are not finite in any model are
-    left out of the statistics."""
+    left out of the statistics.
+
+    Parameters
+    ----------
+    kinematics : the coordinates (fixed or floating base).
+    loads : the foot load in the world frame, or ``None`` (no external load).
+    model_dir : the model folder (default: the shipped limb).
+    cutoff_hz : the coordinates' low-pass cutoff [Hz] (``None``: no filter).
+    coordinate : the leg coordinate compared.
+    body : the body the load acts on.
+
+    Returns
+    -------
+    :class:`ModelAgreement` : the three series (N,) [N m] and the agreements.
+
+    Raises
+    ------
+    UnknownNameError : ``coordinate`` is not a coordinate of the limb.
+    DataFileError : missing coordinate columns (:func:`limb.trial.trial_coordinates`).
+    InputError : loads that do not overlap the kinematics; too few, non-uniform or non-finite
+        samples to differentiate (:func:`limb.trial.smooth_derivatives`).
+    """
     from limb.stats import agreement
 
     leg = LimbModel(model_dir)
