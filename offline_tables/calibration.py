@@ -576,7 +576,36 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
 
     ``manual_factors`` (body -> uniform factor) override the measured ones (OpenSim's
     ``manualScale`` after ``measurements``); ``placement_weights`` default to
-    :data:`GAIT2392_PLACEMENT_WEIGHTS` (other markers 1)."""
+    :data:`GAIT2392_PLACEMENT_WEIGHTS` (other markers 1).
+
+    Parameters
+    ----------
+    generic : the generic OpenSim model (gait2392).
+    marker_set : its markers.
+    static : the static marker trial.
+    out : the model folder to write.
+    mass : the subject's mass [kg] (``None``: masses scale with the volume ratio).
+    hip_trial : a hip-motion marker trial for the functional hip centre (optional).
+    knee_trial : a knee-motion marker trial for the four-bar (optional; without it, or if
+        its fit is rejected, the four-bar is fitted to the scaled knee splines).
+    measurements : the scale measurements (marker pairs -> bodies).
+    static_time_range : ``(t0, t1)`` [s] of ``static`` used (default: every frame).
+    place : move the markers onto the static trial (marker placement).
+    manual_factors : body -> uniform scale factor [-].
+    placement_weights : marker -> weight for the placement IK.
+
+    Returns
+    -------
+    :class:`CalibrationReport` : each step's record (also written to ``out`` as text and
+        JSON).
+
+    Raises
+    ------
+    InputError : a manual factor for a body the model lacks; a static time range with no
+        frame, or a measurement whose markers are never both present.
+    DataFileError : ``static`` in another length unit than it declares; ``static`` or
+        ``marker_set`` lacking a measurement's markers.
+    """
     import tempfile
 
     from offline_tables.model_build import build_model

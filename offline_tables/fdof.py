@@ -298,7 +298,22 @@ def _knee_index(coordinates: Sequence[str]) -> int:
 
 
 def generic_squat(coordinates: Sequence[str] = COORDINATES) -> FunctionalDOF:
-    """The built-in slow-squat band (see the module docstring) over ``coordinates``."""
+    """The built-in slow-squat band (see the module docstring) over ``coordinates``.
+
+    Parameters
+    ----------
+    coordinates : limb coordinate names, ``knee_flexion`` among them (e.g. a model's
+        ``coordinates`` with locks).
+
+    Returns
+    -------
+    :class:`FunctionalDOF` : knee span [-10, 120] deg, linear mean functions, no fit
+        statistics (``source="generic-squat"``).
+
+    Raises
+    ------
+    UnknownNameError : a name that is not a limb coordinate, or no ``knee_flexion``.
+    """
     coords = tuple(coordinates)
     for c in coords:
         if c not in COORDINATES:
@@ -341,6 +356,30 @@ def fit_fdof(
     ``w = clip(k * s, floor, ceiling)`` (``rule="sd"``) or ``clip(k * Q_quantile(|r|), floor,
     ceiling)`` (``rule="quantile"``) [rad]. ``knee_range`` defaults to the trial's knee span
     widened by ``margin`` [rad] on each side.
+
+    Parameters
+    ----------
+    q : (N, n) the trial's coordinates [rad].
+    coordinates : (n,) their names, ``knee_flexion`` among them.
+    knots : number ``K >= 2`` of natural-spline knots.
+    rule : ``"sd"`` or ``"quantile"``, the band rule.
+    k : the band's multiple of ``s`` or of the quantile, > 0.
+    quantile : the quantile of ``|r|`` for ``rule="quantile"``, in (0, 1].
+    floor, ceiling : the half-widths' bounds [rad], ``0 <= floor <= ceiling``.
+    margin : the knee span's widening on each side [rad], >= 0.
+    knee_range : ``(lo, hi)`` the knee span [rad] (default: from the trial and ``margin``).
+    source : the trial's name (recorded, used in messages).
+
+    Returns
+    -------
+    :class:`FunctionalDOF` : with the fit's ``r2`` and ``residual_sd`` per coordinate.
+
+    Raises
+    ------
+    UnknownNameError : no ``knee_flexion`` in ``coordinates``.
+    InputError : ``q`` not (N, n), a setting out of range, fewer than ``K + 2`` valid rows
+        or less than 5 deg of knee flexion, or knee quantiles that do not give ``K`` distinct
+        knots.
     """
     coords = tuple(coordinates)
     kn = _knee_index(coords)
@@ -421,6 +460,23 @@ def fdof_from_trial(
     column names, degrees per the file's ``inDegrees``) and :func:`fit_fdof` it.
 
     Coordinates absent from ``coordinates`` (e.g. a locked subtalar) need not be in the file.
+
+    Parameters
+    ----------
+    path : the trial file.
+    coordinates : limb coordinate names (:data:`limb.conventions.COORDINATES`), the fit's
+        columns.
+    **kwargs : :func:`fit_fdof`'s settings (``source`` defaults to the file name).
+
+    Returns
+    -------
+    :class:`FunctionalDOF`.
+
+    Raises
+    ------
+    DataFileError : a coordinate column is missing, or the file cannot be read
+        (:func:`limb.io.storage.read_table`).
+    InputError, UnknownNameError : from :func:`fit_fdof`.
     """
     from limb.io.coordinates import coordinates_from_storage
     from limb.io.storage import read_table

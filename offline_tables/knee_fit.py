@@ -90,14 +90,28 @@ def fit_fourbar(theta: NDArray[np.float64], p_ref: NDArray[np.float64], *,
     ----------
     theta : (n,) knee flexion [rad]
     p_ref : (n, 2) tibia origin in the femur frame [m]
-    theta0, p0 : reference pose the fitted knee passes through exactly; by default the sample
-        nearest ``theta0``.
+    theta0, p0 : reference pose (flexion [rad], tibia origin [m]) the fitted knee passes
+        through exactly; without ``p0``, the sample nearest ``theta0``.
+    length_weight : weight of the link-length, separation and obliquity penalties [-].
+    seed : seed of the multi-start's generator.
+    n_starts : number of starts (the first is the anatomical guess, the others add normal
+        noise of 8 mm standard deviation to it).
     slant : minimum anterior-posterior extent [m] of each link at the reference pose (the
         cruciates' sagittal obliquity).
     dp_ref : (n, 2) ``dp/dtheta`` [m/rad] of the reference motion (optional). Matching it places
         the instant centre, which sets the knee moment arms; its residual [mm/rad] is weighted
         by ``velocity_weight`` against the position residual [mm].
+    velocity_weight : the weight of the ``dp_ref`` residual [rad].
     anatomical : apply the anatomical penalties (default); False fits positions only.
+
+    Returns
+    -------
+    :class:`KneeFit` : the best four-bar and its position errors [m] over ``theta``.
+
+    Raises
+    ------
+    InputError : shapes other than (n,) and (n, 2) with n >= 5, non-finite data, or a best
+        four-bar that does not close over the whole range.
     """
     th = np.asarray(theta, dtype=float)
     P = np.asarray(p_ref, dtype=float)

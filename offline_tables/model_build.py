@@ -68,7 +68,27 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     """Write the model folder ``out`` from an ``.osim`` path or an :class:`OsimModel` (e.g. a
     scaled one, :mod:`offline_tables.calibration`). ``markers.json`` is written from
     ``marker_set`` if given, else from the model's ``<MarkerSet>`` (limb bodies only) if it has
-    one."""
+    one.
+
+    Parameters
+    ----------
+    osim_path : the OpenSim model (a path, or one already loaded).
+    out : the folder (created if needed; its files are overwritten).
+    fourbar : the knee's four-bar; ``None``: fitted to the model's knee translation functions
+        over 0-120 deg (:func:`offline_tables.knee_fit.fit_fourbar`).
+    knee_fit : the fit recorded with a given ``fourbar`` (ignored without one: the fit made
+        here is recorded).
+    marker_set : the markers to write (default: the model's).
+
+    Returns
+    -------
+    dict : the model description written to ``limb_right.json``.
+
+    Raises
+    ------
+    ModelFileError : an ``.osim`` that cannot be read, or a knee without translations along
+        x and y (when fitting the four-bar).
+    """
     osim = osim_path if isinstance(osim_path, OsimModel) else load_osim(osim_path)
     src = Path(osim.path)
     out = Path(out)

@@ -75,11 +75,14 @@ _ZERO_C = 1e-10
 class BuildSettings:
     """Table build settings.
 
-    knee_step : largest knee step ``h`` [rad]; ``None``: ``knee_step_fraction`` of the span.
+    Attributes
+    ----------
+    knee_step : largest knee step ``h`` [rad], in (0, 1); ``None``: ``knee_step_fraction`` of
+        the span.
     knee_step_fraction : step as a fraction of the knee span (default 0.03; the paper uses 1 %,
         but the expansions are second order in the knee too: on the generic band 1 %, 2 % and
         5 % gave a max moment-arm error of 0.050, 0.047 and 0.074 mm with 80, 58 and 39 MB).
-    fd_step : finite-difference step ``h_fd`` [rad].
+    fd_step : finite-difference step ``h_fd`` [rad], in [1e-6, 1e-2].
     check_points : random in-band configurations for the accuracy check (0: skip).
     seed : seed of the accuracy check's generator (``numpy.random.default_rng``).
     axis_tolerance : per-axis moment-arm error budget [m]: at each node the band is cut into
@@ -93,9 +96,16 @@ class BuildSettings:
         exceeds ``node_tolerance`` [m], the coordinate whose offset contributes most to the
         worst probe's error (the error drop when it is moved back to its cell centre) gets two
         more cells (at most ``refinements`` times).
+    probes : random points per node for that check.
+    refinements : the most refinement rounds per node (0: no check).
     dtype : storage type of the expansion coefficients, ``"float32"`` (default: half the size
         and memory traffic; its rounding, ~1e-8 m, is far below the interpolation error) or
         ``"float64"``.
+
+    Raises
+    ------
+    InputError : a setting outside its range (as above; ``knee_step_fraction`` in (0, 0.5],
+        ``axis_tolerance >= 0``, ``max_subdivisions >= 1``, ``check_points >= 0``).
     """
 
     knee_step: float | None = None
@@ -465,7 +475,25 @@ def build_table(
     """Build the coefficient table of ``model`` over the band of ``fdof`` (default: the
     generic slow squat) and save it atomically at ``path`` (``.npz``; ``.json`` also works).
 
-    Raises :class:`InputError` for a floating-base model or an fDOF over other coordinates.
+    Parameters
+    ----------
+    model : the fixed-base limb.
+    fdof : the band (:class:`~offline_tables.fdof.FunctionalDOF` over the model's
+        coordinates), or ``None``: :func:`~offline_tables.fdof.generic_squat`.
+    path : the artefact file (``.npz`` or ``.json``).
+    settings : :class:`BuildSettings` (default: the defaults).
+    progress : show a progress bar per knee node (tqdm).
+
+    Returns
+    -------
+    :class:`BuildReport` : path, nodes, expansions, file size [bytes], build time [s] and the
+        measured interpolation error (with ``settings.check_points``).
+
+    Raises
+    ------
+    InputError : a floating-base model, an fDOF over other coordinates or whose knee range
+        does not overlap the model's; another extension than ``.npz``/``.json`` (when saving,
+        after the build).
     """
     t_start = time.perf_counter()
     st = settings or BuildSettings()
