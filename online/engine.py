@@ -25,10 +25,21 @@ from numpy.typing import NDArray
 from limb.model import LimbModel
 from limb.paths import MusclePaths
 from online.chain import ChainArrays
+from online.dual_qp import DualArrays, DualQP
 from online.geometry import GeometryArrays, GeometryScratch
 from online.packing import Pack
+from online.solvers import ClosedForm
 from online.table import CoefficientTable, TableArrays
-from online.tick import TICK_GROUPS, TICK_SPEC, TickBuffers, TickConstants, TickSwitches
+from online.tick import (
+    SOLVE_CLOSED_FORM,
+    SOLVE_DUAL,
+    SOLVE_NONE,
+    TICK_GROUPS,
+    TICK_SPEC,
+    TickBuffers,
+    TickConstants,
+    TickSwitches,
+)
 
 __all__ = ["TickEngine"]
 
@@ -47,18 +58,21 @@ class TickEngine:
     weights : (m,) closed-form weights ``A_i^2`` scaled to at most 1 [-].
     f_max : (m,) maximum isometric forces [N].
     knee_vector : :func:`online.kernel.knee_vector` of the model's four-bar and patellar links.
+    solver : the estimator's solver: the closed form and the dual QP run inside the tick
+        (:attr:`solve_mode`); others after it, in Python.
 
     Attributes
     ----------
-    index, chain, table, constants, geometry, scratch, buffers, switches : the bundles, in
-        :data:`online.tick.TICK_GROUPS` order.
+    index, chain, table, constants, geometry, scratch, buffers, dual, switches : the bundles,
+        in :data:`online.tick.TICK_GROUPS` order.
+    solve_mode : the tick's ``solve`` argument for this solver.
     pack : the :class:`~online.packing.Pack` of them.
     available : whether the compiled tick can serve samples (a table or compiled geometry).
     """
 
     def __init__(self, model: LimbModel, paths: MusclePaths, table: CoefficientTable | None,
                  foot_joint: int, weights: FloatArray, f_max: FloatArray,
-                 knee_vector: FloatArray):
+                 knee_vector: FloatArray, solver: object | None = None):
         pm = model.pin_model
         self.index = model.index()
         self.chain = ChainArrays.from_model(pm, foot_joint)
@@ -72,6 +86,11 @@ class TickEngine:
                          else GeometryArrays.placeholders())
         self.scratch = GeometryScratch.for_geometry(self.geometry, self.chain.nj)
         self.buffers = TickBuffers.allocate(self.index, paths.m, self.table)
+        # the dual QP solves inside the tick in its own buffers (shared with the solver object)
+        self.dual = solver.arrays() if isinstance(solver, DualQP) else DualArrays.placeholders()
+        self.solve_mode = (SOLVE_DUAL if isinstance(solver, DualQP)
+                           else SOLVE_CLOSED_FORM if isinstance(solver, ClosedForm)
+                           else SOLVE_NONE)
         self.switches = TickSwitches(table is not None, has_geo, False, False)
         self.has_table = table is not None
         self.has_geo = has_geo
@@ -86,4 +105,4 @@ class TickEngine:
     def bundles(self) -> tuple[Any, ...]:
         """The bundles in :data:`online.tick.TICK_GROUPS` order."""
         return (self.table, self.index, self.chain, self.constants, self.geometry,
-                self.scratch, self.buffers, self.switches)
+                self.scratch, self.buffers, self.dual, self.switches)

@@ -56,7 +56,7 @@ from online.qp_base import Solver, Status
 from online.reference import ReferenceTick
 from online.results import BatchResult, StepResult
 from online.solvers import make_solver
-from online.tick import NEED_DIRECT, PRE_FAILED
+from online.tick import NEED_DIRECT, PRE_FAILED, SOLVE_NONE
 from online.tick_packed import tick_packed
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -140,7 +140,8 @@ class ForceEstimator:
         w = (self.areas**2) / (self.areas**2).max()
         self.patella = patellar_links(model) if patella else no_links(model)
         fb = kernel.knee_vector(model.fourbar, self.patella)
-        self.engine = TickEngine(model, self.paths, table, foot_joint, w, self.f_max, fb)
+        self.engine = TickEngine(model, self.paths, table, foot_joint, w, self.f_max, fb,
+                                 self.solver)
         b = self.buffers = self.engine.buffers
         self.reference = ReferenceTick(model, self.paths, table, foot_joint, fb, b)
         # public views of the buffers (kept for users of earlier versions)
@@ -151,6 +152,12 @@ class ForceEstimator:
         self._addr, self._shape, self._sc = pk.addr, pk.shape, pk.scalars
         self._tf_slot, self._dyn_slot = self.engine.tf_slot, self.engine.dyn_slot
         self._compiled = compiled and self.engine.available
+        # the closed form and the dual QP solve inside the compiled tick
+        self._mode = self.engine.solve_mode
+        self._in_tick = self._mode != SOLVE_NONE
+        attach = getattr(self.solver, "attach", None)
+        if attach is not None:
+            attach(b.C, b.tau, b.forces)
         self._batch = compiled
         ix = model.index()
         self._k, self._iv_tx, self._iv_ty = ix.knee_index, ix.iv_tx, ix.iv_ty
@@ -231,13 +238,13 @@ class ForceEstimator:
             if slot >= 0:
                 sc[slot] = 1.0
             try:
-                fl = tick_packed(qa, Fe, Pe, Me, self._closed_form, self._addr, self._shape, sc)
+                fl = tick_packed(qa, Fe, Pe, Me, self._mode, self._addr, self._shape, sc)
             finally:
                 if slot >= 0:
                     sc[slot] = 0.0
             if fl & PRE_FAILED:
                 return self._fail(fl & ~PRE_FAILED, t0)
-            if not fl & NEED_DIRECT and self._closed_form:
+            if not fl & NEED_DIRECT and self._in_tick:
                 r.flags = fl
                 r.time_us = (time.perf_counter() - t0) * 1e6
                 return r

@@ -23,6 +23,7 @@ import numpy as np
 
 from limb.conventions import (
     FLAG_BOUNDS,
+    FLAG_INFEASIBLE,
     FLAG_KNEE,
     FLAG_NONFINITE,
     FLAG_OUT_OF_BAND,
@@ -36,6 +37,7 @@ _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 NONFINITE = FLAG_NONFINITE
 OUT_OF_RANGE = FLAG_OUT_OF_RANGE
 OUT_OF_BAND = FLAG_OUT_OF_BAND
+INFEASIBLE = FLAG_INFEASIBLE
 SOLVER = FLAG_SOLVER
 BOUNDS = FLAG_BOUNDS
 KNEE = FLAG_KNEE

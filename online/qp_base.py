@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from limb.errors import InputError
 
-__all__ = ["BoundedQP", "SolveInfo", "Solver", "Status", "least_residual"]
+__all__ = ["BoundedQP", "SolveInfo", "Solver", "Status", "least_residual", "least_residual_bvls"]
 
 FloatArray = NDArray[np.float64]
 
@@ -121,18 +121,44 @@ def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
         min_a  sum_j (r_j / r_opt)^2 + sum_i c_i a_i^2,   r = tau - Ab a,   0 <= a <= 1,
 
     i.e. reserve actuators of optimal torque ``r_opt`` [N m] (OpenSim's static optimisation
-    adds such reserves), solved exactly as a bounded least-squares problem (BVLS).
+    adds such reserves), solved exactly by the compiled semismooth Newton method on the
+    problem's strongly concave dual (:func:`online.dual_kernels.residual_solve`; tens of
+    microseconds, no allocation in the solvers' own fallback, :class:`BoundedQP`). Should that
+    iteration not converge (never seen), the bounded least squares of
+    :func:`least_residual_bvls` answers.
 
     Parameters
     ----------
     Ab : (n, m) ``C diag(F_max)`` [N m or N per unit activation].
     tau : (n,) [N m or N].
-    c : (m,) activation weights [-].
+    c : (m,) activation weights [-] (> 0).
     r_opt : the reserves' optimal torque [N m].
 
     Returns
     -------
     (a, r) : activations (m,) [-] and reserve torques ``tau - Ab a`` (n,) [N m or N].
+    """
+    n, m = Ab.shape
+    scratch = _ResidualScratch(n, m)
+    return scratch.solve(np.ascontiguousarray(Ab, dtype=float),
+                         np.ascontiguousarray(tau, dtype=float),
+                         np.ascontiguousarray(c, dtype=float), 0.5 / np.asarray(c, float),
+                         r_opt)
+
+
+def least_residual_bvls(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
+                        ) -> tuple[FloatArray, FloatArray]:
+    """:func:`least_residual` by scipy's bounded-variable least squares (BVLS) on the stacked
+    system ``[Ab / r_opt; diag(sqrt(c))] a = [tau / r_opt; 0]``: the reference the compiled
+    kernel is tested against (milliseconds per call).
+
+    Parameters
+    ----------
+    Ab, tau, c, r_opt : as :func:`least_residual`.
+
+    Returns
+    -------
+    (a, r) : activations (m,) [-] and reserve torques (n,) [N m or N].
     """
     from scipy.optimize import lsq_linear
 
@@ -142,6 +168,33 @@ def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
     sol = lsq_linear(M, rhs, bounds=(0.0, 1.0), method="bvls", tol=1e-12)
     a = np.clip(sol.x, 0.0, 1.0)
     return a, tau - Ab @ a
+
+
+class _ResidualScratch:
+    """Preallocated arrays of :func:`online.dual_kernels.residual_solve` for (n, m)."""
+
+    def __init__(self, n: int, m: int):
+        self.y = np.zeros(n)
+        self.reserve = np.zeros(n)
+        self.Mw = np.zeros((4, m))
+        self.Nw = np.zeros((6, n))
+        self.work = np.zeros((n, n + 1))
+        self.a = np.zeros(m)
+        self.iterations = 0
+
+    def solve(self, Ab: FloatArray, tau: FloatArray, c: FloatArray, ic2: FloatArray,
+              r_opt: float, y0: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        from online.dual_kernels import CONVERGED, residual_solve
+
+        if y0 is not None and np.all(np.isfinite(y0)):
+            self.y[:] = y0
+        else:
+            self.y.fill(0.0)
+        status, self.iterations = residual_solve(Ab, tau, c, ic2, self.y, self.reserve, self.Mw,
+                                                 self.Nw, self.work, self.a, 1e-10, 200, r_opt)
+        if status != CONVERGED:  # pragma: no cover - a safety net, never seen
+            return least_residual_bvls(Ab, tau, c, r_opt)
+        return self.a, self.reserve
 
 
 class BoundedQP:
@@ -179,6 +232,8 @@ class BoundedQP:
         self.iterations = 0
         self.status = Status.SOLVED
         self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._ic2 = 0.5 / self.c
+        self._rows_scratch: dict[int, _ResidualScratch] = {}
 
     def _accept(self, a: FloatArray, out: FloatArray) -> int:
         """An exact solution ``a`` (activations, met to the solver's tolerance)."""
@@ -189,8 +244,14 @@ class BoundedQP:
 
     def _fallback(self, Ab: FloatArray, tau: FloatArray, out: FloatArray,
                   rows: NDArray[np.intp] | None = None, capped: bool = False) -> int:
-        """No exact solution: the least-residual activations (:func:`least_residual`)."""
-        a, r = least_residual(Ab, tau, self.c, self.r_opt)
+        """No exact solution: the least-residual activations (:func:`least_residual`, compiled,
+        on preallocated scratch)."""
+        n = Ab.shape[0]
+        scratch = self._rows_scratch.get(n)
+        if scratch is None:
+            scratch = self._rows_scratch[n] = _ResidualScratch(n, self.m)
+        a, r = scratch.solve(np.ascontiguousarray(Ab), np.ascontiguousarray(tau, dtype=float),
+                             self.c, self._ic2, self.r_opt, self._residual_start(n))
         np.multiply(a, self.f_max, out=out)
         self.reserve.fill(0.0)
         if rows is None:
@@ -204,6 +265,20 @@ class BoundedQP:
         else:
             self.status = Status.INFEASIBLE
         return self.status
+
+    def attach(self, C: FloatArray, tau: FloatArray, out: FloatArray) -> None:
+        """Name the arrays a compiled tick solves in (its ``C``, ``tau`` and forces), so that
+        :meth:`info` describes a solve the tick made.
+
+        Parameters
+        ----------
+        C : (n, m) [m]; tau : (n,) [N m]; out : (m,) [N].
+        """
+        self._last = (C, tau, out)
+
+    def _residual_start(self, n: int) -> FloatArray | None:
+        """The least-residual iteration's start (the dual QP passes its multiplier)."""
+        return None
 
     def multipliers(self) -> FloatArray | None:
         """The equality multipliers of the last solve, where the solver has them."""

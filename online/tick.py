@@ -32,10 +32,13 @@ from limb.layout import Bundle, Layout, array_field, scalar_field
 from limb.model import ModelIndex
 from online import chain, kernel
 from online.chain import ChainArrays
+from online.dual_kernels import OUT_FAILED, OUT_INFEASIBLE, dual_full
+from online.dual_qp import DualArrays
 from online.geometry import GeometryArrays, GeometryScratch, muscle_geometry
 from online.table import TableArrays, lookup_kernel
 
-__all__ = ["NEED_DIRECT", "PRE_FAILED", "TICK_GROUPS", "TICK_LEADING", "TICK_SPEC",
+__all__ = ["NEED_DIRECT", "PRE_FAILED", "SOLVE_CLOSED_FORM", "SOLVE_DUAL", "SOLVE_NONE",
+           "TICK_GROUPS", "TICK_LEADING", "TICK_SPEC",
            "TickBuffers", "TickConstants", "TickSwitches", "tick"]
 
 FloatArray = NDArray[np.float64]
@@ -123,12 +126,20 @@ class TickSwitches(Bundle):
     dyn_given: bool = scalar_field("bool")
 
 
+SOLVE_NONE = 0
+"""``solve`` of :func:`tick`: coefficients and generalized forces only."""
+SOLVE_CLOSED_FORM = 1
+"""``solve`` of :func:`tick`: the closed form and the knee split."""
+SOLVE_DUAL = 2
+"""``solve`` of :func:`tick`: the bounded QP (dual Newton) and the knee split."""
+
 TICK_LEADING: tuple[str, ...] = ("q", "Fe", "Pe", "Me", "solve")
 """:func:`tick`'s per-call arguments, before the packed ones."""
 
 TICK_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),
-    ("g_", GeometryArrays), ("g_", GeometryScratch), ("", TickBuffers), ("", TickSwitches))
+    ("g_", GeometryArrays), ("g_", GeometryScratch), ("", TickBuffers), ("d_", DualArrays),
+    ("", TickSwitches))
 """The bundles of :func:`tick`'s packed arguments, in order, with their name prefixes."""
 
 TICK_SPEC: tuple[tuple[str, Layout], ...] = tuple(
@@ -149,12 +160,18 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
          g_P, g_dP, g_active, g_g, g_s,
          q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee,
          v_in, a_in, vf, af, ti, dW,
+         d_Mb, d_Nb,
          has_table, has_geo, tf_given, dyn_given):
     """One streaming tick (see the module documentation). With ``tf_given``, ``tf`` already
     holds the caller's open-chain generalized forces (e.g. a floating-base inverse dynamics)
     and ``tau = -G^T tf``. With ``dyn_given``, the full dynamic model: the inertial forces of
     :func:`online.chain.inertial` at ``v_in``, ``a_in`` mapped through the four-bar
-    (``v_full = G v``, ``a_full = G a + p''(theta) v_knee^2``) are taken off ``tf``."""
+    (``v_full = G v``, ``a_full = G a + p''(theta) v_knee^2``) are taken off ``tf``.
+
+    ``solve``: :data:`SOLVE_NONE` (coefficients and generalized forces only: the caller
+    solves), :data:`SOLVE_CLOSED_FORM` or :data:`SOLVE_DUAL` (the bounded QP by
+    :func:`online.dual_kernels.dual_full` in the dual QP's buffers ``d_Mb``, ``d_Nb``: exact,
+    or the least-residual forces, flagged ``INFEASIBLE``), each followed by the knee split."""
     n = q.shape[0]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
@@ -201,11 +218,19 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
                         g_cond_point, g_cond_col, g_cond_val, g_mv_point, g_mv_col, g_mv_axis,
                         g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_P, g_dP,
                         g_active, g_g, g_s, C, T, L, not tf_given)  # frames: chain.tau_full
-    if solve:
+    if solve == SOLVE_CLOSED_FORM:
         if not kernel.closed_form(C, w, tau, forces, work):
             fl |= kernel.SOLVER
             for k in range(forces.shape[0]):
                 forces[k] = np.nan
         fl |= kernel.finish(C, T, forces, f_max, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
                             fb, act, res, knee, True, knee_index)
+    elif solve == SOLVE_DUAL:
+        outcome = dual_full(C, tau, forces, d_Mb, d_Nb)
+        if outcome == OUT_INFEASIBLE:
+            fl |= kernel.INFEASIBLE
+        elif outcome == OUT_FAILED:
+            fl |= kernel.SOLVER
+        fl |= kernel.finish(C, T, forces, f_max, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
+                            fb, act, res, knee, False, knee_index)
     return fl

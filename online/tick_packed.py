@@ -110,6 +110,8 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view1(a, s, 78, np.float64),  # af
         view1(a, s, 79, np.float64),  # ti
         view2(a, s, 80, np.float64),  # dW
+        view2(a, s, 81, np.float64),  # d_Mb
+        view2(a, s, 82, np.float64),  # d_Nb
         sc[12] != 0.0,  # has_table
         sc[13] != 0.0,  # has_geo
         sc[14] != 0.0,  # tf_given

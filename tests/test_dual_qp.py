@@ -158,9 +158,13 @@ def test_infeasible_sample_uses_reserves_and_least_residual(limb_model):
     assert dual.kernel_status == INFEASIBLE  # the weak-duality certificate, not the iteration cap
     assert not (dual.status == Status.SOLVED)
     assert np.abs(dual.reserve).max() > 1.0  # N m: far beyond the muscles
-    a_ref, r_ref = least_residual(C * fm, tau, c, dual.r_opt)
-    assert np.abs(F - a_ref * fm).max() < 1e-9 * fm.max()
-    assert np.abs(dual.reserve - r_ref).max() < 1e-9
+    from online.qp_base import least_residual_bvls
+
+    a_ref, r_ref = least_residual_bvls(C * fm, tau, c, dual.r_opt)  # the scipy reference
+    assert np.abs(dual.reserve - r_ref).max() < 1e-6 * np.abs(r_ref).max()
+    obj = np.sum((dual.reserve / dual.r_opt) ** 2) + c @ (F / fm) ** 2
+    obj_ref = np.sum((r_ref / dual.r_opt) ** 2) + c @ a_ref**2
+    assert obj <= obj_ref * (1 + 1e-9)  # the optimum (activations are round-off-determined)
     assert np.abs(C @ F + dual.reserve - tau).max() < 1e-6
     assert np.all(np.isfinite(F))
     assert not np.any(dual.y)  # the diverging multiplier is not kept as the next warm start
@@ -252,10 +256,12 @@ def test_iteration_cap_falls_back(limb_model):
     F = np.zeros(C.shape[1])
     assert (dual.solve(C, tau, F) != Status.FAILED)
     assert dual.kernel_status != CONVERGED
-    assert dual.iterations == 1
-    a_ref, r_ref = least_residual(C * fm, tau, c, dual.r_opt)
-    assert np.abs(F - a_ref * fm).max() < 1e-9 * fm.max()
-    assert np.abs(dual.reserve - r_ref).max() < 1e-12
+    assert dual.iterations >= 2  # the capped Newton step, then the least-residual ones
+    from online.qp_base import least_residual_bvls
+
+    a_ref, r_ref = least_residual_bvls(C * fm, tau, c, dual.r_opt)
+    assert np.abs(F - a_ref * fm).max() < 1e-6 * fm.max()
+    assert np.abs(dual.reserve - r_ref).max() < 1e-7
 
 
 def test_make_solver_and_its_error_message(limb_model):
@@ -319,3 +325,38 @@ def test_cli_accepts_the_dual_solver(tmp_path, capsys):
     assert len(cols) >= 43
     # %.10g in the file; both solvers are exact
     assert np.allclose(st.data[:, cols], data[:, cols], rtol=1e-6, atol=1e-3)
+
+
+def test_compiled_least_residual_equals_scipy_bvls(limb_model):
+    """The compiled least-residual kernel (the reserve-augmented problem's strongly concave
+    dual) gives scipy BVLS's solution, on the real infeasible samples and on random ones with
+    very different residual sizes; and it stays far below a millisecond."""
+    import time
+
+    from online.qp_base import least_residual_bvls
+
+    fm = limb_model.muscles.max_isometric_force
+    cases = [(*problem(limb_model, HEAVY[1], HEAVY[2]), fm)]
+    rng = np.random.default_rng(4)
+    for scale in (1.02, 1.5, 10.0, 1e3):
+        C, tau, f_max, _ = random_problem(rng, 43)
+        cases.append((C, scale * (C @ f_max), f_max))  # beyond every muscle at full force
+    for C, tau, f in cases:
+        c = np.linspace(0.5, 2.0, C.shape[1])
+        a, r = least_residual(C * f, tau, c, 1e-3)
+        a_ref, r_ref = least_residual_bvls(C * f, tau, c, 1e-3)
+        obj = np.sum((r / 1e-3) ** 2) + c @ a**2
+        obj_ref = np.sum((r_ref / 1e-3) ** 2) + c @ a_ref**2
+        assert obj <= obj_ref * (1 + 1e-9) + 1e-9  # as good as BVLS (it is the optimum)
+        assert np.abs(r - r_ref).max() < 1e-6 * (1.0 + np.abs(tau).max())  # the kernel's bound
+        assert a.min() >= 0.0 and a.max() <= 1.0
+        if obj < 1e6:  # the muscles' share of the objective is above round-off: a is unique
+            assert np.abs(a - a_ref).max() < 1e-6
+        # (with reserves of ~1e3 N m the muscles' c a^2 sits at 1e-12 of the objective: every
+        # activation within round-off of the optimum is as good, and BVLS picks one of them)
+    C, tau, _ = cases[0]
+    least_residual(C * fm, tau, np.ones(43), 1e-3)  # compiled
+    t0 = time.perf_counter()
+    for _ in range(20):
+        least_residual(C * fm, tau, np.ones(43), 1e-3)
+    assert (time.perf_counter() - t0) / 20 < 2e-3  # s: not a timing claim, a sanity bound

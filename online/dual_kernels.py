@@ -1,0 +1,399 @@
+"""The compiled kernels of the dual QP (:mod:`online.dual_qp`, whose docstring gives the maths)
+and of the least-residual problem (:func:`residual_solve`), shared by every bounded solver's
+fallback (:func:`online.qp_base.least_residual`)."""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from online.kernel import cholesky_solve
+
+FloatArray = NDArray[np.float64]
+
+# reassociation lets LLVM vectorise the length-m sums (round-off-level changes only); no
+# other fast-math flag (NaN and infinity keep their meaning)
+_jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+
+# kernel outcomes
+CONVERGED = 0
+INFEASIBLE = 1  # certificate: g(y) > sum_i c_i >= every primal objective value
+MAX_ITER = 2
+LINE_SEARCH = 3  # no step of the line search raised g (round-off): give up
+NONFINITE = 4
+
+STATUS = {CONVERGED: "converged", INFEASIBLE: "infeasible", MAX_ITER: "iteration cap",
+          LINE_SEARCH: "line search", NONFINITE: "non-finite"}
+
+_ARMIJO = 1e-4  # sufficient-increase fraction
+_BACKTRACKS = 40  # halvings of the step before giving up
+_DELTA = 1e-13  # shift of H relative to its largest diagonal entry (zero rows of C)
+_KAPPA = 1e-8  # Levenberg shift per unit gradient, H full rank
+_KAPPA_SINGULAR = 1e-2  # with fewer free muscles than rows: the start, adapted (x0.1, x10)
+
+
+@_jit
+def _evaluate(A, b, c, ic2, y, s, a, r):  # type: ignore[no-untyped-def]
+    """``s = A^T y``, ``a = a(y)``, ``r = A a - b``; returns ``g(y)`` and the sum of the
+    magnitudes of its terms (the scale of its round-off)."""
+    n, m = A.shape
+    y0 = y[0]
+    for k in range(m):
+        s[k] = A[0, k] * y0
+    for i in range(1, n):
+        yi = y[i]
+        for k in range(m):
+            s[k] += A[i, k] * yi
+    phi = 0.0
+    mag = 0.0
+    for k in range(m):
+        sk = s[k]
+        v = min(max(sk * ic2[k], 0.0), 1.0)
+        a[k] = v
+        q = c[k] * v * v
+        phi += q - sk * v  # phi_k(s_k) = c a^2 - s a at the minimiser
+        mag += q + abs(sk) * v
+    by = 0.0
+    for i in range(n):
+        by += b[i] * y[i]
+        t = 0.0
+        for k in range(m):
+            t += A[i, k] * a[k]
+        r[i] = t - b[i]
+    return by + phi, mag + abs(by)
+
+
+@_jit
+def _converged(r, thr):  # type: ignore[no-untyped-def]
+    for i in range(r.shape[0]):
+        if not abs(r[i]) <= thr[i]:
+            return False
+    return True
+
+
+@_jit
+def dual_solve(C, tau, P, y, reserve, A, Mw, Nw, work, out, tol, max_iter):  # type: ignore[no-untyped-def]  # noqa: E501
+    """Solve the bounded QP by semismooth Newton on its dual (module docstring).
+
+    Inputs: ``C`` (n, m), ``tau`` (n,), ``P`` (3, m) = rows ``F_max``, ``c``, ``1 / (2 c)``.
+    State: ``y`` (n,), the multiplier, read as the warm start and written at the end.
+    Scratch, preallocated:
+    ``A`` (n, m) receives ``C diag(F_max)`` (for the caller's fallback), ``Mw`` (4, m),
+    ``Nw`` (6, >= n), ``work`` (n, n + 1). On convergence ``out`` (m,) = ``a F_max`` [N] and
+    ``reserve`` (n,) = 0. Returns ``(status, iterations)``, status one of ``CONVERGED``,
+    ``INFEASIBLE``, ``MAX_ITER``, ``LINE_SEARCH``, ``NONFINITE``."""
+    n, m = C.shape
+    fm = P[0]
+    c = P[1]
+    ic2 = P[2]
+    s, a, s_t, a_t = Mw[0], Mw[1], Mw[2], Mw[3]
+    thr, grad, d = Nw[0, :n], Nw[1, :n], Nw[2, :n]
+    y_t, r, r_t = Nw[3, :n], Nw[4, :n], Nw[5, :n]
+    csum = 0.0
+    for k in range(m):
+        csum += c[k]
+    rnmax = 0.0
+    h0 = 0.0
+    for i in range(n):
+        q = 0.0
+        h = 0.0
+        for k in range(m):
+            v = C[i, k] * fm[k]
+            A[i, k] = v
+            q += v * v
+            h += v * v * ic2[k]
+        thr[i] = math.sqrt(q)
+        rnmax = max(rnmax, thr[i])
+        h0 = max(h0, h)
+        if not math.isfinite(tau[i]) or not math.isfinite(q):
+            return NONFINITE, 0
+    cbar = csum / m
+    floor = 1e-12 * rnmax
+    for i in range(n):
+        thr[i] = tol * max(thr[i], floor)
+        if not math.isfinite(y[i]):
+            y[:] = 0.0
+    g, mag = _evaluate(A, tau, c, ic2, y, s, a, r)
+    it = 0
+    lam = _KAPPA_SINGULAR
+    while True:
+        if not math.isfinite(g):
+            return NONFINITE, it
+        if _converged(r, thr):
+            for k in range(m):
+                out[k] = a[k] * fm[k]
+            reserve[:] = 0.0
+            return CONVERGED, it
+        # weak duality: g(y) <= p* <= sum_i c_i whenever a feasible a exists
+        if g > csum * (1.0 + 1e-9) + 1e-14 * mag:
+            return INFEASIBLE, it
+        if it >= max_iter:
+            return MAX_ITER, it
+        it += 1
+        # generalized Hessian over the free muscles (kinks included: y = 0 gives the
+        # closed-form step); the weights 1/(2 c_F) go in a_t (scratch until the line search)
+        w = a_t
+        nfree = 0
+        for k in range(m):
+            if 0.0 <= s[k] <= 2.0 * c[k]:
+                w[k] = ic2[k]
+                nfree += 1
+            else:
+                w[k] = 0.0
+        gn = 0.0
+        for i in range(n):
+            grad[i] = -r[i]
+            gn = max(gn, abs(r[i]))
+        for i in range(n):
+            for j in range(i + 1):
+                t = 0.0
+                for k in range(m):
+                    t += A[i, k] * A[j, k] * w[k]
+                work[j, i] = t  # H in the upper triangle (the factor only writes the lower)
+            d[i] = work[i, i]  # and its diagonal (the factor overwrites it)
+        mu = _DELTA * h0 + (_KAPPA if nfree >= n else lam) * gn * rnmax / cbar
+        ok = False
+        for _ in range(8):
+            for i in range(n):
+                for j in range(i):
+                    work[i, j] = work[j, i]
+                work[i, i] = d[i] + mu
+                work[i, n] = grad[i]
+            ok = cholesky_solve(work, n)
+            if ok:
+                break
+            mu = max(100.0 * mu, 1e-12 * h0 + 1e-300)
+        if not ok:
+            return NONFINITE, it
+        slope = 0.0
+        for i in range(n):
+            d[i] = work[i, n]
+            slope += grad[i] * d[i]
+        # backtracking on g; a trial point that meets the residual test is taken whatever g
+        # says (it is then the exact optimum), and g may fall by round-off only
+        step = 1.0
+        accepted = False
+        for _ in range(_BACKTRACKS):
+            for i in range(n):
+                y_t[i] = y[i] + step * d[i]
+            g_t, mag_t = _evaluate(A, tau, c, ic2, y_t, s_t, a_t, r_t)
+            if _converged(r_t, thr) or (
+                    g_t >= g + _ARMIJO * step * slope - 1e-15 * (mag + mag_t)):
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            return LINE_SEARCH, it
+        if nfree < n:  # Levenberg: longer steps after a full one, shorter after backtracking
+            lam = max(0.1 * lam, _KAPPA) if step == 1.0 else min(10.0 * lam, _KAPPA_SINGULAR)
+        g, mag = g_t, mag_t
+        for i in range(n):
+            y[i] = y_t[i]
+            r[i] = r_t[i]
+        for k in range(m):
+            s[k] = s_t[k]
+            a[k] = a_t[k]
+
+
+@_jit
+def _evaluate_reserve(A, b, c, ic2, y, s, a, r, half_rho):  # type: ignore[no-untyped-def]
+    """:func:`_evaluate` for the least-residual dual: ``g(y) - (rho/4)|y|^2`` and
+    ``r = A a - b + (rho/2) y`` (minus its gradient)."""
+    g, mag = _evaluate(A, b, c, ic2, y, s, a, r)
+    yy = 0.0
+    for i in range(y.shape[0]):
+        r[i] += half_rho * y[i]
+        yy += y[i] * y[i]
+    return g - 0.5 * half_rho * yy, mag + 0.5 * half_rho * yy
+
+
+@_jit
+def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_iter, r_opt):  # type: ignore[no-untyped-def]  # noqa: E501
+    """The least-residual activations when ``A a = tau`` has no solution in the box:
+
+        min_a  sum_j (r_j / r_opt)^2 + sum_i c_i a_i^2,   r = tau - A a,   0 <= a <= 1,
+
+    (reserve actuators of optimal torque ``r_opt`` [N m], as OpenSim's static optimisation;
+    the problem :func:`online.qp_base.least_residual_bvls` solves with scipy) by the same
+    semismooth Newton method on its dual. With ``rho = r_opt^2`` the reserves are
+    ``r = (rho/2) y`` at the optimum and the dual is
+
+        g(y) = tau^T y + sum_i phi_i((A^T y)_i) - (rho/4) |y|^2,
+
+    strongly concave (Hessian ``-(A_F diag(1/(2 c_F)) A_F^T + (rho/2) I)``, always definite),
+    so the iteration needs no shift, no infeasibility test and always ends at the optimum: it
+    stops when ``|A a + (rho/2) y - tau|_j <= tol ||A_j||_2 + 1e-9 max|tau|`` on every row
+    (the second term: the round-off floor of a large reserve), or when it stops progressing
+    below ``1e-7 (1 + max|tau|)`` (at the iteration cap: ``1e-6 (1 + max|tau|)``). ``A`` (n, m) =
+    ``C diag(F_max)``; ``y`` (n,) the start (written: the optimum); writes ``a_out`` (m,)
+    [-] and ``reserve`` (n,) = ``tau - A a`` [N m]. Returns ``(status, iterations)``:
+    ``CONVERGED``, ``MAX_ITER``, ``LINE_SEARCH`` or ``NONFINITE``."""
+    n, m = A.shape
+    s, a, s_t, a_t = Mw[0], Mw[1], Mw[2], Mw[3]
+    thr, grad, d = Nw[0, :n], Nw[1, :n], Nw[2, :n]
+    y_t, r, r_t = Nw[3, :n], Nw[4, :n], Nw[5, :n]
+    half_rho = 0.5 * r_opt * r_opt
+    tmax = 0.0
+    for i in range(n):
+        tmax = max(tmax, abs(tau[i]))
+    for i in range(n):
+        q = 0.0
+        for k in range(m):
+            q += A[i, k] * A[i, k]
+        # the row's scale, and the round-off floor of a large reserve (a torque beyond the
+        # muscles makes y ~ 2 r / rho huge: A^T y cancels to ~1e-16 |A| |y| in a)
+        thr[i] = tol * max(math.sqrt(q), 1e-300) + 1e-9 * tmax
+        if not (math.isfinite(tau[i]) and math.isfinite(q) and math.isfinite(y[i])):
+            return NONFINITE, 0
+    g, mag = _evaluate_reserve(A, tau, c, ic2, y, s, a, r, half_rho)
+    it = 0
+    status = MAX_ITER
+    floor = 1e-7 * (1.0 + tmax)
+    gprev = math.inf
+    while True:
+        if not math.isfinite(g):
+            return NONFINITE, it
+        gn = 0.0
+        for i in range(n):
+            gn = max(gn, abs(r[i]))
+        if _converged(r, thr) or (gn <= floor and gn >= 0.9 * gprev):
+            # (the second: no more progress at the round-off floor of A^T y, reached when a
+            # torque far beyond the muscles makes y huge; the reserves are then exact to
+            # 1e-7 of the largest torque)
+            status = CONVERGED
+            break
+        gprev = gn
+        if it >= max_iter:
+            if gn <= 10.0 * floor:
+                status = CONVERGED  # at the cap, but within 1e-6 of the largest torque
+            break
+        it += 1
+        w = a_t
+        for k in range(m):
+            w[k] = ic2[k] if 0.0 <= s[k] <= 2.0 * c[k] else 0.0
+        for i in range(n):
+            grad[i] = -r[i]
+        for i in range(n):
+            for j in range(i + 1):
+                t = 0.0
+                for k in range(m):
+                    t += A[i, k] * A[j, k] * w[k]
+                work[i, j] = t
+                work[j, i] = t
+            work[i, i] += half_rho
+            work[i, n] = grad[i]
+        if not cholesky_solve(work, n):
+            return NONFINITE, it
+        slope = 0.0
+        for i in range(n):
+            d[i] = work[i, n]
+            slope += grad[i] * d[i]
+        step = 1.0
+        accepted = False
+        for _ in range(_BACKTRACKS):
+            for i in range(n):
+                y_t[i] = y[i] + step * d[i]
+            g_t, mag_t = _evaluate_reserve(A, tau, c, ic2, y_t, s_t, a_t, r_t, half_rho)
+            if _converged(r_t, thr) or (
+                    g_t >= g + _ARMIJO * step * slope - 1e-15 * (mag + mag_t)):
+                accepted = True
+                break
+            step *= 0.5
+        if not accepted:
+            status = LINE_SEARCH
+            break
+        g, mag = g_t, mag_t
+        for i in range(n):
+            y[i] = y_t[i]
+            r[i] = r_t[i]
+        for k in range(m):
+            s[k] = s_t[k]
+            a[k] = a_t[k]
+    for k in range(m):
+        a_out[k] = a[k]
+    for i in range(n):
+        t = tau[i]
+        for k in range(m):
+            t -= A[i, k] * a[k]
+        reserve[i] = t
+    return status, it
+
+
+@_jit
+def solve_packed(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
+    """:func:`dual_solve` with its arrays in two preallocated buffers (five arguments, so the
+    call from Python costs little; row slices, no reshape): ``Mb`` (7 + n, m) = rows ``P``
+    (3), ``Mw`` (4), ``A`` (n); ``Nb`` (9 + n, n + 1) = ``[tol, max_iter, ...]``, ``y``,
+    ``reserve``, ``Nw`` (6 rows), ``work`` (n rows), the n-vectors in the first n columns."""
+    n = C.shape[0]
+    return dual_solve(C, tau, Mb[0:3], Nb[1, :n], Nb[2, :n], Mb[7:7 + n], Mb[3:7], Nb[3:9],
+                      Nb[9:9 + n], out, Nb[0, 0], int(Nb[0, 1]))
+
+
+# outcomes of dual_full (the Status values of online.qp_base)
+OUT_SOLVED = 0
+OUT_INFEASIBLE = 1
+OUT_FAILED = 2
+
+
+@_jit
+def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
+    """The whole bounded solve in one call: :func:`dual_solve` warm-started from ``y``, and
+    when it finds no exact solution (infeasible, iteration cap, stalled line search) the
+    least-residual activations of :func:`residual_solve`, started from the dual's last
+    multiplier; then the warm start is forgotten.
+
+    Buffers (preallocated by :class:`online.dual_qp.DualQP`): ``Mb`` (12 + n, m) = rows ``P``
+    (3: ``F_max``, ``c``, ``1/(2c)``), ``Mw`` (4), ``A`` (n), the residual solve's ``Mw`` (4)
+    and activations (1); ``Nb`` (15 + 2n, n + 1) = row 0 ``[tol, max_iter, kernel status,
+    iterations, outcome, r_opt, reserve_tolerance]``, ``y``, ``reserve``, ``Nw`` (6), ``work``
+    (n), the residual solve's ``Nw`` (6) and ``work`` (n). Writes ``out`` (m,) [N] and
+    ``reserve`` (n,) [N m]. Returns the outcome: ``OUT_SOLVED`` (exact, or reserves within
+    ``reserve_tolerance``), ``OUT_INFEASIBLE`` (reserves needed) or ``OUT_FAILED`` (non-finite
+    data: ``out`` NaN)."""
+    n = C.shape[0]
+    m = C.shape[1]
+    P = Mb[0:3]
+    y = Nb[1, :n]
+    reserve = Nb[2, :n]
+    A = Mb[7:7 + n]
+    status, it = dual_solve(C, tau, P, y, reserve, A, Mb[3:7], Nb[3:9], Nb[9:9 + n], out,
+                            Nb[0, 0], int(Nb[0, 1]))
+    Nb[0, 2] = status
+    Nb[0, 3] = it
+    if status == CONVERGED:
+        Nb[0, 4] = OUT_SOLVED
+        return OUT_SOLVED
+    if status == NONFINITE:
+        for i in range(n):
+            y[i] = 0.0
+            reserve[i] = np.nan
+        for k in range(m):
+            out[k] = np.nan
+        Nb[0, 4] = OUT_FAILED
+        return OUT_FAILED
+    a = Mb[11 + n]
+    rst, rit = residual_solve(A, tau, P[1], P[2], y, reserve, Mb[7 + n:11 + n],
+                              Nb[9 + n:15 + n], Nb[15 + n:15 + 2 * n], a, Nb[0, 0], 200,
+                              Nb[0, 5])
+    Nb[0, 3] = it + rit
+    for i in range(n):
+        y[i] = 0.0
+    if rst != CONVERGED:
+        for i in range(n):
+            reserve[i] = np.nan
+        for k in range(m):
+            out[k] = np.nan
+        Nb[0, 4] = OUT_FAILED
+        return OUT_FAILED
+    worst = 0.0
+    for k in range(m):
+        out[k] = a[k] * P[0, k]
+    for i in range(n):
+        worst = max(worst, abs(reserve[i]))
+    outcome = OUT_SOLVED if worst <= Nb[0, 6] else OUT_INFEASIBLE
+    Nb[0, 4] = outcome
+    return outcome
