@@ -66,6 +66,9 @@ class TickEngine:
     index, chain, table, constants, geometry, scratch, buffers, dual, switches : the bundles,
         in :data:`online.tick.TICK_GROUPS` order.
     solve_mode : the tick's ``solve`` argument for this solver.
+    inputs : ``{"q": (n,), "Fe": (3,), "Pe": (3,), "Me": (3,)}``, the input buffers the
+        self-contained tick (:func:`online.tick_packed.tick_self`) reads (the pack's own
+        arrays: fill them in place).
     pack : the :class:`~online.packing.Pack` of them.
     available : whether the compiled tick can serve samples (a table or compiled geometry).
     """
@@ -98,7 +101,11 @@ class TickEngine:
         values: dict[str, Any] = {}
         for (prefix, _cls), bundle in zip(TICK_GROUPS, self.bundles(), strict=True):
             values.update(bundle.as_dict(prefix))
-        self.pack = Pack(TICK_SPEC, values)
+        n = self.index.lo.shape[0]
+        # the per-call inputs, filled in place by the caller of tick_self (Session.sample)
+        self.inputs = {"q": np.zeros(n), "Fe": np.zeros(3), "Pe": np.zeros(3),
+                       "Me": np.zeros(3)}
+        self.pack = Pack(TICK_SPEC, values, inputs=self.inputs)
         self.tf_slot = self.pack.slot("tf_given")
         self.dyn_slot = self.pack.slot("dyn_given")
 

@@ -57,7 +57,7 @@ from online.reference import ReferenceTick
 from online.results import BatchResult, StepResult
 from online.solvers import make_solver
 from online.tick import NEED_DIRECT, PRE_FAILED, SOLVE_NONE
-from online.tick_packed import tick_packed
+from online.tick_packed import tick_packed, tick_self
 
 if TYPE_CHECKING:  # pragma: no cover
     from online.table import CoefficientTable
@@ -163,6 +163,11 @@ class ForceEstimator:
         self._k, self._iv_tx, self._iv_ty = ix.knee_index, ix.iv_tx, ix.iv_ty
         self._fb, self._w = fb, w
         self._outputs = (b.forces, b.act, b.tau, b.res, b.knee)
+        self.inputs = self.engine.inputs
+        """The input buffers of :meth:`step_inputs`: ``q`` (n,) [rad], ``Fe``, ``Pe``, ``Me``
+        (3,) [N, m, N m] (fill them in place)."""
+        self._table = pk.table
+        self._fast = self._compiled and self._in_tick
 
     # ------------------------------------------------------------------ streaming
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),
@@ -266,6 +271,27 @@ class ForceEstimator:
                                      b.knee, self._closed_form, self._k)
         r.time_us = (time.perf_counter() - t0) * 1e6
         return r
+
+    def step_inputs(self) -> StepResult:
+        """One tick on the inputs written in place into :attr:`inputs` (``q``, ``Fe``, ``Pe``,
+        ``Me``): the same as ``step(inputs["q"], inputs["Fe"], inputs["Pe"], inputs["Me"])``
+        in one compiled call with a single array to pass (the fastest way to run the closed
+        form or the dual QP: what :meth:`online.session.Session.tick` calls).
+
+        Returns
+        -------
+        :class:`~online.results.StepResult`, a view valid until the next call.
+        """
+        t0 = time.perf_counter()
+        if self._fast:
+            fl = tick_self(self._mode, self._table)
+            if not fl & (NEED_DIRECT | PRE_FAILED):
+                r = self.result
+                r.flags = fl
+                r.time_us = (time.perf_counter() - t0) * 1e6
+                return r
+        ins = self.inputs
+        return self.step(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
 
     def _fail(self, flags: int, t0: float) -> StepResult:
         r = self.result

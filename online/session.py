@@ -289,6 +289,9 @@ class Session:
         self.monitors = tuple(monitors)
         self.sinks = tuple(sinks)
         self._no_emg = np.zeros(0)
+        ins = self.estimator.inputs
+        self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
+        self._plain = hill is None and envelope is None
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
                                     self._no_emg)
 
@@ -327,6 +330,10 @@ class Session:
         """
         t0 = time.perf_counter()
         r = self.result
+        if (sample is self._own and self._plain and sample.v is None and sample.a is None
+                and sample.tau_full is None):
+            self.estimator.step_inputs()  # the inputs are already in the tick's buffers
+            return self._finish(r, sample, t0)
         hill_forces = None
         env = self._no_emg
         if sample.emg is not None:
@@ -342,6 +349,9 @@ class Session:
         r.envelope = env
         self.estimator.step(sample.q, sample.force, sample.point, sample.moment, sample.v,
                             sample.a, tau_full=sample.tau_full, hill_forces=hill_forces)
+        return self._finish(r, sample, t0)
+
+    def _finish(self, r: SessionResult, sample: Sample, t0: float) -> SessionResult:
         alarms = 0
         for mon in self.monitors:
             alarms |= mon.check(r)

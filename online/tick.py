@@ -38,7 +38,7 @@ from online.geometry import GeometryArrays, GeometryScratch, muscle_geometry
 from online.table import TableArrays, lookup_kernel
 
 __all__ = ["NEED_DIRECT", "PRE_FAILED", "SOLVE_CLOSED_FORM", "SOLVE_DUAL", "SOLVE_NONE",
-           "TICK_GROUPS", "TICK_LEADING", "TICK_SPEC",
+           "TICK_GROUPS", "TICK_INPUTS", "TICK_LEADING", "TICK_SPEC",
            "TickBuffers", "TickConstants", "TickSwitches", "tick"]
 
 FloatArray = NDArray[np.float64]
@@ -135,6 +135,10 @@ SOLVE_DUAL = 2
 
 TICK_LEADING: tuple[str, ...] = ("q", "Fe", "Pe", "Me", "solve")
 """:func:`tick`'s per-call arguments, before the packed ones."""
+
+TICK_INPUTS: tuple[str, ...] = ("q", "Fe", "Pe", "Me")
+"""The per-call arrays that :func:`online.tick_packed.tick_self` reads from the pack (the
+engine's input buffers, filled in place by the caller: :meth:`online.session.Session.sample`)."""
 
 TICK_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),

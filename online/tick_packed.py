@@ -4,7 +4,7 @@
 import numba
 import numpy as np
 
-from online.packing import view1, view2, view3
+from online.packing import tview1, tview2, tview3, view1, view2, view3
 from online.tick import tick
 
 
@@ -112,6 +112,118 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view2(a, s, 80, np.float64),  # dW
         view2(a, s, 81, np.float64),  # d_Mb
         view2(a, s, 82, np.float64),  # d_Nb
+        sc[12] != 0.0,  # has_table
+        sc[13] != 0.0,  # has_geo
+        sc[14] != 0.0,  # tf_given
+        sc[15] != 0.0,  # dyn_given
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def tick_self(solve, p):  # type: ignore[no-untyped-def]
+    """:func:`online.tick.tick` with everything, its per-call inputs (q, Fe, Pe, Me) included, in one :attr:`online.packing.Pack.table`."""
+    sc = tview1(p, 83, np.float64)
+    return tick(
+        tview1(p, 84, np.float64),  # q
+        tview1(p, 85, np.float64),  # Fe
+        tview1(p, 86, np.float64),  # Pe
+        tview1(p, 87, np.float64),  # Me
+        solve,
+        int(sc[0]),  # t_kn
+        sc[1],  # t_klo
+        sc[2],  # t_khi
+        tview1(p, 0, np.float64),  # t_nodes
+        tview1(p, 1, np.float64),  # t_inv
+        tview1(p, 2, np.int64),  # t_band
+        tview2(p, 3, np.float64),  # t_B
+        tview2(p, 4, np.float64),  # t_dB
+        tview1(p, 5, np.int64),  # t_row_base
+        tview1(p, 6, np.int64),  # t_cut_start
+        tview1(p, 7, np.int64),  # t_cut_coord
+        tview1(p, 8, np.float64),  # t_cut_value
+        tview1(p, 9, np.int64),  # t_cut_stride
+        tview2(p, 10, np.float64),  # t_centres
+        tview1(p, 11, np.int64),  # t_pa
+        tview1(p, 12, np.int64),  # t_pb
+        tview1(p, 13, np.float32),  # t_Mg
+        tview1(p, 14, np.int64),  # t_gcols
+        tview1(p, 15, np.int64),  # t_gstart
+        tview2(p, 16, np.int64),  # t_gmono
+        tview1(p, 17, np.int64),  # t_gnmono
+        tview1(p, 18, np.int64),  # t_goff
+        int(sc[3]),  # t_gcoef
+        tview1(p, 19, np.int64),  # t_ccols
+        sc[4],  # t_scale
+        tview1(p, 20, np.int64),  # q_cols
+        tview1(p, 21, np.int64),  # v_cols
+        tview1(p, 22, np.float64),  # q_locked
+        tview1(p, 23, np.float64),  # lo
+        tview1(p, 24, np.float64),  # hi
+        int(sc[5]),  # knee_index
+        int(sc[6]),  # iq_tx
+        int(sc[7]),  # iq_ty
+        int(sc[8]),  # iv_tx
+        int(sc[9]),  # iv_ty
+        tview1(p, 25, np.int64),  # parent
+        tview3(p, 26, np.float64),  # R0
+        tview2(p, 27, np.float64),  # p0
+        tview2(p, 28, np.float64),  # axis
+        tview1(p, 29, np.bool_),  # revolute
+        tview1(p, 30, np.float64),  # mass
+        tview2(p, 31, np.float64),  # com
+        tview3(p, 32, np.float64),  # inertia
+        tview2(p, 33, np.bool_),  # supports
+        int(sc[10]),  # foot
+        tview1(p, 34, np.float64),  # gravity
+        tview1(p, 35, np.float64),  # w
+        tview1(p, 36, np.float64),  # f_max
+        tview1(p, 37, np.float64),  # fb
+        tview1(p, 38, np.int64),  # g_pt_joint
+        tview2(p, 39, np.float64),  # g_pt_x0
+        tview1(p, 40, np.int64),  # g_mus_start
+        tview1(p, 41, np.int64),  # g_cond_point
+        tview1(p, 42, np.int64),  # g_cond_col
+        tview2(p, 43, np.float64),  # g_cond_val
+        tview1(p, 44, np.int64),  # g_mv_point
+        tview1(p, 45, np.int64),  # g_mv_col
+        tview2(p, 46, np.float64),  # g_mv_axis
+        tview2(p, 47, np.float64),  # g_mv_par
+        tview2(p, 48, np.float64),  # g_mv_x
+        tview2(p, 49, np.float64),  # g_mv_y
+        tview2(p, 50, np.float64),  # g_mv_b
+        tview2(p, 51, np.float64),  # g_mv_c
+        tview2(p, 52, np.float64),  # g_mv_d
+        int(sc[11]),  # g_mv_vcol
+        tview2(p, 53, np.float64),  # g_P
+        tview2(p, 54, np.float64),  # g_dP
+        tview1(p, 55, np.bool_),  # g_active
+        tview1(p, 56, np.float64),  # g_g
+        tview2(p, 57, np.float64),  # g_s
+        tview1(p, 58, np.float64),  # q_full
+        tview1(p, 59, np.float64),  # pose
+        tview1(p, 60, np.float64),  # tf
+        tview3(p, 61, np.float64),  # Rw
+        tview2(p, 62, np.float64),  # ow
+        tview2(p, 63, np.float64),  # work
+        tview2(p, 64, np.float64),  # C
+        tview2(p, 65, np.float64),  # T
+        tview1(p, 66, np.float64),  # L
+        tview1(p, 67, np.float64),  # wk
+        tview1(p, 68, np.float64),  # d
+        tview1(p, 69, np.float64),  # buf
+        tview1(p, 70, np.float64),  # tau
+        tview1(p, 71, np.float64),  # forces
+        tview1(p, 72, np.float64),  # act
+        tview1(p, 73, np.float64),  # res
+        tview1(p, 74, np.float64),  # knee
+        tview1(p, 75, np.float64),  # v_in
+        tview1(p, 76, np.float64),  # a_in
+        tview1(p, 77, np.float64),  # vf
+        tview1(p, 78, np.float64),  # af
+        tview1(p, 79, np.float64),  # ti
+        tview2(p, 80, np.float64),  # dW
+        tview2(p, 81, np.float64),  # d_Mb
+        tview2(p, 82, np.float64),  # d_Nb
         sc[12] != 0.0,  # has_table
         sc[13] != 0.0,  # has_geo
         sc[14] != 0.0,  # tf_given

@@ -227,3 +227,30 @@ def test_fourbar_ddp_equals_the_python_four_bar(limb_model) -> None:
     for th in np.radians(np.linspace(-10, 120, 27)):
         assert kernel.fourbar_pose(th, vec, pose)
         assert kernel.fourbar_ddp(th, vec, pose) == pytest.approx(fb.pose(th).ddp, abs=1e-12)
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_self_contained_tick_equals_the_step(small_table_estimator: ForceEstimator,
+                                             limb_model, solver: str) -> None:
+    """step_inputs (the generated tick_self: inputs and scalars read from the pack's one
+    table) gives what step gives, in and out of the band, for the closed form and the dual
+    QP solved inside the tick; and the inputs are the pack's own arrays."""
+    est = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    ref = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    pk = est.engine.pack
+    k = len([1 for _, lay in TICK_SPEC if lay.ndim > 0])
+    assert pk.table[k + 1, 0] == est.inputs["q"].ctypes.data  # the inputs follow the scalars
+    assert pk.table[k, 0] == pk.scalars.ctypes.data
+    rng = np.random.default_rng(12)
+    qs = list(est.table.sample_in_band(rng, 5)) + [np.radians([20, 3, 2, 95, 5, 1])]
+    F, P, M = np.array([5.0, 250.0, 10.0]), np.array([0.05, -0.9, 0.05]), np.zeros(3)
+    for q in qs:
+        est.inputs["q"][:], est.inputs["Fe"][:] = q, F
+        est.inputs["Pe"][:], est.inputs["Me"][:] = P, M
+        a = est.step_inputs().copy()
+        b = ref.step(q, F, P, M).copy()
+        assert a.flags == b.flags
+        for x, y in ((a.forces, b.forces), (a.knee, b.knee), (a.tau, b.tau)):
+            assert np.array_equal(x, y)
+    est.inputs["q"][0] = np.nan  # a bad input: flagged, the loop goes on
+    assert est.step_inputs().flags & 1
