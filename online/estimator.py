@@ -168,6 +168,11 @@ class ForceEstimator:
         (3,) [N, m, N m] (fill them in place)."""
         self._table = pk.table
         self._fast = self._compiled and self._in_tick
+        self.fast_tick = (pk.table, self._mode) if self._fast else None
+        """``(table, mode)`` when :meth:`step_inputs` runs in one compiled call: ``fl =
+        online.tick_packed.tick_self(mode, table)`` is then the whole tick (results in
+        :attr:`result`'s arrays; ``fl & (NEED_DIRECT | PRE_FAILED)``: call
+        :meth:`step_inputs` instead). ``None`` otherwise."""
 
     # ------------------------------------------------------------------ streaming
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),

@@ -34,6 +34,8 @@ from limb.errors import InputError
 from limb.model import LimbModel
 from online.estimator import ForceEstimator
 from online.results import BatchResult, StepResult
+from online.tick import NEED_DIRECT, PRE_FAILED
+from online.tick_packed import tick_self
 
 if TYPE_CHECKING:  # pragma: no cover
     from limb.ankle.predictor import AnklePredictor
@@ -44,6 +46,8 @@ __all__ = ["AnkleHill", "Envelope", "HillModel", "Monitor", "Sample", "Session",
            "SessionResult", "Sink"]
 
 FloatArray = NDArray[np.float64]
+
+_SLOW = NEED_DIRECT | PRE_FAILED
 
 
 @runtime_checkable
@@ -292,6 +296,7 @@ class Session:
         ins = self.estimator.inputs
         self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
         self._plain = hill is None and envelope is None
+        self._fast = self.estimator.fast_tick
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
                                     self._no_emg)
 
@@ -301,14 +306,16 @@ class Session:
         return self.estimator.names
 
     def sample(self) -> Sample:
-        """A preallocated sample for this model, to fill in place.
+        """The session's own preallocated sample, to fill in place every tick: its ``q``,
+        ``force``, ``point`` and ``moment`` are the compiled tick's input buffers, so
+        :meth:`tick` passes nothing (the fastest path).
 
         Returns
         -------
-        :class:`Sample` : ``q`` (n,) zeros, zero foot load, no ``v``/``a``, ``tau_full`` or
-            ``emg``, ``time`` 0.
+        :class:`Sample` : the same object at every call; ``q`` (n,), zero foot load, no
+            ``v``/``a``, ``tau_full`` or ``emg``, ``time`` 0 until filled.
         """
-        return Sample(np.zeros(self.model.n))
+        return self._own
 
     def tick(self, sample: Sample) -> SessionResult:
         """Run the chain for one sample: envelope, Hill forces, estimator, monitors, sinks.
@@ -332,7 +339,19 @@ class Session:
         r = self.result
         if (sample is self._own and self._plain and sample.v is None and sample.a is None
                 and sample.tau_full is None):
-            self.estimator.step_inputs()  # the inputs are already in the tick's buffers
+            # the inputs are already in the tick's buffers: one compiled call
+            if self._fast is not None:
+                fl = tick_self(self._fast[1], self._fast[0])
+                if not fl & _SLOW:
+                    st = r.step
+                    st.flags = fl
+                    if self.monitors or self.sinks:
+                        return self._finish(r, sample, t0)
+                    r.alarms = 0
+                    r.time = sample.time
+                    st.time_us = r.time_us = (time.perf_counter() - t0) * 1e6
+                    return r
+            self.estimator.step_inputs()
             return self._finish(r, sample, t0)
         hill_forces = None
         env = self._no_emg
