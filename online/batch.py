@@ -1,13 +1,15 @@
-"""Vectorised (compiled, multi-threaded) closed-form estimation over a whole trial.
+"""Vectorised (compiled, multi-threaded) estimation over a whole trial.
 
 One compiled loop runs, per sample: the table lookup of ``C`` and ``C_txy``
-(:func:`online.table.lookup_kernel`; or coefficients computed directly beforehand for the
-samples out of the table's band or without a table), the checks and four-bar of
-:func:`online.kernel.pre`, the generalized forces of :func:`online.chain.tau_full`,
-``tau = -(G^T tau_full)``, the closed form and :func:`online.kernel.finish` — the same
-arithmetic as the streaming step, without a Python call per sample and without an (N, n, m)
-array of coefficients. Samples are independent: chunks of them run in parallel (numba
-``prange``), each with its scratch arrays allocated once.
+(:func:`online.table.lookup_kernel`; or the compiled muscle geometry out of the band, or
+coefficients computed directly beforehand), the checks and four-bar of
+:func:`online.kernel.pre`, the generalized forces (:func:`online.chain.tau_full` of the foot
+load, or precomputed ``tau_full``; minus the inertial forces of :func:`online.chain.inertial`
+for the full dynamic model), ``tau = -(G^T tau_full)``, the closed form or the dual QP
+(:func:`online.dual_kernels.dual_full`) and :func:`online.kernel.finish` — the same arithmetic
+as the streaming tick (:mod:`online.tick`), without a Python call per sample and without an
+(N, n, m) array of coefficients. Chunks of samples run in parallel (numba ``prange``), each
+with its scratch arrays allocated once (the dual QP warm-started along its chunk).
 """
 
 from __future__ import annotations
@@ -26,28 +28,47 @@ from limb.model import ModelIndex
 from limb.paths import MusclePaths
 from online import chain, kernel
 from online.chain import ChainArrays
+from online.dual_kernels import OUT_FAILED, OUT_INFEASIBLE, dual_full
+from online.dual_qp import DualArrays
 from online.engine import TickEngine
 from online.geometry import GeometryArrays, muscle_geometry
 from online.results import BatchResult
 from online.table import TableArrays, lookup_kernel
-from online.tick import NEED_DIRECT, TickConstants
+from online.tick import NEED_DIRECT, SOLVE_CLOSED_FORM, SOLVE_DUAL, TickConstants
 
-__all__ = ["BATCH_GROUPS", "closed_form_batch", "run_closed_form"]
+__all__ = ["BATCH_GROUPS", "run_batch", "run_closed_form", "trial_batch"]
 
 FloatArray = NDArray[np.float64]
 
 
 @numba.njit(cache=True, nogil=True)
-def _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_cols, v_cols,  # type: ignore[no-untyped-def]  # noqa: E501
-               q_locked, iq_tx, iq_ty, parent, R0, p0, axis, revolute, mass, com, supports,
-               foot, gravity, forces, act, tau, res, knee, flags, q_full, pose, tf, Rw, ow,
-               work):
+def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index, fb,  # type: ignore[no-untyped-def]  # noqa: E501
+               q_cols, v_cols, q_locked, iv_tx, iv_ty, parent, R0, p0, axis, revolute, mass,
+               com, inertia, supports, foot, gravity, forces, act, tau, res, knee, flags,
+               q_full, pose, tf, Rw, ow, work, zero3, vf, af, ti, dW, Mb, Nb, mode, tf_given,
+               dyn_given):
+    """Sample ``i`` of a trial with its coefficients ``Ci``, ``Ti``: checks and four-bar, the
+    generalized forces (the chain's; ``TF[i]`` with ``tf_given``; minus the inertial forces
+    at ``V[i]``, ``A[i]`` with ``dyn_given``), the solve (``mode``: closed form or the dual QP
+    in ``Mb``/``Nb``) and the knee split, as :func:`online.tick.tick` does."""
     n = Q.shape[1]
     m = forces.shape[1]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
-    fl = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty,
-                    q_full, pose)
+    if tf_given:
+        fl = kernel.pre(Q[i], zero3, zero3, zero3, lo, hi, knee_index, fb, q_cols, iv_tx,
+                        iv_ty, q_full, pose)
+        for k in range(tf.shape[0]):
+            tf[k] = TF[i, k]
+            if not math.isfinite(tf[k]):
+                fl |= kernel.NONFINITE
+    else:
+        fl = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb, q_cols, iv_tx,
+                        iv_ty, q_full, pose)
+    if dyn_given:
+        for k in range(n):
+            if not (math.isfinite(V[i, k]) and math.isfinite(A[i, k])):
+                fl |= kernel.NONFINITE
     if fl & (kernel.NONFINITE | kernel.KNEE):
         flags[i] |= fl
         for k in range(m):
@@ -59,44 +80,80 @@ def _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_col
         for k in range(4):
             knee[i, k] = np.nan
         return
-    chain.tau_full(q_full, Fe[i], Pe[i], Me[i], parent, R0, p0, axis, revolute, mass, com,
-                   supports, foot, gravity, Rw, ow, tf)
+    if not tf_given:
+        chain.tau_full(q_full, Fe[i], Pe[i], Me[i], parent, R0, p0, axis, revolute, mass, com,
+                       supports, foot, gravity, Rw, ow, tf)
+    if dyn_given:
+        if tf_given:
+            chain.forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
+        for k in range(vf.shape[0]):
+            vf[k] = 0.0
+            af[k] = 0.0
+        for k in range(n):
+            vf[v_cols[k]] = V[i, k]
+            af[v_cols[k]] = A[i, k]
+        kv, ka = V[i, knee_index], A[i, knee_index]
+        ddx, ddy = kernel.fourbar_ddp(Q[i, knee_index], fb, pose)
+        vf[iv_tx], vf[iv_ty] = pose[2] * kv, pose[3] * kv
+        af[iv_tx] = pose[2] * ka + ddx * kv * kv
+        af[iv_ty] = pose[3] * ka + ddy * kv * kv
+        chain.inertial(vf, af, parent, axis, revolute, mass, com, inertia, Rw, ow, dW, ti)
+        for k in range(tf.shape[0]):
+            tf[k] -= ti[k]
     for k in range(n):
         tau[i, k] = -tf[v_cols[k]]
-    tau[i, knee_index] -= pose[2] * tf[iq_tx] + pose[3] * tf[iq_ty]
-    if not kernel.closed_form(Ci, w, tau[i], forces[i], work):
-        fl |= kernel.SOLVER
-        for k in range(m):
-            forces[i, k] = np.nan
-    fl |= kernel.finish(Ci, Ti, forces[i], f_max, tau[i], tf, iq_tx, iq_ty, Q[i, knee_index],
-                        pose, fb, act[i], res[i], knee[i], True, knee_index)
+    tau[i, knee_index] -= pose[2] * tf[iv_tx] + pose[3] * tf[iv_ty]
+    if mode == SOLVE_DUAL:
+        outcome = dual_full(Ci, tau[i], forces[i], Mb, Nb)
+        if outcome == OUT_INFEASIBLE:
+            fl |= kernel.INFEASIBLE
+        elif outcome == OUT_FAILED:
+            fl |= kernel.SOLVER
+        bounds = False
+    else:
+        if not kernel.closed_form(Ci, w, tau[i], forces[i], work):
+            fl |= kernel.SOLVER
+            for k in range(m):
+                forces[i, k] = np.nan
+        bounds = True
+    fl |= kernel.finish(Ci, Ti, forces[i], f_max, tau[i], tf, iv_tx, iv_ty, Q[i, knee_index],
+                        pose, fb, act[i], res[i], knee[i], bounds, knee_index)
     flags[i] |= fl
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb,  # type: ignore[no-untyped-def]
-                      t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base,
-                      t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa,
-                      t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef,
-                      t_ccols, t_scale,
-                      q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
-                      parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot,
-                      gravity,
-                      w, f_max, fb,
-                      g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
-                      g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c,
-                      g_mv_d, g_mv_vcol,
-                      forces, act, tau, res, knee, flags, nchunk, mark_direct, has_table,
-                      has_geo):
-    """``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb[fb_index[i]]`` (computed directly);
+def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-untyped-def]
+                t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base,
+                t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa,
+                t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef,
+                t_ccols, t_scale,
+                q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
+                parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot,
+                gravity,
+                w, f_max, fb,
+                g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
+                g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c,
+                g_mv_d, g_mv_vcol,
+                d_Mb, d_Nb,
+                forces, act, tau, res, knee, flags, nchunk, mark_direct, has_table,
+                has_geo, mode, tf_given, dyn_given):
+    """Every sample of a trial, compiled and in parallel chunks (numba ``prange``).
+
+    ``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb[fb_index[i]]`` (computed directly);
     otherwise the table (``has_table``). The constants come in the order of
-    :data:`BATCH_GROUPS` (the bundles' fields). A finite sample the table cannot serve (out of the
-    model's range or the band; every sample without a table) gets its coefficients from the
-    compiled geometry with ``has_geo`` (:func:`online.geometry.muscle_geometry`; flag
+    :data:`BATCH_GROUPS` (the bundles' fields). A finite sample the table cannot serve (out of
+    the model's range or the band; every sample without a table) gets its coefficients from
+    the compiled geometry with ``has_geo`` (:func:`online.geometry.muscle_geometry`; flag
     ``OUT_OF_BAND`` when a table was used and the sample is in range); otherwise, with
     ``mark_direct``, it is not solved: ``flags[i] |= NEED_DIRECT`` and its outputs are left as
     they are (the caller computes its coefficients and runs it again with ``fb_index``);
-    without, it is solved with zero coefficients (flagged by the solve)."""
+    without, it is solved with zero coefficients (flagged by the solve).
+
+    The generalized forces: the foot load ``Fe``, ``Pe``, ``Me`` (N, 3) through the chain, or
+    ``TF`` (N, nj) with ``tf_given``; with ``dyn_given`` minus the inertial forces at ``V``,
+    ``A`` (N, n). ``mode``: :data:`online.tick.SOLVE_CLOSED_FORM` or
+    :data:`online.tick.SOLVE_DUAL` (each chunk solves in its own copy of the dual QP's
+    buffers ``d_Mb``, ``d_Nb``, warm-started along the chunk)."""
     N, n = Q.shape
     nj = q_locked.shape[0]
     m = forces.shape[1]
@@ -124,7 +181,42 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb,  # type: ignore[no-unty
         gact = np.empty(npt, dtype=np.bool_)
         gg = np.empty(nj)
         gs = np.empty((nj, 3))
+        zero3 = np.zeros(3)
+        vf = np.zeros(nj)
+        af = np.zeros(nj)
+        ti = np.zeros(nj)
+        dW = np.zeros((nj, 18))
+        Mb = d_Mb.copy()
+        Nb = d_Nb.copy()
+        if mode == SOLVE_DUAL:
+            for j in range(n):
+                Nb[1, j] = 0.0  # each chunk starts cold (y = 0)
         for i in range(ch * N // nchunk, (ch + 1) * N // nchunk):
+            # a non-finite input: nothing is computed (as the step), the row is NaN, flagged
+            ok = True
+            if tf_given:
+                for j in range(TF.shape[1]):
+                    ok = ok and math.isfinite(TF[i, j])
+            else:
+                for j in range(3):
+                    ok = ok and math.isfinite(Fe[i, j]) and math.isfinite(Pe[i, j]) \
+                        and math.isfinite(Me[i, j])
+            if dyn_given:
+                for j in range(n):
+                    ok = ok and math.isfinite(V[i, j]) and math.isfinite(A[i, j])
+            for j in range(n):
+                ok = ok and math.isfinite(Q[i, j])
+            if not ok:
+                flags[i] |= kernel.NONFINITE
+                for kk in range(m):
+                    forces[i, kk] = np.nan
+                    act[i, kk] = np.nan
+                for kk in range(n):
+                    tau[i, kk] = np.nan
+                    res[i, kk] = np.nan
+                for kk in range(4):
+                    knee[i, kk] = np.nan
+                continue
             k = fb_index[i]
             if k >= 0:
                 Ci = Cfb[k]
@@ -149,13 +241,13 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb,  # type: ignore[no-unty
                     if has_geo and finite:
                         for kk in range(nj):
                             q_full[kk] = q_locked[kk]
-                        pf = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb,
+                        pf = kernel.pre(Q[i], zero3, zero3, zero3, lo, hi, knee_index, fb,
                                         q_cols, iq_tx, iq_ty, q_full, pose)
                         if not pf & (kernel.NONFINITE | kernel.KNEE):
                             if has_table and not pf & kernel.OUT_OF_RANGE:
                                 flags[i] |= kernel.OUT_OF_BAND
-                            muscle_geometry(Q[i], q_full, pose, v_cols, knee_index, iq_tx,
-                                            iq_ty, parent, R0, p0, axis, revolute, supports,
+                            muscle_geometry(Q[i], q_full, pose, v_cols, knee_index, iv_tx,
+                                            iv_ty, parent, R0, p0, axis, revolute, supports,
                                             Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
                                             g_cond_point, g_cond_col, g_cond_val, g_mv_point,
                                             g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y,
@@ -171,68 +263,82 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb,  # type: ignore[no-unty
                         Ts.fill(0.0)
                 Ci = Cs
                 Ti = Ts
-            _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_cols,
-                       v_cols, q_locked, iq_tx, iq_ty, parent, R0, p0, axis, revolute, mass,
-                       com, supports, foot, gravity, forces, act, tau, res, knee, flags, q_full,
-                       pose, tf, Rw, ow, work)
-
-
+            _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index, fb,
+                       q_cols, v_cols, q_locked, iv_tx, iv_ty, parent, R0, p0, axis, revolute,
+                       mass, com, inertia, supports, foot, gravity, forces, act, tau, res,
+                       knee, flags, q_full, pose, tf, Rw, ow, work, zero3, vf, af, ti, dW, Mb,
+                       Nb, mode, tf_given, dyn_given)
 
 
 BATCH_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),
-    ("g_", GeometryArrays))
-"""The bundles of :func:`closed_form_batch`'s constants, in its order (after the samples and
-the direct coefficients; before the outputs)."""
+    ("g_", GeometryArrays), ("d_", DualArrays))
+"""The bundles of :func:`trial_batch`'s constants, in its order (after the samples and the
+direct coefficients; before the outputs)."""
 
 
 def _batch_call(engine: TickEngine, Q: FloatArray, Fa: FloatArray, Pa: FloatArray,
-                Ma: FloatArray, fb_index: NDArray[np.int64], Cfb: FloatArray, Tfb: FloatArray,
-                out: BatchResult, mark_direct: bool, has_table: bool) -> None:
+                Ma: FloatArray, TF: FloatArray, V: FloatArray, A: FloatArray,
+                fb_index: NDArray[np.int64], Cfb: FloatArray, Tfb: FloatArray,
+                out: BatchResult, mark_direct: bool, has_table: bool, mode: int,
+                tf_given: bool, dyn_given: bool) -> None:
     N = Q.shape[0]
     table = engine.table if has_table else TableArrays.placeholders(
         engine.index.lo.shape[0], engine.index.knee_index)
-    closed_form_batch(  # type: ignore[call-arg]
-        Q, Fa, Pa, Ma, fb_index, Cfb, Tfb, *table.args(), *engine.index.args(),
-        *engine.chain.args(), *engine.constants.args(), *engine.geometry.args(), out.forces,
-        out.activations, out.tau, out.residual, out.knee, out.flags,
-        max(1, min(N, 4 * numba.get_num_threads())), mark_direct, has_table, engine.has_geo)
+    trial_batch(  # type: ignore[call-arg]
+        Q, Fa, Pa, Ma, TF, V, A, fb_index, Cfb, Tfb, *table.args(), *engine.index.args(),
+        *engine.chain.args(), *engine.constants.args(), *engine.geometry.args(),
+        *engine.dual.args(), out.forces, out.activations, out.tau, out.residual, out.knee,
+        out.flags, max(1, min(N, 4 * numba.get_num_threads())), mark_direct, has_table,
+        engine.has_geo, mode, tf_given, dyn_given)
 
 
-def run_closed_form(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...],
-                    Q: FloatArray, Fa: FloatArray, Pa: FloatArray, Ma: FloatArray
-                    ) -> BatchResult:
-    """The compiled closed form over a trial, in two passes: every sample the table or the
-    compiled geometry serves (flagged ``FLAG_OUT_OF_BAND`` / ``FLAG_OUT_OF_RANGE`` off the
-    table), then, without the compiled geometry, the rest with coefficients computed by
-    :meth:`limb.paths.MusclePaths.at`.
+def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q: FloatArray,
+              Fa: FloatArray, Pa: FloatArray, Ma: FloatArray, *, TF: FloatArray | None = None,
+              V: FloatArray | None = None, A: FloatArray | None = None) -> BatchResult:
+    """A whole trial compiled and in parallel (the engine's solve: the closed form or the
+    dual QP), in two passes: every sample the table or the compiled geometry serves (flagged
+    ``FLAG_OUT_OF_BAND`` / ``FLAG_OUT_OF_RANGE`` off the table), then, without the compiled
+    geometry, the rest with coefficients computed by :meth:`limb.paths.MusclePaths.at`.
 
     Parameters
     ----------
-    engine : the wired tick (its bundles).
+    engine : the wired tick (its bundles and :attr:`~online.engine.TickEngine.solve_mode`).
     paths : the muscle paths (the second pass).
     names : the muscle names of the result.
     Q : (N, n) coordinates [rad]; Fa, Pa, Ma : (N, 3) foot force [N], point [m], moment [N m].
+    TF : (N, nv) precomputed open-chain generalized forces (then the loads are not used).
+    V, A : (N, n) velocities and accelerations: the full dynamic model.
 
     Returns
     -------
     :class:`~online.results.BatchResult` (``time_us``: the mean per sample).
+
+    Raises
+    ------
+    InputError : a solve mode the batch does not run (the Python solvers: use the step).
     """
     t0 = time.perf_counter()
+    mode = engine.solve_mode
+    if mode not in (SOLVE_CLOSED_FORM, SOLVE_DUAL):
+        raise InputError(f"the compiled batch runs the closed form and the dual QP; solve "
+                         f"mode {mode} is run sample by sample (ForceEstimator.step)")
     N, n = Q.shape
     m = len(names)
     ix = engine.index
-    # every row is written: pass 1 solves the served samples and the non-finite ones (NaN),
-    # pass 2 the rest
     out = BatchResult.empty(N, m, n, names, nan=False)
     Q, Fa, Pa, Ma = (np.ascontiguousarray(x, dtype=float) for x in (Q, Fa, Pa, Ma))
+    tf_given, dyn_given = TF is not None, V is not None and A is not None
+    TFa = np.ascontiguousarray(TF, dtype=float) if TF is not None else np.zeros((1, ix.nv))
+    Va = np.ascontiguousarray(V, dtype=float) if dyn_given else np.zeros((1, n))
+    Aa = np.ascontiguousarray(A, dtype=float) if dyn_given else np.zeros((1, n))
     no_fb = np.full(N, -1, dtype=np.int64)
     empty_C, empty_T = np.zeros((1, n, m)), np.zeros((1, 2, m))
     if engine.available:
         # pass 1: every sample; without the compiled geometry those the table cannot serve
         # are marked NEED_DIRECT
-        _batch_call(engine, Q, Fa, Pa, Ma, no_fb, empty_C, empty_T, out, True,
-                    engine.has_table)
+        _batch_call(engine, Q, Fa, Pa, Ma, TFa, Va, Aa, no_fb, empty_C, empty_T, out, True,
+                    engine.has_table, mode, tf_given, dyn_given)
         rows = np.flatnonzero(out.flags & NEED_DIRECT)
         out.flags[rows] &= ~NEED_DIRECT
         if engine.has_table:
@@ -257,8 +363,17 @@ def run_closed_form(engine: TickEngine, paths: MusclePaths, names: tuple[str, ..
         sub = BatchResult.empty(rows.size, m, n, names)
         sub.flags[:] = out.flags[rows]
         _batch_call(engine, Q[rows], Fa[rows], Pa[rows], Ma[rows],
-                    np.arange(rows.size, dtype=np.int64), Cfb, Tfb, sub, False, False)
+                    TFa[rows] if tf_given else TFa, Va[rows] if dyn_given else Va,
+                    Aa[rows] if dyn_given else Aa, np.arange(rows.size, dtype=np.int64), Cfb,
+                    Tfb, sub, False, False, mode, tf_given, dyn_given)
         for name in ("forces", "activations", "tau", "residual", "knee", "flags"):
             getattr(out, name)[rows] = getattr(sub, name)
     out.time_us[:] = (time.perf_counter() - t0) * 1e6 / max(N, 1)
     return out
+
+
+def run_closed_form(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...],
+                    Q: FloatArray, Fa: FloatArray, Pa: FloatArray, Ma: FloatArray
+                    ) -> BatchResult:
+    """:func:`run_batch` for the foot loads (the former name)."""
+    return run_batch(engine, paths, names, Q, Fa, Pa, Ma)

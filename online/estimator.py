@@ -15,7 +15,7 @@ Steps 1-2 (and 3-4 for the closed form) run in one compiled call (:mod:`online.t
 by :class:`online.engine.TickEngine`); samples it cannot serve (muscle paths that wrap, out of
 the band) go through the Python reference (:mod:`online.reference`). Trials
 (:meth:`ForceEstimator.run`) run the compiled, parallel batch for the closed form
-(:func:`online.batch.run_closed_form`) and the step otherwise.
+(:func:`online.batch.run_batch`) for the closed form and the dual QP, and the step otherwise.
 
 Bad samples never stop the loop: non-finite inputs give a row of NaN with ``FLAG_NONFINITE``;
 coordinates outside the model's ranges are computed directly and flagged; a QP that needs its
@@ -49,7 +49,7 @@ from limb.errors import InputError
 from limb.model import LimbModel
 from limb.paths import MusclePaths
 from online import kernel
-from online.batch import run_closed_form
+from online.batch import run_batch
 from online.engine import TickEngine
 from online.patella import no_links, patellar_links
 from online.qp_base import Solver, Status
@@ -313,10 +313,10 @@ class ForceEstimator:
             hill_forces: ArrayLike | None = None) -> BatchResult:
         """Every sample of a trial (one output row per input row).
 
-        The closed form without velocities runs compiled and vectorised
-        (:func:`online.batch.run_closed_form`, ``time_us`` is then the mean per sample); the
-        bounded solvers, the dynamic model and precomputed ``tau_full`` (N, nv) (see
-        :meth:`step`) go through :meth:`step`.
+        The closed form and the dual QP run compiled and in parallel
+        (:func:`online.batch.run_batch`: foot loads, precomputed ``tau_full`` (N, nv) or the
+        full dynamic model; ``time_us`` is then the mean per sample); the other solvers go
+        through :meth:`step`.
 
         Parameters
         ----------
@@ -359,8 +359,10 @@ class ForceEstimator:
         if HF is not None and HF.shape != (N, self.emg_index.size):
             raise InputError(f"hill_forces must have shape ({N}, {self.emg_index.size}), got "
                              f"{HF.shape}")
-        if self._closed_form and not dyn and TF is None and self._batch:
-            return run_closed_form(self.engine, self.paths, self.names, Qa, Fa, Pa, Ma)
+        if self._in_tick and self._batch and HF is None:
+            return run_batch(self.engine, self.paths, self.names, Qa, Fa, Pa, Ma, TF=TF,
+                             V=None if not dyn else np.asarray(V, dtype=float),
+                             A=None if not dyn else np.asarray(A, dtype=float))
         Va = np.asarray(V, dtype=float) if dyn else None
         Aa = np.asarray(A, dtype=float) if dyn else None
         out = BatchResult.empty(N, self.m, self.n, self.names)

@@ -20,6 +20,7 @@ outside the loads' span). With ``dynamic=True`` the estimator runs on the filter
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -86,6 +87,8 @@ class TrialResult:
     solver, model, table : what ran (for the file header).
     patella : whether the quadriceps acted through their patellar links.
     source : the kinematics file.
+    startup_s : wall time of the first sample [s] (loading or compiling the kernels).
+    run_s : wall time of the whole trial after it [s].
     """
 
     time: FloatArray
@@ -99,6 +102,8 @@ class TrialResult:
     table: str = "none (coefficients computed directly)"
     patella: bool = True
     source: str = ""
+    startup_s: float = 0.0
+    run_s: float = 0.0
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
@@ -191,13 +196,17 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
                          body=body)
     session = Session(leg, table, solver=solver, foot_body=body, patella=patella)
+    t0 = time.perf_counter()
+    session.run(prep.rows(np.arange(min(1, prep.time.size))))  # load the compiled kernels
+    t1 = time.perf_counter()
     out = session.run(prep)
+    t2 = time.perf_counter()
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
                       else "given (CoefficientTable)")
     return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
-                       table_text, patella, source)
+                       table_text, patella, source, t1 - t0, t2 - t1)
 
 
 @dataclass(frozen=True, eq=False)

@@ -45,11 +45,11 @@ def test_tick_signature_is_the_spec() -> None:
     params = code.co_varnames[:code.co_argcount]
     assert params[:len(TICK_LEADING)] == TICK_LEADING
     assert params[len(TICK_LEADING):] == tuple(nm for nm, _ in TICK_SPEC)
-    bcode = batch.closed_form_batch.py_func.__code__
+    bcode = batch.trial_batch.py_func.__code__
     bparams = bcode.co_varnames[:bcode.co_argcount]
     names = tuple(nm for prefix, g in batch.BATCH_GROUPS for nm, _ in g.spec(prefix))
-    assert bparams[7:7 + len(names)] == names
-    assert bparams[:7] == ("Q", "Fe", "Pe", "Me", "fb_index", "Cfb", "Tfb")
+    assert bparams[10:10 + len(names)] == names
+    assert bparams[:10] == ("Q", "Fe", "Pe", "Me", "TF", "V", "A", "fb_index", "Cfb", "Tfb")
 
 
 def test_generated_packed_tick_is_current() -> None:
@@ -254,3 +254,45 @@ def test_self_contained_tick_equals_the_step(small_table_estimator: ForceEstimat
             assert np.array_equal(x, y)
     est.inputs["q"][0] = np.nan  # a bad input: flagged, the loop goes on
     assert est.step_inputs().flags & 1
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+@pytest.mark.parametrize("kind", ["loads", "tau_full", "dynamic"])
+def test_compiled_batch_equals_the_steps(small_table_estimator: ForceEstimator, limb_model,
+                                         solver: str, kind: str) -> None:
+    """run() (the compiled, parallel trial batch) == step() sample by sample, for the closed
+    form and the dual QP, with foot loads, precomputed tau_full and the full dynamic model,
+    in and out of the band, with a non-finite row."""
+    est = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    ref = ForceEstimator(limb_model, small_table_estimator.table, solver=solver)
+    rng = np.random.default_rng(21)
+    Q = np.vstack([est.table.sample_in_band(rng, 30), np.radians([[20, 3, 2, 95, 5, 1]]),
+                   np.radians([[40.0, 0, 0, 50.0, 60.0, 0]])])
+    N = Q.shape[0]
+    F = np.tile([5.0, 250.0, 10.0], (N, 1))
+    P = np.tile([0.05, -0.9, 0.05], (N, 1))
+    M = np.zeros((N, 3))
+    F[3] = np.nan
+    kw: dict[str, object] = {}
+    if kind == "tau_full":
+        TF = rng.normal(0.0, 20.0, (N, limb_model.nv))
+        TF[3] = np.nan
+        kw = {"tau_full": TF}
+        b = est.run(Q, **kw)  # type: ignore[arg-type]
+    elif kind == "dynamic":
+        V, A = rng.normal(0, 2.0, Q.shape), rng.normal(0, 20.0, Q.shape)
+        b = est.run(Q, F, P, M, V, A)
+    else:
+        b = est.run(Q, F, P, M)
+    for i in range(N):
+        if kind == "tau_full":
+            r = ref.step(Q[i], tau_full=TF[i])
+        elif kind == "dynamic":
+            r = ref.step(Q[i], F[i], P[i], M[i], V[i], A[i])
+        else:
+            r = ref.step(Q[i], F[i], P[i], M[i])
+        assert b.flags[i] == r.flags, i
+        for x, y in ((b.forces[i], r.forces), (b.knee[i], r.knee), (b.tau[i], r.tau)):
+            # the dual: warm starts differ (chunks vs one sequence): the QP's tolerance
+            assert np.allclose(x, y, rtol=1e-7, atol=1e-6, equal_nan=True), (i, x, y)
+    assert b.flags[3] & 1 and np.all(np.isnan(b.forces[3]))

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -35,7 +36,10 @@ def test_squat_to_sto_opens_and_matches_the_library(tmp_path, capsys):
     assert rc == 0
     kin = read_storage(IK)
     assert f"limb estimate: {kin.n_rows} samples, quasi-static, fixed base, solver qp" in text
-    assert f"flags: ok {kin.n_rows}" in text and "time per computed sample: median" in text
+    assert f"flags: ok {kin.n_rows}" in text
+    assert re.search(rf"time: [0-9.]+ ms for {kin.n_rows} samples \([0-9.]+ us per sample, "
+                     rf"{kin.n_rows} computed\), after [0-9.]+ s to load the compiled kernels",
+                     text)
     st = read_storage(out)
     assert st.n_rows == kin.n_rows and np.array_equal(st.time, kin.time)
     for c in (*KNEE_COLUMNS, "vas_lat_r_force_N", "residual_knee_flexion_Nm",

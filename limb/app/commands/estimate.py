@@ -116,9 +116,9 @@ def _run(args: argparse.Namespace) -> int:
         print(f"  note: {n}")
     print("  flags: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v or k == "ok"))
     if tu.size:
-        compiled = args.solver == "closed-form" and not args.dynamic and res.pelvis_load is None
-        how = " (mean of the compiled batch)" if compiled else ""
-        print(f"  time per computed sample{how}: median {np.median(tu):.1f} us, "
-              f"p99 {np.percentile(tu, 99):.1f} us")
+        n_done = int(computed.sum())
+        print(f"  time: {1e3 * res.run_s:.1f} ms for {res.time.shape[0]} samples "
+              f"({1e6 * res.run_s / max(res.time.shape[0], 1):.1f} us per sample, "
+              f"{n_done} computed), after {res.startup_s:.2f} s to load the compiled kernels")
     print(f"wrote {out_path}")
     return 0
