@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from limb.errors import InputError
+from limb.errors import InputError, UnknownNameError
 from limb.model import LimbModel
 from online.estimator import ForceEstimator
 from online.results import BatchResult, StepResult
@@ -294,7 +294,18 @@ class Session:
         self.sinks = tuple(sinks)
         self._no_emg = np.zeros(0)
         ins = self.estimator.inputs
+        buf = self.estimator.buffers
         self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
+        self._kinds = {
+            "loads": self._own,
+            "tau_full": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], tau_full=buf.tf),
+            "dynamic": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], v=buf.v_in,
+                              a=buf.a_in)}
+        self._tf_own = self._kinds["tau_full"]
+        self._dyn_own = self._kinds["dynamic"]
+        pk = self.estimator.engine.pack
+        self._sc = pk.scalars
+        self._tf_slot, self._dyn_slot = pk.slot("tf_given"), pk.slot("dyn_given")
         self._plain = hill is None and envelope is None
         self._fast = self.estimator.fast_tick
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
@@ -305,17 +316,31 @@ class Session:
         """The muscle names (the order of every force vector)."""
         return self.estimator.names
 
-    def sample(self) -> Sample:
+    def sample(self, kind: str = "loads") -> Sample:
         """The session's own preallocated sample, to fill in place every tick: its ``q``,
         ``force``, ``point`` and ``moment`` are the compiled tick's input buffers, so
         :meth:`tick` passes nothing (the fastest path).
 
+        Parameters
+        ----------
+        kind : ``"loads"`` (``q`` and the foot load), ``"tau_full"`` (``q`` and precomputed
+            generalized forces, e.g. a floating-base inverse dynamics: ``sample.tau_full`` is
+            the tick's buffer too) or ``"dynamic"`` (``q``, the foot load, ``v`` and ``a``:
+            the full dynamic model, in the tick's buffers).
+
         Returns
         -------
-        :class:`Sample` : the same object at every call; ``q`` (n,), zero foot load, no
-            ``v``/``a``, ``tau_full`` or ``emg``, ``time`` 0 until filled.
+        :class:`Sample` : the same object for every call of one kind; ``q`` (n,), zero foot
+            load, ``time`` 0 until filled; ``v``/``a``/``tau_full`` set by ``kind``.
+
+        Raises
+        ------
+        UnknownNameError : another ``kind``.
         """
-        return self._own
+        own = self._kinds.get(kind)
+        if own is None:
+            raise UnknownNameError("sample kind", kind, tuple(self._kinds))
+        return own
 
     def tick(self, sample: Sample) -> SessionResult:
         """Run the chain for one sample: envelope, Hill forces, estimator, monitors, sinks.
@@ -337,11 +362,18 @@ class Session:
         """
         t0 = time.perf_counter()
         r = self.result
-        if (sample is self._own and self._plain and sample.v is None and sample.a is None
-                and sample.tau_full is None):
+        slot = (-1 if sample is self._own else self._tf_slot if sample is self._tf_own
+                else self._dyn_slot if sample is self._dyn_own else -2)
+        if slot > -2 and self._plain:
             # the inputs are already in the tick's buffers: one compiled call
             if self._fast is not None:
-                fl = tick_self(self._fast[1], self._fast[0])
+                if slot >= 0:
+                    sc = self._sc
+                    sc[slot] = 1.0
+                    fl = tick_self(self._fast[1], self._fast[0])
+                    sc[slot] = 0.0
+                else:
+                    fl = tick_self(self._fast[1], self._fast[0])
                 if not fl & _SLOW:
                     st = r.step
                     st.flags = fl
@@ -351,8 +383,9 @@ class Session:
                     r.time = sample.time
                     st.time_us = r.time_us = (time.perf_counter() - t0) * 1e6
                     return r
-            self.estimator.step_inputs()
-            return self._finish(r, sample, t0)
+            if slot < 0:
+                self.estimator.step_inputs()
+                return self._finish(r, sample, t0)
         hill_forces = None
         env = self._no_emg
         if sample.emg is not None:

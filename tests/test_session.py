@@ -166,3 +166,35 @@ def test_make_solver_names_an_unknown_option(limb_model) -> None:
                        "options are: none$"):
         make_solver("closed-form", 6, ms.max_isometric_force, ms.areas, ms.specific_tension,
                     tol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_sample_kinds_run_the_fast_tick(limb_model, squat, solver: str) -> None:
+    """The session's own samples of every kind (loads, tau_full, dynamic) are the tick's
+    buffers and give what ForceEstimator.step gives; a sample of another kind is refused."""
+    _, _, trial = squat
+    session = Session(limb_model, solver=solver)
+    est = ForceEstimator(limb_model, solver=solver)
+    rng = np.random.default_rng(3)
+    tf = session.sample("tau_full")
+    dy = session.sample("dynamic")
+    assert tf.tau_full is session.estimator.buffers.tf and dy.v is not None
+    for i in range(0, trial.time.size, 211):
+        TF = rng.normal(0.0, 20.0, limb_model.nv)
+        tf.q[:] = trial.Q[i]
+        tf.tau_full[:] = TF
+        a = session.tick(tf).step.copy()
+        b = est.step(trial.Q[i], tau_full=TF)
+        assert a.flags == b.flags and np.array_equal(a.forces, b.forces)
+        v, acc = rng.normal(0, 2.0, 6), rng.normal(0, 20.0, 6)
+        dy.q[:], dy.force[:], dy.point[:] = trial.Q[i], trial.force[i], trial.point[i]
+        dy.v[:], dy.a[:] = v, acc
+        a = session.tick(dy).step.copy()
+        b = est.step(trial.Q[i], trial.force[i], trial.point[i], (0.0, 0.0, 0.0), v, acc)
+        assert a.flags == b.flags and np.array_equal(a.forces, b.forces)
+    sc = session.estimator.engine.pack.scalars
+    assert not sc[session.estimator.engine.tf_slot] and not sc[session.estimator.engine.dyn_slot]
+    from limb.errors import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match="sample kind"):
+        session.sample("markers")
