@@ -1,33 +1,41 @@
-"""Benchmark: the online force-estimation step, side by side with its baselines, in one run.
+"""Benchmark: the online force-estimation tick, side by side with its baselines, in one run.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/online_step.py [--json] [--samples N]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/online_step.py [--json] [--trial squat|walk]
+        [--samples N] [--no-opensim]
 
-Workload: the bundled synthetic slow squat (knee 0-100 deg, hip and ankle coupled, a robot
-force on the foot; 97 % of its samples in the default table's band, the rest computed directly
-and flagged, as in use). Measured per sample (median, p99 [us]):
+Workloads (``--trial``):
 
-- ``closed_form``: :meth:`ForceEstimator.step` with the table and the closed form (everything a
-  tick does: checks, four-bar, Pinocchio Jacobians and gravity, table lookup, solve, knee);
-- ``qp``: the same with the ProxSuite QP;
-- ``daqp``: the same QP with DAQP's native interface (exact active set);
-- ``dual``: the same QP solved exactly in its 6-dimensional dual (compiled semismooth Newton,
-  :class:`online.dual_qp.DualQP`);
-- ``dynamic``: the closed-form step with the full dynamic model (``step(q, F, P, M, v, a)``;
-  velocities and accelerations by finite differences of the squat at 40 Hz; compiled RNEA,
-  :func:`online.chain.inertial`), in-band ticks;
-- ``direct``: the closed-form step without a table (coefficients recomputed with Pinocchio);
-- ``slsqp``: the QP of the same sample solved by scipy's SLSQP (coefficients from the table);
-- ``batch_samples_per_s``: :meth:`ForceEstimator.run` (compiled closed form) over the trial;
+- ``squat`` (default): the bundled synthetic slow squat at 0 kg (knee 0-100 deg, hip and ankle
+  coupled, a robot force on the foot; fixed pelvis);
+- ``walk``: OpenSim's subject01 walk (``tests/fixtures/subject01``: floating-base IK, the
+  right foot's ground reaction), each tick given the leg's generalized forces of the
+  floating-base inverse dynamics (``Session.sample("tau_full")``), the loaded samples only.
 
-The tick keys (``closed_form_*``, ``qp_*``, ``daqp_*``, ``dual_*``, ``batch_samples_per_s``)
-are over the samples the table serves (in band); ``*_all_*`` include the out-of-band samples, whose
-coefficients the tick computes directly with the compiled geometry (:mod:`online.geometry`);
-``direct_*`` is the estimator without a table (coefficients by :mod:`limb.paths` and Pinocchio).
+Per tick (median, p99 [us]) through :meth:`online.session.Session.tick` on the session's own
+sample, filled in place (the way a control loop runs it: one compiled call for the closed form
+and the dual QP):
+
+- ``closed_form``: the table and the closed form (checks, four-bar, generalized forces by the
+  compiled chain, table lookup or compiled geometry, solve, knee);
+- ``dual``: the bounded QP solved exactly in its 6-dimensional dual, inside the tick;
+- ``qp``: ProxSuite; ``daqp``: DAQP's native interface (after the compiled tick, in Python);
+- ``dynamic``: the closed form with the full dynamic model (``Session.sample("dynamic")``;
+  velocities and accelerations by finite differences), squat only;
+- ``step_closed_form``, ``step_dual``: :meth:`ForceEstimator.step` with the caller's arrays;
+- ``direct``: the closed form without a table (coefficients by the compiled geometry);
+- ``infeasible``: the dual QP on samples no muscle forces can meet (the squat's foot force x25:
+  the compiled least-residual fallback), ``infeasible_qp``/``infeasible_daqp`` the same with
+  ProxSuite and DAQP;
+- ``slsqp``: the QP of the same sample by scipy's SLSQP (coefficients from the table);
+- ``batch_samples_per_s`` / ``batch_dual_samples_per_s``: :meth:`ForceEstimator.run`
+  (compiled, parallel) over the trial repeated; ``*_all_*``: every sample, the out-of-band
+  ones (coefficients by the compiled geometry) included;
+- ``in_band_fraction``: the ticks the default table serves;
 - ``opensim_so_ms_per_frame``: OpenSim 4.6 static optimisation on subject01 (when the
-  ``opensim`` package is installed; ``pip install opensim``).
+  ``opensim`` package is installed; ``pip install opensim``), and its ratios to the ticks.
 
-Targets (issue 3): closed form p99 <= 15 us, QP p99 <= 75 us, batch >= 5e5 samples/s, >= 1000x
-faster per frame than OpenSim's static optimisation.
+The tick keys without ``_all`` are over the samples the table serves (in band); ``*_all_*``
+over every tick.
 """
 
 from __future__ import annotations
@@ -67,6 +75,51 @@ def squat(model, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray
     return tile(Q), tile(loads.force), tile(loads.point), tile(loads.moment)
 
 
+def walk(model, n: int) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """OpenSim's subject01 walk: the leg coordinates and the floating-base inverse dynamics'
+    generalized forces of its loaded samples, repeated to ``n`` samples."""
+    from limb.io.loads import select_foot_loads
+    from limb.io.storage import read_table
+    from limb.trial import prepare_trial
+
+    d = ROOT / "tests" / "fixtures" / "subject01"
+    loads, _ = select_foot_loads(d / "subject01_walk1_grf.mot", d / "subject01_walk1_grf.xml")
+    tr = prepare_trial(read_table(d / "subject01_walk1_ik.mot"), loads, model)
+    assert tr.tau_full is not None
+    ok = np.all(np.isfinite(tr.tau_full), axis=1) & np.all(np.isfinite(tr.Q), axis=1)
+    Q, TF = tr.Q[ok], tr.tau_full[ok]
+    reps = int(np.ceil(n / Q.shape[0]))
+    return np.tile(Q, (reps, 1))[:n], np.tile(TF, (reps, 1))[:n]
+
+
+def time_session(session, fill, N: int, repeat: int = 1) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Per-tick wall times [us] of ``session.tick(sample)`` (``fill(sample, i)`` writes sample
+    ``i`` in place before its tick, outside the timing); the garbage collector off, as in a
+    control loop."""
+    import gc
+
+    sample = fill(None, 0)
+    for i in range(min(200, N)):
+        fill(sample, i)
+        session.tick(sample)  # warm up (kernels, caches)
+    ts = np.empty(repeat * N)
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        k = 0
+        for _ in range(repeat):
+            for i in range(N):
+                fill(sample, i)
+                t0 = time.perf_counter()
+                session.tick(sample)
+                ts[k] = (time.perf_counter() - t0) * 1e6
+                k += 1
+    finally:
+        if was:
+            gc.enable()
+    return ts
+
+
 def time_steps(est, Q, F, P, M, repeat: int) -> list[float]:  # type: ignore[no-untyped-def]
     for i in range(min(200, Q.shape[0])):
         est.step(Q[i], F[i], P[i], M[i])  # warm up (numba, caches)
@@ -80,21 +133,11 @@ def time_steps(est, Q, F, P, M, repeat: int) -> list[float]:  # type: ignore[no-
     return ts
 
 
-def time_dynamic_steps(est, Q, F, P, M, V, A) -> list[float]:  # type: ignore[no-untyped-def]
-    for i in range(min(200, Q.shape[0])):
-        est.step(Q[i], F[i], P[i], M[i], V[i], A[i])
-    rows = [(Q[i], F[i], P[i], M[i], V[i], A[i]) for i in range(Q.shape[0])]
-    ts = []
-    for q, f, p, m, v, a in rows:
-        t0 = time.perf_counter()
-        est.step(q, f, p, m, v, a)
-        ts.append((time.perf_counter() - t0) * 1e6)
-    return ts
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--trial", choices=("squat", "walk"), default="squat",
+                    help="workload (default: the bundled squat)")
     ap.add_argument("--samples", type=int, default=3000)
     ap.add_argument("--batch-samples", type=int, default=200_000)
     ap.add_argument("--table", default=None, help="table file (default: the cached default)")
@@ -104,43 +147,93 @@ def main() -> int:
     from limb.model import LimbModel
     from offline_tables.cache import default_table
     from online.estimator import ForceEstimator
+    from online.session import Session
     from online.table import CoefficientTable
 
     model = LimbModel()
     table_path = args.table or default_table(model)
     table = CoefficientTable.load(table_path, model)
-    Q, F, P, M = squat(model, args.samples)
-    out: dict[str, object] = {"samples": args.samples, "muscles": len(model.muscles.names),
-                              "coordinates": model.n, "table": str(table_path)}
-
-    cf = ForceEstimator(model, table, solver="closed-form")
+    N = args.samples
+    out: dict[str, object] = {"trial": args.trial, "samples": N,
+                              "muscles": len(model.muscles.names), "coordinates": model.n,
+                              "table": str(table_path)}
+    if args.trial == "squat":
+        Q, F, P, M = squat(model, N)
+        TF = None
+    else:
+        Q, TF = walk(model, N)
+        F = P = M = np.zeros((N, 3))
     inband = np.array([table.in_band(q) for q in Q])
+    out["in_band_fraction"] = float(inband.mean())
     out["out_of_band_fraction"] = float(1.0 - inband.mean())
-    for key, solver, rep in (("closed_form", "closed-form", 2), ("qp", "qp", 1),
-                             ("daqp", "daqp", 1), ("dual", "dual", 1)):
-        est = cf if solver == "closed-form" else ForceEstimator(model, table, solver=solver)
-        ts = np.array(time_steps(est, Q, F, P, M, rep)).reshape(rep, -1)
-        # the keys: ticks served by the table (in band); *_all_*: every tick, including the
-        # out-of-band ones, their coefficients computed directly (online.geometry)
+
+    def filler(session, kind: str, QQ, FF, PP, MM, TT=None, VV=None, AA=None):  # type: ignore[no-untyped-def]
+        def fill(sample, i):  # type: ignore[no-untyped-def]
+            if sample is None:
+                return session.sample(kind)
+            sample.q[:] = QQ[i]
+            if TT is not None:
+                sample.tau_full[:] = TT[i]
+            else:
+                sample.force[:] = FF[i]
+                sample.point[:] = PP[i]
+                sample.moment[:] = MM[i]
+            if VV is not None:
+                sample.v[:] = VV[i]
+                sample.a[:] = AA[i]
+            return sample
+        return fill
+
+    kind = "tau_full" if TF is not None else "loads"
+    sessions: dict[str, Session] = {}
+    for key, solver, rep in (("closed_form", "closed-form", 2), ("dual", "dual", 2),
+                             ("qp", "qp", 1), ("daqp", "daqp", 1)):
+        s = sessions[key] = Session(model, table, solver=solver)
+        ts = time_session(s, filler(s, kind, Q, F, P, M, TF), N, rep).reshape(rep, -1)
         out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
         out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = p50_p99(ts.ravel())
+        out[f"{key}_max_us"] = float(ts.max())
 
-    V = np.gradient(Q, 1.0 / 40.0, axis=0)
-    A = np.gradient(V, 1.0 / 40.0, axis=0)
-    ts_dyn = np.array(time_dynamic_steps(cf, Q, F, P, M, V, A))
-    out["dynamic_p50_us"], out["dynamic_p99_us"] = p50_p99(ts_dyn[inband])
-
-    direct = ForceEstimator(model, None, solver="closed-form")
-    out["direct_p50_us"], out["direct_p99_us"] = p50_p99(time_steps(direct, Q[:1000], F[:1000],
-                                                                  P[:1000], M[:1000], 1))
+    if TF is None:
+        for key, solver in (("step_closed_form", "closed-form"), ("step_dual", "dual")):
+            est = ForceEstimator(model, table, solver=solver)
+            ts = np.array(time_steps(est, Q, F, P, M, 1))
+            out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[inband])
+        V = np.gradient(Q, 1.0 / 40.0, axis=0)
+        A = np.gradient(V, 1.0 / 40.0, axis=0)
+        s = Session(model, table)
+        ts = time_session(s, filler(s, "dynamic", Q, F, P, M, None, V, A), N)
+        out["dynamic_p50_us"], out["dynamic_p99_us"] = p50_p99(ts[inband])
+        # infeasible: the foot force x25, beyond what the muscles can balance
+        for key, solver in (("infeasible", "dual"), ("infeasible_daqp", "daqp"),
+                            ("infeasible_qp", "qp")):
+            s = Session(model, table, solver=solver)
+            n_inf = min(N, 1000)
+            ts = time_session(s, filler(s, "loads", Q, 25.0 * F, P, M), n_inf)
+            flags = []
+            smp = s.sample()
+            for i in range(0, n_inf, 50):
+                filler(s, "loads", Q, 25.0 * F, P, M)(smp, i)
+                flags.append(s.tick(smp).flags)
+            out[f"{key}_fraction_flagged"] = float(np.mean([bool(f & 8) for f in flags]))
+            out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts)
+            out[f"{key}_max_us"] = float(ts.max())
+        Fd, Pd, Md = F[:1000], P[:1000], M[:1000]
+    else:
+        Fd = Pd = Md = None  # type: ignore[assignment]
+    direct = Session(model, None)
+    ts = time_session(direct, filler(direct, kind, Q, F, P, M, TF), min(N, 1000))
+    out["direct_p50_us"], out["direct_p99_us"] = p50_p99(ts)
+    del Fd, Pd, Md
 
     # scipy SLSQP on the same per-frame QP (coefficients and tau from the estimator)
     from scipy.optimize import minimize
 
+    cf = ForceEstimator(model, table, solver="closed-form")
     fm = model.muscles.max_isometric_force
-    ts = []
+    ts_l = []
     for i in range(0, len(Q), max(1, len(Q) // 100)):
-        r = cf.step(Q[i], F[i], P[i], M[i])
+        r = (cf.step(Q[i], F[i], P[i], M[i]) if TF is None else cf.step(Q[i], tau_full=TF[i]))
         C, tau = cf.C.copy(), r.tau.copy()
         Ab = C * fm
         t0 = time.perf_counter()
@@ -149,25 +242,42 @@ def main() -> int:
                  constraints=[{"type": "eq", "fun": lambda a, Ab=Ab, tau=tau: Ab @ a - tau,
                                "jac": lambda a, Ab=Ab: Ab}],
                  options={"ftol": 1e-10, "maxiter": 200})
-        ts.append((time.perf_counter() - t0) * 1e6)
-    out["slsqp_p50_us"], out["slsqp_p99_us"] = p50_p99(ts)
+        ts_l.append((time.perf_counter() - t0) * 1e6)
+    out["slsqp_p50_us"], out["slsqp_p99_us"] = p50_p99(ts_l)
 
-    # batch (compiled closed form) over a long trial
-    def batch_rate(rows: np.ndarray) -> tuple[float, float, int]:
+    # batch (compiled, parallel) over a long trial
+    def batch_rate(est, rows: np.ndarray) -> tuple[float, float, int]:  # type: ignore[no-untyped-def]
         reps = max(1, args.batch_samples // max(1, rows.size))
-        QB, FB, PB, MB = (np.tile(x[rows], (reps, 1)) for x in (Q, F, P, M))
-        cf.run(QB[:1000], FB[:1000], PB[:1000], MB[:1000])  # compile / warm up
+        QB = np.tile(Q[rows], (reps, 1))
+        if TF is None:
+            FB, PB, MB = (np.tile(x[rows], (reps, 1)) for x in (F, P, M))
+            run = lambda QQ, k=None: est.run(QQ, FB[:QQ.shape[0]], PB[:QQ.shape[0]],  # noqa: E731
+                                             MB[:QQ.shape[0]])
+        else:
+            TB = np.tile(TF[rows], (reps, 1))
+            run = lambda QQ, k=None: est.run(QQ, tau_full=TB[:QQ.shape[0]])  # noqa: E731
+        run(QB[:1000])  # compile / warm up
         rates = []
         for _ in range(4):
             t0 = time.perf_counter()
-            cf.run(QB, FB, PB, MB)
+            run(QB)
             rates.append(QB.shape[0] / (time.perf_counter() - t0))
         # the first run of a new array size pays the VM's first-touch page faults
         return max(rates[1:]), rates[0], QB.shape[0]
 
+    dual = ForceEstimator(model, table, solver="dual")
     out["batch_samples_per_s"], out["batch_first_run_samples_per_s"], out["batch_samples"] = \
-        batch_rate(np.flatnonzero(inband))
-    out["batch_all_samples_per_s"], _, _ = batch_rate(np.arange(len(Q)))
+        batch_rate(cf, np.flatnonzero(inband) if inband.any() else np.arange(len(Q)))
+    out["batch_all_samples_per_s"], _, _ = batch_rate(cf, np.arange(len(Q)))
+    out["batch_dual_samples_per_s"], _, _ = batch_rate(
+        dual, np.flatnonzero(inband) if inband.any() else np.arange(len(Q)))
+    out["batch_dual_all_samples_per_s"], _, _ = batch_rate(dual, np.arange(len(Q)))
+
+    # the tick keys over what the table serves; on a trial with no sample in band, all ticks
+    for key in ("closed_form", "dual", "qp", "daqp"):
+        if not inband.any():
+            out[f"{key}_p50_us"] = out[f"{key}_all_p50_us"]
+            out[f"{key}_p99_us"] = out[f"{key}_all_p99_us"]
 
     if not args.no_opensim:
         try:
@@ -181,9 +291,8 @@ def main() -> int:
             so = static_optimization_ms_per_frame(ROOT / "tests" / "fixtures" / "subject01",
                                                   use_muscle_physiology=False)
             out["opensim_so_ms_per_frame"] = so
-            out["opensim_so_over_closed_form"] = so * 1e3 / out["closed_form_p50_us"]  # type: ignore[operator]
-            out["opensim_so_over_qp"] = so * 1e3 / out["qp_p50_us"]  # type: ignore[operator]
-            out["opensim_so_over_dual"] = so * 1e3 / out["dual_p50_us"]  # type: ignore[operator]
+            for key in ("closed_form", "qp", "dual"):
+                out[f"opensim_so_over_{key}"] = so * 1e3 / out[f"{key}_p50_us"]  # type: ignore[operator]
         else:
             out["opensim_so_ms_per_frame"] = None
     out["slsqp_over_qp"] = out["slsqp_p50_us"] / out["qp_p50_us"]  # type: ignore[operator]

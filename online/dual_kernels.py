@@ -211,6 +211,22 @@ def _evaluate_reserve(A, b, c, ic2, y, s, a, r, half_rho):  # type: ignore[no-un
 
 
 @_jit
+def _slope_along(A, b, c, ic2, y, d, u, s, t, half_rho, a_t):  # type: ignore[no-untyped-def]
+    """``g'(y + t d)`` of the least-residual dual along ``d`` (``u = A^T d``, ``s = A^T y``):
+    ``d . (b - A a(y + t d) - (rho/2)(y + t d))``, decreasing in ``t`` (``a_t`` scratch)."""
+    n, m = A.shape
+    for k in range(m):
+        a_t[k] = min(max((s[k] + t * u[k]) * ic2[k], 0.0), 1.0)
+    out = 0.0
+    for i in range(n):
+        r = b[i] - half_rho * (y[i] + t * d[i])
+        for k in range(m):
+            r -= A[i, k] * a_t[k]
+        out += d[i] * r
+    return out
+
+
+@_jit
 def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_iter, r_opt):  # type: ignore[no-untyped-def]  # noqa: E501
     """The least-residual activations when ``A a = tau`` has no solution in the box:
 
@@ -224,17 +240,22 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
         g(y) = tau^T y + sum_i phi_i((A^T y)_i) - (rho/4) |y|^2,
 
     strongly concave (Hessian ``-(A_F diag(1/(2 c_F)) A_F^T + (rho/2) I)``, always definite),
-    so the iteration needs no shift, no infeasibility test and always ends at the optimum: it
-    stops when ``|A a + (rho/2) y - tau|_j <= tol ||A_j||_2 + 1e-9 max|tau|`` on every row
-    (the second term: the round-off floor of a large reserve), or when it stops progressing
-    below ``1e-7 (1 + max|tau|)`` (at the iteration cap: ``1e-6 (1 + max|tau|)``). ``A`` (n, m) =
-    ``C diag(F_max)``; ``y`` (n,) the start (written: the optimum); writes ``a_out`` (m,)
-    [-] and ``reserve`` (n,) = ``tau - A a`` [N m]. Returns ``(status, iterations)``:
-    ``CONVERGED``, ``MAX_ITER``, ``LINE_SEARCH`` or ``NONFINITE``."""
+    so the iteration needs no shift and no infeasibility test. ``rho`` is tiny (1e-6) against
+    ``A_F A_F^T`` (~1e6): the dual is flat along some directions, steep along others, and a
+    torque far beyond the muscles puts ``y`` ~ 1e8 away, across many kinks; so each Newton
+    direction ``d`` is followed by an *exact* line search: ``g'(y + t d)`` is piecewise linear
+    and decreasing in ``t`` with breakpoints where a muscle reaches 0 or 1, and its root in
+    ``(0, 1]`` is found over the sorted breakpoints (binary search, then linear in the last
+    piece). The iteration stops when ``|A a + (rho/2) y - tau|_j <= tol ||A_j||_2 + 1e-9
+    max|tau|`` on every row (the second term: the round-off floor of a large reserve), or
+    when it stops progressing below ``1e-7 (1 + max|tau|)`` (at the iteration cap:
+    ``1e-6 (1 + max|tau|)``). ``A`` (n, m) = ``C diag(F_max)``; ``y`` (n,) the start
+    (written: the optimum); writes ``a_out`` (m,) [-] and ``reserve`` (n,) = ``tau - A a``
+    [N m]. Returns ``(status, iterations)``: ``CONVERGED``, ``MAX_ITER`` or ``NONFINITE``."""
     n, m = A.shape
-    s, a, s_t, a_t = Mw[0], Mw[1], Mw[2], Mw[3]
+    s, a, u, a_t = Mw[0], Mw[1], Mw[2], Mw[3]
     thr, grad, d = Nw[0, :n], Nw[1, :n], Nw[2, :n]
-    y_t, r, r_t = Nw[3, :n], Nw[4, :n], Nw[5, :n]
+    r = Nw[4, :n]
     half_rho = 0.5 * r_opt * r_opt
     tmax = 0.0
     for i in range(n):
@@ -243,26 +264,22 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
         q = 0.0
         for k in range(m):
             q += A[i, k] * A[i, k]
-        # the row's scale, and the round-off floor of a large reserve (a torque beyond the
-        # muscles makes y ~ 2 r / rho huge: A^T y cancels to ~1e-16 |A| |y| in a)
         thr[i] = tol * max(math.sqrt(q), 1e-300) + 1e-9 * tmax
         if not (math.isfinite(tau[i]) and math.isfinite(q) and math.isfinite(y[i])):
             return NONFINITE, 0
-    g, mag = _evaluate_reserve(A, tau, c, ic2, y, s, a, r, half_rho)
+    brk = np.empty(2 * m + 1)
+    _evaluate_reserve(A, tau, c, ic2, y, s, a, r, half_rho)
     it = 0
     status = MAX_ITER
     floor = 1e-7 * (1.0 + tmax)
     gprev = math.inf
     while True:
-        if not math.isfinite(g):
-            return NONFINITE, it
         gn = 0.0
         for i in range(n):
             gn = max(gn, abs(r[i]))
+        if not math.isfinite(gn):
+            return NONFINITE, it
         if _converged(r, thr) or (gn <= floor and gn >= 0.9 * gprev):
-            # (the second: no more progress at the round-off floor of A^T y, reached when a
-            # torque far beyond the muscles makes y huge; the reserves are then exact to
-            # 1e-7 of the largest torque)
             status = CONVERGED
             break
         gprev = gn
@@ -271,47 +288,62 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
                 status = CONVERGED  # at the cap, but within 1e-6 of the largest torque
             break
         it += 1
-        w = a_t
         for k in range(m):
-            w[k] = ic2[k] if 0.0 <= s[k] <= 2.0 * c[k] else 0.0
+            a_t[k] = ic2[k] if 0.0 <= s[k] <= 2.0 * c[k] else 0.0
         for i in range(n):
             grad[i] = -r[i]
         for i in range(n):
             for j in range(i + 1):
                 t = 0.0
                 for k in range(m):
-                    t += A[i, k] * A[j, k] * w[k]
+                    t += A[i, k] * A[j, k] * a_t[k]
                 work[i, j] = t
                 work[j, i] = t
             work[i, i] += half_rho
             work[i, n] = grad[i]
         if not cholesky_solve(work, n):
             return NONFINITE, it
-        slope = 0.0
         for i in range(n):
             d[i] = work[i, n]
-            slope += grad[i] * d[i]
-        step = 1.0
-        accepted = False
-        for _ in range(_BACKTRACKS):
-            for i in range(n):
-                y_t[i] = y[i] + step * d[i]
-            g_t, mag_t = _evaluate_reserve(A, tau, c, ic2, y_t, s_t, a_t, r_t, half_rho)
-            if _converged(r_t, thr) or (
-                    g_t >= g + _ARMIJO * step * slope - 1e-15 * (mag + mag_t)):
-                accepted = True
-                break
-            step *= 0.5
-        if not accepted:
-            status = LINE_SEARCH
-            break
-        g, mag = g_t, mag_t
-        for i in range(n):
-            y[i] = y_t[i]
-            r[i] = r_t[i]
         for k in range(m):
-            s[k] = s_t[k]
-            a[k] = a_t[k]
+            t = 0.0
+            for i in range(n):
+                t += A[i, k] * d[i]
+            u[k] = t
+        # exact line search on t in (0, 1]: the root of the decreasing, piecewise-linear g'
+        step = 1.0
+        if _slope_along(A, tau, c, ic2, y, d, u, s, 1.0, half_rho, a_t) < 0.0:
+            nb = 0
+            for k in range(m):
+                if u[k] != 0.0:
+                    for edge in (0.0, 2.0 * c[k]):
+                        tk = (edge - s[k]) / u[k]
+                        if 0.0 < tk < 1.0:
+                            brk[nb] = tk
+                            nb += 1
+            brk[nb] = 1.0
+            nb += 1
+            srt = np.sort(brk[:nb])
+            lo_t, lo_g = 0.0, _slope_along(A, tau, c, ic2, y, d, u, s, 0.0, half_rho, a_t)
+            i0, i1 = 0, nb - 1  # the first breakpoint with g' < 0: binary search
+            while i0 < i1:
+                mid = (i0 + i1) // 2
+                if _slope_along(A, tau, c, ic2, y, d, u, s, srt[mid], half_rho, a_t) < 0.0:
+                    i1 = mid
+                else:
+                    i0 = mid + 1
+            hi_t = srt[i0]
+            hi_g = _slope_along(A, tau, c, ic2, y, d, u, s, hi_t, half_rho, a_t)
+            if i0 > 0:
+                lo_t = srt[i0 - 1]
+                lo_g = _slope_along(A, tau, c, ic2, y, d, u, s, lo_t, half_rho, a_t)
+            # g' is linear on [lo_t, hi_t]: its root
+            step = lo_t + (hi_t - lo_t) * lo_g / (lo_g - hi_g) if lo_g > hi_g else hi_t
+            if not step > 0.0:
+                step = hi_t
+        for i in range(n):
+            y[i] += step * d[i]
+        _evaluate_reserve(A, tau, c, ic2, y, s, a, r, half_rho)
     for k in range(m):
         a_out[k] = a[k]
     for i in range(n):

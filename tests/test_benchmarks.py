@@ -36,7 +36,19 @@ def test_online_step_benchmark_keys() -> None:
     d = _run("online_step.py", "--samples", "300", "--batch-samples", "2000", "--no-opensim")
     for key in ("closed_form_p50_us", "closed_form_p99_us", "qp_p50_us", "qp_p99_us",
                 "batch_samples_per_s", "direct_p50_us", "slsqp_p50_us", "dual_p50_us",
-                "dual_p99_us", "daqp_p50_us", "dynamic_p50_us", "dynamic_p99_us"):
+                "dual_p99_us", "daqp_p50_us", "dynamic_p50_us", "dynamic_p99_us",
+                "step_closed_form_p50_us", "infeasible_p50_us", "infeasible_p99_us",
+                "batch_dual_samples_per_s"):
+        assert d[key] > 0, key
+    assert 0.5 < d["in_band_fraction"] <= 1.0  # the squat is mostly in the default band
+    assert d["infeasible_fraction_flagged"] == 1.0  # x25 the foot force: every tick flagged
+
+
+def test_online_step_benchmark_walk_trial() -> None:
+    d = _run("online_step.py", "--trial", "walk", "--samples", "200", "--batch-samples",
+             "1000", "--no-opensim")
+    assert d["trial"] == "walk" and 0.0 <= d["in_band_fraction"] <= 1.0
+    for key in ("closed_form_p50_us", "dual_p50_us", "batch_samples_per_s", "direct_p50_us"):
         assert d[key] > 0, key
 
 
