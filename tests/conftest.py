@@ -10,6 +10,20 @@ import pytest
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+
+def pytest_sessionstart(session):  # type: ignore[no-untyped-def]
+    """numba's caches are keyed on each function's own file: clear them when a kernel module
+    changed, so a stale inlined kernel never runs (tools/clear_kernel_cache.py)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "clear_kernel_cache", Path(__file__).resolve().parents[1] / "tools" /
+        "clear_kernel_cache.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.clear_if_stale()
+
 FIXTURES = Path(__file__).parent / "fixtures"
 
 
