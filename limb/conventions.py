@@ -104,10 +104,14 @@ FLAG_KNEE: Final[int] = 64
 """The knee reaction could not be split into compressive contact and cruciate tension, or the
 four-bar could not close at this flexion."""
 
+FLAG_CAPPED: Final[int] = 128
+"""The solver reached its iteration cap (the bound on a tick's time): the least-residual
+forces were returned (with ``FLAG_INFEASIBLE`` when they needed reserves)."""
+
 FLAGS: Final[dict[str, int]] = {
     "nonfinite": FLAG_NONFINITE, "out_of_range": FLAG_OUT_OF_RANGE,
     "out_of_band": FLAG_OUT_OF_BAND, "infeasible": FLAG_INFEASIBLE, "solver": FLAG_SOLVER,
-    "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE}
+    "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED}
 """Flag names (as in summaries and file headers) and their bits."""
 
 

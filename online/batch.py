@@ -28,7 +28,7 @@ from limb.model import ModelIndex
 from limb.paths import MusclePaths
 from online import chain, kernel
 from online.chain import ChainArrays
-from online.dual_kernels import OUT_FAILED, OUT_INFEASIBLE, dual_full
+from online.dual_kernels import OUT_CAPPED, OUT_FAILED, OUT_INFEASIBLE, dual_full
 from online.dual_qp import DualArrays
 from online.engine import TickEngine
 from online.geometry import GeometryArrays, muscle_geometry
@@ -105,6 +105,9 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
     tau[i, knee_index] -= pose[2] * tf[iv_tx] + pose[3] * tf[iv_ty]
     if mode == SOLVE_DUAL:
         outcome = dual_full(Ci, tau[i], forces[i], Mb, Nb)
+        if outcome & OUT_CAPPED:
+            fl |= kernel.CAPPED
+        outcome &= ~OUT_CAPPED
         if outcome == OUT_INFEASIBLE:
             fl |= kernel.INFEASIBLE
         elif outcome == OUT_FAILED:

@@ -365,10 +365,13 @@ def solve_packed(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
                       Nb[9:9 + n], out, Nb[0, 0], int(Nb[0, 1]))
 
 
-# outcomes of dual_full (the Status values of online.qp_base)
+# outcomes of dual_full (the Status values of online.qp_base), plus a bit for the cap
 OUT_SOLVED = 0
 OUT_INFEASIBLE = 1
 OUT_FAILED = 2
+OUT_CAPPED = 4
+"""OR'ed into the outcome when the dual hit its iteration cap or stalled (the least-residual
+forces stand in for an exact solution that may exist)."""
 
 
 @_jit
@@ -385,7 +388,8 @@ def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
     (n), the residual solve's ``Nw`` (6) and ``work`` (n). Writes ``out`` (m,) [N] and
     ``reserve`` (n,) [N m]. Returns the outcome: ``OUT_SOLVED`` (exact, or reserves within
     ``reserve_tolerance``), ``OUT_INFEASIBLE`` (reserves needed) or ``OUT_FAILED`` (non-finite
-    data: ``out`` NaN)."""
+    data: ``out`` NaN), with ``OUT_CAPPED`` OR'ed in when the dual reached its iteration cap
+    or stalled before the fallback."""
     n = C.shape[0]
     m = C.shape[1]
     P = Mb[0:3]
@@ -428,4 +432,6 @@ def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
         worst = max(worst, abs(reserve[i]))
     outcome = OUT_SOLVED if worst <= Nb[0, 6] else OUT_INFEASIBLE
     Nb[0, 4] = outcome
+    if status == MAX_ITER or status == LINE_SEARCH:
+        outcome |= OUT_CAPPED
     return outcome

@@ -66,6 +66,7 @@ from online.dual_kernels import (
     LINE_SEARCH,
     MAX_ITER,
     NONFINITE,
+    OUT_CAPPED,
     OUT_FAILED,
     OUT_INFEASIBLE,
     OUT_SOLVED,
@@ -188,7 +189,10 @@ class DualQP(BoundedQP):
 
     @property
     def status(self) -> Status:  # type: ignore[override]
-        """The last solve's :class:`~online.qp_base.Status`."""
+        """The last solve's :class:`~online.qp_base.Status` (``CAPPED`` when the dual hit its
+        iteration cap before the least-residual fallback)."""
+        if self._Nb[0, 2] in (MAX_ITER, LINE_SEARCH) and self._Nb[0, 4] != Status.FAILED:
+            return Status.CAPPED
         return Status(int(self._Nb[0, 4]))
 
     @status.setter
@@ -202,7 +206,9 @@ class DualQP(BoundedQP):
         when no exact solution exists, all in one compiled call, :func:`dual_full`).
         ``targets`` are not used."""
         self._last = (C, tau, out)
-        return int(dual_full(C, tau, out, self._Mb, self._Nb))
+        outcome = int(dual_full(C, tau, out, self._Mb, self._Nb))
+        self.infeasible = (outcome & ~OUT_CAPPED) == OUT_INFEASIBLE
+        return Status.CAPPED if outcome & OUT_CAPPED else outcome
 
     def multipliers(self) -> FloatArray | None:
         """The dual multiplier ``y`` (n,) [1/(N m)] of the last solve (0 after a fallback)."""

@@ -36,6 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from limb.conventions import (
     FLAG_BOUNDS,
+    FLAG_CAPPED,
     FLAG_INFEASIBLE,
     FLAG_KNEE,
     FLAG_NONFINITE,
@@ -69,7 +70,7 @@ __all__ = ["FLAGS", "FLAG_BOUNDS", "FLAG_INFEASIBLE", "FLAG_KNEE", "FLAG_NONFINI
 FloatArray = NDArray[np.float64]
 
 _STATUS_FLAGS: dict[int, int] = {Status.SOLVED: 0, Status.INFEASIBLE: FLAG_INFEASIBLE,
-                                  Status.FAILED: FLAG_SOLVER, Status.CAPPED: FLAG_SOLVER}
+                                  Status.FAILED: FLAG_SOLVER, Status.CAPPED: FLAG_CAPPED}
 
 
 def _f64(x: ArrayLike) -> FloatArray:
@@ -269,8 +270,11 @@ class ForceEstimator:
                     b.forces.fill(np.nan)
                     fl |= FLAG_SOLVER
         if not self._closed_form:
-            fl |= _STATUS_FLAGS[self.solver.solve(
-                b.C, b.tau, b.forces, None if hill_forces is None else _f64(hill_forces))]
+            st = self.solver.solve(b.C, b.tau, b.forces,
+                                   None if hill_forces is None else _f64(hill_forces))
+            fl |= _STATUS_FLAGS[st]
+            if st == Status.CAPPED and getattr(self.solver, "infeasible", False):
+                fl |= FLAG_INFEASIBLE
         r.flags = fl | kernel.finish(b.C, b.T, b.forces, self.f_max, b.tau, b.tf, self._iv_tx,
                                      self._iv_ty, qa[self._k], b.pose, self._fb, b.act, b.res,
                                      b.knee, self._closed_form, self._k)

@@ -23,6 +23,7 @@ import numpy as np
 
 from limb.conventions import (
     FLAG_BOUNDS,
+    FLAG_CAPPED,
     FLAG_INFEASIBLE,
     FLAG_KNEE,
     FLAG_NONFINITE,
@@ -41,6 +42,7 @@ INFEASIBLE = FLAG_INFEASIBLE
 SOLVER = FLAG_SOLVER
 BOUNDS = FLAG_BOUNDS
 KNEE = FLAG_KNEE
+CAPPED = FLAG_CAPPED
 
 
 @_jit

@@ -39,7 +39,8 @@ class Status(IntEnum):
     FAILED = 2
     """No answer (singular ``C W C^T``, non-finite data): ``out`` is NaN."""
     CAPPED = 3
-    """The iteration or time cap was reached: the least-residual forces were returned."""
+    """The iteration or time cap was reached: the least-residual forces were returned (the
+    solver's ``infeasible`` says whether they needed reserves)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -231,6 +232,7 @@ class BoundedQP:
         self.reserve = np.zeros(n)
         self.iterations = 0
         self.status = Status.SOLVED
+        self.infeasible = False
         self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
         self._ic2 = 0.5 / self.c
         self._rows_scratch: dict[int, _ResidualScratch] = {}
@@ -258,9 +260,10 @@ class BoundedQP:
             self.reserve[:] = r
         else:
             self.reserve[rows] = r
+        self.infeasible = bool(np.abs(r).max() > self.reserve_tolerance)
         if capped:
             self.status = Status.CAPPED
-        elif np.abs(r).max() <= self.reserve_tolerance:
+        elif not self.infeasible:
             self.status = Status.SOLVED
         else:
             self.status = Status.INFEASIBLE

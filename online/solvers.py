@@ -30,6 +30,7 @@ Bounded QP (ProxSuite dense, built once, warm-started)
 from __future__ import annotations
 
 import inspect
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -102,16 +103,26 @@ class ProxQP(BoundedQP):
     """The bounded QP above with ProxSuite's dense solver, built once and warm-started.
 
     Phase 1 solves ``min sum c_i a_i^2 s.t. C diag(F_max) a = tau, 0 <= a <= 1`` with ProxSuite.
-    When ProxSuite reports the sample infeasible (or does not converge), phase 2 returns the
-    least-residual activations of :func:`least_residual` (status ``INFEASIBLE``).
+    When ProxSuite reports the sample infeasible, phase 2 returns the least-residual
+    activations of :func:`least_residual` (status ``INFEASIBLE`` when they need reserves).
     (ProxSuite is not used for phase 2: with reserve weights large enough to leave feasible
-    samples unchanged, its iterations stall.)"""
+    samples unchanged, its iterations stall.)
+
+    A tick's time is bounded: the warm start runs at most ``warm_max_iter`` iterations, the
+    cold restart at most ``max_iter`` (~25 us each on the 43-muscle limb), and the restart is
+    skipped when the warm phase already took ``time_cap_us``; a sample that reaches a cap gets
+    the least-residual activations and the status ``CAPPED`` (flag ``FLAG_CAPPED``)."""
 
     name = "qp"
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
-                 r_opt: float = 1e-3, eps_abs: float = 1e-10, max_iter: int = 1000,
-                 reserve_tolerance: float = 1e-6, warm_max_iter: int = 20):
+                 r_opt: float = 1e-3, eps_abs: float = 1e-10, max_iter: int = 20,
+                 reserve_tolerance: float = 1e-6, warm_max_iter: int = 12,
+                 time_cap_us: float = 300.0, max_iter_in: int = 40):
+        if not (max_iter >= 1 and warm_max_iter >= 1 and time_cap_us > 0):
+            raise InputError(f"max_iter = {max_iter!r}, warm_max_iter = {warm_max_iter!r} "
+                             f"must be >= 1 and time_cap_us = {time_cap_us!r} > 0")
+        self.time_cap_s = time_cap_us * 1e-6
         try:
             import proxsuite
         except ImportError:  # pragma: no cover
@@ -132,6 +143,7 @@ class ProxQP(BoundedQP):
         # (2-3 ms) where a cold start needs ~12: cap it and restart cold
         self._max_iter, self._warm_max_iter = max_iter, min(warm_max_iter, max_iter)
         qp.settings.max_iter = self._warm_max_iter
+        qp.settings.max_iter_in = max_iter_in  # inner iterations (1500 by default)
         qp.settings.verbose = False
         self._warm_guess = proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         self._cold_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
@@ -160,10 +172,16 @@ class ProxQP(BoundedQP):
         np.divide(self._A, self._rn[:, None], out=self._As)
         np.divide(tau, self._rn, out=self._bs)
         self.qp.update(A=self._As, b=self._bs, update_preconditioner=False)
+        t0 = time.perf_counter()
         self.qp.solve()
         res = self.qp.results
         self.iterations = res.info.iter
+        capped = False
         if ((res.info.status == self._solved_status and not self._kkt_ok(res.x))
+                or res.info.status == self._max_iter_status) and (
+                time.perf_counter() - t0 > self.time_cap_s):
+            capped = True  # no time left for a cold restart
+        elif ((res.info.status == self._solved_status and not self._kkt_ok(res.x))
                 or res.info.status == self._max_iter_status):
             # a warm start can stop at a point that passes ProxSuite's residual and gap tests
             # but not the bounds' complementarity (seen once in 1000 squat ticks, 5e-4 off; and
@@ -177,10 +195,11 @@ class ProxQP(BoundedQP):
             st.initial_guess, st.max_iter = self._warm_guess, self._warm_max_iter
             res = self.qp.results
             self.iterations += res.info.iter
-        if res.info.status == self._solved_status:
+            capped = res.info.status == self._max_iter_status
+        if res.info.status == self._solved_status and not capped:
             # ProxSuite meets the box to ~eps_abs: clip the round-off (a ~1e-9 change)
             return self._accept(res.x, out)
-        return self._fallback(self._A, tau, out)
+        return self._fallback(self._A, tau, out, capped=capped)
 
     def _kkt_ok(self, a: FloatArray, tol: float = 1e-6) -> bool:
         """First-order optimality of activations ``a`` (:func:`online.kernel.kkt_ok`)."""
@@ -228,12 +247,20 @@ class DaqpQP(BoundedQP):
     """The same bounded QP with DAQP's native interface (an exact dual active-set solver):
     no qpsolvers layer, bounds and equalities in one call. Several times faster per tick than
     ProxSuite on this small dense problem (``benchmarks/online_step.py``); infeasible samples
-    fall back to :func:`least_residual`."""
+    fall back to :func:`least_residual`. Its ``iter_limit`` and ``time_limit_us`` (DAQP's own)
+    bound a tick's time; a sample that reaches them gets the least-residual activations and
+    the status ``CAPPED``."""
 
     name = "daqp"
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
-                 r_opt: float = 1e-3, reserve_tolerance: float = 1e-6):
+                 r_opt: float = 1e-3, reserve_tolerance: float = 1e-6, iter_limit: int = 200,
+                 time_limit_us: float = 400.0):
+        if not (iter_limit >= 1 and time_limit_us > 0):
+            raise InputError(f"iter_limit = {iter_limit!r} must be >= 1 and time_limit_us = "
+                             f"{time_limit_us!r} > 0")
+        self.iter_limit = int(iter_limit)
+        self.time_limit_s = float(time_limit_us) * 1e-6
         daqp = require("daqp", "qp", "solver 'daqp'")
         super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
         self._daqp = daqp
@@ -255,11 +282,13 @@ class DaqpQP(BoundedQP):
         self._bu[m:] = tau
         self._bl[m:] = tau
         x, _f, flag, info = self._daqp.solve(self._H, self._f, self._A, self._bu, self._bl,
-                                             self._sense)
+                                             self._sense, iter_limit=self.iter_limit,
+                                             time_limit=self.time_limit_s)
         self.iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if flag == 1:
             return self._accept(x, out)
-        return self._fallback(self._A, tau, out)
+        # DAQP's exit flags: -1 infeasible, -4 iteration limit, -6 time limit (others: failed)
+        return self._fallback(self._A, tau, out, capped=flag in (-4, -6))
 
 
 class FusionQP(BoundedQP):

@@ -32,7 +32,7 @@ from limb.layout import Bundle, Layout, array_field, scalar_field
 from limb.model import ModelIndex
 from online import chain, kernel
 from online.chain import ChainArrays
-from online.dual_kernels import OUT_FAILED, OUT_INFEASIBLE, dual_full
+from online.dual_kernels import OUT_CAPPED, OUT_FAILED, OUT_INFEASIBLE, dual_full
 from online.dual_qp import DualArrays
 from online.geometry import GeometryArrays, GeometryScratch, muscle_geometry
 from online.table import TableArrays, lookup_kernel
@@ -231,6 +231,9 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
                             fb, act, res, knee, True, knee_index)
     elif solve == SOLVE_DUAL:
         outcome = dual_full(C, tau, forces, d_Mb, d_Nb)
+        if outcome & OUT_CAPPED:
+            fl |= kernel.CAPPED
+        outcome &= ~OUT_CAPPED
         if outcome == OUT_INFEASIBLE:
             fl |= kernel.INFEASIBLE
         elif outcome == OUT_FAILED:
