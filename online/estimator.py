@@ -302,6 +302,65 @@ class ForceEstimator:
         ins = self.inputs
         return self.step(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
 
+    def warmup(self, batch: bool = True) -> float:
+        """Run every path a tick can take once, so that no later tick loads or compiles a
+        kernel: the compiled tick on its own inputs and on caller arrays (C-contiguous,
+        read-only and strided float64 arrays: numba compiles each layout once), in and out of
+        the table's band and the model's range, with a non-finite input, a load no muscle
+        forces can meet (the least-residual fallback), ``tau_full`` and the dynamic model, and
+        with ``batch`` the compiled trial batch. The solver's warm start and the buffers are
+        restored or left as after a reset. Kernels come from numba's on-disk cache when it has
+        them (about a second), else they are compiled (minutes, once).
+
+        Parameters
+        ----------
+        batch : also the compiled trial batch (:meth:`run`).
+
+        Returns
+        -------
+        The wall time it took [s].
+        """
+        t0 = time.perf_counter()
+        model = self.model
+        lo, hi = model.ranges[:, 0], model.ranges[:, 1]
+        q_mid = np.clip(np.zeros(self.n), lo, hi)
+        q_mid[self._k] = 0.5 * (max(lo[self._k], 0.0) + min(hi[self._k], 1.5))
+        qs = [q_mid]
+        if self.table is not None:
+            qs.append(self.table.sample_in_band(np.random.default_rng(0), 1)[0])
+        q_out = q_mid.copy()
+        q_out[np.argmax(hi - lo)] = hi[np.argmax(hi - lo)] + 0.1  # out of range
+        qs.append(q_out)
+        F, P, M = np.array([0.0, 200.0, 0.0]), np.array([0.05, -0.85, 0.0]), np.zeros(3)
+        heavy = F * 1e3
+        nan_q = q_mid.copy()
+        nan_q[0] = np.nan
+        ins = self.inputs
+        ro = np.array(q_mid)
+        ro.flags.writeable = False
+        strided = np.repeat(q_mid, 2)[::2]
+        for q in [*qs, nan_q]:
+            for f in (F, heavy):
+                ins["q"][:], ins["Fe"][:], ins["Pe"][:], ins["Me"][:] = q, f, P, M
+                self.step_inputs()
+                self.step(q, f, P, M)
+                self.step(q, f, P, M, np.zeros(self.n), np.zeros(self.n))
+            self.step(q, tau_full=np.zeros(model.nv))
+        for q in (ro, strided):
+            self.step(q, F, P, M)
+        if batch:
+            Q = np.vstack([*qs, nan_q])
+            N = Q.shape[0]
+            self.run(Q, np.tile(F, (N, 1)), np.tile(P, (N, 1)), np.tile(M, (N, 1)))
+            self.run(Q, tau_full=np.zeros((N, model.nv)))
+            self.run(Q, np.tile(F, (N, 1)), np.tile(P, (N, 1)), np.tile(M, (N, 1)),
+                     np.zeros((N, self.n)), np.zeros((N, self.n)))
+        self.solver.reset()
+        for arr in self._outputs:
+            arr.fill(np.nan)
+        self.result.flags = 0
+        return time.perf_counter() - t0
+
     def _fail(self, flags: int, t0: float) -> StepResult:
         r = self.result
         for arr in self._outputs:

@@ -414,6 +414,30 @@ class Session:
             sink.write(r)
         return r
 
+    def warmup(self, batch: bool = True) -> float:
+        """:meth:`ForceEstimator.warmup` (every kernel path once, so the first real tick is as
+        fast as the others), then one tick of the session's own sample.
+
+        Parameters
+        ----------
+        batch : also the compiled trial batch.
+
+        Returns
+        -------
+        The wall time it took [s].
+        """
+        t0 = time.perf_counter()
+        self.estimator.warmup(batch)
+        for kind in ("loads", "tau_full", "dynamic"):
+            self.tick(self.sample(kind))
+        for smp in self._kinds.values():
+            smp.q.fill(0.0)
+            smp.force.fill(0.0)
+            smp.point.fill(0.0)
+            smp.moment.fill(0.0)
+        self.estimator.solver.reset()
+        return time.perf_counter() - t0
+
     def run(self, trial: PreparedTrial, *, emg: ArrayLike | None = None,
             hill_forces: ArrayLike | None = None) -> BatchResult:
         """Every sample of a prepared trial (:func:`limb.trial.prepare_trial`).

@@ -56,3 +56,11 @@ def test_muscle_geometry_benchmark_keys() -> None:
     d = _run("muscle_geometry.py", "--frames", "300", "--opensim-frames", "2")
     assert 0 < d["limb_p50_us"] <= d["limb_p99_us"]
     assert 0 < d["compiled_p50_us"] <= d["compiled_p99_us"]
+
+
+def test_replay_benchmark_runs() -> None:
+    d = _run("replay.py", "--hours", "0.002", "--no-realtime")
+    assert d["ticks"] == 7200 and d["max_tick_us"] >= d["p99_us"] >= d["p50_us"] > 0
+    flags = {int(k): v for k, v in d["flags"].items()}
+    assert sum(flags.values()) == d["ticks"]
+    assert any(k & 8 for k in flags) and any(k & 1 for k in flags)  # the heavy and NaN ticks

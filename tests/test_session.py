@@ -198,3 +198,17 @@ def test_sample_kinds_run_the_fast_tick(limb_model, squat, solver: str) -> None:
 
     with pytest.raises(UnknownNameError, match="sample kind"):
         session.sample("markers")
+
+
+def test_warmup_leaves_the_session_as_new(limb_model, squat) -> None:
+    """warmup() runs every path once and leaves the results as a fresh session gives them."""
+    _, _, trial = squat
+    a = Session(limb_model, solver="dual")
+    b = Session(limb_model, solver="dual")
+    assert a.warmup(batch=False) > 0
+    sa, sb = a.sample(), b.sample()
+    for i in (10, 400, 800):
+        for s in (sa, sb):
+            s.q[:], s.force[:], s.point[:] = trial.Q[i], trial.force[i], trial.point[i]
+        ra, rb = a.tick(sa).step.copy(), b.tick(sb).step.copy()
+        assert ra.flags == rb.flags and np.allclose(ra.forces, rb.forces, atol=1e-6)

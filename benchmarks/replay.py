@@ -1,0 +1,158 @@
+"""Benchmark: the longest tick of a long replay (no tick over 1 ms).
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/replay.py [--json] [--hours 1] [--rate-hz 1000]
+        [--solver dual] [--paced]
+
+Replays ``hours`` of samples at ``rate_hz`` (3.6 million ticks for the default hour at 1 kHz)
+through :meth:`online.session.Session.tick`, as a control loop runs it: the session's own sample
+filled in place, the garbage collector frozen after set-up (``gc.freeze()``, then disabled),
+the thread pinned to one core and, where permitted, given the SCHED_FIFO real-time policy (as
+a robot controller's loop; ``--no-realtime``: the default scheduler, which on a shared machine
+hands the core to other processes for ~4 ms slices). The workload cycles through the bundled squats (0, 6, 12 kg),
+with a heavy-load stretch every 10 s (the foot force x25: ticks no muscle forces can meet, the
+least-residual fallback) and a non-finite sample every 5 s (the flagged path).
+
+By default the ticks run back to back (``--paced`` waits for each sample's due time, which
+takes the replayed wall-clock time). Reported: ``ticks``, ``max_tick_us`` (the longest),
+``p50``/``p99``/``p99_99`` [us], ``ticks_over_1ms``, the flag counts, and the wall time.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import gc  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.common import report  # noqa: E402
+
+
+def workload(model):  # type: ignore[no-untyped-def]
+    """The squats (0, 6, 12 kg) one after the other: Q (N, n), F, P, M (N, 3)."""
+    from limb.io.loads import loads_from_columns
+    from limb.io.storage import read_storage
+    from limb.trial import prepare_trial
+
+    d = ROOT / "limb" / "data" / "squat"
+    parts = []
+    for load in (0, 6, 12):
+        tr = prepare_trial(read_storage(d / f"squat_{load}kg_ik.mot"),
+                           loads_from_columns(read_storage(d / f"squat_{load}kg_loads.mot")),
+                           model)
+        parts.append((tr.Q, tr.force, tr.point, tr.moment))
+    return tuple(np.ascontiguousarray(np.vstack([p[k] for p in parts])) for k in range(4))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--hours", type=float, default=1.0, help="replayed duration [h]")
+    ap.add_argument("--rate-hz", type=float, default=1000.0, help="tick rate [Hz]")
+    ap.add_argument("--solver", default="dual", help="closed-form or dual (default)")
+    ap.add_argument("--paced", action="store_true", help="wait for each tick's due time")
+    ap.add_argument("--no-realtime", dest="realtime", action="store_false",
+                    help="do not ask for the SCHED_FIFO real-time policy (a control loop's "
+                         "setting; needs the privilege, else the run goes on without it)")
+    args = ap.parse_args()
+
+    from limb.model import LimbModel
+    from offline_tables.cache import default_table
+    from online.session import Session
+    from online.table import CoefficientTable
+
+    model = LimbModel()
+    table = CoefficientTable.load(default_table(model), model)
+    Q, F, P, M = workload(model)
+    session = Session(model, table, solver=args.solver)
+    sample = session.sample()
+    n_ticks = int(round(args.hours * 3600.0 * args.rate_hz))
+    heavy_every = int(10.0 * args.rate_hz)  # a heavy-load stretch every 10 s ...
+    heavy_len = int(0.2 * args.rate_hz)  # ... 0.2 s long
+    nan_every = int(5.0 * args.rate_hz)
+    N = Q.shape[0]
+    warm_s = session.warmup()  # every kernel path once
+    for i in range(200):  # and the workload's caches
+        sample.q[:] = Q[i % N]
+        sample.force[:] = (25.0 if i % 2 else 1.0) * F[i % N]
+        sample.point[:] = P[i % N]
+        sample.moment[:] = M[i % N]
+        session.tick(sample)
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        pass
+    realtime = False
+    if args.realtime:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(50))
+            realtime = True
+        except (AttributeError, OSError, PermissionError):  # pragma: no cover
+            realtime = False
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    hist = np.zeros(100_001, dtype=np.int64)  # 0.1 us bins up to 10 ms (and the last: more)
+    worst = 0.0
+    slow: list[tuple[int, int, int]] = []
+    flag_count: dict[int, int] = {}
+    period = 1.0 / args.rate_hz
+    q_buf, f_buf, p_buf, m_buf = sample.q, sample.force, sample.point, sample.moment
+    start = time.perf_counter()
+    for k in range(n_ticks):
+        i = k % N
+        q_buf[:] = Q[i]
+        scale = 25.0 if (k % heavy_every) < heavy_len else 1.0
+        f_buf[:] = F[i]
+        if scale != 1.0:
+            f_buf *= scale
+        p_buf[:] = P[i]
+        m_buf[:] = M[i]
+        if k % nan_every == nan_every - 1:
+            q_buf[0] = np.nan
+        if args.paced:
+            due = start + k * period
+            while time.perf_counter() < due:
+                pass
+        t0 = time.perf_counter()
+        r = session.tick(sample)
+        dt = (time.perf_counter() - t0) * 1e6
+        if dt > worst:
+            worst = dt
+        if dt > 1000.0 and len(slow) < 20:
+            slow.append((k, round(dt), int(r.step.flags)))
+        hist[min(int(dt * 10.0), 100_000)] += 1
+        fl = r.step.flags
+        flag_count[fl] = flag_count.get(fl, 0) + 1
+    wall = time.perf_counter() - start
+    if realtime:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    gc.enable()
+    gc.unfreeze()
+    cum = np.cumsum(hist)
+
+    def pct(p: float) -> float:
+        return float(np.searchsorted(cum, p / 100.0 * cum[-1]) / 10.0)
+
+    out = {"solver": args.solver, "rate_hz": args.rate_hz, "hours": args.hours,
+           "warmup_s": warm_s, "realtime": realtime,
+           "paced": args.paced, "ticks": n_ticks, "wall_s": wall, "max_tick_us": worst,
+           "p50_us": pct(50), "p99_us": pct(99), "p99_99_us": pct(99.99),
+           "ticks_over_1ms": int(hist[10_000:].sum()),
+           "slowest_ticks": slow[:20],
+           "flags": {str(k): v for k, v in sorted(flag_count.items())}}
+    report(out, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
