@@ -9,8 +9,9 @@ filled in place, the garbage collector frozen after set-up (``gc.freeze()``, the
 the thread pinned to one core and, where permitted, given the SCHED_FIFO real-time policy (as
 a robot controller's loop; ``--no-realtime``: the default scheduler, which on a shared machine
 hands the core to other processes for ~4 ms slices). The workload cycles through the
-bundled squats (0, 6, 12 kg), with a heavy-load stretch every 10 s (the foot force x25: ticks no muscle forces can meet, the
-least-residual fallback) and a non-finite sample every 5 s (the flagged path).
+bundled squats (0, 6, 12 kg), with a heavy-load stretch every 10 s (the foot force x25:
+ticks no muscle forces can meet, the least-residual fallback) and a non-finite sample every
+5 s (the flagged path).
 
 By default the ticks run back to back (``--paced`` waits for each sample's due time, which
 takes the replayed wall-clock time). Reported: ``ticks``, ``max_tick_us`` (the longest),
