@@ -13,8 +13,11 @@ bundled squats (0, 6, 12 kg), with a heavy-load stretch every 10 s (the foot for
 ticks no muscle forces can meet, the least-residual fallback) and a non-finite sample every
 5 s (the flagged path).
 
-By default the ticks run back to back (``--paced`` waits for each sample's due time, which
-takes the replayed wall-clock time). Reported: ``ticks``, ``max_tick_us`` (the longest),
+By default the ticks run back to back (``--paced`` waits for each sample's due time, sleeping
+until 0.2 ms before it, as a controller's loop does; it takes the replayed wall-clock time).
+Back to back, a SCHED_FIFO loop is busy 100 % of the time and Linux's real-time throttling
+(``sched_rt_runtime_us``: 95 % of each second) stops it for ~50 ms once a second: the paced
+run is the one that measures what a 1 kHz controller sees. Reported: ``ticks``, ``max_tick_us`` (the longest),
 ``p50``/``p99``/``p99_99`` [us], ``ticks_over_1ms``, the flag counts, and the wall time.
 """
 
@@ -120,8 +123,11 @@ def main() -> int:
         m_buf[:] = M[i]
         if k % nan_every == nan_every - 1:
             q_buf[0] = np.nan
-        if args.paced:
+        if args.paced:  # sleep until just before the sample is due, then spin
             due = start + k * period
+            rest = due - time.perf_counter() - 2e-4
+            if rest > 0:
+                time.sleep(rest)
             while time.perf_counter() < due:
                 pass
         t0 = time.perf_counter()

@@ -61,6 +61,7 @@ CASES: dict[str, list[tuple[list[str], str]]] = {
     "view": [(["--kinematics", MISSING + ".mot", "--html", "v.html"], MISSING),
              (["--max-frames", "0", "--html", "v.html"], "max_frames = 0")],
     "demo": [(["--out", "GARBAGE"], "is not a writable folder")],
+    "warmup": [(["--model", MISSING], "no limb model description here")],
 }
 
 

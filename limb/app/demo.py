@@ -138,11 +138,35 @@ def _stats_us(t: FloatArray) -> dict[str, float]:
             "n": int(x.size)}
 
 
+class _LineProgress:
+    """Progress as plain lines (for a log: stderr is not a terminal): one at the start and
+    one at each quarter, with the elapsed time; the tqdm-like ``update``/``close``."""
+
+    def __init__(self, total: int, desc: str, unit: str):
+        self.total, self.desc, self.unit, self.n = max(int(total), 1), desc, unit, 0
+        self.t0 = time.perf_counter()
+        self._next = 0.25
+        print(f"limb demo: {desc}: 0/{self.total} {unit}s", file=sys.stderr, flush=True)
+
+    def update(self, k: int = 1) -> None:
+        self.n += k
+        while self.n / self.total >= self._next and self._next <= 1.0:
+            print(f"limb demo: {self.desc}: {min(self.n, self.total)}/{self.total} "
+                  f"{self.unit}s, {time.perf_counter() - self.t0:.1f} s", file=sys.stderr,
+                  flush=True)
+            self._next += 0.25
+
+    def close(self) -> None:
+        pass
+
+
 def _bar(total: int, desc: str, unit: str) -> Any:
+    """A progress bar on a terminal, line-buffered progress lines otherwise."""
+    if not sys.stderr.isatty():
+        return _LineProgress(total, desc, unit)
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, disable=None,
-                leave=False)
+    return tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, leave=False)
 
 
 # ---------------------------------------------------------------------------------- table
@@ -677,21 +701,35 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
     notes: list[str] = []
     model = LimbModel()
     t0 = time.perf_counter()
+    report("limb demo: step 1/7: the compiled kernels (limb warmup; minutes the first time "
+           "after an install, about a second later)")
+    from limb.app.warmup import warmup
+
+    warm = warmup(model, report=report)
+    step_s["warmup"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    report("limb demo: step 2/7: the coefficient table")
     table, tinfo = demo_table(model, quick, report)
     step_s["table"] = time.perf_counter() - t0
+    report(f"limb demo: table {tinfo['status']} in {step_s['table']:.1f} s")
+    report("limb demo: step 3/7: the online loop on the squat (qp, dual, closed form)")
     t0 = time.perf_counter()
     sq = squat_online(model, table)
     step_s["online loop"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    report("limb demo: step 4/7: FDM vs SGM (the 2022 paper's Table 3)")
     agree = model_agreement()
     step_s["FDM vs SGM"] = time.perf_counter() - t0
     load1 = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
+    report("limb demo: step 5/7: the EMG-driven ankle identification (CMA-ES)")
     ank = ankle_identification(settings)
     step_s["ankle"] = time.perf_counter() - t0
     t0 = time.perf_counter()
+    report("limb demo: step 6/7: the EMG-informed QP on walk36")
     fu = fusion(model, table, ank, settings)
     step_s["fusion"] = time.perf_counter() - t0
+    report("limb demo: step 7/7: files, plots, the Meshcat page")
     t0 = time.perf_counter()
     files: list[Path] = []
     p = out / "squat_forces.sto"
@@ -737,8 +775,9 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
                          sq["dual"]["batch"].forces - sq["qp"]["batch"].forces)))},
             "closed-form": {"timing": sq["closed-form"]["timing"],
                             "flags": sq["closed-form"]["flags"]},
-            "timing_note": "per-sample wall time of ForceEstimator.step (first sample left "
-                           "out, garbage collector off), this machine, OPENBLAS_NUM_THREADS="
+            "timing_note": "per-sample wall time of Session.tick on its own sample (first "
+                           "sample left out, garbage collector off), this machine, "
+                           "OPENBLAS_NUM_THREADS="
                            + os.environ.get("OPENBLAS_NUM_THREADS", "unset"),
             "load_average_1min": load1,
             "out_of_band": int(sq["qp"]["flags"]["out_of_band"]),
@@ -769,6 +808,7 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
         "out_dir": str(out),
         "files": [p.name for p in files] + ["summary.json", "summary.txt"],
         "step_seconds": step_s,
+        "warmup": {"steps": warm.steps, "compiled": list(warm.compiled)},
     }
     S["seconds"] = time.perf_counter() - t_start
     text = _summary_text(S)

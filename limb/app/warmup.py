@@ -1,0 +1,91 @@
+"""``limb warmup``: compile (or load from numba's on-disk cache) every kernel a session uses,
+as a visible step, so that no later call pays for it.
+
+The first run after an install compiles the kernels (minutes on 2 cores); numba caches them
+next to the package's sources, so every later process loads them in about a second. The step
+times reported are measured, and say which it was.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from limb.model import LimbModel
+
+__all__ = ["WarmupReport", "warmup"]
+
+Report = Callable[[str], None]
+
+FIRST_RUN_S = 3.0
+"""A step slower than this [s] compiled its kernels (a load from the cache takes ~1 s)."""
+
+
+@dataclass(frozen=True)
+class WarmupReport:
+    """The steps of :func:`warmup`.
+
+    Attributes
+    ----------
+    steps : step name -> wall time [s].
+    compiled : the steps that compiled (slower than :data:`FIRST_RUN_S`) rather than loaded.
+    seconds : the total [s].
+    """
+
+    steps: dict[str, float] = field(default_factory=dict)
+    compiled: tuple[str, ...] = ()
+    seconds: float = 0.0
+
+
+def warmup(model: LimbModel | None = None, table: Any | None = None, *,
+           report: Report = print) -> WarmupReport:
+    """Run every kernel path of the online loop, the trial batch and the ankle model once.
+
+    Parameters
+    ----------
+    model : the limb (default: the shipped one).
+    table : a coefficient table (optional: the kernels are the same with or without one).
+    report : where the one-line messages go.
+
+    Returns
+    -------
+    :class:`WarmupReport`.
+    """
+    import numpy as np
+
+    from limb.ankle.geometry import limb_geometry
+    from limb.ankle.params import named_set
+    from limb.ankle.predictor import AnklePredictor
+    from online.session import Session
+
+    t_all = time.perf_counter()
+    model = model or LimbModel()
+    steps: dict[str, float] = {}
+
+    def step(name: str, fn: Callable[[], object]) -> None:
+        t0 = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t0
+        steps[name] = dt
+        how = "compiled (first run; cached for the next ones)" if dt > FIRST_RUN_S \
+            else "loaded from the cache"
+        report(f"limb warmup: {name}: {dt:.1f} s, {how}")
+
+    step("closed-form tick and batch", lambda: Session(model, table).warmup())
+    step("dual QP tick and batch", lambda: Session(model, table, solver="dual").warmup())
+
+    def ankle() -> None:
+        params = named_set("table1")
+        pred = AnklePredictor(params, limb_geometry(model, muscles=params.muscle_names), 100.0)
+        q = np.zeros((20, len(pred.coordinates)))
+        emg = np.full((20, len(params.muscles)), 0.2)
+        pred.predict(emg, q)
+        pred.stream(emg, q)
+
+    step("EMG-driven ankle model", ankle)
+    total = time.perf_counter() - t_all
+    compiled = tuple(k for k, v in steps.items() if v > FIRST_RUN_S)
+    report(f"limb warmup: done in {total:.1f} s")
+    return WarmupReport(steps, compiled, total)
