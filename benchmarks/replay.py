@@ -18,7 +18,8 @@ until 0.2 ms before it, as a controller's loop does; it takes the replayed wall-
 Back to back, a SCHED_FIFO loop is busy 100 % of the time and Linux's real-time throttling
 (``sched_rt_runtime_us``: 95 % of each second) stops it for ~50 ms once a second: the paced
 run is the one that measures what a 1 kHz controller sees. Reported: ``ticks``,
-``max_tick_us`` (the longest), ``p50``/``p99``/``p99_99`` [us], ``ticks_over_1ms``, the flag counts, and the wall time.
+``max_tick_us`` (the longest), ``p50``/``p99``/``p99_99`` [us], ``ticks_over_1ms``, the flag
+counts, and the wall time.
 """
 
 from __future__ import annotations
