@@ -44,7 +44,7 @@ Floating-base inverse dynamics (:func:`floating_inverse_dynamics`)
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -323,7 +323,9 @@ class PreparedTrial:
 
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,
                   dynamic: bool = False, cutoff_hz: float | None = 6.0,
-                  body: str = "calcn_r") -> PreparedTrial:
+                  body: str = "calcn_r", floating: LimbModel | None = None,
+                  inverse_dynamics: Callable[..., FloatingDynamics] | None = None
+                  ) -> PreparedTrial:
     """The one place a trial is prepared for the estimator: coordinates from the file,
     loads resampled onto the kinematics times, derivatives, and for a floating-base trial the
     inverse dynamics (see the module documentation).
@@ -338,6 +340,10 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         :func:`smooth_derivatives`); otherwise quasi-static.
     cutoff_hz : low-pass cutoff for ``dynamic`` [Hz] (``None``: no filter).
     body : the body the load acts on.
+    floating : the floating-base limb of ``leg``'s folder (default: built here).
+    inverse_dynamics : the floating-base inverse dynamics, with the signature of
+        :func:`floating_inverse_dynamics` (the default, Pinocchio; the online room passes its
+        compiled one, :class:`online.dynamics.FloatingDynamicsKernel`).
 
     Returns
     -------
@@ -364,8 +370,10 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                          f"[{loads.time[0]:.6g}, {loads.time[-1]:.6g}] s (flagged nonfinite)")
     kind = "full dynamic model" if dynamic else "quasi-static"
     if has_pelvis(kinematics):
-        fl = LimbModel(leg.description.folder, lock=leg.locked, floating_base=True,
-                       gravity=leg.gravity, muscle_set=leg.muscles)
+        fl = floating if floating is not None else LimbModel(
+            leg.description.folder, lock=leg.locked, floating_base=True, gravity=leg.gravity,
+            muscle_set=leg.muscles)
+        idyn = inverse_dynamics or floating_inverse_dynamics
         Qf = trial_coordinates(kinematics, fl.coordinates)
         if dynamic:
             d = smooth_derivatives(t, Qf, cutoff_hz)
@@ -373,7 +381,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
             notes.append(f"velocities and accelerations: {d.description}")
         else:
             Vf = Af = np.zeros_like(Qf)
-        fd = floating_inverse_dynamics(fl, leg, Qf, Vf, Af, F, P, M, body)
+        fd = idyn(fl, leg, Qf, Vf, Af, F, P, M, body)
         cols = [fl.coordinates.index(c) for c in leg.coordinates]
         return PreparedTrial(t, Qf[:, cols], F, P, M, None, None, fd.tau_full, fd.pelvis_load,
                              leg.coordinates, tuple(notes), f"{kind}, floating base")

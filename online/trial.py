@@ -41,6 +41,7 @@ from limb.trial import (
     smooth_derivatives,
     trial_coordinates,
 )
+from online.dynamics import FloatingDynamicsKernel
 from online.estimator import ForceEstimator
 from online.knee import KNEE_COLUMNS
 from online.results import BatchResult
@@ -193,8 +194,12 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     :class:`TrialResult`.
     """
     leg = LimbModel(model_dir, lock=lock)
+    floating = idyn = None
+    if has_pelvis(kinematics):
+        floating = LimbModel(model_dir, lock=lock, floating_base=True)
+        idyn = FloatingDynamicsKernel(floating, leg, body)  # compiled, parallel
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
-                         body=body)
+                         body=body, floating=floating, inverse_dynamics=idyn)
     session = Session(leg, table, solver=solver, foot_body=body, patella=patella)
     t0 = time.perf_counter()
     session.run(prep.rows(np.arange(min(1, prep.time.size))))  # load the compiled kernels

@@ -131,3 +131,38 @@ def test_qp_against_opensim_static_optimisation(scaled, walk):
         assert medians[fn] > floor, (fn, medians[fn])
     # the muscle-physiology run differs more from the ideal-force QP than the ideal-force run
     assert medians["subject01_so_forces.sto"] < medians["subject01_so_nophys_forces.sto"]
+
+
+def test_compiled_floating_inverse_dynamics_equals_pinocchio(walk):  # type: ignore[no-untyped-def]
+    """online.dynamics.FloatingDynamicsKernel == limb.trial.floating_inverse_dynamics (the
+    Pinocchio reference) on subject01's walk, with velocities and accelerations, every row
+    (NaN rows where the loads are missing, in both)."""
+    from limb.io.storage import read_storage
+    from limb.model import LimbModel
+    from limb.trial import (
+        floating_inverse_dynamics,
+        has_pelvis,
+        resample_loads,
+        smooth_derivatives,
+        trial_coordinates,
+    )
+    from online.dynamics import FloatingDynamicsKernel
+
+    kin = read_storage(S01 / "subject01_walk1_ik.mot")
+    assert has_pelvis(kin)
+    leg = LimbModel()
+    fl = LimbModel(floating_base=True)
+    d = smooth_derivatives(kin.time, trial_coordinates(kin, fl.coordinates), 6.0)
+    from limb.io.loads import select_foot_loads
+
+    loads, _ = select_foot_loads(S01 / "subject01_walk1_grf.mot", S01 / "subject01_walk1_grf.xml")
+    rl = resample_loads(loads, kin.time)
+    ref = floating_inverse_dynamics(fl, leg, d.q, d.v, d.a, rl.force, rl.point, rl.moment)
+    got = FloatingDynamicsKernel(fl, leg)(fl, leg, d.q, d.v, d.a, rl.force, rl.point,
+                                          rl.moment)
+    for a, b in ((got.tau_full, ref.tau_full), (got.tau_muscle, ref.tau_muscle),
+                 (got.pelvis_load, ref.pelvis_load)):
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        ok = ~np.isnan(b)
+        assert ok.sum() > 100
+        assert np.abs(a[ok] - b[ok]).max() < 1e-9 * max(1.0, np.abs(b[ok]).max())
