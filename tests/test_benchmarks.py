@@ -64,3 +64,11 @@ def test_replay_benchmark_runs() -> None:
     flags = {int(k): v for k, v in d["flags"].items()}
     assert sum(flags.values()) == d["ticks"]
     assert any(k & 8 for k in flags) and any(k & 1 for k in flags)  # the heavy and NaN ticks
+
+
+def test_inverse_dynamics_benchmark_runs() -> None:
+    d = _run("inverse_dynamics.py", "--frames", "500")
+    assert d["frames"] == 500 and d["compiled_us_per_frame"] > 0
+    assert d["pinocchio_python_us_per_frame"] > d["compiled_one_thread_us_per_frame"]
+    if d["biorbd"] is not None:  # the bioMod of the same chain gives Pinocchio's RNEA
+        assert d["biorbd_max_abs_difference"] < 1e-8
