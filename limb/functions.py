@@ -276,3 +276,41 @@ def from_dict(d: dict[str, object]) -> Function:
         f"unknown function type {kind!r}; known: Constant, Linear, Polynomial, Multiplier, "
         "SimmSpline, NaturalCubicSpline, PiecewiseLinear"
     )
+
+
+def as_piecewise_cubic(f: Function) -> PiecewiseCubic | None:
+    """``f`` as an equal :class:`PiecewiseCubic` where one exists exactly (everywhere, the
+    linear extension outside the knots included), else ``None``: a piecewise cubic itself; a
+    :class:`Multiplier` of one (the coefficients scaled: scaled subject models); a
+    :class:`Linear` or :class:`Constant` (two knots, no curvature); a :class:`Polynomial` of
+    degree at most 1. The compiled muscle geometry (:mod:`online.geometry`) takes these.
+
+    Parameters
+    ----------
+    f : a function of this module.
+
+    Returns
+    -------
+    :class:`PiecewiseCubic` or ``None``.
+    """
+    if isinstance(f, PiecewiseCubic):
+        return f
+    if isinstance(f, Multiplier):
+        inner = as_piecewise_cubic(f.inner)
+        if inner is None:
+            return None
+        s = float(f.scale)
+        return PiecewiseCubic(inner.x, tuple(s * v for v in inner.y), inner.kind,
+                              s * inner.b, s * inner.c, s * inner.d)
+    if isinstance(f, Polynomial):
+        co = np.trim_zeros(np.asarray(f.coefficients, dtype=float), "f")
+        if co.size > 2:
+            return None
+        a, b0 = (0.0, float(co[0])) if co.size == 1 else (
+            (float(co[0]), float(co[1])) if co.size == 2 else (0.0, 0.0))
+        return as_piecewise_cubic(Linear(a, b0))
+    if isinstance(f, (Linear, Constant)):
+        a, b0 = (f.a, f.b) if isinstance(f, Linear) else (0.0, f.c)
+        return PiecewiseCubic((-1.0, 1.0), (b0 - a, b0 + a), "PiecewiseLinear",
+                              np.array([a, a]), np.zeros(2), np.zeros(2))
+    return None

@@ -2,8 +2,9 @@
 
 The same quantities as :meth:`limb.paths.MusclePaths.compute` (the reference, tested to round-off),
 for the paths it can express without wrapping: fixed, conditional and moving path points whose
-moving functions are piecewise cubics (OpenSim's ``SimmSpline``) of one coordinate. The joint
-frames come from :func:`online.chain.forward`; a path segment from ``P_a`` to ``P_b`` with unit
+moving functions are piecewise cubics of one coordinate (OpenSim's ``SimmSpline``, natural
+splines, piecewise-linear, linear and constant functions, and their multiples in scaled subject
+models: :func:`limb.functions.as_piecewise_cubic`). The joint frames come from :func:`online.chain.forward`; a path segment from ``P_a`` to ``P_b`` with unit
 vector ``u`` changes its length with open-chain joint ``k`` (world axis ``s_k``, origin ``o_k``)
 by
 
@@ -77,10 +78,10 @@ class GeometryArrays(Bundle):
     @staticmethod
     def supported(paths: MusclePaths) -> bool:
         """Whether :func:`muscle_geometry` can compute these paths."""
-        from limb.functions import PiecewiseCubic
+        from limb.functions import as_piecewise_cubic
 
         pa = paths.arrays()
-        return not pa.wrapped and all(isinstance(f, PiecewiseCubic) for f in pa.moving)
+        return not pa.wrapped and all(as_piecewise_cubic(f) is not None for f in pa.moving)
 
     @classmethod
     def from_paths(cls, paths: MusclePaths) -> GeometryArrays:
@@ -89,7 +90,7 @@ class GeometryArrays(Bundle):
         if not cls.supported(paths):
             raise InputError("the compiled geometry needs paths without wrapping and with "
                              "piecewise-cubic moving points")
-        from limb.functions import PiecewiseCubic
+        from limb.functions import as_piecewise_cubic
 
         pa = paths.arrays()
         m = paths.m
@@ -98,12 +99,12 @@ class GeometryArrays(Bundle):
         mus_start = np.searchsorted(pa.muscle_of_point, np.arange(m + 1)).astype(np.int64)
         cond_val = np.ascontiguousarray(np.column_stack(
             [pa.cond_sign, pa.cond_lo, pa.cond_hi, pa.cond_fixed]).reshape(-1, 4), dtype=float)
-        funcs = pa.moving
+        funcs = [f for f in (as_piecewise_cubic(g) for g in pa.moving) if f is not None]
         nf = len(funcs)
         K = max([len(f.x) for f in funcs], default=2)
         par, xs, ys, bs, cs, ds = (np.zeros((max(nf, 1), w)) for w in (4, K, K, K, K, K))
         for i, f in enumerate(funcs):
-            assert isinstance(f, PiecewiseCubic)
+            assert f is not None
             k = len(f.x)
             par[i] = (pa.mv_sign[i], pa.mv_fixed[i], pa.mv_f0[i], k)
             xs[i, :k], ys[i, :k] = f.x, f.y

@@ -52,3 +52,30 @@ def test_bad_knots_raise():
         fn.simm_spline([0.0, 0.0, 1.0], [1.0, 2.0, 3.0])
     with pytest.raises(ModelFileError, match="unknown function type 'Bogus'"):
         fn.from_dict({"type": "Bogus"})
+
+
+def test_as_piecewise_cubic_is_exact_everywhere():
+    """Multiplier(SimmSpline), Linear, Constant and a linear Polynomial become equal piecewise
+    cubics (inside and outside the knots, values and derivatives); a cubic polynomial does
+    not (its linear extension would differ)."""
+    import numpy as np
+
+    from limb.functions import (
+        Constant,
+        Linear,
+        Multiplier,
+        Polynomial,
+        as_piecewise_cubic,
+        simm_spline,
+    )
+
+    sp = simm_spline([-1.0, 0.0, 0.5, 2.0], [0.1, 0.3, -0.2, 0.4])
+    xs = np.linspace(-4.0, 5.0, 181)
+    for f in (sp, Multiplier(0.83, sp), Linear(0.3, -0.1), Constant(0.25),
+              Polynomial((0.7, 0.2)), Polynomial((0.0, 0.0, 0.5))):
+        g = as_piecewise_cubic(f)
+        assert g is not None
+        assert np.allclose(g.value(xs), f.value(xs), atol=1e-14)
+        assert np.allclose(g.d1(xs), f.d1(xs), atol=1e-13)
+    assert as_piecewise_cubic(Polynomial((1.0, 0.0, 0.0, 0.2))) is None
+    assert as_piecewise_cubic(Multiplier(2.0, Polynomial((1.0, 0.0, 0.0)))) is None

@@ -166,3 +166,28 @@ def test_compiled_floating_inverse_dynamics_equals_pinocchio(walk):  # type: ign
         ok = ~np.isnan(b)
         assert ok.sum() > 100
         assert np.abs(a[ok] - b[ok]).max() < 1e-9 * max(1.0, np.abs(b[ok]).max())
+
+
+def test_scaled_subject_model_gets_the_compiled_geometry(scaled):  # type: ignore[no-untyped-def]
+    """A scaled subject model (its moving points are Multiplier(SimmSpline) functions) now
+    takes the compiled geometry: equal to limb.paths at random configurations, and the
+    estimator without a table runs its compiled tick."""
+    from limb.functions import Multiplier
+    from limb.paths import MusclePaths
+    from online.estimator import ForceEstimator
+    from online.geometry import CompiledGeometry, GeometryArrays
+
+    model = LimbModel(scaled)
+    paths = MusclePaths(model)
+    assert any(isinstance(f, Multiplier) for f in paths.arrays().moving)  # the premise
+    assert GeometryArrays.supported(paths)
+    geo = CompiledGeometry(paths)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q = rng.uniform(model.ranges[:, 0], model.ranges[:, 1])
+        ref = paths.at(q, check=False)
+        L, C, T = geo.at(q)
+        assert np.abs(C - ref.C).max() < 1e-12 and np.abs(L - ref.lengths).max() < 1e-12
+        assert np.abs(T - ref.C_knee_translation).max() < 1e-12
+    est = ForceEstimator(model)
+    assert est.engine.available and est.fast_tick is not None
