@@ -308,7 +308,11 @@ class ForceEstimator:
         read-only and strided float64 arrays: numba compiles each layout once), in and out of
         the table's band and the model's range, with a non-finite input, a load no muscle
         forces can meet (the least-residual fallback), ``tau_full`` and the dynamic model, and
-        with ``batch`` the compiled trial batch. The solver's warm start and the buffers are
+        with ``batch`` the compiled trial batch. The array layouts warmed for :meth:`step`:
+        all C-contiguous and writeable; read-only ``q`` (rows of a :class:`limb.io.storage.
+        Storage`) or strided ``q`` with writeable loads; all read-only; all strided. Another
+        mix compiles on its first call (~10 s, once: numba caches it on disk); other dtypes
+        (float32, int, lists) are converted to float64 on each call. The solver's warm start and the buffers are
         restored or left as after a reset. Kernels come from numba's on-disk cache when it has
         them (about a second), else they are compiled (minutes, once).
 
@@ -346,8 +350,20 @@ class ForceEstimator:
                 self.step(q, f, P, M)
                 self.step(q, f, P, M, np.zeros(self.n), np.zeros(self.n))
             self.step(q, tau_full=np.zeros(model.nv))
+        def ro_(x: FloatArray) -> FloatArray:
+            y = np.array(x)
+            y.flags.writeable = False
+            return y
+
+        def strided_(x: FloatArray) -> FloatArray:
+            return np.repeat(x, 2)[::2]
+
+        # the layouts users pass (each a compiled signature): read-only kinematics rows (a
+        # Storage's arrays) with computed loads; everything read-only; everything strided
         for q in (ro, strided):
             self.step(q, F, P, M)
+        self.step(ro_(q_mid), ro_(F), ro_(P), ro_(M))
+        self.step(strided_(q_mid), strided_(F), strided_(P), strided_(M))
         if batch:
             Q = np.vstack([*qs, nan_q])
             N = Q.shape[0]
