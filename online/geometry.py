@@ -4,9 +4,9 @@ The same quantities as :meth:`limb.paths.MusclePaths.compute` (the reference, te
 for the paths it can express without wrapping: fixed, conditional and moving path points whose
 moving functions are piecewise cubics of one coordinate (OpenSim's ``SimmSpline``, natural
 splines, piecewise-linear, linear and constant functions, and their multiples in scaled subject
-models: :func:`limb.functions.as_piecewise_cubic`). The joint frames come from :func:`online.chain.forward`; a path segment from ``P_a`` to ``P_b`` with unit
-vector ``u`` changes its length with open-chain joint ``k`` (world axis ``s_k``, origin ``o_k``)
-by
+models: :func:`limb.functions.as_piecewise_cubic`). The joint frames come from
+:func:`online.chain.forward`; a path segment from ``P_a`` to ``P_b`` with unit vector ``u``
+changes its length with open-chain joint ``k`` (world axis ``s_k``, origin ``o_k``) by
 
     revolute:   dl/dq_k = [k moves b] s_k . ((P_b - o_k) x u) - [k moves a] s_k . ((P_a - o_k) x u)
     prismatic:  dl/dq_k = [k moves b] s_k . u - [k moves a] s_k . u
