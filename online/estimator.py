@@ -313,8 +313,9 @@ class ForceEstimator:
         Storage`) or strided ``q`` with writeable loads; all read-only; all strided. Another
         mix compiles on its first call (~10 s, once: numba caches it on disk); other dtypes
         (float32, int, lists) are converted to float64 on each call. The solver's warm start
-        and the buffers are restored or left as after a reset. Kernels come from numba's on-disk cache when it has
-        them (about a second), else they are compiled (minutes, once).
+        and the buffers are restored or left as after a reset. Kernels come from numba's
+        on-disk cache when it has them (about a second), else they are compiled (minutes,
+        once).
 
         Parameters
         ----------
