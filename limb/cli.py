@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "limb.app.commands.markers",
     "limb.app.commands.view",
     "limb.app.commands.demo",
+    "limb.app.commands.monitor",
 )
 
 

@@ -119,3 +119,59 @@ def describe_flags(flags: int) -> list[str]:
 def flag_legend() -> str:
     """``"1 nonfinite, 2 out_of_range, ... (0: ok)"`` for file headers."""
     return ", ".join(f"{b} {n}" for n, b in FLAGS.items()) + " (0: ok)"
+
+
+# ----------------------------------------------------------------------------- alarm reasons
+# A bit mask per tick of the safety monitor (:class:`online.monitor.Monitor`; the
+# ``alarm_reasons`` column of ``limb monitor`` and of the ``limb stream`` outlet), separate from
+# the estimator's flags above: why the monitor raised its alarm level (warning or stop) this
+# tick. 0 with level 0 is "all limits respected".
+
+ALARM_OK: Final[int] = 0
+"""Alarm level: every limit respected."""
+ALARM_WARNING: Final[int] = 1
+"""Alarm level: a warning level is crossed (or held)."""
+ALARM_STOP: Final[int] = 2
+"""Alarm level: a stop level is crossed (or held)."""
+ALARM_LEVELS: Final[dict[str, int]] = {"ok": ALARM_OK, "warning": ALARM_WARNING,
+                                       "stop": ALARM_STOP}
+"""Alarm level names and values (``alarm_level`` column)."""
+
+ALARM_KNEE_CONTACT: Final[int] = 1
+"""A knee contact force limit (normal or tangential) [N or BW]."""
+ALARM_ACL: Final[int] = 2
+"""The ACL tension limit [N or BW]."""
+ALARM_PCL: Final[int] = 4
+"""The PCL tension limit [N or BW]."""
+ALARM_MUSCLE: Final[int] = 8
+"""A muscle force limit [N] or activation limit F/F_max [-]."""
+ALARM_TORQUE: Final[int] = 16
+"""A joint torque limit (generalized muscle force of a coordinate) [N m]."""
+ALARM_RATE: Final[int] = 32
+"""A rate-of-change limit of any monitored quantity [unit/s]."""
+ALARM_FLAGGED: Final[int] = 64
+"""The estimator flagged the sample (:data:`FLAGS`: NaN input, out of range, out of band,
+infeasible, solver failure or cap, bounds, knee split), at the profile's level for that flag."""
+ALARM_NONFINITE: Final[int] = 128
+"""A monitored output is not a number: it cannot be judged safe (always stop level)."""
+ALARM_OVERRUN: Final[int] = 256
+"""The tick took longer than the profile's budget (a clock overrun)."""
+ALARM_UNATTACHED: Final[int] = 512
+"""The monitor was not attached to a model's muscle and coordinate names (always stop)."""
+
+ALARMS: Final[dict[str, int]] = {
+    "knee_contact": ALARM_KNEE_CONTACT, "acl": ALARM_ACL, "pcl": ALARM_PCL,
+    "muscle": ALARM_MUSCLE, "torque": ALARM_TORQUE, "rate": ALARM_RATE,
+    "flagged": ALARM_FLAGGED, "nonfinite": ALARM_NONFINITE, "overrun": ALARM_OVERRUN,
+    "unattached": ALARM_UNATTACHED}
+"""Alarm reason names and their bits."""
+
+
+def describe_alarms(reasons: int) -> list[str]:
+    """The names of the alarm reason bits set in ``reasons`` (:data:`ALARMS` order)."""
+    return [name for name, bit in ALARMS.items() if reasons & bit]
+
+
+def alarm_legend() -> str:
+    """``"1 knee_contact, 2 acl, ... (0: none)"`` for file headers."""
+    return ", ".join(f"{b} {n}" for n, b in ALARMS.items()) + " (0: none)"

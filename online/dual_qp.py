@@ -329,7 +329,8 @@ class DualQP(BoundedQP):
             self.reserve.fill(np.nan)
             self.status = Status.FAILED
             return Status.FAILED
-        return self._fallback(self._A, tau, out)
+        # the iteration cap reached: the least-residual forces, reported as CAPPED (flagged)
+        return self._fallback(self._A, tau, out, capped=status == MAX_ITER)
 
     def multipliers(self) -> FloatArray | None:
         """The dual multiplier ``y`` (n,) [1/(N m)] of the last solve (0 after a fallback)."""

@@ -38,6 +38,7 @@ from online.results import BatchResult, StepResult
 if TYPE_CHECKING:  # pragma: no cover
     from limb.ankle.predictor import AnklePredictor
     from limb.trial import PreparedTrial
+    from online.monitor import MonitorState
     from online.table import CoefficientTable
 
 __all__ = ["AnkleHill", "Envelope", "HillModel", "Monitor", "Sample", "Session",
@@ -149,9 +150,12 @@ class SessionResult:
         residual, knee, flags).
     hill_forces : (k,) the Hill model's forces [N] this tick (empty without one).
     envelope : (channels,) the EMG envelope this tick (empty without EMG).
-    alarms : the monitors' bit masks OR'ed (0 without monitors).
+    alarms : the monitors' bit masks OR'ed (0 without monitors; for the safety monitor the
+        reasons of :data:`limb.conventions.ALARMS`).
     time : the sample's time stamp [s].
     time_us : the whole chain's wall time [us].
+    safety : the safety monitor's outputs (``Session(monitor=...)``: level, reasons, margins;
+        views updated every tick), else ``None``.
     """
 
     step: StepResult
@@ -160,10 +164,17 @@ class SessionResult:
     alarms: int = 0
     time: float = 0.0
     time_us: float = 0.0
+    safety: MonitorState | None = None
 
     @property
     def flags(self) -> int:
         return self.step.flags
+
+    @property
+    def alarm_level(self) -> int:
+        """The safety monitor's alarm level this tick (0 ok, 1 warning, 2 stop; 0 without
+        one)."""
+        return 0 if self.safety is None else self.safety.level
 
 
 class Session:
@@ -183,6 +194,9 @@ class Session:
     fusion_weight : the Hill targets' weight ``w`` [-].
     free_coordinates : coordinates whose generalized force is not imposed (``fusion``).
     monitors, sinks : see :class:`Monitor`, :class:`Sink`.
+    monitor : the safety monitor (:class:`online.monitor.Monitor`), checked first; its level
+        and margins are :attr:`SessionResult.safety`. Monitors with an ``attach(muscles,
+        coordinates)`` method are attached to the model's names here.
     patella, foot_body, compiled, **solver_options : as :class:`ForceEstimator`.
 
     Raises
@@ -195,7 +209,8 @@ class Session:
                  hill: HillModel | None = None, emg_muscles: tuple[str, ...] = (),
                  fusion_weight: float = 1.0,
                  free_coordinates: tuple[str, ...] = (), monitors: Sequence[Monitor] = (),
-                 sinks: Sequence[Sink] = (), patella: bool = True, foot_body: str = "calcn_r",
+                 sinks: Sequence[Sink] = (), monitor: Monitor | None = None,
+                 patella: bool = True, foot_body: str = "calcn_r",
                  compiled: bool = True, **solver_options: float):
         kind = solver or ("fusion" if hill is not None else "closed-form")
         if hill is not None and kind != "fusion":
@@ -214,11 +229,17 @@ class Session:
         self._hill_cols = (np.array([model.coordinate_index(c) for c in hill.coordinates],
                                     dtype=np.intp) if hill is not None else np.zeros(0, np.intp))
         self._q_hill = np.zeros(self._hill_cols.size)
-        self.monitors = tuple(monitors)
+        self.monitor = monitor
+        self.monitors = ((monitor,) if monitor is not None else ()) + tuple(monitors)
+        for mon in self.monitors:
+            attach = getattr(mon, "attach", None)
+            if callable(attach):
+                attach(self.names, model.coordinates)
         self.sinks = tuple(sinks)
         self._no_emg = np.zeros(0)
+        state = getattr(monitor, "state", None) if monitor is not None else None
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
-                                    self._no_emg)
+                                    self._no_emg, safety=state)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -253,11 +274,11 @@ class Session:
         r.envelope = env
         self.estimator.step(sample.q, sample.force, sample.point, sample.moment, sample.v,
                             sample.a, tau_full=sample.tau_full, hill_forces=hill_forces)
+        r.time = sample.time
         alarms = 0
         for mon in self.monitors:
             alarms |= mon.check(r)
         r.alarms = alarms
-        r.time = sample.time
         r.time_us = (time.perf_counter() - t0) * 1e6
         for sink in self.sinks:
             sink.write(r)

@@ -180,7 +180,8 @@ class ProxQP(BoundedQP):
         if res.info.status == self._solved_status:
             # ProxSuite meets the box to ~eps_abs: clip the round-off (a ~1e-9 change)
             return self._accept(res.x, out)
-        return self._fallback(self._A, tau, out)
+        return self._fallback(self._A, tau, out,
+                              capped=res.info.status == self._max_iter_status)
 
     def _kkt_ok(self, a: FloatArray, tol: float = 1e-6) -> bool:
         """First-order optimality of activations ``a`` (:func:`online.kernel.kkt_ok`)."""

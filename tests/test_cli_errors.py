@@ -61,6 +61,9 @@ CASES: dict[str, list[tuple[list[str], str]]] = {
     "view": [(["--kinematics", MISSING + ".mot", "--html", "v.html"], MISSING),
              (["--max-frames", "0", "--html", "v.html"], "max_frames = 0")],
     "demo": [(["--out", "GARBAGE"], "is not a writable folder")],
+    "monitor": [(["--profile", MISSING + ".json", "--forces", SQUAT_IK, "-o", "a.csv"],
+                 MISSING),
+                (["--forces", SQUAT_IK], "needs --profile, -o")],
 }
 
 
