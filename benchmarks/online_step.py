@@ -25,6 +25,14 @@ coefficients the tick computes directly with the compiled geometry (:mod:`online
 ``direct_*`` is the estimator without a table (coefficients by :mod:`limb.paths` and Pinocchio).
 - ``opensim_so_ms_per_frame``: OpenSim 4.6 static optimisation on subject01 (when the
   ``opensim`` package is installed; ``pip install opensim``).
+- ``monitor_overhead_p50_us``, ``monitor_overhead_p99_us``: what the safety monitor
+  (:class:`online.monitor.Monitor` of :func:`online.monitor.example_profile`: 51 channels, every
+  muscle's activation included) adds to a :class:`online.session.Session` tick (closed form,
+  the table): two sessions, one with ``monitor=``, tick the same samples interleaved (the order
+  alternating per sample), ``--monitor-repeat`` times; per sample the median of each session's
+  times, then the percentiles over the samples of (with - without). The raw tick percentiles
+  are ``session_tick_*`` and ``session_tick_monitor_*``; ``monitor_check_*`` times the
+  monitor's ``check`` call alone inside the loop (target, issue 12: overhead p99 <= 1 us).
 
 Targets (issue 3): closed form p99 <= 15 us, QP p99 <= 75 us, batch >= 5e5 samples/s, >= 1000x
 faster per frame than OpenSim's static optimisation.
@@ -92,6 +100,52 @@ def time_dynamic_steps(est, Q, F, P, M, V, A) -> list[float]:  # type: ignore[no
     return ts
 
 
+def monitor_overhead(model, table, Q, F, P, M, repeat: int) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """The safety monitor's added time per session tick (see the module documentation)."""
+    from online.monitor import Monitor, example_profile
+    from online.session import Session
+
+    plain = Session(model, table)
+    mon = Monitor(example_profile())
+    watched = Session(model, table, monitor=mon)
+    pairs = ((plain, plain.sample()), (watched, watched.sample()))
+    N = Q.shape[0]
+    t_plain = np.zeros((N, repeat))
+    t_watch = np.zeros((N, repeat))
+    t_check = np.zeros((N, repeat))
+    clock = time.perf_counter
+    for i in range(min(200, N)):  # warm up both (numba, caches)
+        for ses, smp in pairs:
+            smp.q[:], smp.force[:], smp.point[:], smp.moment[:] = Q[i], F[i], P[i], M[i]
+            ses.tick(smp)
+    for r in range(repeat):
+        for i in range(N):
+            order = pairs if (i + r) % 2 == 0 else pairs[::-1]
+            for ses, smp in order:
+                smp.q[:], smp.force[:], smp.point[:], smp.moment[:] = Q[i], F[i], P[i], M[i]
+                smp.time = i * 1e-3
+                t0 = clock()
+                ses.tick(smp)
+                dt = (clock() - t0) * 1e6
+                if ses is plain:
+                    t_plain[i, r] = dt
+                else:
+                    t_watch[i, r] = dt
+            res = watched.result
+            t0 = clock()
+            mon.check(res)
+            t_check[i, r] = (clock() - t0) * 1e6
+    added = np.median(t_watch, axis=1) - np.median(t_plain, axis=1)
+    out: dict[str, float] = {"monitor_channels": float(len(mon.names)),
+                             "monitor_repeat": float(repeat)}
+    out["monitor_overhead_p50_us"], out["monitor_overhead_p99_us"] = p50_p99(added)
+    out["session_tick_p50_us"], out["session_tick_p99_us"] = p50_p99(t_plain.ravel())
+    out["session_tick_monitor_p50_us"], out["session_tick_monitor_p99_us"] = \
+        p50_p99(t_watch.ravel())
+    out["monitor_check_p50_us"], out["monitor_check_p99_us"] = p50_p99(t_check.ravel())
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -99,6 +153,8 @@ def main() -> int:
     ap.add_argument("--batch-samples", type=int, default=200_000)
     ap.add_argument("--table", default=None, help="table file (default: the cached default)")
     ap.add_argument("--no-opensim", action="store_true", help="skip the OpenSim baseline")
+    ap.add_argument("--monitor-repeat", type=int, default=15,
+                    help="ticks per sample and session for the monitor overhead")
     args = ap.parse_args()
 
     from limb.model import LimbModel
@@ -129,6 +185,8 @@ def main() -> int:
     A = np.gradient(V, 1.0 / 40.0, axis=0)
     ts_dyn = np.array(time_dynamic_steps(cf, Q, F, P, M, V, A))
     out["dynamic_p50_us"], out["dynamic_p99_us"] = p50_p99(ts_dyn[inband])
+
+    out.update(monitor_overhead(model, table, Q, F, P, M, args.monitor_repeat))
 
     direct = ForceEstimator(model, None, solver="closed-form")
     out["direct_p50_us"], out["direct_p99_us"] = p50_p99(time_steps(direct, Q[:1000], F[:1000],

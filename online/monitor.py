@@ -96,9 +96,11 @@ _KNEE_INDEX: Final[dict[str, int]] = {"knee_contact_normal": 0, "knee_contact_ta
 
 # source arrays of a channel (kind), in the kernel's address list
 _FORCES, _ACT, _KNEE, _TAU = 0, 1, 2, 3
-# cfg columns
-_C_KIND, _C_IDX, _C_SCALE, _C_WARN, _C_STOP, _C_RWARN, _C_RSTOP, _C_BIT, _C_HYST = range(9)
-_NCFG = 9
+# cfg columns (the last three derived: the quiet level below which a channel with no alarm on
+# needs no latch, the margin's level, whether it has a rate level)
+(_C_KIND, _C_IDX, _C_SCALE, _C_WARN, _C_STOP, _C_RWARN, _C_RSTOP, _C_BIT, _C_HYST, _C_QUIET,
+ _C_MLEVEL, _C_RATED) = range(12)
+_NCFG = 12
 # state columns: previous signed value, then (on, t_hi) for warn, stop, rate warn, rate stop
 _S_PREV = 0
 _NST = 9
@@ -495,25 +497,27 @@ def check_kernel(a, t, flags, time_us):  # type: ignore[no-untyped-def]
             v = src3[j]
         v = v * cfg[i, _C_SCALE]
         x = abs(v)
-        bit = int(cfg[i, _C_BIT])
+        margins[i] = cfg[i, _C_MLEVEL] - x
         h = 1.0 - cfg[i, _C_HYST]
-        if x != x:
-            nan = True
-        w, sl = cfg[i, _C_WARN], cfg[i, _C_STOP]
-        on_w = _latch(x, w, w * h, t, hold, st, i, 1)
-        on_s = _latch(x, sl, sl * h, t, hold, st, i, 3)
-        margins[i] = (sl if sl < np.inf else w) - x
-        if on_s:
-            level = ALARM_STOP
-            reasons |= bit
-        elif on_w:
-            reasons |= bit
-            if level < 1:
-                level = 1
+        if not (x <= cfg[i, _C_QUIET] and st[i, 1] == 0.0 and st[i, 3] == 0.0):
+            # near or above a level, an alarm on, or NaN: the latches (else they stay off)
+            if x != x:
+                nan = True
+            bit = int(cfg[i, _C_BIT])
+            w, sl = cfg[i, _C_WARN], cfg[i, _C_STOP]
+            on_w = _latch(x, w, w * h, t, hold, st, i, 1)
+            on_s = _latch(x, sl, sl * h, t, hold, st, i, 3)
+            if on_s:
+                level = ALARM_STOP
+                reasons |= bit
+            elif on_w:
+                reasons |= bit
+                if level < 1:
+                    level = 1
         prev = st[i, _S_PREV]
         st[i, _S_PREV] = v
-        rw, rs = cfg[i, _C_RWARN], cfg[i, _C_RSTOP]
-        if rw < np.inf or rs < np.inf:
+        if cfg[i, _C_RATED] != 0.0:
+            rw, rs = cfg[i, _C_RWARN], cfg[i, _C_RSTOP]
             r = abs(v - prev) / dt  # NaN when either is NaN: the latches keep their state
             on_w = _latch(r, rw, rw * h, t, hold, st, i, 5)
             on_s = _latch(r, rs, rs * h, t, hold, st, i, 7)
@@ -550,6 +554,18 @@ def check_kernel(a, t, flags, time_us):  # type: ignore[no-untyped-def]
     res[_R_LEVEL] = level
     res[_R_REASONS] = reasons
     return reasons
+
+
+def _entry_point() -> Any:
+    """:func:`check_kernel` compiled for ``(int64[:], float, int, float)``, called without
+    numba's type dispatch (0.1 us less per tick here); the dispatcher if that is not
+    available."""
+    sig = (types.Array(types.int64, 1, "C"), types.float64, types.int64, types.float64)
+    try:
+        check_kernel.compile(sig)
+        return check_kernel.overloads[sig].entry_point  # type: ignore[attr-defined]
+    except Exception:  # pragma: no cover - another numba: the dispatcher is as exact
+        return check_kernel
 
 
 # ----------------------------------------------------------------------------- the monitor
@@ -615,6 +631,7 @@ class Monitor:
         self._st = np.zeros((0, _NST))
         self._src = [np.zeros(1)] * 4
         self._pack(self._src)
+        self._kernel = check_kernel
         if muscles is not None and coordinates is not None:
             self.attach(muscles, coordinates)
 
@@ -656,8 +673,11 @@ class Monitor:
                 if nm in names:  # a '*' limit and a named one on the same muscle: the named
                     k = names.index(nm)  # one wins (a later entry overrides an earlier one)
                     del rows[k], names[k], units[k]
+                quiet = min(lim.warning, lim.stop) * (1.0 - hyst)
+                mlevel = lim.stop if math.isfinite(lim.stop) else lim.warning
+                rated = math.isfinite(lim.rate_warning) or math.isfinite(lim.rate_stop)
                 rows.append([kind, j, scale, lim.warning, lim.stop, lim.rate_warning,
-                             lim.rate_stop, bit, hyst])
+                             lim.rate_stop, bit, hyst, quiet, mlevel, float(rated)])
                 names.append(nm)
                 units.append(lim.unit)
         self._cfg = np.array(rows, dtype=np.float64).reshape(-1, _NCFG)
@@ -681,6 +701,7 @@ class Monitor:
         self._attached = True
         self._bound = None
         self._pack(self._src)
+        self._kernel = _entry_point()
 
     def reset(self) -> None:
         """Forget the latches and the previous tick (a new trial)."""
@@ -732,14 +753,14 @@ class Monitor:
         step = result.step
         if step is not self._bound:
             self._bind(step)
-        return check_kernel(self._addr, result.time, step.flags,  # type: ignore[no-any-return]
+        return self._kernel(self._addr, result.time, step.flags,  # type: ignore[no-any-return]
                             step.time_us)
 
     def check_step(self, step: StepResult, t: float) -> int:
         """:meth:`check` for an estimator result alone, at time ``t`` [s]."""
         if step is not self._bound:
             self._bind(step)
-        return check_kernel(self._addr, t, step.flags,  # type: ignore[no-any-return]
+        return self._kernel(self._addr, t, step.flags,  # type: ignore[no-any-return]
                             step.time_us)
 
     @property

@@ -36,8 +36,10 @@ def test_online_step_benchmark_keys() -> None:
     d = _run("online_step.py", "--samples", "300", "--batch-samples", "2000", "--no-opensim")
     for key in ("closed_form_p50_us", "closed_form_p99_us", "qp_p50_us", "qp_p99_us",
                 "batch_samples_per_s", "direct_p50_us", "slsqp_p50_us", "dual_p50_us",
-                "dual_p99_us", "daqp_p50_us", "dynamic_p50_us", "dynamic_p99_us"):
+                "dual_p99_us", "daqp_p50_us", "dynamic_p50_us", "dynamic_p99_us",
+                "monitor_check_p99_us", "session_tick_monitor_p99_us"):
         assert d[key] > 0, key
+    assert "monitor_overhead_p99_us" in d and "monitor_overhead_p50_us" in d
 
 
 def test_muscle_geometry_benchmark_keys() -> None:
