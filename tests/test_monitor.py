@@ -303,6 +303,20 @@ def test_hazard_solver_cap_reached(limb_model, squat) -> None:
     assert flagged > 0
 
 
+def test_hazard_infeasible_torque(limb_model, squat) -> None:
+    from limb.conventions import FLAG_INFEASIBLE
+    from online.session import Session
+
+    _, table, trial = squat
+    session = Session(limb_model, table, solver="dual", monitor=Monitor(example_profile()))
+    sample = session.sample()
+    sample.q[:], sample.point[:] = trial.Q[200], trial.point[200]
+    sample.force[:] = (0.0, 2e5, 0.0)  # 200 kN on the foot: no muscle forces can hold it
+    out = session.tick(sample)
+    assert out.flags & FLAG_INFEASIBLE
+    assert out.alarm_level == 2 and out.alarms & ALARM_FLAGGED
+
+
 def test_session_monitor_equals_the_record_and_monitors_still_work(limb_model, squat) -> None:
     from online.monitor import monitor_record
     from online.session import Session
@@ -383,3 +397,18 @@ def test_limb_monitor_errors(tmp_path, capsys) -> None:
     assert "no column 'knee_contact_normal_N'" in err and err.count("\n") == 1
     assert main(["monitor", "--forces", str(bad)]) == 2
     assert "needs --profile, -o" in capsys.readouterr().err
+
+
+def test_the_hazard_table_names_tests_that_exist() -> None:
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "docs" / "safety.md").read_text()
+    rows = [ln for ln in text.splitlines() if ln.startswith("| ") and "::" in ln]
+    assert len(rows) >= 8
+    for row in rows:
+        file = "tests/test_monitor.py"
+        for m in re.finditer(r"`(tests/[\w/]+\.py)?::(test_\w+)`", row):
+            file = m.group(1) or file
+            assert f"def {m.group(2)}(" in (root / file).read_text(), (file, m.group(2))
