@@ -26,6 +26,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "limb.app.commands.view",
     "limb.app.commands.demo",
     "limb.app.commands.monitor",
+    "limb.app.commands.stream",
 )
 
 

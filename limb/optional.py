@@ -27,6 +27,8 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "plots": ("matplotlib",),
     "qp": ("qpsolvers", "daqp", "quadprog"),
     "ankle": ("h5py",),
+    "stream": ("pylsl",),
+    "cohort": ("dask", "distributed", "pyarrow"),
     "test": ("example_robot_data",),
 }
 

@@ -64,6 +64,8 @@ CASES: dict[str, list[tuple[list[str], str]]] = {
     "monitor": [(["--profile", MISSING + ".json", "--forces", SQUAT_IK, "-o", "a.csv"],
                  MISSING),
                 (["--forces", SQUAT_IK], "needs --profile, -o")],
+    "stream": [(["--out", "x"], "needs either --in NAME"),
+               (["--in", "a", "--out", "b", "--wait", "-1"], "--wait -1.0 must be")],
 }
 
 

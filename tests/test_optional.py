@@ -28,7 +28,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
-USER_EXTRAS = ("viz", "c3d", "plots", "qp", "ankle")
+USER_EXTRAS = ("viz", "c3d", "plots", "qp", "ankle", "stream", "cohort")
 #: files another engineer is rewriting (#15); they still import these directly, lazily
 PENDING: dict[str, set[str]] = {}
 

@@ -66,16 +66,23 @@ def register(subparsers: Any) -> None:
 def _table(args: argparse.Namespace) -> tuple[Any, str]:
     if not args.table:
         return None, "none (coefficients computed directly with Pinocchio)"
+    return table_for(args.table, args.model, dict(args.lock or []))
+
+
+def table_for(table: str, model_dir: str | None = None,
+              lock: dict[str, float] | None = None) -> tuple[Any, str]:
+    """The coefficient table of ``--table`` (a file, or ``default``: the cached default table
+    of the model, built on first use) loaded for the model, and how to name it."""
     from limb.model import LimbModel
     from online.table import CoefficientTable
 
-    model = LimbModel(args.model, lock=dict(args.lock or []))
-    if args.table == "default":
+    model = LimbModel(model_dir, lock=lock)
+    if table == "default":
         from offline_tables.cache import load_default_table
 
         got = load_default_table(model)
         return got.value, str(got.path)
-    path = Path(args.table)
+    path = Path(table)
     return CoefficientTable.load(path, model), str(path)
 
 

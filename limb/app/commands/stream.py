@@ -1,0 +1,126 @@
+"""``limb stream``: live forces over Lab Streaming Layer (``pip install "limb[stream]"``).
+
+    limb stream --in NAME --out NAME [--model DIR] [--table T] [--solver S]
+        [--emg-model M] [--profile P] [--samples N] [--duration S] [--idle-timeout S]
+    limb stream --replay trial.mot [--external-loads loads.mot] [--emg emg.sto]
+        --out NAME [--rate HZ] [--samples N] [--repeat]
+
+The first answers every sample of the LSL stream ``--in`` (joint angles or markers, the foot
+load, EMG) on the outlet ``--out`` (muscle forces, knee forces, flags, alarms, the input's
+time stamp) at the input's rate; the second plays a recorded trial into an outlet at its own
+rate (``--rate``: resampled), for testing without a lab. Channels: :mod:`limb.app.stream`.
+``--local`` keeps LSL on this machine (discovery on 127.0.0.1 only).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from limb.errors import InputError
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "stream", help="live muscle and knee forces over Lab Streaming Layer (or a replay "
+                       "source)",
+        description="Answer every sample of an LSL stream of joint angles (or markers), foot "
+                    "loads and EMG with muscle forces, knee forces, flags and alarms on an LSL "
+                    "outlet; or, with --replay, play a recorded trial into an outlet.")
+    p.add_argument("--in", dest="input", metavar="NAME", help="the input LSL stream's name")
+    p.add_argument("--out", metavar="NAME", help="the output LSL stream's name")
+    p.add_argument("--model", metavar="DIR", help="model folder (default: the shipped limb)")
+    p.add_argument("--table", metavar="T",
+                   help="coefficient table (.npz) or 'default' (cached); omitted: "
+                        "coefficients computed directly (compiled)")
+    p.add_argument("--solver", default=None,
+                   help="solver (default closed-form; fusion with --emg-model)")
+    p.add_argument("--emg-model", metavar="M",
+                   help="ankle parameter file (limb ankle identify): EMG-driven Hill forces as "
+                        "the fusion solver's targets")
+    p.add_argument("--profile", metavar="P", help="patient profile (.json): alarms")
+    p.add_argument("--replay", metavar="TRIAL",
+                   help="play this kinematics file (.mot/.sto/.csv) into --out instead")
+    p.add_argument("--external-loads", metavar="LOADS", help="--replay: foot loads file")
+    p.add_argument("--loads-xml", metavar="XML", help="--replay: OpenSim ExternalLoads file")
+    p.add_argument("--emg", metavar="EMG", help="--replay: EMG envelopes (.sto/.csv)")
+    p.add_argument("--rate", type=float, default=None, metavar="HZ",
+                   help="--replay: resample to this rate [Hz] (default: the file's own)")
+    p.add_argument("--repeat", action="store_true", help="--replay: loop the trial")
+    p.add_argument("--samples", type=int, default=0, metavar="N",
+                   help="stop after N samples (0: no limit)")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S",
+                   help="stop after S seconds (0: no limit)")
+    p.add_argument("--idle-timeout", type=float, default=30.0, metavar="S",
+                   help="stop when no input arrived for S seconds (default 30; 0: never)")
+    p.add_argument("--wait", type=float, default=30.0, metavar="S",
+                   help="wait this long for the input stream and for a consumer (default 30)")
+    p.add_argument("--local", action="store_true",
+                   help="LSL on this machine only (discovery on 127.0.0.1): replays, tests")
+    p.add_argument("--timestamps", metavar="CSV",
+                   help="write the time stamps of every sample pushed (replay) or the input "
+                        "time stamp, latency and tick time of every answer (stream)")
+    p.set_defaults(func=_run)
+
+
+def _positive(value: float, option: str) -> None:
+    import math
+
+    if not (math.isfinite(value) and value >= 0):
+        raise InputError(f"{option} {value!r} must be a finite number of seconds >= 0")
+
+
+def _run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from limb.app import stream
+
+    if not args.out:
+        raise InputError("limb stream needs --out NAME (the output LSL stream)")
+    if bool(args.replay) == bool(args.input):
+        raise InputError("limb stream needs either --in NAME (answer a live stream) or "
+                         "--replay TRIAL (play a trial), not both and not neither")
+    for opt in ("duration", "idle_timeout", "wait"):
+        _positive(getattr(args, opt), "--" + opt.replace("_", "-"))
+    if args.samples < 0:
+        raise InputError(f"--samples {args.samples} must be >= 0 (0: no limit)")
+    stream.lsl(args.local)  # the one-line error naming limb[stream] before any work
+    if args.replay:
+        trial = stream.read_replay(args.replay, args.external_loads, args.emg,
+                                   rate_hz=args.rate, loads_xml=args.loads_xml,
+                                   model_dir=args.model)
+        rep = stream.run_replay(trial, args.out, local=args.local, wait_s=args.wait,
+                                samples=args.samples, repeat=args.repeat)
+        print(f"limb stream --replay: pushed {rep.samples} samples ({rep.stopped})",
+              flush=True)
+        if args.timestamps:
+            from limb.io.atomic import atomic_write
+
+            atomic_write(args.timestamps, "timestamp_s\n" + "".join(
+                f"{t:.9f}\n" for t in rep.timestamps))
+        return 0
+    table, table_text = None, "none (coefficients computed directly)"
+    if args.table:
+        from limb.app.commands.estimate import table_for
+
+        table, table_text = table_for(args.table, args.model)
+    rep = stream.run_stream(args.input, args.out, model_dir=args.model, table=table,
+                            table_text=table_text, solver=args.solver,
+                            emg_model=args.emg_model, profile=args.profile, local=args.local,
+                            wait_s=args.wait, idle_s=args.idle_timeout, samples=args.samples,
+                            duration_s=args.duration,
+                            say=lambda line: print(line, flush=True))
+    print(f"limb stream: answered {rep.samples} samples ({rep.stopped}); alarm levels ok "
+          f"{rep.levels[0]}, warning {rep.levels[1]}, stop {rep.levels[2]}; flagged "
+          f"{rep.flagged}", flush=True)
+    if rep.samples:
+        lat = rep.latency_s * 1e3
+        print(f"  tick median {np.median(rep.tick_us):.1f} us, p99 "
+              f"{np.percentile(rep.tick_us, 99):.1f} us; input to output latency median "
+              f"{np.median(lat):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms", flush=True)
+    if args.timestamps:
+        from limb.io.atomic import atomic_write
+
+        atomic_write(args.timestamps, "latency_s,tick_us\n" + "".join(
+            f"{a:.9f},{b:.3f}\n" for a, b in zip(rep.latency_s, rep.tick_us, strict=True)))
+    return 0

@@ -1,0 +1,146 @@
+"""limb stream over a real Lab Streaming Layer on this machine: a replay outlet
+(``limb stream --replay``), the ``limb stream`` process, and this test's inlet; every input
+sample answered exactly once, in order, with the forces a Session gives offline.
+
+LSL runs with ``--local`` (discovery on 127.0.0.1 only, IPv4); every wait has a timeout."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from limb.errors import DataFileError
+
+ROOT = Path(__file__).resolve().parents[1]
+SQUAT = ROOT / "limb" / "data" / "squat"
+RATE, N = 200.0, 300
+
+
+def _spawn(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1",
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    with open(log, "wb") as f:
+        return subprocess.Popen([sys.executable, "-m", "limb.cli", "stream", "--local", *args],
+                                stdout=f, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+
+
+def _stop(procs: list[subprocess.Popen[bytes]]) -> None:
+    for p in procs:
+        try:
+            p.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait(timeout=10)
+
+
+def test_replay_and_stream_answer_every_sample_once_in_order(tmp_path) -> None:
+    pytest.importorskip("pylsl")
+    from limb.app.stream import lsl, output_channels, read_replay
+    from limb.model import LimbModel
+    from online.session import Session
+
+    tag = uuid.uuid4().hex[:8]
+    src, dst = f"limb-test-in-{tag}", f"limb-test-out-{tag}"
+    stamps = tmp_path / "replay.csv"
+    procs = [
+        _spawn(["--replay", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",
+                str(SQUAT / "squat_6kg_loads.mot"), "--out", src, "--rate", str(RATE),
+                "--samples", str(N), "--timestamps", str(stamps), "--wait", "90"],
+               tmp_path / "replay.log"),
+        _spawn(["--in", src, "--out", dst, "--samples", str(N), "--wait", "90",
+                "--idle-timeout", "30"], tmp_path / "stream.log"),
+    ]
+    try:
+        pylsl = lsl(local=True)
+        found = pylsl.resolve_byprop("name", dst, 1, 90.0)
+        assert found, (tmp_path / "stream.log").read_text()
+        inlet = pylsl.StreamInlet(found[0], processing_flags=pylsl.proc_clocksync,
+                                  as_numpy=True)
+        info = inlet.info(timeout=30.0)
+        inlet.time_correction(timeout=30.0)
+        inlet.open_stream(timeout=30.0)
+        rows, stamps_out = [], []
+        deadline = time.monotonic() + 90.0
+        while len(rows) < N and time.monotonic() < deadline:
+            x, ts = inlet.pull_sample(timeout=1.0)
+            if ts is not None:
+                rows.append(np.array(x))
+                stamps_out.append(ts)
+        extra, _ = inlet.pull_sample(timeout=2.0)  # nothing after the last answer
+    finally:
+        _stop(procs)
+    logs = (tmp_path / "replay.log").read_text() + (tmp_path / "stream.log").read_text()
+    assert [p.returncode for p in procs] == [0, 0], logs
+    assert f"answered {N} samples" in logs and f"pushed {N} samples" in logs
+    assert len(rows) == N and extra is None, logs
+    out = np.array(rows)
+    model = LimbModel()
+    chans = output_channels(model.muscles.names)
+    ch = info.desc().child("channels").child("channel")
+    labels = []
+    while not ch.empty():
+        labels.append((ch.child_value("label"), ch.child_value("unit"), ch.child_value("type")))
+        ch = ch.next_sibling("channel")
+    assert labels == chans and info.nominal_srate() == RATE
+    col = {c[0]: j for j, c in enumerate(chans)}
+    # exactly once, in order: the input time stamps are the replay's, one answer each
+    pushed = np.loadtxt(stamps, skiprows=1)
+    got = out[:, col["input_timestamp_s"]]
+    assert pushed.shape == (N,) and np.all(np.diff(got) > 0)
+    assert np.abs(got - pushed).max() < 2e-3  # the clock offset LSL measured (same machine)
+    assert np.all(np.array(stamps_out) >= got)
+    # the same forces as a Session on the same samples
+    trial = read_replay(SQUAT / "squat_6kg_ik.mot", SQUAT / "squat_6kg_loads.mot",
+                        rate_hz=RATE)
+    session = Session(model)
+    s = session.sample()
+    m = len(model.muscles.names)
+    for i in range(N):
+        d = trial.data[i]
+        s.q[:] = np.radians(d[:model.n])
+        s.force[:], s.point[:], s.moment[:] = d[6:9], d[9:12], d[12:15]
+        r = session.tick(s)
+        assert np.allclose(out[i, :m], r.step.forces, rtol=1e-9, atol=1e-9, equal_nan=True)
+        assert np.allclose(out[i, m:m + 4], r.step.knee, rtol=1e-9, atol=1e-9, equal_nan=True)
+        assert out[i, col["flags"]] == r.step.flags
+
+
+def test_input_layout_reads_labels_and_units() -> None:
+    from limb.app.stream import LOAD_CHANNELS, input_layout
+    from limb.conventions import COORDINATES
+
+    chans = [("knee_angle_r", "deg", "Angle"), ("hip_flexion", "rad", "Angle")]
+    chans += [(c, "deg", "Angle") for c in COORDINATES if c not in ("knee_flexion",
+                                                                   "hip_flexion")]
+    chans += [(c, "N", "Load") for c in LOAD_CHANNELS[:3]]
+    lay = input_layout(chans, COORDINATES)
+    k = COORDINATES.index("knee_flexion")
+    assert lay.q_cols[k] == 0 and np.isclose(lay.q_scale[k], -np.pi / 180)  # OpenSim sign
+    assert lay.q_scale[0] == 1.0 and list(lay.load_cols[3:]) == [-1] * 6
+    with pytest.raises(DataFileError, match="no channel for coordinate 'knee_flexion'"):
+        input_layout(chans[1:], COORDINATES)
+    with pytest.raises(DataFileError, match="neither coordinate channels"):
+        input_layout([("x", "", "")], COORDINATES)
+    mk = [("RASI_x", "mm", ""), ("RASI_y", "mm", ""), ("RASI_z", "mm", "")]
+    lay = input_layout(mk, COORDINATES, markers=("RASI", "RKNE"))
+    assert lay.marker_scale == 1e-3 and lay.marker_cols.tolist() == [[0, 1, 2], [-1, -1, -1]]
+
+
+def test_limb_stream_without_pylsl_is_one_line(monkeypatch, capsys) -> None:
+    from limb.cli import main
+
+    for name in list(sys.modules):
+        if name.partition(".")[0] == "pylsl":
+            monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "pylsl", None)
+    assert main(["stream", "--in", "a", "--out", "b"]) == 2
+    err = capsys.readouterr().err
+    assert err == ('limb: error: limb stream (Lab Streaming Layer) needs pylsl: pip install '
+                   '"limb[stream]"\n')
