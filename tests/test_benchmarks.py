@@ -46,3 +46,13 @@ def test_muscle_geometry_benchmark_keys() -> None:
     d = _run("muscle_geometry.py", "--frames", "300", "--opensim-frames", "2")
     assert 0 < d["limb_p50_us"] <= d["limb_p99_us"]
     assert 0 < d["compiled_p50_us"] <= d["compiled_p99_us"]
+
+
+def test_lsl_latency_benchmark_keys() -> None:
+    import pytest
+
+    pytest.importorskip("pylsl")
+    d = _run("lsl_latency.py", "--seconds", "1", "--rates", "200", "--table", "none")
+    assert d["lsl_200hz_answered"] == d["lsl_200hz_samples"] == 200
+    assert d["lsl_200hz_in_order"] == 1.0
+    assert 0 < d["lsl_200hz_latency_p50_ms"] <= d["lsl_200hz_latency_p99_ms"]
