@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "limb.app.commands.demo",
     "limb.app.commands.monitor",
     "limb.app.commands.stream",
+    "limb.app.commands.cohort",
 )
 
 

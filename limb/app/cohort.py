@@ -1,0 +1,728 @@
+"""Cohort runs on Dask (``limb cohort run``; ``pip install "limb[cohort]"``).
+
+A manifest (CSV, one row per trial) lists subjects and trials; each subject's model and table
+are built once, through the artefact cache and its file lock (:mod:`offline_tables.cache`), and
+its trials fan out as Dask tasks. A trial runs exactly what ``limb estimate`` runs
+(:func:`online.trial.estimate_trial`), so its rows equal that command's on the same files.
+
+Manifest columns (header row; paths relative to the manifest's folder)
+
+=============  ==========================================================================
+column         meaning
+=============  ==========================================================================
+``subject``    subject id (letters, digits, ``_ . -``); rows of one subject share a model
+``trial``      trial id, unique within the subject
+``kinematics`` the coordinates (``.mot``/``.sto``/``.csv``), as ``limb estimate``
+``loads``      the foot loads (optional)
+``emg``        EMG envelopes on any time base (optional; needs ``emg_model``)
+``emg_model``  an ankle parameter file (``limb ankle identify``): the fusion solver's targets
+``model``      the subject's model folder, or empty / ``default`` (the shipped limb)
+``static``     a static marker trial (``.trc``/``.c3d``) to scale gait2392 to the subject
+               (instead of ``model``; the scaled model is cached, built once)
+``mass_kg``    the subject's mass for the scaling (optional)
+=============  ==========================================================================
+
+Results (``-o results/``)
+
+- ``forces/<subject>__<trial>.parquet``: one Parquet dataset (read it with
+  ``pyarrow.dataset.dataset("results/forces")``): per sample ``subject``, ``trial``, ``time``
+  and the columns of ``limb estimate`` (``<muscle>_force_N``, the knee columns,
+  ``tau_*``, ``residual_*``, the pelvis loads (NaN for a fixed base), ``flags``);
+- ``status/<subject>__<trial>.json``: per trial ``ok`` or ``failed`` with the error line, the
+  inputs' hash, the time; a re-run skips trials whose status is ``ok`` with the same inputs;
+- ``summary.csv``: per trial the status, samples, peaks and means of every force, flag counts;
+- ``plots/<subject>.png``: knee contact and cruciate forces of the subject's trials.
+
+Schedulers: ``local`` (a :class:`distributed.LocalCluster` of ``workers`` processes on this
+machine, one thread each), ``processes`` (dask's multiprocessing scheduler, no
+``distributed``), ``tcp://HOST:PORT`` (an existing ``distributed`` scheduler; its workers must
+see the same files and cache folder). A failure is recorded per trial and never stops the
+others.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import re
+import time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from limb.errors import ArtefactError, DataFileError, InputError, LimbError
+
+__all__ = ["COLUMNS", "CohortOptions", "CohortReport", "SubjectSpec", "TrialSpec",
+           "read_manifest", "run_cohort", "run_subject", "run_trial", "trial_key"]
+
+COLUMNS: Final[tuple[str, ...]] = ("subject", "trial", "kinematics", "loads", "emg",
+                                   "emg_model", "model", "static", "mass_kg")
+_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+SUBJECT_MODEL_REVISION: Final[int] = 1
+"""Bumped when the scaling of a static trial changes (cached subject models are rebuilt)."""
+
+
+# ----------------------------------------------------------------------------- the manifest
+@dataclass(frozen=True)
+class SubjectSpec:
+    """One subject: ``model`` folder (``None``: the shipped limb) or ``static`` trial to scale
+    (with ``mass_kg``)."""
+
+    subject: str
+    model: str | None = None
+    static: str | None = None
+    mass_kg: float | None = None
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial of the manifest (absolute paths; ``None`` where absent)."""
+
+    subject: str
+    trial: str
+    kinematics: str
+    loads: str | None = None
+    emg: str | None = None
+    emg_model: str | None = None
+
+    @property
+    def stem(self) -> str:
+        """``<subject>__<trial>``, the trial's file name in the results."""
+        return f"{self.subject}__{self.trial}"
+
+
+def read_manifest(path: str | Path) -> tuple[list[SubjectSpec], list[TrialSpec]]:
+    """Subjects and trials of a manifest (see the module documentation).
+
+    Raises
+    ------
+    DataFileError : no such file, a missing ``subject``/``trial``/``kinematics`` column or
+        value, a bad id, a repeated trial, a subject whose rows disagree on its model.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise DataFileError(f"{p}: cannot read the manifest ({exc.strerror or exc}); give a "
+                            "CSV with columns " + ", ".join(COLUMNS)) from None
+    rows = list(csv.DictReader(line for line in text.splitlines()
+                               if line.strip() and not line.lstrip().startswith("#")))
+    if not rows:
+        raise DataFileError(f"{p}: no trials; the manifest is a CSV with a header row ("
+                            f"{', '.join(COLUMNS)}) and one row per trial")
+    head = [h.strip() for h in rows[0]]
+    unknown = [h for h in head if h not in COLUMNS]
+    if unknown:
+        raise DataFileError(f"{p}: unknown column {unknown[0]!r}; valid columns are: "
+                            f"{', '.join(COLUMNS)}")
+    for need in ("subject", "trial", "kinematics"):
+        if need not in head:
+            raise DataFileError(f"{p}: no {need!r} column; the manifest needs subject, "
+                                "trial, kinematics (and optionally loads, emg, emg_model, "
+                                "model, static, mass_kg)")
+    base = p.resolve().parent
+
+    def path_of(v: str | None) -> str | None:
+        v = (v or "").strip()
+        return str((base / v).resolve()) if v else None
+
+    subjects: dict[str, SubjectSpec] = {}
+    trials: list[TrialSpec] = []
+    seen: set[tuple[str, str]] = set()
+    for i, raw in enumerate(rows, start=2):
+        r = {k.strip(): (v or "").strip() for k, v in raw.items() if k is not None}
+        where = f"{p}: row {i}"
+        for key in ("subject", "trial"):
+            if not _ID.fullmatch(r.get(key, "")):
+                raise DataFileError(f"{where}: {key} {r.get(key, '')!r} must be letters, "
+                                    "digits, '_', '.', '-' (starting with a letter or digit)")
+        if not r.get("kinematics"):
+            raise DataFileError(f"{where}: no kinematics file")
+        sid, tid = r["subject"], r["trial"]
+        if (sid, tid) in seen:
+            raise DataFileError(f"{where}: trial {tid!r} of subject {sid!r} is listed twice")
+        seen.add((sid, tid))
+        model = r.get("model", "")
+        mass = r.get("mass_kg", "")
+        try:
+            mass_kg = float(mass) if mass else None
+        except ValueError:
+            mass_kg = math.nan
+        if mass_kg is not None and not (0 < mass_kg < 1000):
+            raise DataFileError(f"{where}: mass_kg {mass!r} must be a mass in (0, 1000) kg")
+        if model not in ("", "default") and r.get("static"):
+            raise DataFileError(f"{where}: give either model or static for subject {sid!r}, "
+                                "not both")
+        spec = SubjectSpec(sid, None if model in ("", "default") else path_of(model),
+                           path_of(r.get("static")), mass_kg)
+        if sid in subjects and subjects[sid] != spec:
+            raise DataFileError(f"{where}: subject {sid!r} has another model, static trial or "
+                                "mass than in its earlier rows; one subject, one model")
+        subjects[sid] = spec
+        emg, emg_model = path_of(r.get("emg")), path_of(r.get("emg_model"))
+        if bool(emg) != bool(emg_model):
+            raise DataFileError(f"{where}: emg and emg_model go together (EMG envelopes and "
+                                "the ankle parameter file that reads them)")
+        trials.append(TrialSpec(sid, tid, path_of(r["kinematics"]) or "",
+                                path_of(r.get("loads")), emg, emg_model))
+    return list(subjects.values()), trials
+
+
+# ----------------------------------------------------------------------------- options
+@dataclass(frozen=True)
+class CohortOptions:
+    """What every trial runs with: ``table`` (``default``, ``quick``, ``none`` or a file),
+    ``solver``, ``dynamic``, ``cutoff_hz`` [Hz] (as ``limb estimate``)."""
+
+    table: str = "default"
+    solver: str = "closed-form"
+    dynamic: bool = False
+    cutoff_hz: float = 6.0
+
+
+@dataclass(frozen=True)
+class SubjectResult:
+    """A subject's prepared artefacts: ``model_dir`` (``None``: the shipped limb),
+    ``table_path`` (``None``: no table), the build time [s], or the ``error`` line."""
+
+    subject: str
+    model_dir: str | None
+    table_path: str | None
+    seconds: float = 0.0
+    error: str = ""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    if isinstance(exc, LimbError):
+        return text or type(exc).__name__
+    where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+    at = f" at {Path(where.filename).name}:{where.lineno}" if where else ""
+    return f"{type(exc).__name__}{at}: {text}"
+
+
+def _sha(path: str | None) -> str:
+    if path is None:
+        return ""
+    from limb.artefact import file_sha256
+
+    try:
+        return file_sha256(path)
+    except (OSError, LimbError):  # missing: the trial's own run records the error
+        return "missing"
+
+
+def _subject_model(spec: SubjectSpec) -> str | None:
+    """The subject's model folder: given, the shipped limb, or scaled from its static trial
+    (cached, built once under the cache's lock)."""
+    if spec.static is None:
+        return spec.model
+    from limb import __version__
+    from limb.artefact import canonical_hash
+    from offline_tables.cache import artefact
+
+    key = hashlib.sha256(canonical_hash({
+        "static": _sha(spec.static), "mass_kg": spec.mass_kg, "limb": __version__,
+        "revision": SUBJECT_MODEL_REVISION}).encode()).hexdigest()[:16]
+
+    def build(path: Path) -> None:
+        import shutil
+
+        from limb.app.commands.markers import read_markers
+        from limb.markers import default_marker_set
+        from limb.osim import load_osim
+        from offline_tables.calibration import calibrate, default_generic_osim
+
+        tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        calibrate(load_osim(default_generic_osim()), default_marker_set(),
+                  read_markers(spec.static), tmp, mass=spec.mass_kg)  # type: ignore[arg-type]
+        shutil.rmtree(path, ignore_errors=True)  # a damaged earlier build
+        os.replace(tmp, path)
+
+    def load(path: Path) -> Path:
+        if not (path / "limb_right.json").is_file():
+            raise ArtefactError(f"subject model '{path}' is incomplete; it is rebuilt",
+                                "truncated")
+        return path
+
+    got = artefact(f"subject-model-{key}", build, load,
+                   what=f"scaled model of subject {spec.subject}",
+                   note=f"from {Path(spec.static).name}")
+    return str(got.value)
+
+
+def run_subject(spec: SubjectSpec, options: CohortOptions) -> SubjectResult:
+    """Build (or find) a subject's model and table, once (the artefact cache and its lock);
+    never raises (the error line is in the result)."""
+    t0 = time.perf_counter()
+    try:
+        model_dir = _subject_model(spec)
+        table_path = None
+        if options.table != "none":
+            from limb.model import LimbModel
+
+            model = LimbModel(model_dir)
+            if options.table == "default":
+                from offline_tables.cache import load_default_table
+
+                table_path = str(load_default_table(model).path)
+            elif options.table == "quick":
+                from offline_tables.cache import quick_table
+
+                table_path = str(quick_table(model).path)
+            else:
+                table_path = str(Path(options.table).resolve())
+        return SubjectResult(spec.subject, model_dir, table_path, time.perf_counter() - t0)
+    except Exception as exc:  # recorded: never stops the other subjects
+        return SubjectResult(spec.subject, None, None, time.perf_counter() - t0,
+                             _one_line(exc))
+
+
+# ----------------------------------------------------------------------------- one trial
+_LOADED: dict[tuple[str | None, str], Any] = {}
+_LOADED_MAX = 2  # tables kept per worker process (the default one is ~105 MB)
+
+
+def _table(model_dir: str | None, path: str | None) -> Any:
+    if path is None:
+        return None
+    key = (model_dir, path)
+    if key not in _LOADED:
+        from limb.model import LimbModel
+        from online.table import CoefficientTable
+
+        while len(_LOADED) >= _LOADED_MAX:
+            _LOADED.pop(next(iter(_LOADED)))
+        _LOADED[key] = CoefficientTable.load(path, LimbModel(model_dir))
+    return _LOADED[key]
+
+
+def trial_key(trial: TrialSpec, subject: SubjectSpec, options: CohortOptions) -> str:
+    """The hash of everything a trial's result depends on: its files' contents, the
+    subject's model or static trial, the options, the limb version."""
+    from limb import __version__
+    from limb.artefact import canonical_hash
+
+    files = {k: _sha(getattr(trial, k)) for k in ("kinematics", "loads", "emg", "emg_model")}
+    return hashlib.sha256(canonical_hash({
+        "files": files, "model": subject.model, "model_files": _model_hash(subject.model),
+        "static": _sha(subject.static), "mass_kg": subject.mass_kg,
+        "options": asdict(options), "limb": __version__}).encode()).hexdigest()
+
+
+def _model_hash(folder: str | None) -> str:
+    if folder is None:
+        return ""
+    h = hashlib.sha256()
+    for f in sorted(Path(folder).glob("*.json")) + sorted(Path(folder).glob("*.urdf")):
+        h.update(f.name.encode())
+        h.update(_sha(str(f)).encode())
+    return h.hexdigest()
+
+
+def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) -> Any:
+    from limb.io.loads import select_foot_loads
+    from limb.io.storage import read_table
+    from online.trial import estimate_trial
+
+    table = _table(subject.model_dir, subject.table_path)
+    kin = read_table(trial.kinematics)
+    if kin.n_rows == 0:
+        raise DataFileError(f"{trial.kinematics}: no data rows")
+    loads, _ = select_foot_loads(trial.loads, None, "calcn_r")
+    cutoff = options.cutoff_hz if options.cutoff_hz > 0 else None
+    if trial.emg is None:
+        return estimate_trial(kin, loads, model_dir=subject.model_dir, table=table,
+                              solver=options.solver, dynamic=options.dynamic,
+                              cutoff_hz=cutoff, table_text=subject.table_path,
+                              source=trial.kinematics)
+    # EMG: the ankle model's Hill forces (its envelopes resampled onto the kinematics) as the
+    # fusion solver's targets
+    from limb.ankle.paramfile import load_params
+    from limb.ankle.predictor import AnklePredictor
+    from limb.model import LimbModel
+    from limb.trial import prepare_trial
+    from online.session import AnkleHill, Session
+    from online.trial import TrialResult
+
+    leg = LimbModel(subject.model_dir)
+    prep = prepare_trial(kin, loads, leg, dynamic=options.dynamic, cutoff_hz=cutoff)
+    params, geometry, _ = load_params(trial.emg_model)  # type: ignore[arg-type]
+    rate = 1.0 / float(np.median(np.diff(prep.time)))
+    hill = AnkleHill(AnklePredictor(params, geometry, rate))
+    e = read_table(trial.emg)
+    missing = [mu for mu in hill.muscles if not e.has(mu)]
+    if missing:
+        raise DataFileError(f"{trial.emg}: no EMG column {missing[0]!r} for the EMG model's "
+                            f"muscles {', '.join(hill.muscles)}")
+    E = np.column_stack([np.interp(prep.time, e.time, e.column(mu)) for mu in hill.muscles])
+    out = Session(leg, table, hill=hill).run(prep, emg=E)
+    return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
+                       prep.mode, "fusion", subject.model_dir or "default limb",
+                       str(subject.table_path), True, trial.kinematics)
+
+
+def _frame(trial: TrialSpec, res: Any) -> Any:
+    """A pyarrow table of the trial's rows: subject, trial, time, the result's columns, the
+    pelvis loads (NaN for a fixed base: one schema for every file)."""
+    import pyarrow as pa
+
+    from limb.model import FLOATING_COORDINATES
+
+    labels, data = res.columns()
+    cols: dict[str, Any] = {"subject": pa.array([trial.subject] * data.shape[0]),
+                            "trial": pa.array([trial.trial] * data.shape[0]),
+                            "time": pa.array(res.time)}
+    for j, lab in enumerate(labels):
+        cols[lab] = pa.array(data[:, j])
+    for c in FLOATING_COORDINATES:
+        lab = f"{c}_load_{'N' if c.endswith(('tx', 'ty', 'tz')) else 'Nm'}"
+        if lab not in cols:
+            cols[lab] = pa.array(np.full(data.shape[0], np.nan))
+    if "flags" in cols:
+        cols["flags"] = pa.array(data[:, labels.index("flags")].astype(np.int64))
+    return pa.table(cols)
+
+
+def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
+    from online.knee import KNEE_COLUMNS
+    from online.trial import flag_counts
+
+    b = res.batch
+    out: dict[str, Any] = {"samples": int(b.flags.size), "mode": res.mode}
+    for name, col in zip(KNEE_COLUMNS, b.knee.T, strict=True):
+        out[f"peak_{name}"], out[f"mean_{name}"] = _peak_mean(col)
+    for name, col in zip(b.names, b.forces.T, strict=True):
+        out[f"peak_{name}_force_N"], out[f"mean_{name}_force_N"] = _peak_mean(col)
+    for name, n in flag_counts(b.flags).items():
+        out[f"flags_{name}"] = n
+    return out
+
+
+def _peak_mean(x: np.ndarray) -> tuple[float, float]:
+    ok = np.isfinite(x)
+    if not ok.any():
+        return math.nan, math.nan
+    return float(np.max(np.abs(x[ok]))), float(np.mean(x[ok]))
+
+
+def run_trial(trial: TrialSpec, subject: SubjectResult, options: CohortOptions, key: str,
+              out_dir: str) -> dict[str, Any]:
+    """One trial: :func:`online.trial.estimate_trial` (as ``limb estimate``), its Parquet file
+    and status written atomically; never raises (a failure is the status, with the error
+    line)."""
+    from limb.io.atomic import atomic_write
+
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    status: dict[str, Any] = {"subject": trial.subject, "trial": trial.trial, "key": key,
+                              "model": subject.model_dir, "table": subject.table_path,
+                              "kinematics": trial.kinematics, "worker_pid": os.getpid()}
+    try:
+        if subject.error:
+            raise InputError(f"subject {trial.subject}: {subject.error}")
+        res = _estimate(trial, subject, options)
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        sink = pa.BufferOutputStream()
+        pq.write_table(_frame(trial, res), sink, compression="zstd")
+        atomic_write(out / "forces" / f"{trial.stem}.parquet", sink.getvalue().to_pybytes())
+        status.update(status="ok", error="", summary=_summary(trial, res))
+    except Exception as exc:  # recorded per trial: never stops the others
+        status.update(status="failed", error=_one_line(exc), summary={})
+    status["seconds"] = time.perf_counter() - t0
+    atomic_write(out / "status" / f"{trial.stem}.json", json.dumps(status, indent=1) + "\n")
+    return status
+
+
+# ----------------------------------------------------------------------------- the run
+@dataclass
+class CohortReport:
+    """What :func:`run_cohort` did: trials ``ran``, ``skipped`` (finished before), ``failed``
+    (with their error lines), the wall time [s], the subjects' build times [s]."""
+
+    ran: int = 0
+    skipped: int = 0
+    failed: list[tuple[str, str]] = field(default_factory=list)
+    seconds: float = 0.0
+    subject_seconds: dict[str, float] = field(default_factory=dict)
+    statuses: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _finished(out: Path, trial: TrialSpec, key: str) -> dict[str, Any] | None:
+    st = out / "status" / f"{trial.stem}.json"
+    try:
+        d = json.loads(st.read_text())
+    except (OSError, ValueError):
+        return None
+    if d.get("status") == "ok" and d.get("key") == key and \
+            (out / "forces" / f"{trial.stem}.parquet").is_file():
+        return d
+    return None
+
+
+def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "local",
+               workers: int | None = None, options: CohortOptions | None = None,
+               plots: bool = True, timeout_s: float | None = None,
+               say: Callable[[str], None] = print) -> CohortReport:
+    """Run every trial of ``manifest`` (see the module documentation).
+
+    Parameters
+    ----------
+    scheduler : ``local``, ``processes`` or ``tcp://HOST:PORT``.
+    workers : worker processes (``local``, ``processes``; default: the machine's cores).
+    timeout_s : give up waiting for the distributed tasks after this long [s] (the trials not
+        finished are then recorded as failed; ``None``: no limit).
+
+    Raises
+    ------
+    DependencyError : dask, distributed or pyarrow missing. DataFileError : a bad manifest.
+    InputError : an unknown scheduler.
+    """
+    from limb.optional import require
+
+    dask = require("dask", "cohort", "limb cohort")
+    require("pyarrow", "cohort", "limb cohort")
+    opts = options or CohortOptions()
+    if not (scheduler in ("local", "processes") or scheduler.startswith("tcp://")):
+        raise InputError(f"--scheduler {scheduler!r} must be local, processes or "
+                         "tcp://HOST:PORT")
+    n_workers = workers or os.cpu_count() or 1
+    if n_workers < 1:
+        raise InputError(f"--workers {workers} must be >= 1")
+    subjects, trials = read_manifest(manifest)
+    out = Path(out_dir)
+    for sub in ("forces", "status", "plots"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    by_id = {s.subject: s for s in subjects}
+    report = CohortReport()
+    pending: list[tuple[TrialSpec, str]] = []
+    for tr in trials:
+        key = trial_key(tr, by_id[tr.subject], opts)
+        done = _finished(out, tr, key)
+        if done is not None:
+            report.skipped += 1
+            report.statuses.append(done)
+        else:
+            pending.append((tr, key))
+    need = sorted({tr.subject for tr, _ in pending})
+    say(f"limb cohort: {len(trials)} trials of {len(subjects)} subjects; {report.skipped} "
+        f"finished before, {len(pending)} to run on {scheduler}"
+        + (f" ({n_workers} workers)" if scheduler != "processes" or workers else ""))
+    if pending:
+        delayed = dask.delayed
+        subj = {sid: delayed(run_subject, pure=False)(by_id[sid], opts, dask_key_name=
+                                                      f"subject-{sid}") for sid in need}
+        tasks = [delayed(run_trial, pure=False)(tr, subj[tr.subject], opts, key, str(out),
+                                                dask_key_name=f"trial-{tr.stem}")
+                 for tr, key in pending]
+        results = _compute(dask, tasks, scheduler, n_workers, say, timeout_s)
+        answered = {(r["subject"], r["trial"]) for r in results}
+        results += [{"subject": tr.subject, "trial": tr.trial, "status": "failed",
+                     "error": f"not finished within {timeout_s:g} s", "summary": {}}
+                    for tr, _ in pending if (tr.subject, tr.trial) not in answered]
+        report.statuses += results
+        report.ran = len(results)
+    report.failed = [(f"{s['subject']}/{s['trial']}", s["error"]) for s in report.statuses
+                     if s.get("status") != "ok"]
+    _write_summary(out / "summary.csv", report.statuses, trials)
+    if plots:
+        _plots(out, subjects, report.statuses, say)
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+def _compute(dask: Any, tasks: Sequence[Any], scheduler: str, workers: int,
+             say: Callable[[str], None], timeout_s: float | None = None
+             ) -> list[dict[str, Any]]:
+    env = {"OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
+           "LIMB_CACHE": str(_cache_folder())}
+    if scheduler == "processes":
+        saved = {k: os.environ.get(k) for k in env}
+        os.environ.update(env)  # the spawned processes read them; this one has its numba
+        try:
+            return list(dask.compute(*tasks, scheduler="processes", num_workers=workers))
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+    from limb.optional import require
+
+    distributed = require("distributed", "cohort", "limb cohort")
+    cluster = None
+    if scheduler == "local":
+        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                           processes=True, host="127.0.0.1",
+                                           dashboard_address=None, env=env,
+                                           silence_logs=40)
+        client = distributed.Client(cluster)
+    else:
+        client = distributed.Client(scheduler, timeout=30)
+    try:
+        futures = client.compute(list(tasks))
+        results: list[dict[str, Any]] = []
+        finished = 0
+        try:
+            for fut in distributed.as_completed(futures, timeout=timeout_s):
+                finished += 1
+                results.append(_result(fut, say))
+                if finished % 50 == 0 or finished == len(futures):
+                    say(f"  {finished}/{len(futures)} trials done")
+        except TimeoutError:
+            say(f"limb: note: {len(futures) - finished} trials not finished within "
+                f"{timeout_s:g} s")
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _result(fut: Any, say: Callable[[str], None]) -> dict[str, Any]:
+    """A finished future's status (a worker that died under its task: a failed status)."""
+    try:
+        st: dict[str, Any] = fut.result()
+    except Exception as exc:  # a worker died under the task: recorded, not fatal
+        name = str(fut.key).removeprefix("trial-")
+        sub, _, tri = name.partition("__")
+        st = {"subject": sub, "trial": tri, "status": "failed", "error": _one_line(exc),
+              "summary": {}}
+    if st.get("status") != "ok":
+        say(f"  failed {st['subject']}/{st['trial']}: {st['error']}")
+    return st
+
+
+def _cache_folder() -> Path:
+    from offline_tables.cache import cache_dir
+
+    return cache_dir()
+
+
+def _write_summary(path: Path, statuses: Sequence[Mapping[str, Any]],
+                   trials: Sequence[TrialSpec]) -> None:
+    from limb.io.atomic import atomic_write
+
+    order = {(t.subject, t.trial): i for i, t in enumerate(trials)}
+    rows = sorted(statuses, key=lambda s: order.get((s["subject"], s["trial"]), 1 << 30))
+    keys: list[str] = []
+    for s in rows:
+        for k in s.get("summary", {}):
+            if k not in keys:
+                keys.append(k)
+    head = ["subject", "trial", "status", "error", "seconds", *keys]
+    lines = [",".join(head)]
+    for s in rows:
+        summ = s.get("summary", {})
+        vals = [s["subject"], s["trial"], s.get("status", ""),
+                '"' + str(s.get("error", "")).replace('"', "'") + '"',
+                f"{s.get('seconds', math.nan):.4g}"]
+        for k in keys:
+            v = summ.get(k, "")
+            vals.append(f"{v:.6g}" if isinstance(v, float) else str(v))
+        lines.append(",".join(vals))
+    atomic_write(path, "\n".join(lines) + "\n")
+
+
+def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mapping[str, Any]],
+           say: Callable[[str], None]) -> None:
+    from limb.errors import DependencyError
+
+    try:
+        from limb.optional import require
+
+        matplotlib = require("matplotlib", "plots", "the cohort plots")
+        matplotlib.use("Agg")
+        plt = require("matplotlib.pyplot", "plots", "the cohort plots")
+        import pyarrow.parquet as pq
+    except DependencyError as exc:
+        say(f"limb: note: no plots ({exc})")
+        return
+    import io
+
+    from limb.io.atomic import atomic_write
+
+    for sub in subjects:
+        ok = [s for s in statuses if s["subject"] == sub.subject and s.get("status") == "ok"]
+        if not ok:
+            continue
+        fig, axes = plt.subplots(3, 1, figsize=(9, 7), dpi=90, sharex=True)
+        for s in ok:
+            f = out / "forces" / f"{s['subject']}__{s['trial']}.parquet"
+            t = pq.read_table(f, columns=["time", "knee_contact_normal_N", "acl_force_N",
+                                          "pcl_force_N"]).to_pydict()
+            tt = np.asarray(t["time"])
+            x = (tt - tt[0]) / max(tt[-1] - tt[0], 1e-9) * 100.0
+            for ax, col in zip(axes, ("knee_contact_normal_N", "acl_force_N", "pcl_force_N"),
+                               strict=True):
+                ax.plot(x, t[col], lw=0.9, label=s["trial"])
+        for ax, lab in zip(axes, ("knee contact normal [N]", "ACL [N]", "PCL [N]"),
+                           strict=True):
+            ax.set_ylabel(lab)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7, ncol=4, loc="upper right")
+        axes[0].set_title(f"subject {sub.subject}: {len(ok)} trials", fontsize=10)
+        axes[-1].set_xlabel("trial time [%]")
+        fig.tight_layout()
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        plt.close(fig)
+        atomic_write(out / "plots" / f"{sub.subject}.png", buf.getvalue())
+
+
+# ----------------------------------------------------------------------------- a synthetic one
+def synthetic_cohort(folder: str | Path, factors: Sequence[float] = (0.94, 1.0, 1.06), *,
+                     trials: Sequence[str] = ("squat_0kg", "squat_6kg", "squat_12kg"),
+                     static: str | Path | None = None, bad_trial: bool = False) -> Path:
+    """Write a synthetic cohort: one subject per factor, scaled copies of a bundled static
+    trial (subject01's markers times the factor; from ``tests/fixtures`` or ``static``), each
+    with the bundled squat trials (kinematics and foot loads, copied). ``bad_trial`` adds a
+    trial whose kinematics file does not exist (a recorded failure). Returns the manifest.
+
+    Raises
+    ------
+    DataFileError : no static trial found.
+    """
+    import shutil
+    from importlib import resources
+
+    from limb.io.trc import read_trc, write_trc
+
+    root = Path(folder)
+    root.mkdir(parents=True, exist_ok=True)
+    src = Path(static) if static else \
+        Path(__file__).resolve().parents[2] / "tests" / "fixtures" / "subject01" / \
+        "subject01_static.trc"
+    if not src.is_file():
+        raise DataFileError(f"{src}: no static trial for the synthetic cohort; give static=")
+    base = read_trc(src)
+    squat = resources.files("limb") / "data" / "squat"
+    lines = ["subject,trial,kinematics,loads,static,mass_kg"]
+    for k, f in enumerate(factors):
+        sid = f"s{k + 1:03d}"
+        d = root / sid
+        d.mkdir(exist_ok=True)
+        write_trc(d / "static.trc", base.names, base.time, base.positions * f)
+        for tr in trials:
+            for part in ("ik", "loads"):
+                with resources.as_file(squat / f"{tr}_{part}.mot") as p:
+                    shutil.copyfile(p, d / f"{tr}_{part}.mot")
+            lines.append(f"{sid},{tr},{sid}/{tr}_ik.mot,{sid}/{tr}_loads.mot,"
+                         f"{sid}/static.trc,{72.0 * f ** 3:.2f}")
+        if bad_trial and k == 0:
+            lines.append(f"{sid},missing,{sid}/missing_ik.mot,,{sid}/static.trc,"
+                         f"{72.0 * f ** 3:.2f}")
+    manifest = root / "manifest.csv"
+    manifest.write_text("\n".join(lines) + "\n")
+    return manifest

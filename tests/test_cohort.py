@@ -1,0 +1,138 @@
+"""limb cohort run on a real dask.distributed LocalCluster of 2 workers over a synthetic cohort
+(three scaled copies of subject01's static trial, the bundled squats): every trial equals
+``limb estimate`` on that trial alone; a failure is recorded and stops nothing; a re-run (the
+CLI, dask's processes scheduler) skips the finished trials; the subjects' models and tables
+are built once in the artefact cache."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from limb.errors import DataFileError
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory):  # type: ignore[no-untyped-def]
+    pytest.importorskip("distributed")
+    pytest.importorskip("pyarrow")
+    from limb.app.cohort import CohortOptions, run_cohort, synthetic_cohort
+
+    tmp = tmp_path_factory.mktemp("cohort")
+    cache = tmp / "cache"
+    old = os.environ.get("LIMB_CACHE")
+    os.environ["LIMB_CACHE"] = str(cache)
+    try:
+        manifest = synthetic_cohort(tmp / "in", (0.94, 1.0, 1.06),
+                                    trials=("squat_0kg", "squat_6kg"), bad_trial=True)
+        lines: list[str] = []
+        rep = run_cohort(manifest, tmp / "out", scheduler="local", workers=2,
+                         options=CohortOptions(table="quick"), timeout_s=600,
+                         say=lines.append)
+    finally:
+        if old is None:
+            os.environ.pop("LIMB_CACHE", None)
+        else:
+            os.environ["LIMB_CACHE"] = old
+    return tmp, manifest, rep, lines
+
+
+def test_cohort_on_a_local_cluster_equals_limb_estimate(cohort, capsys) -> None:
+    import pyarrow.dataset as ds
+
+    from limb.cli import main
+    from limb.io.storage import read_table
+
+    tmp, _, rep, lines = cohort
+    out = tmp / "out"
+    assert rep.ran == 7 and rep.skipped == 0
+    assert rep.failed == [("s001/missing", f"{tmp / 'in' / 's001' / 'missing_ik.mot'}: file "
+                                           "not found")]
+    pids = {s["worker_pid"] for s in rep.statuses if "worker_pid" in s}
+    assert len(pids) == 2  # both workers ran trials
+    table = ds.dataset(out / "forces").to_table()
+    assert set(table.column("subject").to_pylist()) == {"s001", "s002", "s003"}
+    assert table.num_rows == 6 * 1001
+    for st in rep.statuses:
+        if st["status"] != "ok":
+            continue
+        sub, tri = st["subject"], st["trial"]
+        alone = tmp / f"{sub}_{tri}.sto"
+        assert main(["estimate", "--model", st["model"], "--table", st["table"],
+                     "--kinematics", st["kinematics"], "--external-loads",
+                     st["kinematics"].replace("_ik.mot", "_loads.mot"), "-o", str(alone)]) == 0
+        ref = read_table(alone)
+        rows = _rows(table, sub, tri)
+        assert np.allclose(rows["time"], ref.time, rtol=0, atol=1e-12)
+        for lab in ref.labels:
+            a, b = np.asarray(rows[lab], dtype=float), ref.column(lab)
+            assert np.allclose(a, b, rtol=1e-8, atol=1e-7, equal_nan=True), (sub, tri, lab)
+        assert st["summary"]["samples"] == ref.n_rows
+        assert np.isclose(st["summary"]["peak_knee_contact_normal_N"],
+                          np.nanmax(np.abs(ref.column("knee_contact_normal_N"))), rtol=1e-8)
+    capsys.readouterr()
+    summary = (out / "summary.csv").read_text().splitlines()
+    assert summary[0].startswith("subject,trial,status,error,seconds,samples,mode,peak_")
+    assert len(summary) == 8 and "flags_ok" in summary[0]
+    assert sorted(p.name for p in (out / "plots").iterdir()) == ["s001.png", "s002.png",
+                                                                 "s003.png"]
+    # each subject's model and table built once, in the cache
+    cache = tmp / "cache"
+    models = [p for p in cache.iterdir() if p.name.startswith("subject-model-")
+              and p.is_dir()]
+    tables = list(cache.glob("demo-quick-table-*.npz"))
+    assert len(models) == 3 and len(tables) == 3
+    assert sum("building the scaled model" in ln for ln in lines) <= 3
+
+
+def _rows(table, sub: str, tri: str) -> dict[str, np.ndarray]:  # type: ignore[no-untyped-def]
+    d = table.to_pydict()
+    keep = np.array([(s == sub and t == tri) for s, t in zip(d["subject"], d["trial"],
+                                                             strict=True)])
+    return {k: np.asarray(v, dtype=object)[keep] for k, v in d.items()}
+
+
+def test_a_rerun_skips_the_finished_trials(cohort) -> None:
+    tmp, manifest, _, _ = cohort
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", LIMB_CACHE=str(tmp / "cache"),
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp / "out" / "forces").iterdir()}
+    run = subprocess.run([sys.executable, "-m", "limb.cli", "cohort", "run", str(manifest),
+                          "-o", str(tmp / "out"), "--scheduler", "processes", "--workers", "1",
+                          "--table", "quick", "--no-plots"], capture_output=True, text=True,
+                         env=env, timeout=600)
+    assert run.returncode == 1, run.stderr  # the missing trial fails again
+    assert "6 finished before, 1 to run on processes" in run.stdout
+    assert "6 trials ok, 1 failed, 6 skipped" in run.stdout
+    after = {p.name: p.stat().st_mtime_ns for p in (tmp / "out" / "forces").iterdir()}
+    assert after == before  # nothing rewritten
+    st = json.loads((tmp / "out" / "status" / "s001__missing.json").read_text())
+    assert st["status"] == "failed" and "file not found" in st["error"]
+
+
+@pytest.mark.parametrize("text,words", [
+    ("subject,kinematics\ns1,a.mot\n", "no 'trial' column"),
+    ("subject,trial,kinematics,colour\ns1,t,a.mot,red\n", "unknown column 'colour'"),
+    ("subject,trial,kinematics\ns 1,t,a.mot\n", "subject 's 1' must be letters"),
+    ("subject,trial,kinematics\ns1,t,a.mot\ns1,t,b.mot\n", "listed twice"),
+    ("subject,trial,kinematics,model\ns1,t,a.mot,\ns1,u,b.mot,folder\n", "one subject, one "
+     "model"),
+    ("subject,trial,kinematics,mass_kg,static\ns1,t,a.mot,-3,s.trc\n", "mass_kg '-3'"),
+    ("subject,trial,kinematics,emg\ns1,t,a.mot,e.sto\n", "emg and emg_model go together"),
+])
+def test_manifest_errors_are_one_line(tmp_path, text: str, words: str) -> None:
+    from limb.app.cohort import read_manifest
+
+    m = tmp_path / "m.csv"
+    m.write_text(text)
+    with pytest.raises(DataFileError) as err:
+        read_manifest(m)
+    assert words in str(err.value) and "\n" not in str(err.value)
