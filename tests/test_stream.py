@@ -144,3 +144,58 @@ def test_limb_stream_without_pylsl_is_one_line(monkeypatch, capsys) -> None:
     err = capsys.readouterr().err
     assert err == ('limb: error: limb stream (Lab Streaming Layer) needs pylsl: pip install '
                    '"limb[stream]"\n')
+
+
+def test_marker_input_is_solved_by_the_marker_ik(tmp_path) -> None:
+    """An outlet of marker positions (this process; the pelvis frame of the fixed-base limb,
+    in mm) answered by ``limb stream``: the forces of the coordinates the markers came from."""
+    pytest.importorskip("pylsl")
+    from limb.app.stream import LOAD_CHANNELS, lsl, read_replay, stream_info
+    from limb.markers import model_marker_set
+    from limb.model import LimbModel
+    from online.ik import MarkerIK
+    from online.session import Session
+
+    pylsl = lsl(local=True)
+    model = LimbModel()
+    ik = MarkerIK(model, model_marker_set(None))
+    trial = read_replay(SQUAT / "squat_6kg_ik.mot", SQUAT / "squat_6kg_loads.mot")
+    n = 60
+    Q = np.radians(trial.data[:n, :model.n])
+    chans = [(f"{m}_{a}", "mm", "Position") for m in ik.marker_names for a in "xyz"]
+    chans += [(c, "", "Load") for c in LOAD_CHANNELS]
+    rows = np.hstack([np.array([ik.marker_positions(q).ravel() * 1e3 for q in Q]),
+                      trial.data[:n, model.n:model.n + 9]])
+    tag = uuid.uuid4().hex[:8]
+    src, dst = f"limb-test-mk-{tag}", f"limb-test-mkout-{tag}"
+    outlet = pylsl.StreamOutlet(stream_info(pylsl, src, "Markers", chans, 100.0, src, {}))
+    proc = _spawn(["--in", src, "--out", dst, "--samples", str(n), "--wait", "90"],
+                  tmp_path / "stream.log")
+    got = []
+    try:
+        found = pylsl.resolve_byprop("name", dst, 1, 90.0)
+        assert found, (tmp_path / "stream.log").read_text()
+        inlet = pylsl.StreamInlet(found[0], as_numpy=True)
+        inlet.open_stream(timeout=30.0)
+        assert outlet.wait_for_consumers(60.0)
+        time.sleep(0.3)
+        for row in rows:
+            outlet.push_sample(row)
+            time.sleep(0.01)
+        deadline = time.monotonic() + 60.0
+        while len(got) < n and time.monotonic() < deadline:
+            x, ts = inlet.pull_sample(timeout=1.0)
+            if ts is not None:
+                got.append(np.array(x))
+    finally:
+        _stop([proc])
+    assert proc.returncode == 0 and len(got) == n, (tmp_path / "stream.log").read_text()
+    session = Session(model)
+    s = session.sample()
+    m = len(model.muscles.names)
+    for i in range(n):
+        s.q[:] = Q[i]
+        s.force[:], s.point[:], s.moment[:] = rows[i, -9:-6], rows[i, -6:-3], rows[i, -3:]
+        r = session.tick(s)
+        assert np.allclose(got[i][:m], r.step.forces, rtol=1e-3, atol=0.5)
+        assert np.allclose(got[i][m:m + 4], r.step.knee, rtol=1e-3, atol=0.5)

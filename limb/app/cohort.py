@@ -684,11 +684,14 @@ def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mappin
 # ----------------------------------------------------------------------------- a synthetic one
 def synthetic_cohort(folder: str | Path, factors: Sequence[float] = (0.94, 1.0, 1.06), *,
                      trials: Sequence[str] = ("squat_0kg", "squat_6kg", "squat_12kg"),
-                     static: str | Path | None = None, bad_trial: bool = False) -> Path:
+                     static: str | Path | None = None, bad_trial: bool = False,
+                     copies: int = 1) -> Path:
     """Write a synthetic cohort: one subject per factor, scaled copies of a bundled static
     trial (subject01's markers times the factor; from ``tests/fixtures`` or ``static``), each
     with the bundled squat trials (kinematics and foot loads, copied). ``bad_trial`` adds a
-    trial whose kinematics file does not exist (a recorded failure). Returns the manifest.
+    trial whose kinematics file does not exist (a recorded failure); ``copies`` lists each trial
+    that many times (ids ``<trial>_c<k>``, the same files: for throughput). Returns the
+    manifest.
 
     Raises
     ------
@@ -718,8 +721,10 @@ def synthetic_cohort(folder: str | Path, factors: Sequence[float] = (0.94, 1.0, 
             for part in ("ik", "loads"):
                 with resources.as_file(squat / f"{tr}_{part}.mot") as p:
                     shutil.copyfile(p, d / f"{tr}_{part}.mot")
-            lines.append(f"{sid},{tr},{sid}/{tr}_ik.mot,{sid}/{tr}_loads.mot,"
-                         f"{sid}/static.trc,{72.0 * f ** 3:.2f}")
+            for c in range(copies):
+                tid = tr if copies == 1 else f"{tr}_c{c + 1}"
+                lines.append(f"{sid},{tid},{sid}/{tr}_ik.mot,{sid}/{tr}_loads.mot,"
+                             f"{sid}/static.trc,{72.0 * f ** 3:.2f}")
         if bad_trial and k == 0:
             lines.append(f"{sid},missing,{sid}/missing_ik.mot,,{sid}/static.trc,"
                          f"{72.0 * f ** 3:.2f}")

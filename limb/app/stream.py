@@ -56,7 +56,7 @@ FloatArray = NDArray[np.float64]
 
 __all__ = ["LOAD_CHANNELS", "LOCAL_CONFIG", "InputLayout", "ReplayTrial", "StreamReport",
            "input_layout", "lsl", "output_channels", "read_replay", "run_replay",
-           "run_stream"]
+           "run_stream", "stream_info"]
 
 LOAD_CHANNELS: Final[tuple[str, ...]] = (
     "force_vx", "force_vy", "force_vz", "force_px", "force_py", "force_pz",
@@ -198,8 +198,10 @@ def output_channels(muscles: Sequence[str]) -> list[tuple[str, str, str]]:
     return out
 
 
-def _stream_info(pylsl: Any, name: str, kind: str, channels: Sequence[tuple[str, str, str]],
-                 rate: float, source_id: str, meta: dict[str, str]) -> Any:
+def stream_info(pylsl: Any, name: str, kind: str, channels: Sequence[tuple[str, str, str]],
+                rate: float, source_id: str, meta: dict[str, str]) -> Any:
+    """An LSL ``StreamInfo`` (``cf_double64``) with ``desc/channels/channel`` (label, unit,
+    type) and ``desc/limb`` (``meta``)."""
     info = pylsl.StreamInfo(name, kind, len(channels), rate, pylsl.cf_double64, source_id)
     chans = info.desc().append_child("channels")
     for label, unit, typ in channels:
@@ -328,7 +330,7 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
             "profile": profile or "none", "emg_model": emg_model or "none",
             "clock": "timestamp = local clock at push; input_timestamp_s = the input's, "
                      "clock-corrected (LSL proc_clocksync)"}
-    out_info = _stream_info(pylsl, out_name, "MuscleForces", chans, rate,
+    out_info = stream_info(pylsl, out_name, "MuscleForces", chans, rate,
                             f"limb-{out_name}", meta)
     outlet = pylsl.StreamOutlet(out_info, chunk_size=1, max_buffered=360)
     m = len(names)
@@ -490,7 +492,7 @@ def run_replay(trial: ReplayTrial, out_name: str, *, local: bool = False,
     import limb
 
     pylsl = lsl(local)
-    info = _stream_info(pylsl, out_name, "Kinematics", trial.channels, trial.rate_hz,
+    info = stream_info(pylsl, out_name, "Kinematics", trial.channels, trial.rate_hz,
                         f"limb-replay-{out_name}", {"version": limb.__version__,
                                                     "replay": "limb stream --replay"})
     outlet = pylsl.StreamOutlet(info, chunk_size=1, max_buffered=360)
