@@ -66,6 +66,8 @@ CASES: dict[str, list[tuple[list[str], str]]] = {
                 (["--forces", SQUAT_IK], "needs --profile, -o")],
     "stream": [(["--out", "x"], "needs either --in NAME"),
                (["--in", "a", "--out", "b", "--wait", "-1"], "--wait -1.0 must be")],
+    "cohort run": [([MISSING + ".csv", "-o", "out"], MISSING),
+                   ([MISSING + ".csv", "-o", "out", "--workers", "0"], "--workers 0 must be")],
 }
 
 

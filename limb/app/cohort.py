@@ -373,9 +373,10 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
 def _frame(trial: TrialSpec, res: Any) -> Any:
     """A pyarrow table of the trial's rows: subject, trial, time, the result's columns, the
     pelvis loads (NaN for a fixed base: one schema for every file)."""
-    import pyarrow as pa
-
     from limb.model import FLOATING_COORDINATES
+    from limb.optional import require
+
+    pa = require("pyarrow", "cohort", "limb cohort")
 
     labels, data = res.columns()
     cols: dict[str, Any] = {"subject": pa.array([trial.subject] * data.shape[0]),
@@ -430,8 +431,10 @@ def run_trial(trial: TrialSpec, subject: SubjectResult, options: CohortOptions, 
         if subject.error:
             raise InputError(f"subject {trial.subject}: {subject.error}")
         res = _estimate(trial, subject, options)
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+        from limb.optional import require
+
+        pa = require("pyarrow", "cohort", "limb cohort")
+        pq = require("pyarrow.parquet", "cohort", "limb cohort")
 
         sink = pa.BufferOutputStream()
         pq.write_table(_frame(trial, res), sink, compression="zstd")
@@ -645,7 +648,7 @@ def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mappin
         matplotlib = require("matplotlib", "plots", "the cohort plots")
         matplotlib.use("Agg")
         plt = require("matplotlib.pyplot", "plots", "the cohort plots")
-        import pyarrow.parquet as pq
+        pq = require("pyarrow.parquet", "cohort", "limb cohort")
     except DependencyError as exc:
         say(f"limb: note: no plots ({exc})")
         return
