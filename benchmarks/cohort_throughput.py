@@ -2,7 +2,7 @@
 loop, and what a subject costs (for the 1,000-subject estimate).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/cohort_throughput.py [--json] [--subjects 3]
-        [--copies 4] [--table quick]
+        [--copies 6] [--table quick]
 
 Workload: :func:`limb.app.cohort.synthetic_cohort` (scaled copies of subject01's static
 trial, the three bundled squats, each listed ``--copies`` times: 1001 samples per trial, closed
@@ -14,12 +14,16 @@ measure the trials:
   (numba's threads as they are), after one warm-up trial;
 - ``dask_<k>w_trials_per_s``: the same trials as dask tasks (``run_subject`` then
   ``run_trial``, as ``limb cohort run``) on a ``distributed.LocalCluster`` of ``k`` worker
-  processes (1 thread each), timed from submission to the last result after one warm-up trial
-  per worker; ``dask_<k>w_startup_s``: the cluster's start and that warm-up;
+  processes (1 thread each, ``NUMBA_NUM_THREADS=1``), after one warm-up trial per worker: the
+  subject tasks (finding the cached model and table) are timed apart
+  (``dask_<k>w_subjects_s``), the trials from their submission to the last result;
+  ``dask_<k>w_with_subjects_trials_per_s`` counts both; ``dask_<k>w_startup_s``: the
+  cluster's start and the warm-up;
   ``dask_<k>w_worker_rss_mb``: the workers' resident memory after the run (mean);
 - ``trial_s_mean``: the trials' own time (mean, from their status).
 
-The machine is shared (2 cores): the numbers include its load.
+The machine is shared (2 cores): the numbers include its load (``load_average_start``,
+``load_average_end``: the 1-minute load average).
 """
 
 from __future__ import annotations
@@ -52,7 +56,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--subjects", type=int, default=3)
-    ap.add_argument("--copies", type=int, default=4, help="listings of each squat trial")
+    ap.add_argument("--copies", type=int, default=6, help="listings of each squat trial")
     ap.add_argument("--table", default="quick", help="quick, default, none")
     ap.add_argument("--workers", default="1,2", help="worker counts to time")
     args = ap.parse_args()
@@ -68,7 +72,8 @@ def main() -> int:
         trial_key,
     )
 
-    out: dict[str, object] = {"subjects": args.subjects, "table": args.table}
+    out: dict[str, object] = {"subjects": args.subjects, "table": args.table,
+                              "load_average_start": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp)
         os.environ.setdefault("LIMB_CACHE", str(base / "cache"))
@@ -123,17 +128,22 @@ def main() -> int:
                 t0 = time.perf_counter()
                 subj = {s.subject: client.submit(run_subject, s, opts, pure=False)
                         for s in subjects}
+                distributed.wait(list(subj.values()), timeout=600)
+                t1 = time.perf_counter()
                 futs = [client.submit(run_trial, t, subj[t.subject], opts, key, str(wdir),
                                       pure=False) for t, key in zip(trials, keys, strict=True)]
                 res = client.gather(futs)
-                dt = time.perf_counter() - t0
-                out[f"dask_{k}w_trials_per_s"] = len(trials) / dt
+                t2 = time.perf_counter()
+                out[f"dask_{k}w_subjects_s"] = t1 - t0
+                out[f"dask_{k}w_trials_per_s"] = len(trials) / (t2 - t1)
+                out[f"dask_{k}w_with_subjects_trials_per_s"] = len(trials) / (t2 - t0)
                 out[f"dask_{k}w_ok"] = sum(r["status"] == "ok" for r in res)
                 rss = client.run(_rss_mb)
                 out[f"dask_{k}w_worker_rss_mb"] = float(np.mean(list(rss.values())))
             finally:
                 client.close()
                 cluster.close()
+    out["load_average_end"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(out))
     else:

@@ -31,7 +31,9 @@ coefficients the tick computes directly with the compiled geometry (:mod:`online
   the table): two sessions, one with ``monitor=``, tick the same samples interleaved (the order
   alternating per sample), ``--monitor-repeat`` times; per sample the median of each session's
   times, then the percentiles over the samples of (with - without). The raw tick percentiles
-  are ``session_tick_*`` and ``session_tick_monitor_*``; ``monitor_check_*`` times the
+  are ``session_tick_*`` and ``session_tick_monitor_*``; ``monitor_overhead_min_*`` takes the
+  per-sample minima instead of the medians (the added work without the shared machine's
+  preemptions; ``load_average`` is the 1-minute load then); ``monitor_check_*`` times the
   monitor's ``check`` call alone inside the loop (target, issue 12: overhead p99 <= 1 us).
 
 Targets (issue 3): closed form p99 <= 15 us, QP p99 <= 75 us, batch >= 5e5 samples/s, >= 1000x
@@ -139,6 +141,10 @@ def monitor_overhead(model, table, Q, F, P, M, repeat: int) -> dict[str, float]:
     out: dict[str, float] = {"monitor_channels": float(len(mon.names)),
                              "monitor_repeat": float(repeat)}
     out["monitor_overhead_p50_us"], out["monitor_overhead_p99_us"] = p50_p99(added)
+    # the same with the per-sample minimum (the work itself, without the machine's preemptions)
+    out["monitor_overhead_min_p50_us"], out["monitor_overhead_min_p99_us"] = p50_p99(
+        t_watch.min(axis=1) - t_plain.min(axis=1))
+    out["load_average"] = os.getloadavg()[0]
     out["session_tick_p50_us"], out["session_tick_p99_us"] = p50_p99(t_plain.ravel())
     out["session_tick_monitor_p50_us"], out["session_tick_monitor_p99_us"] = \
         p50_p99(t_watch.ravel())

@@ -288,7 +288,7 @@ def run_subject(spec: SubjectSpec, options: CohortOptions) -> SubjectResult:
 
 # ----------------------------------------------------------------------------- one trial
 _LOADED: dict[tuple[str | None, str], Any] = {}
-_LOADED_MAX = 2  # tables kept per worker process (the default one is ~105 MB)
+_LOADED_MAX = 4  # tables kept per worker process (a default one is 60-110 MB in memory)
 
 
 def _table(model_dir: str | None, path: str | None) -> Any:
@@ -424,6 +424,8 @@ def run_trial(trial: TrialSpec, subject: SubjectResult, options: CohortOptions, 
 
     t0 = time.perf_counter()
     out = Path(out_dir)
+    for sub in ("forces", "status"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
     status: dict[str, Any] = {"subject": trial.subject, "trial": trial.trial, "key": key,
                               "model": subject.model_dir, "table": subject.table_path,
                               "kinematics": trial.kinematics, "worker_pid": os.getpid()}
