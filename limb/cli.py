@@ -26,6 +26,9 @@ COMMAND_MODULES: tuple[str, ...] = (
     "limb.app.commands.view",
     "limb.app.commands.demo",
     "limb.app.commands.warmup",
+    "limb.app.commands.monitor",
+    "limb.app.commands.stream",
+    "limb.app.commands.cohort",
 )
 
 

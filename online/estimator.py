@@ -294,7 +294,9 @@ class ForceEstimator:
         t0 = time.perf_counter()
         if self._fast:
             fl = tick_self(self._mode, self._table)
-            if not fl & (NEED_DIRECT | PRE_FAILED):
+            if fl & PRE_FAILED:  # a non-finite input or an open four-bar: nothing computed
+                return self._fail(fl & ~PRE_FAILED, t0)
+            if not fl & NEED_DIRECT:
                 r = self.result
                 r.flags = fl
                 r.time_us = (time.perf_counter() - t0) * 1e6

@@ -38,7 +38,8 @@ def test_online_step_benchmark_keys() -> None:
                 "batch_samples_per_s", "direct_p50_us", "slsqp_p50_us", "dual_p50_us",
                 "dual_p99_us", "daqp_p50_us", "dynamic_p50_us", "dynamic_p99_us",
                 "step_closed_form_p50_us", "infeasible_p50_us", "infeasible_p99_us",
-                "batch_dual_samples_per_s"):
+                "batch_dual_samples_per_s", "monitor_check_p99_us",
+                "session_tick_monitor_p99_us"):
         assert d[key] > 0, key
     assert 0.5 < d["in_band_fraction"] <= 1.0  # the squat is mostly in the default band
     assert d["infeasible_fraction_flagged"] == 1.0  # x25 the foot force: every tick flagged
@@ -50,6 +51,7 @@ def test_online_step_benchmark_walk_trial() -> None:
     assert d["trial"] == "walk" and 0.0 <= d["in_band_fraction"] <= 1.0
     for key in ("closed_form_p50_us", "dual_p50_us", "batch_samples_per_s", "direct_p50_us"):
         assert d[key] > 0, key
+    assert "monitor_overhead_p99_us" in d and "monitor_overhead_p50_us" in d
 
 
 def test_muscle_geometry_benchmark_keys() -> None:
@@ -72,3 +74,13 @@ def test_inverse_dynamics_benchmark_runs() -> None:
     assert d["pinocchio_python_us_per_frame"] > d["compiled_one_thread_us_per_frame"]
     if d["biorbd"] is not None:  # the bioMod of the same chain gives Pinocchio's RNEA
         assert d["biorbd_max_abs_difference"] < 1e-8
+
+
+def test_lsl_latency_benchmark_keys() -> None:
+    import pytest
+
+    pytest.importorskip("pylsl")
+    d = _run("lsl_latency.py", "--seconds", "1", "--rates", "200", "--table", "none")
+    assert d["lsl_200hz_answered"] == d["lsl_200hz_samples"] == 200
+    assert d["lsl_200hz_in_order"] == 1.0
+    assert 0 < d["lsl_200hz_latency_p50_ms"] <= d["lsl_200hz_latency_p99_ms"]

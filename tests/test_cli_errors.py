@@ -62,6 +62,13 @@ CASES: dict[str, list[tuple[list[str], str]]] = {
              (["--max-frames", "0", "--html", "v.html"], "max_frames = 0")],
     "demo": [(["--out", "GARBAGE"], "is not a writable folder")],
     "warmup": [(["--model", MISSING], "no limb model description here")],
+    "monitor": [(["--profile", MISSING + ".json", "--forces", SQUAT_IK, "-o", "a.csv"],
+                 MISSING),
+                (["--forces", SQUAT_IK], "needs --profile, -o")],
+    "stream": [(["--out", "x"], "needs either --in NAME"),
+               (["--in", "a", "--out", "b", "--wait", "-1"], "--wait -1.0 must be")],
+    "cohort run": [([MISSING + ".csv", "-o", "out"], MISSING),
+                   ([MISSING + ".csv", "-o", "out", "--workers", "0"], "--workers 0 must be")],
 }
 
 
