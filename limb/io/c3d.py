@@ -13,9 +13,12 @@ moment ``m`` at the transducer origin, and ``FORCE_PLATFORM:ORIGIN`` ``o``::
     CoP   = c + R (-m_c,y / f_z, m_c,x / f_z, 0)
     T_z   = R (m_c - f x (-CoP_plate))      free moment about the CoP
 
-The values are what the plate measures (the load the subject applies to the plate); the ground
-reaction on the subject is their negative. They are converted to N, N m, m from ezc3d's units.
-The CoP is NaN where ``f_z`` is 0. Time is ``(first_frame + i) / rate`` for both streams.
+The sign is the plate channels' own (ezc3d changes none): whether ``F`` is the load on the plate
+or the reaction on the subject depends on the plate and the lab. OpenSim's Vicon Nexus test files
+(``walking2.c3d``, ``walking5.c3d``, ``test_walking.c3d``: AMTI plates, plate z down) give
+``F_z > 0`` (up) during support, i.e. the reaction on the foot; :mod:`limb.lab.plates` decides it
+per plate from the data and writes the reaction. Values are converted to N, N m, m from ezc3d's
+units. The CoP is NaN where ``f_z`` is 0. Time is ``(first_frame + i) / rate`` for both streams.
 """
 
 from __future__ import annotations
@@ -54,7 +57,8 @@ class ForcePlate:
     where the vertical force is 0), ``free_moment`` (n, 3) [N m] about the CoP, ``corners``
     (4, 3) [m] (lab), ``centre`` (3,) [m] (mean of the corners), ``origin`` (3,) [m] (transducer
     origin relative to the surface centre, plate frame, as in ``FORCE_PLATFORM:ORIGIN``),
-    ``plate_type`` the C3D plate type, ``time`` (n,) [s], ``rate`` [Hz].
+    ``plate_type`` the C3D plate type, ``time`` (n,) [s], ``rate`` [Hz], ``channels`` the
+    analog labels it reads (``FORCE_PLATFORM:CHANNEL``).
     """
 
     index: int
@@ -68,6 +72,7 @@ class ForcePlate:
     centre: NDArray[np.float64]
     origin: NDArray[np.float64]
     rate: float
+    channels: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -255,6 +260,10 @@ def read_c3d(path: str | os.PathLike[str], *, point_units: str | None = None) ->
     )
 
     # force plates
+    chan_v = _param(params, "FORCE_PLATFORM", "CHANNEL")
+    chan = np.asarray(chan_v if chan_v is not None else [], dtype=float)
+    if chan.ndim == 1:
+        chan = chan.reshape(-1, 1)
     plates: list[ForcePlate] = []
     for k, pf in enumerate(platforms):
         where = f"{p} (force plate {k + 1})"
@@ -279,6 +288,8 @@ def read_c3d(path: str | os.PathLike[str], *, point_units: str | None = None) ->
                 centre=_readonly(corners.mean(axis=0)),
                 origin=_readonly(np.asarray(pf["origin"], dtype=np.float64).reshape(3) * pos_s),
                 rate=analog_rate,
+                channels=tuple(a_labels[int(i) - 1] for i in chan[:, k]
+                               if 0 < int(i) <= len(a_labels)) if chan.shape[1] > k else (),
             )
         )
     return C3DData(

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +37,7 @@ __all__ = [
     "load_external_loads",
     "loads_from_columns",
     "read_external_loads",
+    "write_external_loads",
 ]
 
 _AXES = ("x", "y", "z")
@@ -184,6 +186,33 @@ def read_external_loads(path: str | os.PathLike[str]) -> ExternalLoadsSpec:
         external_loads_model_kinematics_file=_text(el, "external_loads_model_kinematics_file"),
         lowpass_cutoff_frequency_for_load_kinematics=cutoff,
     )
+
+
+def write_external_loads(path: str | os.PathLike[str], forces: Sequence[ExternalForceSpec],
+                         datafile: str, name: str = "externalloads") -> None:
+    """Write an OpenSim 4 ``ExternalLoads`` XML file atomically: one ``ExternalForce`` per
+    entry of ``forces`` (ground-expressed forces and points), reading ``datafile`` (written as
+    given: relative paths are relative to the XML's folder). :func:`read_external_loads` reads
+    it back."""
+    from xml.sax.saxutils import escape
+
+    from limb.io.atomic import atomic_write
+
+    if not forces:
+        raise InputError("write_external_loads needs at least one ExternalForce")
+    lines = ['<?xml version="1.0" encoding="UTF-8" ?>', '<OpenSimDocument Version="40000">',
+             f'\t<ExternalLoads name="{escape(name)}">', "\t\t<objects>"]
+    for f in forces:
+        lines += [f'\t\t\t<ExternalForce name="{escape(f.name)}">',
+                  f"\t\t\t\t<appliesForce>{'false' if f.is_disabled else 'true'}</appliesForce>"]
+        for tag in ("applied_to_body", "force_expressed_in_body", "point_expressed_in_body",
+                    "force_identifier", "point_identifier", "torque_identifier"):
+            lines.append(f"\t\t\t\t<{tag}>{escape(getattr(f, tag))}</{tag}>")
+        lines += [f"\t\t\t\t<data_source_name>{escape(f.data_source_name or 'Unassigned')}"
+                  "</data_source_name>", "\t\t\t</ExternalForce>"]
+    lines += ["\t\t</objects>", "\t\t<groups />", f"\t\t<datafile>{escape(datafile)}</datafile>",
+              "\t</ExternalLoads>", "</OpenSimDocument>", ""]
+    atomic_write(Path(path), "\n".join(lines))
 
 
 def load_external_loads(path: str | os.PathLike[str]) -> tuple[ExternalLoadsSpec, Storage]:
