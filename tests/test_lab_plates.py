@@ -1,0 +1,121 @@
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lab_synthetic import Z_UP, walk, write
+
+from limb.errors import InputError
+from limb.io.c3d import ForcePlate, read_c3d
+from limb.io.trc import MarkerData
+from limb.lab.axes import LabAxes
+from limb.lab.plates import ground_loads
+
+
+@pytest.fixture(scope="module")
+def syn():
+    return walk()
+
+
+@pytest.fixture(scope="module")
+def files(syn, tmp_path_factory):
+    d = tmp_path_factory.mktemp("plates")
+    out = {}
+    for key, R, sign in (("zup", Z_UP, 1.0), ("yup", np.eye(3), 1.0), ("zup_load", Z_UP, -1.0)):
+        out[key] = d / f"{key}.c3d"
+        write(out[key], syn, R, sign=sign)
+    return out
+
+
+def _loads(path: Path, R: np.ndarray, **kw):
+    c3d = read_c3d(path)
+    axes = LabAxes(R)
+    return ground_loads(c3d.force_plates, axes, axes.markers(c3d.markers), **kw)
+
+
+def test_foot_loads_equal_in_any_lab_axes_and_recover_the_truth(syn, files) -> None:
+    a = _loads(files["zup"], Z_UP)
+    b = _loads(files["yup"], np.eye(3))
+    c = _loads(files["zup_load"], Z_UP)  # the channels hold the load on the plate
+    for foot in ("right", "left"):
+        fa, fb, fc = a.feet[foot], b.feet[foot], c.feet[foot]
+        for x, y in ((fa.force, fb.force), (fa.moment, fb.moment), (fa.point, fb.point),
+                     (fa.force, fc.force), (fa.moment, fc.moment), (fa.point, fc.point)):
+            assert np.max(np.abs(x - y)) <= 1e-6
+        F, cop, T = syn.loads[foot]
+        on = a.loaded[foot]
+        assert on.sum() > 0.3 * on.size
+        np.testing.assert_array_equal(on, F[:, 1] > 20.0)  # the threshold, exactly
+        assert np.max(np.abs(fa.force[on] - F[on])) < 2e-3  # float32 channels in the C3D
+        assert np.max(np.abs(fa.moment[on] - T[on])) < 1e-3
+        assert np.max(np.abs(fa.point[on] - cop[on])) < 1e-6
+        assert np.all(fa.force[~on] == 0.0) and np.all(fa.moment[~on] == 0.0)
+        # the CoP is held where it is undefined: last value, the first before the contact
+        first, last = np.flatnonzero(on)[[0, -1]]
+        np.testing.assert_array_equal(fa.point[:first], np.repeat(fa.point[first:first + 1],
+                                                                  first, axis=0))
+        np.testing.assert_array_equal(fa.point[last:], np.repeat(fa.point[last:last + 1],
+                                                                 fa.point.shape[0] - last, axis=0))
+        assert fa.body == {"right": "calcn_r", "left": "calcn_l"}[foot]
+    assert [p.sign for p in a.plates] == [1.0, 1.0, 1.0]
+    assert [p.sign for p in c.plates] == [-1.0, -1.0, 1.0]
+    assert c.plates[0].sign_reason == ("its force points down while loaded: ezc3d's values are "
+                                       "the load on the plate (negated to the reaction on the "
+                                       "foot)")
+    (c1,), (c2,), () = (p.contacts for p in a.plates)
+    assert (c1.plate, c1.foot, c2.plate, c2.foot) == (1, "right", 2, "left")
+    assert c1.share == 1.0 and not c1.partial and not c1.reason
+    assert a.plates[2].loaded_fraction == 0.0
+    assert a.plates[2].sign_reason == "never loaded (|vertical force| <= 0 N)"
+    assert a.loaded_fraction("right") == pytest.approx(on.mean())
+
+
+def _plate(n: int, F: np.ndarray, M: np.ndarray, corners: np.ndarray, rate: float = 1000.0):
+    return ForcePlate(0, 2, np.arange(n) / rate, F, M, np.full((n, 3), np.nan), np.zeros((n, 3)),
+                      corners, corners.mean(axis=0), np.zeros(3), rate)
+
+
+def test_contact_of_both_feet_goes_to_no_foot_and_offsets_are_zeroed() -> None:
+    n, rate = 2000, 1000.0
+    corners = np.array([[0.6, 0.0, -0.2], [0.0, 0.0, -0.2], [0.0, 0.0, 0.2], [0.6, 0.0, 0.2]])
+    t = np.arange(n) / rate
+    on = (t > 0.5) & (t < 1.5)
+    F = np.zeros((n, 3))
+    F[:, 1] = -15.0 + 600.0 * on  # a -15 N offset
+    M = np.zeros((n, 3))
+    # the feet: right heel on the plate's centre line at x = 0.1, the left at x = 0.5; both
+    # far away (x = 3) before 0.3 s and after 1.7 s
+    tm = np.arange(0, n, 10) / rate
+    near = (tm > 0.3) & (tm < 1.7)
+    pos = np.zeros((tm.size, 2, 3))
+    pos[:, 0] = np.where(near[:, None], [0.1, 0.03, 0.0], [3.0, 0.03, 0.0])
+    pos[:, 1] = np.where(near[:, None], [0.5, 0.03, 0.0], [3.0, 0.03, 0.5])
+    # the CoP (at the centre, x = 0.3) moves from the right heel to the left heel
+    M[:, 2] = 0.0
+    moving = np.clip((t - 0.5), 0.0, 1.0)
+    x_cop = 0.15 + 0.3 * moving
+    M[:, 2] = -(x_cop - 0.3) * F[:, 1] * on  # about the centre: M_z = -(x - c_x) F_y
+    mk = MarkerData(("RHEE", "LHEE"), tm, pos, "m", 100.0, "feet.trc")
+    L = ground_loads([_plate(n, F, M, corners)], LabAxes(np.eye(3)), mk)
+    p = L.plates[0]
+    assert p.zero_reason.startswith("offset -15.0 N vertical (15.0 N in all) subtracted")
+    (c,) = p.contacts
+    assert c.foot == ""
+    assert c.reason.startswith("both feet on the plate (the ")
+    assert L.loaded_fraction("right") == 0.0 and L.loaded_fraction("left") == 0.0
+    assert "went to no foot" in L.notes[-1]
+    # without zeroing the offset stays: 585 N while loaded
+    L2 = ground_loads([_plate(n, F, M, corners)], LabAxes(np.eye(3)), mk, zero="none")
+    assert L2.plates[0].zero_reason == "none (as recorded)"
+
+
+def test_options_are_checked() -> None:
+    with pytest.raises(InputError) as e:
+        ground_loads([], LabAxes(np.eye(3)), MarkerData((), [], np.zeros((0, 0, 3)), "m", 1.0),
+                     threshold=-1.0)
+    assert str(e.value) == "plate threshold = -1.0 N must be finite and > 0 (default 20)"
+    with pytest.raises(InputError) as e:
+        ground_loads([], LabAxes(np.eye(3)), MarkerData((), [], np.zeros((0, 0, 3)), "m", 1.0),
+                     sign="up")
+    assert str(e.value) == "plate sign 'up'; valid are: auto, reaction, load"
