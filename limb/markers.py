@@ -26,6 +26,7 @@ IK setups
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -44,10 +45,10 @@ from limb.io.trc import MarkerData
 
 __all__ = [
     "LIMB_BODIES", "MARKER_SET_FILE", "MARKER_SET_FORMAT", "MARKER_SET_FORMAT_VERSION",
-    "SCALE_RANGE", "IKSetup", "Marker", "MarkerSet", "check_marker_names",
-    "check_marker_scale", "default_marker_set", "marker_distance_ratio",
+    "SCALE_RANGE", "IKSetup", "Marker", "MarkerSet", "Measurement", "ScaleSetup",
+    "check_marker_names", "check_marker_scale", "default_marker_set", "marker_distance_ratio",
     "load_marker_set", "marker_set_from_osim", "model_marker_set", "read_ik_setup",
-    "read_opensim_marker_set",
+    "read_opensim_marker_set", "read_scale_setup",
 ]
 
 MARKER_SET_FORMAT = "limb-marker-set"
@@ -63,14 +64,25 @@ FloatArray = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Marker:
-    """A model marker: ``location`` [m] in the frame of ``body``."""
+    """A model marker: ``location`` [m] in the frame of ``body``; optionally its placement
+    ``weight`` (for :func:`offline_tables.calibration.place_markers`, None: the default) and
+    the generic marker it stands for (``landmark``, e.g. ``"R.ASIS"``: its measurements and
+    location come from that marker; "" if none)."""
 
     name: str
     body: str
     location: tuple[float, float, float]
+    weight: float | None = None
+    landmark: str = ""
 
     def to_dict(self) -> dict[str, object]:
-        return {"name": self.name, "body": self.body, "location": list(self.location)}
+        d: dict[str, object] = {"name": self.name, "body": self.body,
+                                "location": list(self.location)}
+        if self.weight is not None:
+            d["weight"] = self.weight
+        if self.landmark:
+            d["landmark"] = self.landmark
+        return d
 
 
 @dataclass(frozen=True)
@@ -98,6 +110,9 @@ class MarkerSet:
             if len(m.location) != 3 or not all(math.isfinite(v) for v in m.location):
                 raise ModelFileError(f"marker set {self.name!r}: marker {m.name!r} location "
                                      f"{m.location!r} must be 3 finite numbers [m]")
+            if m.weight is not None and not (m.weight >= 0 and math.isfinite(m.weight)):
+                raise ModelFileError(f"marker set {self.name!r}: marker {m.name!r} weight "
+                                     f"{m.weight!r} must be a finite number >= 0")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -122,6 +137,18 @@ class MarkerSet:
                 return m
         raise UnknownNameError("marker", name, self.names)
 
+    def placement_weights(self) -> dict[str, float] | None:
+        """Marker -> placement weight when any marker has one (the others 1), else None."""
+        if all(m.weight is None for m in self.markers):
+            return None
+        return {m.name: 1.0 if m.weight is None else m.weight for m in self.markers}
+
+    def landmark_names(self) -> dict[str, str]:
+        """Generic name -> marker name: each marker's own name, and its ``landmark``."""
+        out = {m.name: m.name for m in self.markers}
+        out.update({m.landmark: m.name for m in self.markers if m.landmark})
+        return out
+
     def select(self, names: Iterable[str]) -> MarkerSet:
         """The markers ``names`` (in that order); :class:`UnknownNameError` for an unknown one."""
         return MarkerSet(self.name, tuple(self.marker(n) for n in names), self.source,
@@ -140,8 +167,8 @@ class MarkerSet:
         out = []
         for m in self.markers:
             s = factors.get(m.body, (1.0, 1.0, 1.0))
-            out.append(Marker(m.name, m.body, (m.location[0] * s[0], m.location[1] * s[1],
-                                               m.location[2] * s[2])))
+            out.append(dataclasses.replace(m, location=(
+                m.location[0] * s[0], m.location[1] * s[1], m.location[2] * s[2])))
         notes = self.notes + ((note,) if note else ())
         return MarkerSet(self.name, tuple(out), self.source, notes)
 
@@ -150,8 +177,9 @@ class MarkerSet:
         """A copy with some locations [m] replaced (e.g. markers placed on a static trial)."""
         for n in locations:
             self.marker(n)
-        out = tuple(Marker(m.name, m.body, tuple(float(v) for v in locations[m.name]))  # type: ignore[arg-type]
-                    if m.name in locations else m for m in self.markers)
+        out = tuple(dataclasses.replace(m, location=tuple(  # type: ignore[arg-type]
+            float(v) for v in locations[m.name])) if m.name in locations else m
+            for m in self.markers)
         return MarkerSet(self.name, out, self.source, self.notes + ((note,) if note else ()))
 
     def to_dict(self) -> dict[str, object]:
@@ -188,10 +216,13 @@ def _from_dict(d: object, where: str) -> MarkerSet:
     for k, m in enumerate(raw):
         try:
             loc = tuple(float(v) for v in m["location"])
-            ms.append(Marker(str(m["name"]), str(m["body"]), loc))  # type: ignore[arg-type]
-        except (KeyError, TypeError, ValueError):
+            w = m.get("weight")
+            ms.append(Marker(str(m["name"]), str(m["body"]), loc,  # type: ignore[arg-type]
+                             None if w is None else float(w), str(m.get("landmark", ""))))
+        except (KeyError, TypeError, ValueError, AttributeError):
             raise ModelFileError(f"{where}: marker #{k} needs 'name', 'body' and 'location' "
-                                 f"(3 numbers [m]), got {m!r}") from None
+                                 f"(3 numbers [m]), and optionally 'weight' (a number) and "
+                                 f"'landmark' (a name), got {m!r}") from None
     try:
         return MarkerSet(str(d.get("name", "")), tuple(ms), str(d.get("source", "")),
                          tuple(str(n) for n in d.get("notes", [])))
@@ -432,3 +463,141 @@ def check_marker_scale(marker_set: MarkerSet, data: MarkerData) -> float:
             f"set's (allowed {SCALE_RANGE[0]:g} to {SCALE_RANGE[1]:g}) with the file's declared "
             f"units '{units}': the file's unit field is likely wrong (mm vs m)")
     return r
+
+
+# ----------------------------------------------------------------------------- Scale setup
+@dataclass(frozen=True)
+class Measurement:
+    """A scale measurement: marker pairs and the bodies their mean distance ratio scales."""
+
+    name: str
+    pairs: tuple[tuple[str, str], ...]
+    bodies: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ScaleSetup:
+    """An OpenSim ``ScaleTool`` setup: the applied ``measurements`` (``MeasurementSet``), the
+    manual ``scales`` (``ScaleSet``: body -> (s_x, s_y, s_z)), ``scaling_order`` (e.g.
+    ``("measurements", "manualScale")``), the subject ``mass`` [kg] (None if absent),
+    ``time_range`` [s] of the static trial; the MarkerPlacer's ``placement_weights`` (marker ->
+    weight) and ``coordinate_tasks`` (OpenSim coordinate -> ``(value_type, value [rad or m],
+    weight)``), and whether the placer is applied."""
+
+    measurements: tuple[Measurement, ...]
+    scales: dict[str, tuple[float, float, float]]
+    scaling_order: tuple[str, ...]
+    mass: float | None
+    time_range: tuple[float, float] | None
+    placement_weights: dict[str, float]
+    coordinate_tasks: dict[str, tuple[str, float, float]]
+    place: bool
+    source: str
+
+    @property
+    def manual_scales(self) -> dict[str, tuple[float, float, float]]:
+        """The ``scales`` if the scaling order applies them, else none."""
+        return dict(self.scales) if "manualScale" in self.scaling_order else {}
+
+    @property
+    def measured(self) -> tuple[Measurement, ...]:
+        """The measurements if the scaling order applies them, else none."""
+        return self.measurements if "measurements" in self.scaling_order else ()
+
+
+def read_scale_setup(path: str | Path) -> ScaleSetup:
+    """Read an OpenSim Scale tool setup XML (e.g. ``subject01_Setup_Scale.xml``):
+    ``<ModelScaler>``'s ``<MeasurementSet>`` (``<Measurement>`` with ``<apply>``, its
+    ``<MarkerPair><markers>A B</markers>`` and ``<BodyScale name=...>``), ``<ScaleSet>``
+    (``<Scale>`` with ``<scales>``, ``<segment>``, ``<apply>``), ``<scaling_order>``,
+    ``<time_range>``, the tool's ``<mass>``, and ``<MarkerPlacer>``'s ``<IKTaskSet>``.
+    A ``BodyScale`` on fewer than the three axes is refused (the limb scales uniformly)."""
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except FileNotFoundError:
+        raise DataFileError(f"{p}: no such Scale setup file") from None
+    except ET.ParseError as exc:
+        raise DataFileError(f"{p}: malformed XML: {exc}") from None
+    tool = root if root.tag == "ScaleTool" else root.find(".//ScaleTool")
+    if tool is None:
+        raise DataFileError(f"{p}: no <ScaleTool> element")
+
+    def text(el: ET.Element | None, tag: str, default: str = "") -> str:
+        c = el.find(tag) if el is not None else None
+        return (c.text or "").strip() if c is not None else default
+
+    def true(el: ET.Element, default: bool = True) -> bool:
+        t = text(el, "apply", "true" if default else "false").lower()
+        return t == "true"
+
+    def numbers(raw: str, n: int, what: str) -> tuple[float, ...]:
+        try:
+            v = tuple(float(x) for x in raw.split())
+        except ValueError:
+            v = ()
+        if len(v) != n or not all(math.isfinite(x) for x in v):
+            raise DataFileError(f"{p}: {what} {raw!r} must be {n} numbers")
+        return v
+
+    scaler = tool.find("ModelScaler")
+    placer = tool.find("MarkerPlacer")
+    meas: list[Measurement] = []
+    if scaler is not None:
+        for m in scaler.iter("Measurement"):
+            name = m.get("name", "")
+            if not true(m):
+                continue
+            pairs = []
+            for mp in m.iter("MarkerPair"):
+                names = text(mp, "markers").split()
+                if len(names) != 2:
+                    raise DataFileError(f"{p}: Measurement {name!r}: <markers> "
+                                        f"{text(mp, 'markers')!r} must name two markers")
+                pairs.append((names[0], names[1]))
+            bodies = []
+            for bs in m.iter("BodyScale"):
+                axes = text(bs, "axes", "X Y Z").upper().split()
+                if sorted(axes) != ["X", "Y", "Z"]:
+                    raise DataFileError(f"{p}: Measurement {name!r}: BodyScale "
+                                        f"{bs.get('name', '')!r} axes {' '.join(axes)!r}; the "
+                                        "limb scales bodies uniformly ('X Y Z' only)")
+                bodies.append(bs.get("name", ""))
+            if pairs and bodies:
+                meas.append(Measurement(name, tuple(pairs), tuple(bodies)))
+    scales: dict[str, tuple[float, float, float]] = {}
+    if scaler is not None:
+        for sc in scaler.iter("Scale"):
+            if not true(sc):
+                continue
+            seg = text(sc, "segment")
+            v = numbers(text(sc, "scales"), 3, f"<Scale> of {seg!r} <scales>")
+            scales[seg] = (v[0], v[1], v[2])
+    order = tuple(text(scaler, "scaling_order", "measurements").split()) if scaler is not None \
+        else ()
+    mass_t = text(tool, "mass")
+    mass = numbers(mass_t, 1, "<mass>")[0] if mass_t else None
+    tr = text(scaler, "time_range") if scaler is not None else ""
+    time_range = None
+    if tr:
+        a, b = numbers(tr, 2, "<ModelScaler><time_range>")
+        time_range = (a, b)
+    weights: dict[str, float] = {}
+    ctasks: dict[str, tuple[str, float, float]] = {}
+    if placer is not None:
+        for t in placer.iter("IKMarkerTask"):
+            if true(t):
+                weights[t.get("name", "")] = numbers(text(t, "weight", "1"), 1,
+                                                     f"IKMarkerTask {t.get('name')!r} weight")[0]
+        for t in placer.iter("IKCoordinateTask"):
+            if not true(t):
+                continue
+            name = t.get("name", "")
+            vt = text(t, "value_type", "default_value") or "default_value"
+            val = numbers(text(t, "value", "0"), 1, f"IKCoordinateTask {name!r} value")[0]
+            if name not in _TRANSLATIONS:
+                val = math.radians(val)
+            ctasks[name] = (vt, val, numbers(text(t, "weight", "1"), 1,
+                                             f"IKCoordinateTask {name!r} weight")[0])
+    place = placer is not None and true(placer)
+    return ScaleSetup(tuple(meas), scales, order, mass, time_range, weights, ctasks, place, str(p))

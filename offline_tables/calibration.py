@@ -71,33 +71,37 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb import functions as fn
-from limb.errors import InputError, ModelFileError, SolverError
+from limb.errors import (
+    CoordinateRangeError,
+    InputError,
+    ModelFileError,
+    SolverError,
+    UnknownNameError,
+)
 from limb.io.atomic import atomic_write
 from limb.io.trc import MarkerData
-from limb.markers import MarkerSet, check_marker_names, check_marker_scale
+from limb.markers import (
+    LIMB_BODIES,
+    MarkerSet,
+    Measurement,
+    check_marker_names,
+    check_marker_scale,
+)
 from limb.model import LimbModel, default_model_dir
 from limb.osim import Body, Joint, Muscle, OsimModel, TransformAxis
 from offline_tables.knee_fit import KneeFit, fit_fourbar
-from online.ik import IKFlags, MarkerIK, kabsch
+from online.ik import IKFlags, IKOptions, MarkerIK, check_upright, kabsch
 
 FloatArray = NDArray[np.float64]
 Scale3 = tuple[float, float, float]
 
 __all__ = [
-    "GAIT2392_MEASUREMENTS", "GAIT2392_PLACEMENT_WEIGHTS", "CalibrationReport", "HipCentreFit",
-    "KneeTrialFit", "Measurement",
+    "GAIT2392_MEASUREMENTS", "GAIT2392_PLACEMENT_WEIGHTS", "HOLD_WEIGHT", "CalibrationReport",
+    "HipCentreFit", "KneeTrialFit", "Measurement",
     "calibrate", "default_generic_osim", "fit_knee_trial", "functional_hip_centre",
-    "measurement_scale_factors", "place_markers", "scale_osim", "sphere_fit",
+    "measurement_scale_factors", "measurements_for", "place_markers", "scale_osim",
+    "sphere_fit",
 ]
-
-
-@dataclass(frozen=True)
-class Measurement:
-    """A scale measurement: marker pairs and the bodies their mean ratio scales."""
-
-    name: str
-    pairs: tuple[tuple[str, str], ...]
-    bodies: tuple[str, ...]
 
 
 GAIT2392_MEASUREMENTS: tuple[Measurement, ...] = (
@@ -158,6 +162,53 @@ class MeasurementResult:
     model: tuple[float, ...]
     factor: float
     bodies: tuple[str, ...]
+
+
+def measurements_for(marker_set: MarkerSet,
+                     measurements: Sequence[Measurement] = GAIT2392_MEASUREMENTS, *,
+                     given: Sequence[str] = (), bodies: Sequence[str] | None = None
+                     ) -> tuple[tuple[Measurement, ...], tuple[str, ...]]:
+    """The measurements that ``marker_set`` can make, with notes on what was left out.
+
+    Pair names are the generic ones (gait2392's ``R.ASIS``) or the set's own: each is looked
+    up among the set's names and its markers' ``landmark`` names (``RASI`` standing for
+    ``R.ASIS`` makes ``R.ASIS-L.ASIS`` the pair ``RASI-LASI``). Pairs whose markers the set
+    lacks are left out (noted: OpenSim's setups also name the left leg), bodies outside
+    ``bodies`` (the limb's) are left out, and measurements whose bodies are all ``given``
+    (manual factors) are not needed. A needed measurement with no pair left raises
+    :class:`InputError` naming the missing markers and the fixes."""
+    names = marker_set.landmark_names()
+    out: list[Measurement] = []
+    notes: list[str] = []
+    for m in measurements:
+        mb = tuple(b for b in m.bodies if bodies is None or b in bodies)
+        if not mb:
+            notes.append(f"measurement {m.name!r} left out: it scales no body of the limb "
+                         f"({', '.join(m.bodies)})")
+            continue
+        if all(b in given for b in mb):
+            notes.append(f"measurement {m.name!r} not made: its bodies ({', '.join(mb)}) have "
+                         "manual factors")
+            continue
+        pairs, lacking = [], []
+        for a, b in m.pairs:
+            if a in names and b in names:
+                pairs.append((names[a], names[b]))
+            else:
+                lacking += [x for x in (a, b) if x not in names]
+        if not pairs:
+            want = " and ".join(f"{a}-{b}" for a, b in m.pairs)
+            raise InputError(
+                f"measurement {m.name!r} ({want} -> {', '.join(mb)}) cannot be made: marker set "
+                f"{marker_set.name!r} has no marker named or standing for (landmark) "
+                f"{', '.join(dict.fromkeys(lacking))}; give --measurement "
+                f"{m.name}=A-B:{','.join(mb)} with two of its markers, or --manual-scale "
+                f"BODY=FACTOR for {', '.join(mb)}")
+        if lacking:
+            notes.append(f"measurement {m.name!r}: pairs with {', '.join(dict.fromkeys(lacking))} "
+                         "left out (not in the marker set)")
+        out.append(Measurement(m.name, tuple(pairs), mb))
+    return tuple(out), tuple(notes)
 
 
 def measurement_scale_factors(model: LimbModel, marker_set: MarkerSet, static: MarkerData,
@@ -264,24 +315,46 @@ def scale_osim(osim: OsimModel, factors: Mapping[str, Scale3], mass: float | Non
 
 
 # ----------------------------------------------------------------------------- placement
+HOLD_WEIGHT = 1e8
+"""Weight [1/rad^2 or 1/m^2] of a held coordinate in the static-pose IK (markers weigh 1 to
+1000 per m^2): a held coordinate moves by well under 0.01 deg."""
+
+PLACEMENT_STARTS: tuple[tuple[float, float], ...] = ((0.0, 0.0), (30.0, 30.0), (-10.0, 60.0))
+"""Extra (hip flexion, knee flexion) starts [deg] of the static-pose IK besides the cold start
+(pelvis from its markers, the leg at 0): rough marker locations can leave more than one
+minimum (a knee bent forward or back)."""
+
+
 @dataclass(frozen=True)
 class PlacementResult:
     """Static-pose IK and marker placement: the pose ``q`` [rad, m] (floating base), marker
-    errors before placement [m] per marker, how far each marker moved [m]."""
+    errors before placement [m] per marker, how far each marker moved [m]; ``minima`` the
+    distinct minima the starts reached, as ``(cost, q)`` sorted by cost (the first is ``q``),
+    ``holds`` the held coordinates [rad, m]."""
 
     q: FloatArray
     coordinates: tuple[str, ...]
     errors: dict[str, float]
     moved: dict[str, float]
+    minima: tuple[tuple[float, FloatArray], ...] = ()
+    holds: dict[str, float] = field(default_factory=dict)
 
 
 def place_markers(model: LimbModel, marker_set: MarkerSet, static: MarkerData,
                   time_range: tuple[float, float] | None = None,
                   weights: Mapping[str, float] | None = None,
-                  coordinate_tasks: Mapping[str, tuple[float, float]] | None = None
+                  coordinate_tasks: Mapping[str, tuple[float, float]] | None = None,
+                  holds: Mapping[str, float] | None = None
                   ) -> tuple[MarkerSet, PlacementResult]:
     """Move the markers onto the static trial (OpenSim's MarkerPlacer): IK of the mean static
-    pose, then ``p_i = R_b^T (y_i - o_b)`` for every marker present in the trial."""
+    pose, then ``p_i = R_b^T (y_i - o_b)`` for every marker present in the trial.
+
+    Robust to rough starting locations (a template's): the IK has no marker-error limit (a
+    rough marker may be far off; only a failed convergence stops it), it starts from the cold
+    start and from :data:`PLACEMENT_STARTS` and keeps the least weighted cost, and ``holds``
+    (coordinate -> value [rad, m]) fix coordinates (weight :data:`HOLD_WEIGHT`) where the
+    markers leave them free or ambiguous (e.g. ``knee_flexion`` when only pelvis and foot
+    markers are bony)."""
     if not model.floating_base:
         raise InputError("place_markers needs a floating-base LimbModel (the static trial is in "
                          "the lab frame)")
@@ -291,12 +364,53 @@ def place_markers(model: LimbModel, marker_set: MarkerSet, static: MarkerData,
     Y = np.nanmean(static.select(present).positions[sel], axis=0)
     if weights is not None:
         weights = {n: weights.get(n, 1.0) for n in present}
-    ik = MarkerIK(model, ms, weights=weights, coordinate_tasks=coordinate_tasks)
+    tasks = dict(coordinate_tasks or {})
+    for name, v in (holds or {}).items():
+        if name not in model.coordinates:
+            raise UnknownNameError("coordinate", name, model.coordinates)
+        lo, hi = model.ranges[model.coordinate_index(name)]
+        if not (lo <= v <= hi):
+            raise CoordinateRangeError(name, v, lo, hi)
+        tasks[name] = (float(v), HOLD_WEIGHT)
+    ik = MarkerIK(model, ms, weights=weights, coordinate_tasks=tasks,
+                  options=IKOptions(max_marker_error=math.inf, cold_iterations=500))
     order = [present.index(n) for n in ik.marker_names]
-    fr = ik.solve_frame(Y[order])
-    if fr.flags & (IKFlags.TOO_FEW_MARKERS | IKFlags.NOT_CONVERGED):
-        raise SolverError(f"{static.where}: the static pose IK failed (flags {fr.flags!r}, "
-                          f"largest marker error {fr.max_error * 1e3:.1f} mm)")
+    y = Y[order]
+    w = ik.weights
+    idx = {c: i for i, c in enumerate(model.coordinates)}
+
+    def cost(q: FloatArray) -> float:
+        e = y - ik.marker_positions(q)
+        ok = np.all(np.isfinite(e), axis=1)
+        c = float(np.sum(w[ok] * np.einsum("ij,ij->i", e[ok], e[ok])))
+        return c + sum(wt * (q[idx[n]] - t) ** 2 for n, (t, wt) in tasks.items() if n in idx)
+
+    ik.reset()
+    first = ik.solve_frame(y)
+    if first.flags & IKFlags.TOO_FEW_MARKERS:
+        raise SolverError(f"{static.where}: the static pose IK failed: the markers present "
+                          f"({', '.join(ik.marker_names)}) do not determine every coordinate; "
+                          "hold the free ones (--hold NAME=VALUE)")
+    found = [(cost(first.q), first)]
+    for hip, knee in PLACEMENT_STARTS:
+        q0 = first.q.copy()
+        q0[idx["hip_flexion"]], q0[idx["knee_flexion"]] = math.radians(hip), math.radians(knee)
+        for n, (t, wt) in tasks.items():
+            if wt >= HOLD_WEIGHT and n in idx:
+                q0[idx[n]] = t
+        ik.reset()
+        fr = ik.solve_frame(y, q0=np.clip(q0, model.ranges[:, 0], model.ranges[:, 1]))
+        found.append((cost(fr.q), fr))
+    found.sort(key=lambda cf: cf[0])
+    c_best, fr = found[0]
+    if fr.flags & IKFlags.NOT_CONVERGED:
+        raise SolverError(f"{static.where}: the static pose IK did not converge (flags "
+                          f"{fr.flags!r}, largest marker error {fr.max_error * 1e3:.1f} mm)")
+    check_upright(fr.q[idx["pelvis_tilt"]], fr.q[idx["pelvis_list"]], static.where)
+    minima: list[tuple[float, FloatArray]] = []
+    for c, f in found:
+        if not any(np.max(np.abs(f.q[6:] - m[1][6:])) < math.radians(1.0) for m in minima):
+            minima.append((c, f.q.copy()))
     cfg = model.configuration(fr.q)
     new: dict[str, Scale3] = {}
     errors: dict[str, float] = {}
@@ -304,14 +418,15 @@ def place_markers(model: LimbModel, marker_set: MarkerSet, static: MarkerData,
     for k, n in enumerate(ik.marker_names):
         m = ms.marker(n)
         M = cfg.body_placement(m.body)
-        y = Y[order[k]]
-        loc = M.rotation.T @ (y - M.translation)
-        errors[n] = float(np.linalg.norm(M.act(np.asarray(m.location)) - y))
+        yk = y[k]
+        loc = M.rotation.T @ (yk - M.translation)
+        errors[n] = float(np.linalg.norm(M.act(np.asarray(m.location)) - yk))
         moved[n] = float(np.linalg.norm(loc - np.asarray(m.location)))
         new[n] = _t3(loc)
     placed = marker_set.replace_locations(
         new, f"{len(new)} markers placed on the static trial {Path(static.where).name}")
-    return placed, PlacementResult(fr.q, model.coordinates, errors, moved)
+    return placed, PlacementResult(fr.q, model.coordinates, errors, moved, tuple(minima),
+                                   dict(holds or {}))
 
 
 # ----------------------------------------------------------------------------- hip centre
@@ -514,7 +629,9 @@ class CalibrationReport:
             mf = sc["mass_factor"]
             if sc.get("manual_factors"):
                 lines.append("  manual factors (override): " + ", ".join(
-                    f"{b} {f:.4f}" for b, f in sc["manual_factors"].items()))
+                    f"{b} {f:.4f}" if isinstance(f, (int, float)) else
+                    f"{b} ({' '.join(f'{v:.4f}' for v in f)})"
+                    for b, f in sc["manual_factors"].items()))
             lines.append(f"  masses x {mf:.4f} ({sc['mass_rule']}); limb mass "
                          f"{sc['limb_mass_kg']:.2f} kg" if mf is not None else
                          f"  masses scaled by each body's volume ratio; limb mass "
@@ -524,6 +641,24 @@ class CalibrationReport:
             lines.append(f"Marker placement: static-pose marker errors RMS {pl['rms_mm']:.1f} mm, "
                          f"max {pl['max_mm']:.1f} mm ({pl['worst']}); markers moved up to "
                          f"{pl['moved_max_mm']:.1f} mm")
+            pose = pl.get("static_pose", {})
+            if pose:
+                lines.append("  static pose: " + ", ".join(
+                    f"{n} {math.degrees(pose[n]):.1f} deg" for n in
+                    ("hip_flexion", "hip_adduction", "hip_rotation", "knee_flexion",
+                     "ankle_dorsiflexion", "subtalar_inversion") if n in pose))
+            if pl.get("holds"):
+                lines.append("  held: " + ", ".join(
+                    f"{n} = {math.degrees(v) if not n.endswith(('_tx', '_ty', '_tz')) else v:g}"
+                    for n, v in pl["holds"].items()))
+            mins = pl.get("minima", [])
+            if len(mins) > 1:
+                lines.append(f"  the IK starts reached {len(mins)} minima: " + "; ".join(
+                    f"cost {m['cost']:.4g}: knee {m['knee_flexion']:.1f} deg, hip "
+                    f"{m['hip_flexion']:.1f} deg" for m in mins) + " (the first is used)")
+                if mins[1]["cost"] < 1.5 * mins[0]["cost"]:
+                    lines.append("  warning: another pose fits almost as well; hold the knee "
+                                 "(--hold knee_flexion=DEG) if the static knee angle is known")
         hp = self.steps.get("hip_centre")
         if isinstance(hp, dict):
             lines.append(f"Functional hip centre ({hp['trial']}, {hp['frames']} frames, thigh "
@@ -568,15 +703,23 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
               knee_trial: MarkerData | None = None,
               measurements: Sequence[Measurement] = GAIT2392_MEASUREMENTS,
               static_time_range: tuple[float, float] | None = None,
-              place: bool = True, manual_factors: Mapping[str, float] | None = None,
-              placement_weights: Mapping[str, float] | None = None) -> CalibrationReport:
+              place: bool = True,
+              manual_factors: Mapping[str, float | Scale3] | None = None,
+              placement_weights: Mapping[str, float] | None = None,
+              coordinate_tasks: Mapping[str, tuple[float, float]] | None = None,
+              holds: Mapping[str, float] | None = None) -> CalibrationReport:
     """Scale ``generic`` to the subject of ``static``, place the markers, optionally fit the
     functional hip centre and the four-bar, and write the model folder ``out`` with
     ``calibration_report.txt`` and ``calibration_report.json``.
 
-    ``manual_factors`` (body -> uniform factor) override the measured ones (OpenSim's
-    ``manualScale`` after ``measurements``); ``placement_weights`` default to
-    :data:`GAIT2392_PLACEMENT_WEIGHTS` (other markers 1)."""
+    ``measurements`` name generic (gait2392) or the set's own markers
+    (:func:`measurements_for`: a marker set of another lab uses them through its markers'
+    ``landmark`` names; measurements whose bodies all have manual factors are not made);
+    ``manual_factors`` (body -> uniform factor or (s_x, s_y, s_z)) override the measured ones
+    (OpenSim's ``manualScale`` after ``measurements``); ``placement_weights`` default to the
+    marker set's own weights, else :data:`GAIT2392_PLACEMENT_WEIGHTS` (other markers 1);
+    ``coordinate_tasks`` of the static-pose IK default to subtalar at 0 (weight 1000);
+    ``holds`` (coordinate -> value [rad, m]) fix coordinates there (:func:`place_markers`)."""
     import tempfile
 
     from offline_tables.model_build import build_model
@@ -584,17 +727,29 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
     out = Path(out)
     steps: dict[str, object] = {"notes": list(marker_set.notes)}
     check_marker_scale(marker_set, static)
+    for b in (manual_factors or {}):
+        if b not in generic.bodies:
+            raise InputError(f"manual scale factor for unknown body {b!r}; the model's bodies "
+                             f"are: {', '.join(generic.bodies)}")
+    meas_spec, meas_notes = measurements_for(marker_set, measurements,
+                                             given=list(manual_factors or {}),
+                                             bodies=[b for b in LIMB_BODIES
+                                                     if b in generic.bodies])
+    steps["notes"] = list(marker_set.notes) + list(meas_notes)
     try:
         is_default = Path(generic.path).resolve() == default_generic_osim().resolve()
     except ModelFileError:
         is_default = False
-    if is_default:  # the shipped limb is gait2392 itself: no rebuild needed
-        meas = measurement_scale_factors(LimbModel(), marker_set, static, measurements,
+    meas: tuple[MeasurementResult, ...] = ()
+    if not meas_spec:
+        pass
+    elif is_default:  # the shipped limb is gait2392 itself: no rebuild needed
+        meas = measurement_scale_factors(LimbModel(), marker_set, static, meas_spec,
                                          static_time_range)
     else:
         with tempfile.TemporaryDirectory(prefix="limb_cal_") as tmp:
             build_model(generic, tmp, marker_set=marker_set)
-            meas = measurement_scale_factors(LimbModel(tmp), marker_set, static, measurements,
+            meas = measurement_scale_factors(LimbModel(tmp), marker_set, static, meas_spec,
                                              static_time_range)
     factors: dict[str, Scale3] = {}
     for m in meas:
@@ -602,10 +757,15 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
             if b in generic.bodies:
                 factors[b] = (m.factor, m.factor, m.factor)
     for b, f in (manual_factors or {}).items():
-        if b not in generic.bodies:
-            raise InputError(f"manual scale factor for unknown body {b!r}; the model's bodies "
-                             f"are: {', '.join(generic.bodies)}")
-        factors[b] = (float(f), float(f), float(f))
+        fv = (float(f), float(f), float(f)) if isinstance(f, (int, float)) else \
+            (float(f[0]), float(f[1]), float(f[2]))
+        factors[b] = fv
+    unscaled = [b for b in ("pelvis", "femur_r", "tibia_r", "talus_r", "calcn_r", "toes_r")
+                if b in generic.bodies and b not in factors]
+    if unscaled:
+        steps["notes"].append(  # type: ignore[attr-defined]
+            f"bodies left at the generic size (no measurement or manual factor): "
+            f"{', '.join(unscaled)}")
     total = sum(b.mass for b in generic.bodies.values())
     scaled = scale_osim(generic, factors, mass)
     limb_mass = sum(scaled.bodies[b].mass for b in ("pelvis", "femur_r", "tibia_r", "talus_r",
@@ -618,7 +778,8 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
                           "model_mm": [1e3 * d for d in m.model], "factor": m.factor,
                           "bodies": list(m.bodies)} for m in meas],
         "factors": {b: list(s) for b, s in factors.items()},
-        "manual_factors": dict(manual_factors or {}),
+        "manual_factors": {b: (f if isinstance(f, (int, float)) else list(f))
+                           for b, f in (manual_factors or {}).items()},
         "mass_factor": (mass / total) if mass is not None else None,
         "mass_rule": (f"subject mass {mass:g} kg / generic {total:.2f} kg" if mass is not None
                       else "volume ratio per body"),
@@ -645,18 +806,26 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
     out.mkdir(parents=True, exist_ok=True)
     build_model(scaled, out, marker_set=ms)
     if place:
-        pw = GAIT2392_PLACEMENT_WEIGHTS if placement_weights is None else placement_weights
+        pw = placement_weights if placement_weights is not None else (
+            marker_set.placement_weights() or GAIT2392_PLACEMENT_WEIGHTS)
+        tasks = {"subtalar_inversion": (0.0, 1000.0)} if coordinate_tasks is None else \
+            dict(coordinate_tasks)
         ms, pr = place_markers(LimbModel(out, floating_base=True), ms, static,
-                               static_time_range, weights=pw,
-                               coordinate_tasks={"subtalar_inversion": (0.0, 1000.0)})
+                               static_time_range, weights=pw, coordinate_tasks=tasks,
+                               holds=holds)
         ms.save(out / "markers.json")
         worst = max(pr.errors, key=lambda k: pr.errors[k])
         ev = np.array(list(pr.errors.values()))
+        ci = {c: i for i, c in enumerate(pr.coordinates)}
         steps["marker_placement"] = {
             "rms_mm": float(np.sqrt(np.mean(ev ** 2))) * 1e3, "max_mm": float(ev.max()) * 1e3,
             "worst": worst, "moved_max_mm": max(pr.moved.values()) * 1e3,
             "errors_mm": {k: 1e3 * v for k, v in pr.errors.items()},
-            "static_pose": dict(zip(pr.coordinates, pr.q.tolist(), strict=True))}
+            "static_pose": dict(zip(pr.coordinates, pr.q.tolist(), strict=True)),
+            "holds": dict(pr.holds),
+            "minima": [{"cost": c, **{n: math.degrees(float(q[ci[n]])) for n in
+                                       ("hip_flexion", "knee_flexion", "ankle_dorsiflexion")}}
+                       for c, q in pr.minima]}
     if knee_trial is not None:
         knee = scaled.joint_of_body("tibia_r")
         kt = fit_knee_trial(ms, knee_trial, np.asarray(knee.parent.translation))

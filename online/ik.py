@@ -31,6 +31,13 @@ Method
     given by a weighted Kabsch fit of the pelvis markers (floating base) and the other
     coordinates at 0.
 
+Upright check
+    The trial must be in OpenSim's axes (Y up, gravity along -Y: what ``limb estimate``
+    assumes). With a floating pelvis, the angle between the pelvis's up axis and Y is
+    ``acos(cos(tilt) cos(list))`` (``R = Rz(tilt) Rx(list) Ry(rotation)``); :meth:`MarkerIK.solve`
+    refuses a trial whose median angle exceeds :data:`UPRIGHT_LIMIT_DEG` (a z-up lab gives
+    about 90 deg), with a :class:`~limb.errors.DataFileError` naming the fix.
+
 Missing markers
     A NaN marker leaves that frame's fit (flag ``MISSING_MARKERS``). A frame whose present
     markers do not determine every coordinate (the column-scaled Jacobian of the present
@@ -53,16 +60,48 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dposv as _dposv
 
 from limb.conventions import COORDINATES, FROM_OPENSIM
-from limb.errors import InputError, UnknownNameError
+from limb.errors import DataFileError, InputError, UnknownNameError
 from limb.io.coordinates import coordinates_to_opensim
 from limb.io.storage import write_storage
 from limb.io.trc import MarkerData
 from limb.markers import IKSetup, MarkerSet, check_marker_names, check_marker_scale
 from limb.model import FLOATING_COORDINATES, LimbModel
 
-__all__ = ["IKFlags", "IKFrame", "IKOptions", "IKResult", "MarkerIK", "kabsch"]
+__all__ = ["UPRIGHT_LIMIT_DEG", "IKFlags", "IKFrame", "IKOptions", "IKResult", "MarkerIK",
+           "check_upright", "kabsch", "pelvis_up_angle"]
 
 FloatArray = NDArray[np.float64]
+
+
+UPRIGHT_LIMIT_DEG = 45.0
+"""Largest median angle [deg] between the pelvis's up axis and Y that a trial may have."""
+
+
+def pelvis_up_angle(tilt: ArrayLike, list_: ArrayLike) -> FloatArray:
+    """Angle [deg] between the pelvis's up axis and Y for ``pelvis_tilt``, ``pelvis_list``
+    [rad]: ``acos(cos(tilt) cos(list))``."""
+    c = np.cos(np.asarray(tilt, dtype=float)) * np.cos(np.asarray(list_, dtype=float))
+    return np.asarray(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def check_upright(tilt: ArrayLike, list_: ArrayLike, where: str,
+                  limit: float = UPRIGHT_LIMIT_DEG) -> float:
+    """The median pelvis up angle [deg] over the finite samples (NaN if none); raises
+    :class:`DataFileError` when it exceeds ``limit`` (module doc)."""
+    t = np.asarray(tilt, dtype=float).reshape(-1)
+    li = np.asarray(list_, dtype=float).reshape(-1)
+    ok = np.isfinite(t) & np.isfinite(li)
+    if not ok.any():
+        return math.nan
+    ang = float(np.median(pelvis_up_angle(t[ok], li[ok])))
+    if ang > limit:
+        raise DataFileError(
+            f"{where}: the pelvis lies on its side (its up axis is {ang:.0f} deg from Y; median "
+            f"pelvis_tilt {math.degrees(float(np.median(t[ok]))):.1f} deg, pelvis_list "
+            f"{math.degrees(float(np.median(li[ok]))):.1f} deg; at most {limit:g} deg allowed): "
+            "the markers are not in OpenSim's axes (Y up, gravity along -Y); convert them with "
+            "'limb lab import' or give --lab-axes auto (or the axes, e.g. 'X=-y,Y=z,Z=-x')")
+    return ang
 
 
 class IKFlags(enum.IntFlag):
@@ -132,6 +171,15 @@ class IKResult:
     marker_names: tuple[str, ...]
     marker_errors: FloatArray
     locked: dict[str, float]
+
+    def pelvis_up_angle(self) -> float:
+        """Median angle [deg] between the pelvis's up axis and Y over the solved frames (NaN
+        for a fixed base or no solved frame)."""
+        if "pelvis_tilt" not in self.coordinates:
+            return math.nan
+        a = pelvis_up_angle(self.column("pelvis_tilt"), self.column("pelvis_list"))
+        a = a[np.isfinite(a)]
+        return float(np.median(a)) if a.size else math.nan
 
     def column(self, name: str) -> FloatArray:
         """The series of coordinate ``name``."""
@@ -388,7 +436,7 @@ class MarkerIK:
             tilt, lst, rot = _zxy_angles(R)
         else:
             R = np.eye(3)
-            t = np.nanmean(y[present], axis=0)
+            t = y[present].mean(axis=0) if present.any() else np.zeros(3)
             tilt = lst = rot = 0.0
         fi = self._fl_idx
         q[fi[0]], q[fi[1]], q[fi[2]] = tilt, lst, rot
@@ -559,13 +607,14 @@ class MarkerIK:
 
     # ------------------------------------------------------------------ a trial
     def solve(self, data: MarkerData, *, allow_missing: bool = False,
-              time_range: tuple[float, float] | None = None) -> IKResult:
+              time_range: tuple[float, float] | None = None, upright: bool = True) -> IKResult:
         """IK of every frame of ``data`` (in time order, warm-started).
 
         Every marker the IK uses must be a column of ``data``; otherwise
         :class:`~limb.errors.DataFileError` lists the missing, the expected and the present
         names, unless ``allow_missing`` (absent markers then count as missing in every frame).
-        ``time_range`` [s] keeps frames with ``t0 <= t <= t1``."""
+        ``time_range`` [s] keeps frames with ``t0 <= t <= t1``. With ``upright`` (and a
+        floating pelvis) a trial whose pelvis lies on its side is refused (module doc)."""
         if not allow_missing:
             check_marker_names(self.marker_names, data.names, data.where)
         check_marker_scale(self._marker_set, data)
@@ -596,8 +645,11 @@ class MarkerIK:
             if not fr.flags & IKFlags.TOO_FEW_MARKERS:
                 X, _ = self._kin(fr.q, want_j=False)
                 merr[f] = np.linalg.norm(pos[f] - X, axis=1)
-        return IKResult(t[sel].copy(), self.model.coordinates, Q, flags, rms, mx, nm, its,
-                        self.marker_names, merr, dict(self.model.locked))
+        res = IKResult(t[sel].copy(), self.model.coordinates, Q, flags, rms, mx, nm, its,
+                       self.marker_names, merr, dict(self.model.locked))
+        if upright and self._floating:
+            check_upright(res.column("pelvis_tilt"), res.column("pelvis_list"), data.where)
+        return res
 
 
 def write_ik_mot(result: IKResult, path: str | Path) -> None:
