@@ -23,6 +23,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "limb.app.commands.tables",
     "limb.app.commands.estimate",
     "limb.app.commands.markers",
+    "limb.app.commands.lab",
     "limb.app.commands.view",
     "limb.app.commands.demo",
 )

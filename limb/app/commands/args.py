@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from limb.errors import OptionError
+
+if TYPE_CHECKING:
+    from limb.markers import Measurement
 
 
 def lock_argument(text: str) -> tuple[str, float]:
@@ -18,3 +22,49 @@ def lock_argument(text: str) -> tuple[str, float]:
         raise OptionError(
             f"lock {text!r} must be COORDINATE=VALUE_DEG, e.g. subtalar_inversion=0")
     return name, math.radians(v)
+
+
+def hold_argument(text: str) -> tuple[str, float]:
+    """``COORDINATE=VALUE`` (``--hold``) -> ``(limb name, value [rad or m])``: a limb name
+    (``knee_flexion=5``) or an OpenSim gait2392 name with its sign (``knee_angle_r=-5``);
+    degrees, metres for ``pelvis_tx/ty/tz``."""
+    from limb.conventions import COORDINATES, FROM_OPENSIM
+    from limb.model import FLOATING_COORDINATES
+
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    try:
+        v = float(value)
+    except ValueError:
+        v = math.nan
+    valid = (*COORDINATES, *FLOATING_COORDINATES, *FROM_OPENSIM)
+    if not sep or not math.isfinite(v) or name not in valid:
+        raise OptionError(
+            f"hold {text!r} must be COORDINATE=VALUE (degrees; metres for pelvis_tx/ty/tz), "
+            f"e.g. knee_flexion=5; valid coordinates: {', '.join(valid)}")
+    if name in FROM_OPENSIM:
+        name, sign = FROM_OPENSIM[name]
+        v *= sign
+    return name, v if name.endswith(("_tx", "_ty", "_tz")) else math.radians(v)
+
+
+def measurement_argument(text: str) -> Measurement:
+    """``NAME=A-B[,C-D...]:BODY[,BODY...]`` (``--measurement``) ->
+    :class:`limb.markers.Measurement`, e.g. ``foot=RCAL-RMT1:calcn_r,toes_r``."""
+    from limb.markers import Measurement
+
+    example = "e.g. foot=RCAL-RMT1:calcn_r,toes_r"
+    name, sep, rest = text.partition("=")
+    pairs_t, sep2, bodies_t = rest.rpartition(":")
+    if not sep or not sep2 or not name.strip() or not bodies_t.strip() or not pairs_t.strip():
+        raise OptionError(f"measurement {text!r} must be NAME=A-B[,C-D]:BODY[,BODY], {example}")
+    pairs = []
+    for p in pairs_t.split(","):
+        ab = [s.strip() for s in p.split("-")]
+        if len(ab) != 2 or not all(ab):
+            raise OptionError(f"measurement {text!r}: marker pair {p.strip()!r} must be two "
+                              f"marker names joined by one '-' ({example}; for names with '-' "
+                              "use --scale-setup)")
+        pairs.append((ab[0], ab[1]))
+    bodies = tuple(b.strip() for b in bodies_t.split(",") if b.strip())
+    return Measurement(name.strip(), tuple(pairs), bodies)

@@ -1,4 +1,5 @@
-"""``limb scale`` (subject calibration from marker trials) and ``limb ik`` (marker IK to .mot)."""
+"""``limb scale`` (subject calibration from marker trials), ``limb ik`` (marker IK to .mot) and
+``limb markers template`` (a marker set for any marker set)."""
 
 from __future__ import annotations
 
@@ -8,22 +9,53 @@ import time
 from pathlib import Path
 from typing import Any
 
+from limb.app.commands.args import hold_argument, measurement_argument
 from limb.errors import DataFileError, InputError
 
 
-def read_markers(path: str | Path) -> object:
-    """:class:`limb.io.trc.MarkerData` of a ``.trc`` or ``.c3d`` file (units from the file)."""
+def read_markers(path: str | Path, lab_axes: object = None, body_map: object = None
+                 ) -> object:
+    """:class:`limb.io.trc.MarkerData` of a ``.trc`` or ``.c3d`` file (units from the file),
+    turned into OpenSim axes by ``lab_axes`` (``"auto"``, a :class:`limb.lab.axes.LabAxes`;
+    None: as in the file), printing what was decided."""
     p = Path(path)
     ext = p.suffix.lower()
+    corners: list[Any] = []
     if ext == ".trc":
         from limb.io.trc import read_trc
 
-        return read_trc(p)
-    if ext == ".c3d":
+        data = read_trc(p)
+    elif ext == ".c3d":
         from limb.io.c3d import read_c3d
 
-        return read_c3d(p).markers
-    raise DataFileError(f"{p}: unknown marker file type '{ext}'; valid types are: .trc, .c3d")
+        c3d = read_c3d(p)
+        data, corners = c3d.markers, [fp.corners for fp in c3d.force_plates]
+    else:
+        raise DataFileError(f"{p}: unknown marker file type '{ext}'; valid types are: .trc, "
+                            ".c3d")
+    if lab_axes is None:
+        return data
+    from limb.lab.trial import resolve_axes
+
+    axes = resolve_axes(lab_axes, data, corners, body_map)  # type: ignore[arg-type]
+    print(f"{p.name}: lab axes ({axes.how}): {axes.describe()}")
+    for r in axes.reasons:
+        print(f"  {r}")
+    return axes.markers(data)
+
+
+def _axes_for(args: argparse.Namespace, path: str) -> object:
+    """``--lab-axes`` of a command whose outputs are in body frames: given, else ``auto`` for
+    a .c3d file and none (the file's axes) for a .trc file."""
+    if args.lab_axes is not None:
+        return args.lab_axes
+    return "auto" if Path(path).suffix.lower() == ".c3d" else None
+
+
+def _lab_axes(text: str) -> object:
+    from limb.lab.axes import lab_axes_argument
+
+    return lab_axes_argument(text)
 
 
 def _time_range(v: list[float] | None) -> tuple[float, float] | None:
@@ -73,13 +105,39 @@ def _scale(args: argparse.Namespace) -> int:
         ms = marker_set_from_osim(generic)
     else:
         raise InputError(f"{osim_path}: the model has no <MarkerSet>; give --marker-set")
-    static = read_markers(args.static)
-    hip = read_markers(args.hip_trial) if args.hip_trial else None
-    knee = read_markers(args.knee_trial) if args.knee_trial else None
-    rep = calibrate(generic, ms, static, args.output, mass=args.mass,  # type: ignore[arg-type]
+    from limb.conventions import FROM_OPENSIM
+    from limb.markers import read_scale_setup
+    from offline_tables.calibration import GAIT2392_MEASUREMENTS
+
+    setup = read_scale_setup(args.scale_setup) if args.scale_setup else None
+    base = list(setup.measured if setup is not None and setup.measured
+                else GAIT2392_MEASUREMENTS)
+    for m in args.measurement or []:
+        base = [b for b in base if b.name != m.name] + [m]
+    manual: dict[str, Any] = dict(setup.manual_scales) if setup is not None else {}
+    manual.update(_manual(args.manual_scale or []))
+    mass = args.mass if args.mass is not None else (setup.mass if setup is not None else None)
+    time_range = _time_range(args.time_range) or (setup.time_range if setup else None)
+    weights = setup.placement_weights if setup is not None and setup.placement_weights \
+        else None
+    tasks = None
+    if setup is not None and setup.coordinate_tasks:
+        tasks = {}
+        for os_name, (vt, v, w) in setup.coordinate_tasks.items():
+            if os_name in FROM_OPENSIM and vt != "from_file":
+                name, sign = FROM_OPENSIM[os_name]
+                tasks[name] = (sign * v if vt == "manual_value" else 0.0, w)
+    static = read_markers(args.static, _axes_for(args, args.static))
+    hip = read_markers(args.hip_trial, _axes_for(args, args.hip_trial)) if args.hip_trial \
+        else None
+    knee = read_markers(args.knee_trial, _axes_for(args, args.knee_trial)) if args.knee_trial \
+        else None
+    rep = calibrate(generic, ms, static, args.output, mass=mass,  # type: ignore[arg-type]
                     hip_trial=hip, knee_trial=knee,  # type: ignore[arg-type]
-                    static_time_range=_time_range(args.time_range),
-                    manual_factors=_manual(args.manual_scale or []))
+                    static_time_range=time_range, measurements=base, manual_factors=manual,
+                    placement_weights=weights, coordinate_tasks=tasks,
+                    holds=dict(args.hold or []),
+                    place=setup.place if setup is not None else True)
     print(rep.text(), end="")
     print(f"subject model written to {args.output} (report: calibration_report.txt)")
     return 0
@@ -96,7 +154,7 @@ def _ik(args: argparse.Namespace) -> int:
     lock = {"subtalar_inversion": 0.0} if args.lock_subtalar else None
     model = LimbModel(folder, floating_base=not args.fixed_base, lock=lock)
     ms = model_marker_set(folder)
-    data = read_markers(args.markers)
+    data = read_markers(args.markers, args.lab_axes)
     time_range = _time_range(args.time_range)
     if args.setup:
         setup = read_ik_setup(args.setup)
@@ -123,10 +181,32 @@ def _ik(args: argparse.Namespace) -> int:
     print(f"marker errors: RMS {rms:.1f} mm, max {mx:.1f} mm")
     print(f"frames with missing markers: {miss}; not solved (too few markers): {few}; "
           f"not converged: {nc}; at a joint limit: {lim}")
+    up = res.pelvis_up_angle()
+    if up > 25.0:
+        print(f"WARNING: the pelvis's up axis is {up:.0f} deg from Y (median): is the lab's "
+              "vertical OpenSim's Y? (limb estimate applies gravity along -Y; --lab-axes)")
     if rms > 20.0:
         print(f"warning: marker errors of {rms:.0f} mm RMS mean the model does not fit this "
               "subject: scale it first (limb scale --static ...) and give --model subject/")
     print(f"written {args.output} (OpenSim names and signs, degrees)")
+    return 0
+
+
+def _template(args: argparse.Namespace) -> int:
+    from limb.lab.names import read_body_map
+    from limb.lab.template import marker_set_template
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".json":
+        raise InputError(f"-o {out}: the marker set is written as .json")
+    bodies = read_body_map(args.bodies)
+    static = read_markers(args.static, _axes_for(args, args.static), bodies)
+    ms, rep = marker_set_template(static, bodies,  # type: ignore[arg-type]
+                                  time_range=_time_range(args.time_range),
+                                  holds=dict(args.hold or []))
+    ms.save(out)
+    print("\n".join(rep.lines()))
+    print(f"written {out}; next: limb scale --marker-set {out} --static {args.static} ...")
     return 0
 
 
@@ -148,6 +228,20 @@ def register(sub: Any) -> None:
                    help="static-trial frames to average [s]")
     p.add_argument("--manual-scale", action="append", default=None, metavar="BODY=FACTOR",
                    help="override a body's measured scale factor (repeatable)")
+    p.add_argument("--measurement", action="append", type=measurement_argument, default=None,
+                   metavar="NAME=A-B[,C-D]:BODY[,BODY]",
+                   help="a scale measurement from marker pairs (repeatable; replaces the "
+                   "default or setup measurement of that name), e.g. "
+                   "foot=RCAL-RMT1:calcn_r,toes_r")
+    p.add_argument("--scale-setup", default=None, metavar="XML",
+                   help="OpenSim Scale setup: its MeasurementSet, ScaleSet, mass, time range "
+                   "and MarkerPlacer weights (options given here override it)")
+    p.add_argument("--hold", action="append", type=hold_argument, default=None,
+                   metavar="NAME=VALUE", help="hold a coordinate in the static pose "
+                   "[deg; m for pelvis_tx/ty/tz] (repeatable), e.g. knee_flexion=5")
+    p.add_argument("--lab-axes", type=_lab_axes, default=None,
+                   help="lab -> OpenSim axes of the trials: 'auto', 'none' or e.g. "
+                   "'X=-y,Y=z,Z=-x' (default: auto for .c3d, none for .trc)")
     p.add_argument("-o", "--output", required=True, help="subject model folder to write")
     p.set_defaults(func=_scale)
 
@@ -164,5 +258,36 @@ def register(sub: Any) -> None:
     q.add_argument("--lock-subtalar", action="store_true", help="hold subtalar_inversion at 0")
     q.add_argument("--fixed-base", action="store_true",
                    help="markers are in the pelvis frame (robot set-ups): no pelvis coordinates")
+    q.add_argument("--lab-axes", type=_lab_axes, default=None,
+                   help="turn the markers into OpenSim's axes: 'auto' or e.g. 'X=-y,Y=z,Z=-x' "
+                   "(default: as in the file; the loads must then be in the same axes)")
     q.add_argument("-o", "--output", required=True, help=".mot file to write")
     q.set_defaults(func=_ik)
+
+    t = sub.add_parser("markers", help="marker sets: a template for any marker set",
+                       description="Marker sets for the limb.")
+    ts = t.add_subparsers(dest="markers_command", metavar="COMMAND")
+    tt = ts.add_parser("template", help="a marker set from a static trial and a name -> body "
+                       "map", description="Make a marker set (markers.json) for any marker set "
+                       "from a static trial and a marker name -> body map; refine it with "
+                       "'limb scale --marker-set markers.json'.")
+    tt.add_argument("--static", required=True, help="static trial (.c3d or .trc)")
+    tt.add_argument("--bodies", required=True, metavar="MAP",
+                    help="marker name -> body map (.json): a body name, or {body, landmark "
+                    "(a gait2392 marker it stands for), location, weight}")
+    tt.add_argument("-o", "--output", required=True, help="marker set .json to write")
+    tt.add_argument("--time-range", type=float, nargs=2, default=None, metavar=("T0", "T1"),
+                    help="static-trial frames to average [s]")
+    tt.add_argument("--hold", action="append", type=hold_argument, default=None,
+                    metavar="NAME=DEG", help="the static pose's coordinates other than 0 "
+                    "(repeatable), e.g. knee_flexion=5")
+    tt.add_argument("--lab-axes", type=_lab_axes, default=None,
+                    help="'auto', 'none' or e.g. 'X=-y,Y=z,Z=-x' (default: auto for .c3d, none "
+                    "for .trc)")
+    tt.set_defaults(func=_template)
+
+    def _help(_args: argparse.Namespace) -> int:
+        t.print_help()
+        return 1
+
+    t.set_defaults(func=_help)
