@@ -141,3 +141,33 @@ def test_real_vicon_file(tmp_path) -> None:
     # raw ezc3d values during right support point up (the sign note of limb.io.c3d)
     fz = read_c3d(REAL).force_plates[1].force[:, 2]
     assert fz.max() > 900.0 and fz.min() > -30.0
+
+
+def test_real_vicon_walk_through_template_scale_ik_estimate(tmp_path, capsys) -> None:
+    """The walk of test_walking.c3d with a marker set built from its own markers."""
+    bodies = Path(__file__).resolve().parents[1] / "examples" / "lab" / "opensim_c3d_bodies.json"
+    d = tmp_path / "tw"
+    assert main(["lab", "import", str(REAL), "--bodies", str(bodies), "-o", str(d),
+                 "--no-plots"]) == 0
+    trc = str(d / "test_walking.trc")
+    window = ["--time-range", "1.89", "1.93"]  # right mid-stance
+    assert main(["markers", "template", "--static", trc, *window, "--bodies", str(bodies),
+                 "-o", str(d / "markers.json")]) == 0
+    assert main(["scale", "--marker-set", str(d / "markers.json"), "--static", trc, *window,
+                 "--measurement", "pelvis=RASI-LASI,RASI-RPSI,LASI-LPSI:pelvis",
+                 "--measurement", "foot=RCAL-RMT1:calcn_r,toes_r", "--hold", "pelvis_list=0",
+                 "-o", str(d / "subject")]) == 0
+    assert main(["ik", "--model", str(d / "subject"), "--markers", trc, "-o",
+                 str(d / "ik.mot")]) == 0
+    out = capsys.readouterr().out
+    assert "IK of 806 frames with 17 markers" in out
+    assert main(["estimate", "--model", str(d / "subject"), "--kinematics", str(d / "ik.mot"),
+                 "--loads-xml", str(d / "test_walking_loads.xml"), "--solver", "dual", "-o",
+                 str(d / "forces.sto")]) == 0
+    st = read_storage(d / "forces.sto")
+    stance = (st.time >= 1.647) & (st.time <= 2.249)  # the right foot on plate 2
+    kc = st.column("knee_contact_normal_N")[stance]
+    assert np.isfinite(kc).all() and np.all(st.column("flags")[stance] == 0)
+    assert 2000.0 < kc.max() < 4000.0, kc.max()  # about 2.9 kN at the loading response
+    knee = -read_storage(d / "ik.mot").column("knee_angle_r")
+    assert -5.0 < np.nanmin(knee) and np.nanmax(knee) < 75.0  # walking: about 0 to 65 deg
