@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from limb.conventions import FROM_OPENSIM
 from limb.errors import DataFileError, InputError, ModelFileError, UnknownNameError
 from limb.io.atomic import atomic_write
 from limb.io.trc import MarkerData
@@ -47,8 +48,8 @@ __all__ = [
     "LIMB_BODIES", "MARKER_SET_FILE", "MARKER_SET_FORMAT", "MARKER_SET_FORMAT_VERSION",
     "SCALE_RANGE", "IKSetup", "Marker", "MarkerSet", "Measurement", "ScaleSetup",
     "check_marker_names", "check_marker_scale", "default_marker_set", "marker_distance_ratio",
-    "load_marker_set", "marker_set_from_osim", "model_marker_set", "read_ik_setup",
-    "read_opensim_marker_set", "read_scale_setup",
+    "limb_coordinate_tasks", "load_marker_set", "marker_set_from_osim", "model_marker_set",
+    "read_ik_setup", "read_opensim_marker_set", "read_scale_setup",
 ]
 
 MARKER_SET_FORMAT = "limb-marker-set"
@@ -419,6 +420,29 @@ def read_ik_setup(path: str | Path) -> IKSetup:
         raise InputError(f"{p}: the IK setup has no applied IKMarkerTask")
     return IKSetup(weights, ctasks, time_range, text(tool, "marker_file"),
                    text(tool, "model_file"), str(p))
+
+
+def limb_coordinate_tasks(tasks: Mapping[str, tuple[str, float, float]]
+                          ) -> dict[str, tuple[float, float]]:
+    """OpenSim coordinate tasks (name -> ``(value_type, value, weight)``, as
+    :class:`IKSetup` and :class:`ScaleSetup` hold them) -> limb coordinate -> ``(target [rad
+    or m], weight)``: names and signs through :data:`limb.conventions.FROM_OPENSIM` (the
+    ``ground_pelvis`` names as they are); ``default_value`` targets are 0 (the gait2392
+    defaults); tasks on coordinates the limb lacks (mtp, left leg) and ``from_file`` tasks
+    (not supported) are left out."""
+    out: dict[str, tuple[float, float]] = {}
+    for os_name, (vt, v, w) in tasks.items():
+        if os_name in FROM_OPENSIM:
+            name, sign = FROM_OPENSIM[os_name]
+        elif os_name in _TRANSLATIONS or os_name in ("pelvis_tilt", "pelvis_list",
+                                                     "pelvis_rotation"):
+            name, sign = os_name, 1.0
+        else:
+            continue
+        if vt == "from_file":
+            continue
+        out[name] = (sign * v if vt == "manual_value" else 0.0, w)
+    return out
 
 
 SCALE_RANGE: tuple[float, float] = (0.4, 2.5)

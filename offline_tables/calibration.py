@@ -392,7 +392,7 @@ def place_markers(model: LimbModel, marker_set: MarkerSet, static: MarkerData,
                           f"({', '.join(ik.marker_names)}) do not determine every coordinate; "
                           "hold the free ones (--hold NAME=VALUE)")
     found = [(cost(first.q), first)]
-    for hip, knee in PLACEMENT_STARTS:
+    for hip, knee in PLACEMENT_STARTS if "hip_flexion" in idx and "knee_flexion" in idx else ():
         q0 = first.q.copy()
         q0[idx["hip_flexion"]], q0[idx["knee_flexion"]] = math.radians(hip), math.radians(knee)
         for n, (t, wt) in tasks.items():

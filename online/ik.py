@@ -59,12 +59,18 @@ import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg.lapack import dposv as _dposv
 
-from limb.conventions import COORDINATES, FROM_OPENSIM
+from limb.conventions import COORDINATES
 from limb.errors import DataFileError, InputError, UnknownNameError
 from limb.io.coordinates import coordinates_to_opensim
 from limb.io.storage import write_storage
 from limb.io.trc import MarkerData
-from limb.markers import IKSetup, MarkerSet, check_marker_names, check_marker_scale
+from limb.markers import (
+    IKSetup,
+    MarkerSet,
+    check_marker_names,
+    check_marker_scale,
+    limb_coordinate_tasks,
+)
 from limb.model import FLOATING_COORDINATES, LimbModel
 
 __all__ = ["UPRIGHT_LIMIT_DEG", "IKFlags", "IKFrame", "IKOptions", "IKResult", "MarkerIK",
@@ -362,17 +368,8 @@ class MarkerIK:
         signs, :data:`limb.conventions.FROM_OPENSIM`); ``default_value`` targets are 0 (the
         gait2392 defaults); tasks on coordinates the limb lacks (mtp, left leg) are ignored;
         ``from_file`` tasks are not supported and ignored."""
-        ct: dict[str, tuple[float, float]] = {}
-        for os_name, (vt, v, w) in setup.coordinate_tasks.items():
-            if os_name in FROM_OPENSIM:
-                name, sign = FROM_OPENSIM[os_name]
-            elif os_name in FLOATING_COORDINATES:
-                name, sign = os_name, 1.0
-            else:
-                continue
-            if vt == "from_file" or name not in model.coordinates:
-                continue
-            ct[name] = (sign * v if vt == "manual_value" else 0.0, w)
+        ct = {n: t for n, t in limb_coordinate_tasks(setup.coordinate_tasks).items()
+              if n in model.coordinates}
         return cls(model, marker_set, weights=setup.marker_weights, coordinate_tasks=ct,
                    options=options)
 

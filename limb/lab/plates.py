@@ -14,7 +14,7 @@ Sign convention (checked on real files)
 Per plate, in OpenSim axes (``n`` the plate's upward normal, ``c`` its surface centre)
     1. zero offset (``zero="auto"``): the mean force and moment over the samples where both
        feet are more than 0.25 m (horizontally) from the plate -- the plate is surely unloaded
-       -- are subtracted (the OpenSim files read 14-25 N unloaded); ``"none"`` keeps them;
+       -- are subtracted (OpenSim's Vicon files: 14-20 N); ``"none"`` keeps them;
     2. ``F' = s F``, ``M' = s M`` (about ``c``); loaded where ``F'.n > threshold`` (20 N);
     3. centre of pressure ``p = c + (n x M') / (n . F')`` and the free moment about it
        ``T = M' - (p - c) x F'`` (along ``n``), on the loaded samples;
@@ -177,9 +177,8 @@ def _runs(mask: BoolArray) -> list[tuple[int, int]]:
 
 
 def _frame_index(t_a: FloatArray, t_m: FloatArray) -> NDArray[np.int64]:
-    if t_m.size == 0:
-        return np.zeros(t_a.shape, np.int64)
-    if t_m.size == 1:
+    """The marker frame nearest each analog sample time."""
+    if t_m.size < 2:
         return np.zeros(t_a.shape, np.int64)
     return np.clip(np.rint(np.interp(t_a, t_m, np.arange(t_m.size))), 0,
                    t_m.size - 1).astype(np.int64)

@@ -105,8 +105,7 @@ def _scale(args: argparse.Namespace) -> int:
         ms = marker_set_from_osim(generic)
     else:
         raise InputError(f"{osim_path}: the model has no <MarkerSet>; give --marker-set")
-    from limb.conventions import FROM_OPENSIM
-    from limb.markers import read_scale_setup
+    from limb.markers import limb_coordinate_tasks, read_scale_setup
     from offline_tables.calibration import GAIT2392_MEASUREMENTS
 
     setup = read_scale_setup(args.scale_setup) if args.scale_setup else None
@@ -120,13 +119,8 @@ def _scale(args: argparse.Namespace) -> int:
     time_range = _time_range(args.time_range) or (setup.time_range if setup else None)
     weights = setup.placement_weights if setup is not None and setup.placement_weights \
         else None
-    tasks = None
-    if setup is not None and setup.coordinate_tasks:
-        tasks = {}
-        for os_name, (vt, v, w) in setup.coordinate_tasks.items():
-            if os_name in FROM_OPENSIM and vt != "from_file":
-                name, sign = FROM_OPENSIM[os_name]
-                tasks[name] = (sign * v if vt == "manual_value" else 0.0, w)
+    tasks = limb_coordinate_tasks(setup.coordinate_tasks) if setup is not None and \
+        setup.coordinate_tasks else None
     static = read_markers(args.static, _axes_for(args, args.static))
     hip = read_markers(args.hip_trial, _axes_for(args, args.hip_trial)) if args.hip_trial \
         else None
