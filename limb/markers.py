@@ -11,6 +11,10 @@ File format (JSON, versioned)::
      "units": {"length": "m"}, "notes": ["..."],
      "markers": [{"name": "R.ASIS", "body": "pelvis", "location": [0.02, 0.03, 0.128]}, ...]}
 
+A marker may also carry ``"weight"`` (its placement weight) and ``"landmark"`` (the generic
+marker it stands for, e.g. ``"RASI"`` -> ``"R.ASIS"``), as the templates of
+:mod:`limb.lab.template` do; files without them read as before.
+
 Sources
     :func:`marker_set_from_osim` (an ``.osim`` model's ``<MarkerSet>``, e.g.
     ``subject01_simbody.osim``), :func:`read_opensim_marker_set` (a stand-alone OpenSim
@@ -19,9 +23,11 @@ Sources
     ``limb/markersets/gait2392_scale.json``). Markers on bodies outside the limb (torso, left
     leg) are dropped and the drop is recorded in ``notes``.
 
-IK setups
+IK and Scale setups
     :func:`read_ik_setup` reads an OpenSim ``InverseKinematicsTool`` setup: the marker weights
     (``IKMarkerTask``), the coordinate tasks (``IKCoordinateTask``), the time range.
+    :func:`read_scale_setup` reads a ``ScaleTool`` setup: its measurements, manual scales,
+    mass, time range and MarkerPlacer tasks.
 """
 
 from __future__ import annotations
