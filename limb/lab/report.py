@@ -61,6 +61,9 @@ def plot_report(trial: LabTrial, path: str | Path) -> None:
                 ax.text(0.5 * (c.start + c.stop), y, f"plate {c.plate}"
                         + ("" if c.foot else " (no foot)") + (" partial" if c.partial else ""),
                         ha="center", va="bottom", fontsize=6)
+        peaks = [c.peak for p in L.plates for c in p.contacts]
+        if peaks:
+            ax.set_ylim(top=1.15 * max(peaks))
         ax.axhline(L.threshold, color="0.6", lw=0.6, ls=":", label=f"threshold {L.threshold:g} N")
         ax.legend(loc="upper right", fontsize=6)
     else:
