@@ -197,6 +197,19 @@ class FunctionalDOF:
         out = natural_spline_basis(theta, self.knots, derivative=1) @ self.coef.T
         return out[0] if np.ndim(theta) == 0 else out
 
+    def boxes(self, theta: ArrayLike) -> FloatArray:
+        """(N, 2, n) the band's boxes ``mu(theta) -+ w`` [rad] at ``theta`` (N,) [rad] (the
+        knee entries are ``theta``): the :class:`offline_tables.band.Band` protocol."""
+        th = np.atleast_1d(np.asarray(theta, dtype=float))
+        mu = natural_spline_basis(th, self.knots) @ self.coef.T
+        mu[:, self.knee_index] = th
+        out = np.stack([mu - self.half_width, mu + self.half_width], axis=1)
+        return out
+
+    def kinks(self) -> tuple[float, ...]:
+        """None: the mean functions are C2 splines."""
+        return ()
+
     def residuals(self, q: ArrayLike) -> FloatArray:
         """``q - mu(theta)`` (N, n) [rad] for coordinates ``q`` (N, n) in this order."""
         qa = np.asarray(q, dtype=float)
