@@ -8,7 +8,7 @@ configurations (``lookup_*``: cold rows, the worst case) and along a slow squat 
 (``squat_lookup_*``: consecutive samples reuse the rows), side by side with the baseline
 ``MusclePaths.at(q)`` (direct computation, what the online step falls back to out of band),
 median and p99 [us]; and ``lookup_batch`` over ``--batch`` configurations [samples/s].
-Without ``--table`` the cached default table is used (built on first use, a few minutes).
+Without ``--table`` the cached default table is used (built on first use, 10-20 s).
 Target: lookup p50 <= 5 us.
 """
 
@@ -70,10 +70,11 @@ def main() -> int:
         t_dir.append((c - b) * 1e6)
     # a slow squat through the band (knee 5..100 deg and back, 4 s at 1 kHz, small tremor):
     # consecutive samples use the same table rows, as on a robot
-    fd_nodes, fd_mean = table.theta_nodes, table._a.mean_nodes
+    from offline_tables.fdof import generic_squat
+
     tt = np.arange(0.0, 4.0, 1e-3)
     th = np.radians(5.0) + np.radians(47.5) * (1.0 - np.cos(np.pi * tt / 2.0))
-    QT = np.stack([np.interp(th, fd_nodes, fd_mean[:, j]) for j in range(table.n)], axis=1)
+    QT = generic_squat(table.coordinates).mean(th)  # the generic squat's mean curve
     QT += rng.normal(0.0, np.radians(0.3), QT.shape) * (np.arange(table.n) != table.knee_index)
     t_traj: list[float] = []
     hits = 0

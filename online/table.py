@@ -1,63 +1,83 @@
 """Online lookup of muscle coefficients ``C`` (n x m) and lengths ``L`` (m,) from an offline table.
 
-The table (built by ``limb tables build``, :mod:`offline_tables.table`) covers the functional-DOF
-band: knee flexion ``theta`` in ``[theta_lo, theta_hi]`` and every other coordinate within
-``w_j`` of its mean function ``mu_j(theta)``, intersected with the model's ranges. This module
-only reads it; it never imports the offline code. The default table is found or built by
-:func:`offline_tables.cache.default_table`.
+The table (built by ``limb tables build``, :mod:`offline_tables.table`) covers a band: knee
+flexion ``theta`` in ``[theta_lo, theta_hi]`` and every other coordinate in a box that depends
+on ``theta`` (a functional-DOF band ``mu(theta) +- w``, an envelope of calibration trials, or a
+union of such bands; :mod:`offline_tables.band`). This module only reads it; it never imports
+the offline code. The default table is found or built by :func:`offline_tables.cache.default_table`.
+
+Values and blocks
+    The tabled values are the entries of ``f = [C (n*m); s C_txy (2*m); L (m)]`` (``C_txy``,
+    the knee-translation coefficients, times the lever ``s`` = :data:`KNEE_TRANSLATION_SCALE`;
+    structurally zero entries are not stored). They come in *blocks*: the columns of the
+    muscles that depend on the same coordinates (for the shipped limb: hip-only, hip and knee,
+    knee-only, knee and ankle, ankle-only muscles), each block with its own coordinates
+    ``c_b`` (sorted; the knee among them when its muscles cross it), its own cells and its own
+    monomials. A block whose coordinates exclude the knee is *knee-independent*: one grid of
+    cells serves every knee node.
 
 Interpolation
     The knee span is cut at the *breakpoints* of the muscle geometry in knee flexion (where a
     ``ConditionalPathPoint`` switches, so ``C`` jumps, and at the knots of the moving path
     points' splines, where a derivative jumps) and each piece is divided into equal steps of at
-    most ``h`` (default 3 % of the knee span). A breakpoint carries two nodes, one for each side.
-    At node ``i`` the band box (see below, widened to its neighbours' boxes) is cut into a
-    grid of *cells*: at the breakpoints of the other coordinates that fall inside it (e.g. the
-    hip-flexion switch of iliacus/psoas at 45 deg) and into ``S_ij`` (odd) equal slices along
-    coordinate ``j`` where the curvature needs it (chosen at build time against direct
-    computation, see :mod:`offline_tables.table`). Cell ``c`` holds the second-order Taylor
-    expansion about its middle ``x_ic``::
+    most ``h`` (default 3 % of the knee span). A breakpoint carries two nodes, one for each
+    side. At node ``i`` block ``b``'s box (its own coordinates) is cut into a grid of *cells*:
+    at the breakpoints of its coordinates that fall inside it (e.g. the hip-flexion switch of
+    iliacus/psoas at 45 deg) and into equal slices where the curvature needs it (chosen at build
+    time against direct computation, see :mod:`offline_tables.table`); only the cells that meet
+    the band are tabled. Cell ``c`` holds the second-order Taylor expansion of the block's
+    columns about its middle ``x_ic`` in the block's coordinates::
 
         T_ic(q) = f(x) + sum_j f_j(x) d_j + 1/2 sum_j f_jj(x) d_j^2 + sum_{j<k} f_jk(x) d_j d_k,
-        d = q - x_ic,   f = [C (n*m values); L (m values)]
+        d = q - x_ic,   j, k in c_b
 
-    with all ``n`` coordinates (knee included). For ``theta_i <= theta < theta_{i+1}`` (same
-    breakpoint piece) and ``t = (theta - theta_i) / (theta_{i+1} - theta_i)``::
+    For ``theta_i <= theta < theta_{i+1}`` (same breakpoint piece) and
+    ``t = (theta - theta_i) / (theta_{i+1} - theta_i)``::
 
-        f(q) ~= (1 - t) T_ic(q) + t T_{i+1,c}(q)
+        f(q) ~= (1 - t) T_ic(q) + t T_{i+1,c'}(q)
 
-    so the lookup is continuous in ``q`` inside a breakpoint piece and a cell (it jumps by
-    about the interpolation error across a cell boundary; the mean curve lies inside a cell).
-    The cell of ``q`` at node ``i`` is ``row_base[i] + sum_z cut_stride[z] [q_j(z) >= cut_z]``
-    over the node's cuts. ``L`` uses ``dL/dq = -C`` and
+    (a knee-independent block has the same cell at both nodes: ``T_ic(q)``). The lookup is
+    continuous in ``q`` inside a breakpoint piece and a cell (it jumps by about the
+    interpolation error across a cell boundary). ``L`` uses ``dL/dq = -C`` and
     ``d2L/dq_j dq_k = -(dC_j/dq_k + dC_k/dq_j)/2`` (exact expansion coefficients). In the
-    monomial form used here, row ``r`` of ``M[row]`` (K x P) multiplies ``w_r(d)``::
+    monomial form used here, row ``r`` of the block's ``M[row]`` (K_b x P_b) multiplies
+    ``w_r(d)``::
 
-        w(d) = (1, d_1, ..., d_n, d_a d_b for (a, b) in pairs, a <= b),  K = 1 + n + n(n+1)/2
+        w(d) = (1, d_c for c in c_b, d_a d_b for (a, b) in pairs(c_b), a <= b),
+        K_b = 1 + s + s(s+1)/2,   s = |c_b|
 
-    (the 1/2 of the diagonal terms is folded into ``M``).
+    (the 1/2 of the diagonal terms is folded into ``M``; :func:`block_pairs` gives the pairs).
+
+Cells
+    Block ``b`` at node ``i`` uses grid ``g = node_grid[b, i]`` (-1: the band does not reach
+    the node). The grid's lattice index of ``q`` is ``sum_z cut_stride[z] [q[cut_coord[z]] >=
+    cut_value[z]]`` over its cuts ``z``, and its row ``cell_row[grid_cell_start[g] + index]``
+    (-1: the cell was not tabled, ``q`` is out of band).
 
 Cost
-    One lookup: a bisection in the knee nodes, the box test, the cells, and one (2K) x P
-    matrix-vector product (K = 28, P = 187 stored values for the 6-coordinate, 43-muscle limb:
-    structurally zero entries of C are not stored). At load the columns are regrouped by the
-    monomials they use (:func:`group_columns`): a hip-only muscle has no ankle terms, a
-    cross term of a hip and an ankle coordinate is zero for every muscle. An entry is dropped
+    One lookup: a bisection in the knee nodes, the box test, per block its two cells and one
+    (K_b) x P_b product per node (one for a knee-independent block). At load the columns of a
+    block are regrouped by the monomials they use (:func:`group_blocks`); an entry is dropped
     when its largest value times the largest its monomial can be in the band is at most
-    ``PRUNE_TOL`` = 1e-9 m (1e-5 of the 0.1 mm accuracy target); for the default table 1775 of
-    the 5236 products remain.
+    ``PRUNE_TOL`` = 1e-9 m (1e-5 of the 0.1 mm accuracy target).
 
 Band membership
-    ``q`` is in the band when ``theta_lo <= theta <= theta_hi`` and, with the node boxes
-    ``lo_i = max(mu(theta_i) - w, q_min)``, ``hi_i = min(mu(theta_i) + w, q_max)`` linearly
-    interpolated in ``theta``, ``lo(theta) <= q <= hi(theta)`` for every non-knee coordinate
-    (and ``q`` is finite). Out of band, :meth:`CoefficientTable.lookup`
-    returns ``False`` and the caller computes ``C`` directly (and flags the sample).
+    ``q`` is in the band when ``theta_lo <= theta <= theta_hi``, every non-knee coordinate lies
+    in the node boxes ``box[i]`` (the hull of the band members' boxes) linearly interpolated in
+    ``theta``, and every block's cell is tabled at both nodes (and ``q`` is finite). Out of
+    band, :meth:`CoefficientTable.lookup` returns ``False`` and the caller computes ``C``
+    directly (and flags the sample).
+
+Formats
+    3 (written): the blocks above. 2 (the single-block tables of limb before the blocks, every
+    cell cut along every band coordinate) is still read: it is converted at load into one
+    block over all coordinates with every cell tabled. Every index array is checked at load
+    (:class:`~limb.errors.ArtefactError` ``corrupted``), so no table reaches a kernel with an
+    index out of range.
 """
 
 from __future__ import annotations
 
-import bisect
 import math
 import os
 from dataclasses import dataclass
@@ -68,7 +88,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from limb.artefact import Artefact, canonical_hash, load_artefact
-from limb.errors import InputError
+from limb.errors import ArtefactError, InputError
 from limb.layout import Bundle, array_field, scalar_field
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -76,33 +96,56 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = [
     "KNEE_TRANSLATION_SCALE",
+    "READABLE_FORMATS",
     "TABLE_FORMAT_VERSION",
     "TABLE_KIND",
     "CoefficientTable",
     "TableArrays",
+    "block_pairs",
+    "group_blocks",
     "model_identity",
     "monomial_pairs",
     "rebuild_hint",
 ]
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 TABLE_KIND: Final[str] = "coefficient-table"
-TABLE_FORMAT_VERSION: Final[int] = 2
-"""2: the coefficient rows include the knee translations (``knee_tx``, ``knee_ty``)."""
+TABLE_FORMAT_VERSION: Final[int] = 3
+"""3: blocks of columns with their own coordinates, cells and monomials (2: one block; the
+coefficient rows include the knee translations ``knee_tx``, ``knee_ty`` since 2)."""
+READABLE_FORMATS: Final[tuple[int, ...]] = (2, 3)
+"""The table formats :meth:`CoefficientTable.load` reads (2 is converted to one block)."""
 KNEE_TRANSLATION_SCALE: Final[float] = 0.05
 """[m]: the knee-translation coefficient rows (dimensionless) are stored times this lever, so
 the build tolerance [m] means a comparable accuracy for them; :meth:`lookup` undoes it."""
 PRUNE_TOL: Final[float] = 1e-9
-"""[m] the largest contribution of a dropped (column, monomial) entry, see :func:`group_columns`."""
-_ARRAYS: Final[tuple[str, ...]] = (
-    "theta_nodes", "mean_nodes", "box", "half_width", "ranges", "knee_range", "centres", "M",
-    "row_base", "cut_start", "cut_coord", "cut_value", "cut_stride", "pairs", "columns",
+"""[m] the largest contribution of a dropped (column, monomial) entry, see :func:`group_blocks`."""
+_V3: Final[dict[str, tuple[str, int]]] = {
+    "theta_nodes": ("f", 1), "knee_range": ("f", 1), "ranges": ("f", 2), "box": ("f", 3),
+    "block_coord_start": ("i", 1), "block_coords": ("i", 1), "block_col_start": ("i", 1),
+    "columns": ("i", 1), "block_row_start": ("i", 1), "block_M_start": ("i", 1),
+    "M": ("f", 1), "centres": ("f", 2), "node_grid": ("i", 2), "grid_cut_start": ("i", 1),
+    "grid_cell_start": ("i", 1), "cut_coord": ("i", 1), "cut_value": ("f", 1),
+    "cut_stride": ("i", 1), "cell_row": ("i", 1),
+}
+_V2: Final[tuple[str, ...]] = (
+    "theta_nodes", "box", "ranges", "knee_range", "centres", "M", "row_base", "cut_start",
+    "cut_coord", "cut_value", "cut_stride", "pairs", "columns",
 )
 
 
 def monomial_pairs(n: int) -> NDArray[np.intp]:
     """The ``(a, b)`` index pairs ``a <= b`` of the quadratic monomials, row-major (P2 x 2)."""
     return np.array([(a, b) for a in range(n) for b in range(a, n)], dtype=np.intp).reshape(-1, 2)
+
+
+def block_pairs(s: int) -> tuple[IntArray, IntArray]:
+    """The quadratic monomials of a block with ``s`` coordinates: local index pairs
+    ``(pa, pb)`` with ``pa <= pb``, row-major (the order of the block's ``M`` rows after
+    ``1`` and the ``s`` linear terms)."""
+    p = monomial_pairs(s).astype(np.int64)
+    return np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1])
 
 
 def model_identity(model: LimbModel) -> dict[str, Any]:
@@ -123,23 +166,13 @@ def rebuild_hint(path: str | os.PathLike[str] = "TABLE") -> str:
     return f"rebuild it with 'limb tables build [--calibration TRIAL] [--model DIR] -o {path}'"
 
 
-@dataclass(frozen=True, eq=False)
-class _Arrays:
-    theta_nodes: FloatArray
-    mean_nodes: FloatArray
-    box: FloatArray
-    half_width: FloatArray
-    ranges: FloatArray
-    knee_range: FloatArray
-    centres: FloatArray
-    M: FloatArray
-    row_base: NDArray[np.int64]
-    cut_start: NDArray[np.int64]
-    cut_coord: NDArray[np.int64]
-    cut_value: FloatArray
-    cut_stride: NDArray[np.int64]
-    pairs: NDArray[np.int64]
-    columns: NDArray[np.int64]
+class _Bad(ArtefactError):
+    """An inconsistent table (``corrupted``); :meth:`CoefficientTable.load` adds the path."""
+
+    def __init__(self, detail: str):
+        self.detail = detail
+        super().__init__(f"coefficient table is corrupted ({detail}); {rebuild_hint()}",
+                         "corrupted")
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,14 +183,17 @@ class TableArrays(Bundle):
     ``kn`` the knee's coordinate index, ``klo``/``khi`` [rad] the tabled knee span; ``nodes``
     (N,) [rad] the knee nodes and ``inv`` (N,) their inverse spacings [1/rad] (0 across a
     breakpoint); ``band`` (nb,) the band coordinates, ``B``/``dB`` (N, 2 nb) the node boxes as
-    slacks ``(hi, -lo)`` and their change to the next node; the cells: ``row_base`` (N,),
-    ``cut_start`` (N+1,), ``cut_coord``, ``cut_value`` [rad], ``cut_stride``; ``centres``
-    (rows, n) [rad] the expansion centres; ``pa``/``pb`` the quadratic monomials' index pairs;
-    the grouped coefficients (:func:`group_columns`): ``Mg`` (float32), ``gcols``, ``gstart``,
-    ``gmono``, ``gnmono``, ``goff``, ``gcoef``, and ``ccols`` the coefficient columns' places in
-    ``[C (n*m); C_txy (2*m)]``; ``scale`` [m] the knee-translation rows' lever
-    (:data:`KNEE_TRANSLATION_SCALE`). Plain: ``K`` monomials, ``P`` stored columns, ``n``
-    coordinates, ``m`` muscles."""
+    slacks ``(hi, -lo)`` and their change to the next node. The blocks: ``b_cstart`` (nblk+1,)
+    ranges of ``b_coords`` (their coordinates), ``b_pstart`` ranges of ``b_pa``/``b_pb`` (their
+    quadratic monomials, local coordinate indices), ``b_rstart`` their expansion rows,
+    ``b_cg``/``b_lg`` (nblk+1,) their coefficient and length groups. The cells:
+    ``node_grid`` (nblk, N), ``grid_cut``/``grid_cell`` (ng+1,) each grid's cuts and lattice
+    entries, ``cut_coord``, ``cut_value`` [rad], ``cut_stride``, ``cell_row``; ``centres``
+    (rows, n) [rad] the expansion centres. The grouped coefficients (:func:`group_blocks`):
+    ``Mg`` (float32), ``gdest`` each position's value index in ``[C (n*m); C_txy (2*m); L (m)]``,
+    ``gstart``, ``gmono``, ``gnmono``, ``goff``; ``scale`` [m] the knee-translation rows' lever
+    (:data:`KNEE_TRANSLATION_SCALE`). Plain: ``K`` the largest block's monomials, ``P`` stored
+    positions, ``n`` coordinates, ``m`` muscles."""
 
     name = "table"
     kn: int = scalar_field("int64")
@@ -165,25 +201,32 @@ class TableArrays(Bundle):
     khi: float = scalar_field("float64")
     nodes: FloatArray = array_field("float64", 1)
     inv: FloatArray = array_field("float64", 1)
-    band: NDArray[np.int64] = array_field("int64", 1)
+    band: IntArray = array_field("int64", 1)
     B: FloatArray = array_field("float64", 2)
     dB: FloatArray = array_field("float64", 2)
-    row_base: NDArray[np.int64] = array_field("int64", 1)
-    cut_start: NDArray[np.int64] = array_field("int64", 1)
-    cut_coord: NDArray[np.int64] = array_field("int64", 1)
+    b_cstart: IntArray = array_field("int64", 1)
+    b_coords: IntArray = array_field("int64", 1)
+    b_pstart: IntArray = array_field("int64", 1)
+    b_pa: IntArray = array_field("int64", 1)
+    b_pb: IntArray = array_field("int64", 1)
+    b_rstart: IntArray = array_field("int64", 1)
+    b_cg: IntArray = array_field("int64", 1)
+    b_lg: IntArray = array_field("int64", 1)
+    node_grid: IntArray = array_field("int64", 2)
+    grid_cut: IntArray = array_field("int64", 1)
+    grid_cell: IntArray = array_field("int64", 1)
+    cut_coord: IntArray = array_field("int64", 1)
     cut_value: FloatArray = array_field("float64", 1)
-    cut_stride: NDArray[np.int64] = array_field("int64", 1)
+    cut_stride: IntArray = array_field("int64", 1)
+    cut_run: IntArray = array_field("int64", 1)
+    cell_row: IntArray = array_field("int64", 1)
     centres: FloatArray = array_field("float64", 2)
-    pa: NDArray[np.int64] = array_field("int64", 1)
-    pb: NDArray[np.int64] = array_field("int64", 1)
     Mg: NDArray[np.float32] = array_field("float32", 1)
-    gcols: NDArray[np.int64] = array_field("int64", 1)
-    gstart: NDArray[np.int64] = array_field("int64", 1)
-    gmono: NDArray[np.int64] = array_field("int64", 2)
-    gnmono: NDArray[np.int64] = array_field("int64", 1)
-    goff: NDArray[np.int64] = array_field("int64", 1)
-    gcoef: int = scalar_field("int64")
-    ccols: NDArray[np.int64] = array_field("int64", 1)
+    gdest: IntArray = array_field("int64", 1)
+    gstart: IntArray = array_field("int64", 1)
+    gmono: IntArray = array_field("int64", 2)
+    gnmono: IntArray = array_field("int64", 1)
+    goff: IntArray = array_field("int64", 1)
     scale: float = scalar_field("float64")
     K: int = 0
     P: int = 0
@@ -194,14 +237,179 @@ class TableArrays(Bundle):
     def placeholders(cls, n: int, knee_index: int) -> TableArrays:
         """Arrays of the right types for a kernel run without a table (the lookup then never
         serves: ``klo > khi``)."""
-        i1, f2 = np.zeros(2, dtype=np.int64), np.zeros((2, 2))
-        return cls(knee_index, 1.0, 0.0, np.zeros(2), np.zeros(2), np.zeros(0, np.int64), f2,
-                   f2.copy(), i1, np.zeros(3, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                   np.zeros(0, np.int64), np.zeros((1, n)), np.zeros(0, np.int64),
-                   np.zeros(0, np.int64), np.zeros(1, np.float32), np.zeros(1, np.int64),
-                   np.zeros(1, np.int64), np.zeros((0, 1), np.int64), np.zeros(0, np.int64),
-                   np.zeros(0, np.int64), 0, np.zeros(0, np.int64), KNEE_TRANSLATION_SCALE,
-                   1, 1, n, 0)
+        i0, i1 = np.zeros(0, np.int64), np.zeros(1, np.int64)
+        f2 = np.zeros((2, 2))
+        return cls(knee_index, 1.0, 0.0, np.zeros(2), np.zeros(2), i0.copy(), f2, f2.copy(),
+                   i1.copy(), i0.copy(), i1.copy(), i0.copy(), i0.copy(), i1.copy(), i1.copy(),
+                   i1.copy(), -np.ones((0, 2), np.int64), i1.copy(), i1.copy(), i0.copy(),
+                   np.zeros(0), i0.copy(), i0.copy(), i0.copy(), np.zeros((1, n)),
+                   np.zeros(1, np.float32), i0.copy(), i1.copy(), np.zeros((0, 1), np.int64),
+                   i0.copy(), i0.copy(), KNEE_TRANSLATION_SCALE, 1, 1, n, 0)
+
+
+def _v2_to_v3(a: dict[str, NDArray[Any]], n: int, m: int) -> dict[str, NDArray[Any]]:
+    """A format-2 table's arrays as one format-3 block over all coordinates (every cell of a
+    node tabled, rows ``row_base[i] + index``)."""
+    missing = [k for k in _V2 if k not in a]
+    if missing:
+        raise _Bad(f"format 2 arrays lacking: {', '.join(missing)}")
+    M = np.asarray(a["M"])
+    N = int(np.asarray(a["theta_nodes"]).size)
+    K = 1 + n + n * (n + 1) // 2
+    cols = np.asarray(a["columns"]).astype(np.int64)
+    rb = np.asarray(a["row_base"]).astype(np.int64)
+    cs = np.asarray(a["cut_start"]).astype(np.int64)
+    stride = np.asarray(a["cut_stride"]).astype(np.int64)
+    if M.ndim != 3 or M.shape[1:] != (K, cols.size):
+        raise _Bad(f"format 2 M has shape {M.shape}, expected (rows, {K}, {cols.size})")
+    if not np.array_equal(np.asarray(a["pairs"]).reshape(-1, 2), monomial_pairs(n)):
+        raise _Bad("format 2 monomial pairs differ from the row-major pairs a <= b")
+    if rb.shape != (N,) or cs.shape != (N + 1,) or np.any(np.diff(cs) < 0) or cs[0] != 0 \
+            or cs[-1] != stride.size:
+        raise _Bad(f"format 2 row_base {rb.shape} / cut_start {cs.shape} do not fit {N} nodes "
+                   f"and {stride.size} cuts")
+    node_grid = -np.ones((1, N), dtype=np.int64)
+    grid_cut, grid_cell = [0], [0]
+    cut_coord, cut_value, cut_stride, cell_row = [], [], [], []
+    for i in range(N):
+        if rb[i] < 0:
+            continue
+        z = slice(int(cs[i]), int(cs[i + 1]))
+        size = 1 + int(stride[z].sum())
+        node_grid[0, i] = len(grid_cut) - 1
+        cut_coord.append(np.asarray(a["cut_coord"])[z])
+        cut_value.append(np.asarray(a["cut_value"])[z])
+        cut_stride.append(stride[z])
+        cell_row.append(rb[i] + np.arange(size, dtype=np.int64))
+        grid_cut.append(grid_cut[-1] + (z.stop - z.start))
+        grid_cell.append(grid_cell[-1] + size)
+
+    def cat(parts: list[NDArray[Any]], dt: Any) -> NDArray[Any]:
+        return np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
+
+    return {
+        "theta_nodes": np.asarray(a["theta_nodes"], float),
+        "knee_range": np.asarray(a["knee_range"], float),
+        "ranges": np.asarray(a["ranges"], float), "box": np.asarray(a["box"], float),
+        "block_coord_start": np.array([0, n], np.int64),
+        "block_coords": np.arange(n, dtype=np.int64),
+        "block_col_start": np.array([0, cols.size], np.int64), "columns": cols,
+        "block_row_start": np.array([0, M.shape[0]], np.int64),
+        "block_M_start": np.array([0, M.size], np.int64), "M": M.reshape(-1),
+        "centres": np.asarray(a["centres"], float), "node_grid": node_grid,
+        "grid_cut_start": np.array(grid_cut, np.int64),
+        "grid_cell_start": np.array(grid_cell, np.int64),
+        "cut_coord": cat(cut_coord, np.int64), "cut_value": cat(cut_value, float),
+        "cut_stride": cat(cut_stride, np.int64), "cell_row": cat(cell_row, np.int64),
+    }
+
+
+def _ranges_ok(start: IntArray, total: int) -> bool:
+    """``start`` (k+1,) starts at 0, does not decrease and ends at ``total``."""
+    return bool(start.size >= 1 and start[0] == 0 and start[-1] == total
+                and np.all(np.diff(start) >= 0))
+
+
+def _check_v3(a: dict[str, NDArray[Any]], n: int, m: int) -> None:
+    """Every array of a format-3 table checked to its last index (raises :class:`_Bad`)."""
+    missing = [k for k in _V3 if k not in a]
+    if missing:
+        raise _Bad(f"arrays lacking: {', '.join(missing)}")
+    for k, (kind, nd) in _V3.items():
+        x = a[k]
+        if x.ndim != nd or x.dtype.kind not in (("f",) if kind == "f" else ("i", "u")):
+            raise _Bad(f"array '{k}' is {x.dtype}{list(x.shape)}, expected "
+                       f"{'float' if kind == 'f' else 'integer'} with {nd} dimension(s)")
+        if kind == "f" and not np.all(np.isfinite(x)):
+            raise _Bad(f"array '{k}' holds non-finite values")
+    nodes = a["theta_nodes"]
+    N = nodes.size
+    kr = a["knee_range"]
+    if N < 2 or np.any(np.diff(nodes) < 0):
+        raise _Bad(f"theta_nodes ({N}) must be >= 2 non-decreasing knee angles")
+    if kr.shape != (2,) or not (kr[0] < kr[1]) or nodes[0] != kr[0] or nodes[-1] != kr[1]:
+        raise _Bad(f"knee_range {kr.tolist()} must be (theta_nodes[0], theta_nodes[-1])")
+    if a["ranges"].shape != (n, 2) or a["box"].shape != (N, 2, n):
+        raise _Bad(f"ranges {a['ranges'].shape} / box {a['box'].shape} do not fit {n} "
+                   f"coordinates and {N} nodes")
+    cst, crd = a["block_coord_start"], a["block_coords"]
+    nblk = cst.size - 1
+    if nblk < 1 or not _ranges_ok(cst, crd.size) or np.any((crd < 0) | (crd >= n)):
+        raise _Bad("block_coord_start/block_coords are not ranges of coordinate indices")
+    for b in range(nblk):
+        if np.any(np.diff(crd[cst[b]:cst[b + 1]]) <= 0):
+            raise _Bad(f"block {b}'s coordinates are not increasing")
+    nval = (n + 2) * m + m
+    cols, ccs = a["columns"], a["block_col_start"]
+    if ccs.size != nblk + 1 or not _ranges_ok(ccs, cols.size) or np.any(
+            (cols < 0) | (cols >= nval)) or np.unique(cols).size != cols.size:
+        raise _Bad(f"columns are not {nblk} ranges of distinct value indices < {nval}")
+    cen = a["centres"]
+    R = cen.shape[0]
+    rs, ms, M = a["block_row_start"], a["block_M_start"], a["M"]
+    if cen.shape != (R, n) or rs.size != nblk + 1 or not _ranges_ok(rs, R):
+        raise _Bad(f"block_row_start/centres {cen.shape} do not cover {nblk} blocks")
+    if ms.size != nblk + 1 or not _ranges_ok(ms, M.size):
+        raise _Bad(f"block_M_start does not split M ({M.size}) into {nblk} blocks")
+    for b in range(nblk):
+        s = int(cst[b + 1] - cst[b])
+        Kb = 1 + s + s * (s + 1) // 2
+        want = int(rs[b + 1] - rs[b]) * Kb * int(ccs[b + 1] - ccs[b])
+        if int(ms[b + 1] - ms[b]) != want:
+            raise _Bad(f"block {b}'s coefficients have {int(ms[b + 1] - ms[b])} values, "
+                       f"expected rows x {Kb} x {int(ccs[b + 1] - ccs[b])} = {want}")
+    ng_arr = a["node_grid"]
+    gcs, gcl = a["grid_cut_start"], a["grid_cell_start"]
+    ng = gcs.size - 1
+    cc, cv, cstr, crow = a["cut_coord"], a["cut_value"], a["cut_stride"], a["cell_row"]
+    if ng_arr.shape != (nblk, N) or np.any((ng_arr < -1) | (ng_arr >= ng)):
+        raise _Bad(f"node_grid {ng_arr.shape} must be ({nblk}, {N}) grid indices in [-1, {ng})")
+    if gcl.size != ng + 1 or not _ranges_ok(gcs, cc.size) or not _ranges_ok(gcl, crow.size) \
+            or cv.size != cc.size or cstr.size != cc.size:
+        raise _Bad("grid_cut_start/grid_cell_start do not cover the cuts and cells")
+    if np.any(cstr < 1):
+        raise _Bad("cut strides must be >= 1")
+    owner = -np.ones(ng, dtype=np.int64)
+    for b in range(nblk):
+        for g in np.unique(ng_arr[b][ng_arr[b] >= 0]):
+            if owner[g] not in (-1, b):
+                raise _Bad(f"grid {g} is used by blocks {owner[g]} and {b}")
+            owner[g] = b
+    for g in range(ng):
+        z = slice(int(gcs[g]), int(gcs[g + 1]))
+        size = int(gcl[g + 1] - gcl[g])
+        if 1 + int(cstr[z].sum()) > size:
+            raise _Bad(f"grid {g}'s lattice ({1 + int(cstr[z].sum())} cells) exceeds its "
+                       f"{size} entries")
+        zc, zv, zs = cc[z], cv[z], cstr[z]
+        same = zc[1:] == zc[:-1]
+        if np.any(np.diff(zc) < 0) or np.any(same & ((np.diff(zv) < 0) | (zs[1:] != zs[:-1]))):
+            raise _Bad(f"grid {g}'s cuts are not grouped by coordinate with increasing values "
+                       "and one stride per coordinate")
+        b = int(owner[g])
+        rows = crow[gcl[g]:gcl[g + 1]]
+        if b >= 0:
+            if not np.all(np.isin(cc[z], crd[cst[b]:cst[b + 1]])):
+                raise _Bad(f"grid {g} cuts coordinates outside block {b}")
+            lo, hi = rs[b], rs[b + 1]
+            if np.any((rows != -1) & ((rows < lo) | (rows >= hi))):
+                raise _Bad(f"grid {g} (block {b}) holds rows outside [{lo}, {hi})")
+        elif np.any((rows < -1) | (rows >= R)):
+            raise _Bad(f"grid {g} holds rows outside [-1, {R})")
+
+
+def _cut_runs(a: dict[str, NDArray[Any]]) -> IntArray:
+    """(cuts,) for each cut the end of its run: the following cuts of its grid along the same
+    coordinate (the lookup bisects a run)."""
+    cc, gcs = a["cut_coord"], a["grid_cut_start"]
+    run = np.zeros(cc.size, dtype=np.int64)
+    for g in range(gcs.size - 1):
+        end = int(gcs[g + 1])
+        for z in range(int(gcs[g + 1]) - 1, int(gcs[g]) - 1, -1):
+            if z + 1 < int(gcs[g + 1]) and cc[z + 1] != cc[z]:
+                end = z + 1
+            run[z] = end
+    return run
 
 
 class CoefficientTable:
@@ -212,124 +420,134 @@ class CoefficientTable:
     """
 
     def __init__(self, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]):
-        missing = [a for a in _ARRAYS if a not in arrays]
-        if missing:
-            raise InputError(f"coefficient table lacks arrays: {', '.join(missing)}")
         self.meta = meta
         self.coordinates: tuple[str, ...] = tuple(meta["coordinates"])
         self.muscles: tuple[str, ...] = tuple(meta["muscles"])
         self.n = len(self.coordinates)
         self.m = len(self.muscles)
         self.knee_index = self.coordinates.index("knee_flexion")
-        a = _Arrays(**{k: np.ascontiguousarray(arrays[k]) for k in _ARRAYS})
-        self._a = a
         n, m = self.n, self.m
+        version = meta.get("table_format_version")
+        self.format_version = int(version) if isinstance(version, int) else 0
+        raw = {k: np.asarray(v) for k, v in arrays.items()}
+        a = _v2_to_v3(raw, n, m) if version == 2 else raw
+        _check_v3(a, n, m)
+        a = {k: np.ascontiguousarray(v) for k, v in a.items()}
+        self._a = a
         nr = n + 2  # coefficient rows: the coordinates, then knee_tx, knee_ty
         self.nr = nr
         self.K = 1 + n + n * (n + 1) // 2
+        """Monomials of a block over every coordinate (each block uses its own subset)."""
         self.P = nr * m + m
-        cols = a.columns.astype(np.intp)
-        nc = cols.size - m
-        if (nc < 0 or a.M.shape[1:] != (self.K, cols.size)
-                or np.any(cols[nc:] != nr * m + np.arange(m)) or np.any(cols[:nc] >= nr * m)):
-            raise InputError(
-                f"coefficient table M has shape {a.M.shape} and {cols.size} columns, expected "
-                f"(rows, {self.K}, columns) with the {m} length columns last"
-            )
-        self._ccols = np.ascontiguousarray(cols[:nc])
-        self._nc = nc
-        self._cols = cols
-        self.theta_nodes = a.theta_nodes
-        self.knee_range = (float(a.knee_range[0]), float(a.knee_range[1]))
-        self.half_width = a.half_width
-        self.ranges = a.ranges
-        self._nodes_list: list[float] = a.theta_nodes.tolist()
-        self._N = len(self._nodes_list)
-        dth = np.diff(a.theta_nodes)
-        self._inv_dth = np.where(dth > 0, 1.0 / np.where(dth > 0, dth, 1.0), 0.0).tolist()
+        """Values per configuration: ``[C; C_txy; L]`` (the stored ones: :attr:`columns`)."""
+        self.theta_nodes = a["theta_nodes"]
+        self.knee_range = (float(a["knee_range"][0]), float(a["knee_range"][1]))
+        self.ranges = a["ranges"]
+        self._N = int(self.theta_nodes.size)
+        dth = np.diff(self.theta_nodes)
+        inv = np.where(dth > 0, 1.0 / np.where(dth > 0, dth, 1.0), 0.0)
+        self._inv = np.concatenate([inv, [0.0]])
         # band boxes as slack vectors: s = B_i + t dB_i - (q, -q) >= 0 on the band coordinates
-        self._band = np.array([j for j in range(n) if j != self.knee_index], dtype=np.intp)
-        nb = self._band.size
-        B = np.concatenate([a.box[:, 1, self._band], -a.box[:, 0, self._band]], axis=1)
+        self._band = np.array([j for j in range(n) if j != self.knee_index], dtype=np.int64)
+        box = a["box"]
+        B = np.concatenate([box[:, 1, self._band], -box[:, 0, self._band]], axis=1)
         self._B = np.ascontiguousarray(B)
         self._dB = np.ascontiguousarray(np.diff(B, axis=0, append=B[-1:]))
-        self._nb = nb
-        self._band_list: list[int] = self._band.tolist()
-        self._B_list: list[list[float]] = self._B.tolist()
-        self._dB_list: list[list[float]] = self._dB.tolist()
-        # cells: at node i, the band box is cut at cut_value[z] along coordinate cut_coord[z]
-        # (z in cut_start[i]:cut_start[i+1]); the cell of q has row
-        #   row_base[i] + sum_z cut_stride[z] * (q[cut_coord[z]] >= cut_value[z])
-        cs = a.cut_start.astype(np.intp)
-        if cs.shape != (self._N + 1,):
-            raise InputError(
-                f"coefficient table cut_start has shape {cs.shape}, expected ({self._N + 1},)"
-            )
-        self._cut_start = cs
-        self._node_cuts: list[list[tuple[int, float, int]]] = [
-            [(int(a.cut_coord[z]), float(a.cut_value[z]), int(a.cut_stride[z]))
-             for z in range(cs[i], cs[i + 1])]
-            for i in range(self._N)
-        ]
-        self._row_base: list[int] = a.row_base.tolist()
-        self.n_expansions = int(a.M.shape[0])
-        self._centres = a.centres
-        if a.M.dtype not in (np.float32, np.float64):
-            raise InputError(
-                f"coefficient table M has dtype {a.M.dtype}; expected float32 or float64")
-        self._M = a.M  # float32 or float64 as stored; the kernels accumulate in float64
-        pairs = a.pairs.astype(np.intp)
-        self._pa = np.ascontiguousarray(pairs[:, 0])
-        self._pb = np.ascontiguousarray(pairs[:, 1])
-        self._nm = n * m
-        # the compiled lookup reads the coefficients grouped by the monomials they use, in
-        # float32 (a float64 table is rounded once here: < 1e-8 m); its arrays are the
-        # table's own copies (writeable: numba compiles read-only arrays separately)
-        bound = self._monomial_bound()
-        g = group_columns(a.M, bound, nc, PRUNE_TOL)
+        cst, crd = a["block_coord_start"], a["block_coords"]
+        self.n_blocks = int(cst.size - 1)
+        self.block_coordinates: tuple[tuple[int, ...], ...] = tuple(
+            tuple(int(j) for j in crd[cst[b]:cst[b + 1]]) for b in range(self.n_blocks))
+        """Each block's coordinate indices."""
+        cs = a["block_col_start"]
+        self.block_columns: tuple[IntArray, ...] = tuple(
+            a["columns"][cs[b]:cs[b + 1]] for b in range(self.n_blocks))
+        """Each block's value indices in ``[C (n*m); s C_txy (2*m); L (m)]``."""
+        self.columns = a["columns"]
+        self.n_expansions = int(a["centres"].shape[0])
+        if a["M"].dtype not in (np.float32, np.float64):
+            raise _Bad(f"M has dtype {a['M'].dtype}; expected float32 or float64")
+        self._Mb = [self._block_M(b) for b in range(self.n_blocks)]
+        pa, pb, pst = [], [], [0]
+        for coords in self.block_coordinates:
+            x, y = block_pairs(len(coords))
+            pa.append(x)
+            pb.append(y)
+            pst.append(pst[-1] + x.size)
+        g = group_blocks(self._Mb, [self._monomial_bound(c) for c in self.block_coordinates],
+                         list(self.block_columns), nr * m, PRUNE_TOL)
+        Kmax = max(1 + len(c) + len(c) * (len(c) + 1) // 2 for c in self.block_coordinates)
+        # the compiled lookup's arrays are the table's own copies (writeable: numba compiles
+        # read-only arrays separately)
+        i64 = np.int64
         self._kernel = TableArrays(
             self.knee_index, self.knee_range[0], self.knee_range[1],
-            np.array(a.theta_nodes, dtype=np.float64),
-            np.asarray(self._inv_dth, dtype=np.float64), self._band.astype(np.int64),
-            self._B, self._dB, a.row_base.astype(np.int64), a.cut_start.astype(np.int64),
-            a.cut_coord.astype(np.int64), np.array(a.cut_value, dtype=np.float64),
-            a.cut_stride.astype(np.int64), np.array(a.centres, dtype=np.float64),
-            self._pa.astype(np.int64), self._pb.astype(np.int64), g[5], g[0], g[1], g[2], g[3],
-            g[4], int(g[6]), self._ccols.astype(np.int64), KNEE_TRANSLATION_SCALE,
-            self.K, int(cols.size), n, m)
-        self._k_w = np.empty(self.K)
+            np.array(self.theta_nodes, dtype=np.float64), np.array(self._inv),
+            self._band.copy(), self._B, self._dB, cst.astype(i64), crd.astype(i64),
+            np.array(pst, dtype=i64), np.concatenate(pa).astype(i64),
+            np.concatenate(pb).astype(i64), a["block_row_start"].astype(i64),
+            g["b_cg"], g["b_lg"], a["node_grid"].astype(i64), a["grid_cut_start"].astype(i64),
+            a["grid_cell_start"].astype(i64), a["cut_coord"].astype(i64),
+            np.array(a["cut_value"], dtype=np.float64), a["cut_stride"].astype(i64),
+            _cut_runs(a), a["cell_row"].astype(i64), np.array(a["centres"], dtype=np.float64),
+            g["Mg"], g["gdest"], g["gstart"], g["gmono"], g["gnmono"], g["goff"],
+            KNEE_TRANSLATION_SCALE, Kmax, int(g["gdest"].size), n, m)
+        self._k_w = np.empty(max(Kmax, 1))
         self._k_d = np.empty(n)
-        self._k_buf = np.empty(cols.size)
+        self._k_buf = np.empty(max(int(g["gdest"].size), 1))
+        self._k_C = np.empty((n, m))
+        self._k_L = np.empty(m)
         self._k_T = np.empty((2, m))
+
+    def _block_M(self, b: int) -> NDArray[Any]:
+        """Block ``b``'s stored coefficients (rows, K_b, P_b) (a view)."""
+        a = self._a
+        s = len(self.block_coordinates[b])
+        Kb = 1 + s + s * (s + 1) // 2
+        R = int(a["block_row_start"][b + 1] - a["block_row_start"][b])
+        lo, hi = int(a["block_M_start"][b]), int(a["block_M_start"][b + 1])
+        return a["M"][lo:hi].reshape(R, Kb, self.block_columns[b].size)
 
     def arrays(self) -> TableArrays:
         """The compiled lookup's constants (:class:`TableArrays`; shared: do not write)."""
         return self._kernel
 
-    def _monomial_bound(self) -> FloatArray:
-        """(K,) an upper bound of each monomial ``|w_k(d)|`` in the band: ``|d_j|`` at most
-        the widest node box along ``j`` (the knee: the widest node spacing)."""
-        a = self._a
-        dmax = np.max(a.box[:, 1, :] - a.box[:, 0, :], axis=0).astype(float)
-        dmax[self.knee_index] = float(np.max(np.diff(a.theta_nodes))) if self._N > 1 else 0.0
-        dmax = np.maximum(dmax, 0.0)
-        return np.concatenate([[1.0], dmax, dmax[self._pa] * dmax[self._pb]])
+    def _monomial_bound(self, coords: tuple[int, ...]) -> FloatArray:
+        """(K_b,) an upper bound of each of a block's monomials ``|w_k(d)|`` in the band:
+        ``|d_j|`` at most the widest node box along ``j`` (the knee: the widest node
+        spacing)."""
+        box = self._a["box"]
+        dmax = np.max(box[:, 1, :] - box[:, 0, :], axis=0).astype(float)
+        dmax[self.knee_index] = float(np.max(np.diff(self.theta_nodes)))
+        dmax = np.maximum(dmax, 0.0)[list(coords)]
+        pa, pb = block_pairs(len(coords))
+        return np.concatenate([[1.0], dmax, dmax[pa] * dmax[pb]])
 
     # ------------------------------------------------------------------ loading
     @classmethod
     def load(cls, path: str | os.PathLike[str], model: LimbModel) -> CoefficientTable:
-        """Load and check a table for ``model`` once.
+        """Load and check a table for ``model`` once (formats :data:`READABLE_FORMATS`).
 
-        Raises :class:`~limb.errors.ArtefactError` (``missing``, ``truncated``, ``corrupted``,
-        ``version``, ``mismatch``: another kind or table format, ``stale``: built for another
-        URDF, muscle set, four-bar, coordinate/muscle order or locked coordinates), each with
-        a rebuild hint.
+        Raises :class:`~limb.errors.ArtefactError` (``missing``, ``truncated``, ``corrupted``:
+        also an inconsistent index array, ``version``: a table format this limb does not read,
+        ``mismatch``: another kind, ``stale``: built for another URDF, muscle set, four-bar,
+        coordinate/muscle order or locked coordinates), each with a rebuild hint.
         """
         hint = rebuild_hint(path)
-        expect: dict[str, object] = {"table_format_version": TABLE_FORMAT_VERSION}
-        expect.update(model_identity(model))
-        art = load_artefact(path, TABLE_KIND, expect=expect, rebuild_hint=hint)
-        return cls.from_artefact(art)
+        art = load_artefact(path, TABLE_KIND, expect=model_identity(model), rebuild_hint=hint)
+        where = f"{TABLE_KIND} artefact '{path}'"
+        version = art.meta.get("table_format_version")
+        if version not in READABLE_FORMATS:
+            raise ArtefactError(
+                f"{where} has table format {version!r}; this limb reads formats "
+                f"{', '.join(str(v) for v in READABLE_FORMATS)}; {hint}", "version")
+        try:
+            return cls.from_artefact(art)
+        except _Bad as exc:
+            raise ArtefactError(f"{where} is corrupted ({exc.detail}); {hint}",
+                                "corrupted") from None
+        except (KeyError, ValueError, TypeError, IndexError) as exc:
+            raise ArtefactError(f"{where} is corrupted ({type(exc).__name__}: {exc}); {hint}",
+                                "corrupted") from None
 
     @classmethod
     def from_artefact(cls, art: Artefact) -> CoefficientTable:
@@ -337,47 +555,18 @@ class CoefficientTable:
         return cls(dict(art.arrays), dict(art.meta))
 
     # ------------------------------------------------------------------ streaming
-    def _locate(self, theta: float) -> tuple[int, float]:
-        i = bisect.bisect_right(self._nodes_list, theta) - 1
-        if i > self._N - 2:
-            i = self._N - 2
-        elif i < 0:
-            i = 0
-        return i, (theta - self._nodes_list[i]) * self._inv_dth[i]
-
-    def _row(self, q: list[float], i: int) -> int:
-        r = self._row_base[i]
-        if r < 0:
-            return -1
-        for j, v, st in self._node_cuts[i]:
-            if q[j] >= v:
-                r += st
-        return r
-
-    def _inside(self, ql: list[float], i: int, t: float) -> bool:
-        hi, mlo = self._B_list[i], self._dB_list[i]
-        nb = self._nb
-        for k, j in enumerate(self._band_list):
-            v = ql[j]
-            # written so that NaN is outside
-            if not (-(hi[nb + k] + t * mlo[nb + k]) <= v <= hi[k] + t * mlo[k]):
-                return False
-        return True
-
-    def in_band(self, q: ArrayLike) -> bool:
-        """Whether ``q`` (n,) [rad] is inside the tabled band (and its cell was tabled)."""
-        qa = np.asarray(q, dtype=float)
+    def _check_q(self, q: ArrayLike) -> FloatArray:
+        qa = np.ascontiguousarray(q, dtype=float)
         if qa.shape != (self.n,):
             raise InputError(f"q must have shape ({self.n},) for coordinates "
                              f"{', '.join(self.coordinates)}; got shape {qa.shape}")
-        ql: list[float] = qa.tolist()
-        theta = ql[self.knee_index]
-        if not (self.knee_range[0] <= theta <= self.knee_range[1]):
-            return False
-        i, t = self._locate(theta)
-        if not self._inside(ql, i, t):
-            return False
-        return self._row(ql, i) >= 0 and self._row(ql, i + 1) >= 0
+        return qa
+
+    def in_band(self, q: ArrayLike) -> bool:
+        """Whether ``q`` (n,) [rad] is inside the tabled band (every block's cell tabled)."""
+        return bool(lookup_kernel(  # type: ignore[call-arg]
+            self._check_q(q), *self._kernel.args(), self.n * self.m, self._k_C.reshape(-1),
+            self._k_T.reshape(-1), self._k_L, self._k_w, self._k_d, self._k_buf, False))
 
     def lookup(self, q: FloatArray, out_C: FloatArray, out_L: FloatArray,
                out_T: FloatArray | None = None) -> bool:
@@ -391,13 +580,69 @@ class CoefficientTable:
         """
         T = self._k_T if out_T is None else out_T
         return bool(lookup_kernel(  # type: ignore[call-arg]
-            q, *self._kernel.args(), self._nm, out_C.reshape(-1), T.reshape(-1), out_L,
+            q, *self._kernel.args(), self.n * self.m, out_C.reshape(-1), T.reshape(-1), out_L,
             self._k_w, self._k_d, self._k_buf))
+
+    def lookup_reference(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """The module docstring's formula in numpy on the stored (ungrouped, unpruned)
+        expansions: ``(C (n, m), L (m,), C_txy (2, m))`` at ``q`` [rad], or ``None`` out of
+        band. Slow; the oracle of the compiled lookup's tests."""
+        qa = self._check_q(q)
+        a = self._a
+        kn = self.knee_index
+        th = qa[kn]
+        lo, hi = self.knee_range
+        if not (np.all(np.isfinite(qa)) and lo <= th <= hi):
+            return None
+        i = int(np.clip(np.searchsorted(self.theta_nodes, th, side="right") - 1, 0,
+                        self._N - 2))
+        t = (th - self.theta_nodes[i]) * self._inv[i]
+        s = self._B[i] + t * self._dB[i]
+        qb = qa[self._band]
+        nb = self._band.size
+        if not (np.all(s[:nb] >= qb) and np.all(s[nb:] >= -qb)):
+            return None
+        n, m = self.n, self.m
+        vals = np.zeros(self.P)
+        for b, coords in enumerate(self.block_coordinates):
+            rows = []
+            for k in (i, i + 1):
+                g = int(a["node_grid"][b, k])
+                if g < 0:
+                    return None
+                idx = 0
+                for z in range(int(a["grid_cut_start"][g]), int(a["grid_cut_start"][g + 1])):
+                    if qa[a["cut_coord"][z]] >= a["cut_value"][z]:
+                        idx += int(a["cut_stride"][z])
+                r = int(a["cell_row"][a["grid_cell_start"][g] + idx])
+                if r < 0:
+                    return None
+                rows.append(r)
+            pa, pb = block_pairs(len(coords))
+            r0 = int(a["block_row_start"][b])
+            acc = np.zeros(self.block_columns[b].size)
+            for r, wt in ((rows[0], 1.0 - t), (rows[1], t)) if rows[0] != rows[1] else (
+                    (rows[0], 1.0),):
+                d = (qa - a["centres"][r])[list(coords)]
+                w = np.concatenate([[1.0], d, d[pa] * d[pb]])
+                acc += wt * (w @ self._Mb[b][r - r0].astype(float))
+            vals[self.block_columns[b]] = acc
+        nm = n * m
+        return (vals[:nm].reshape(n, m), vals[nm + 2 * m:],
+                vals[nm:nm + 2 * m].reshape(2, m) / KNEE_TRANSLATION_SCALE)
 
     # ------------------------------------------------------------------ batch
     def in_band_batch(self, Q: ArrayLike) -> NDArray[np.bool_]:
         """Vectorised :meth:`in_band` over ``Q`` (N, n) [rad]."""
-        return self._batch_locate(self._check_batch(Q))[0]
+        Qa = self._check_batch(Q)
+        N = Qa.shape[0]
+        C = np.empty((N, self.n * self.m))
+        T = np.empty((N, 2 * self.m))
+        L = np.empty((N, self.m))
+        ok = np.empty(N, dtype=np.bool_)
+        _lookup_batch_kernel(  # type: ignore[call-arg]
+            np.ascontiguousarray(Qa), *self._kernel.args(), self.n * self.m, C, T, L, ok, False)
+        return ok
 
     def _check_batch(self, Q: ArrayLike) -> FloatArray:
         Qa = np.asarray(Q, dtype=float)
@@ -407,42 +652,6 @@ class CoefficientTable:
                 f"got shape {Qa.shape}"
             )
         return Qa
-
-    def _batch_locate(
-        self, Q: FloatArray
-    ) -> tuple[NDArray[np.bool_], NDArray[np.intp], FloatArray, NDArray[np.intp],
-               NDArray[np.intp]]:
-        a = self._a
-        theta = Q[:, self.knee_index]
-        with np.errstate(invalid="ignore"):
-            ok = (theta >= self.knee_range[0]) & (theta <= self.knee_range[1])
-            ok &= np.all(np.isfinite(Q), axis=1)
-        th = np.where(ok, theta, self.knee_range[0])
-        i = np.clip(np.searchsorted(a.theta_nodes, th, side="right") - 1, 0, self._N - 2)
-        t = (th - a.theta_nodes[i]) * np.asarray(self._inv_dth)[i]
-        band = self._band
-        qb = np.where(ok[:, None], Q[:, band], 0.0)
-        nb = band.size
-        s = self._B[i] + t[:, None] * self._dB[i]
-        ok &= np.all(s[:, :nb] >= qb, axis=1) & np.all(s[:, nb:] >= -qb, axis=1)
-        r0 = self._rows_batch(Q, i, ok)
-        r1 = self._rows_batch(Q, i + 1, ok)
-        ok &= (r0 >= 0) & (r1 >= 0)
-        return ok, i, t, r0, r1
-
-    def _rows_batch(self, Q: FloatArray, i: NDArray[np.intp], ok: NDArray[np.bool_]
-                    ) -> NDArray[np.intp]:
-        a = self._a
-        r = a.row_base[i].astype(np.intp)
-        cs = self._cut_start
-        start, count = cs[i], cs[i + 1] - cs[i]
-        ar = np.arange(Q.shape[0])
-        for o in range(int(count.max()) if count.size else 0):
-            has = o < count
-            z = np.where(has, start + o, 0)
-            hit = has & (Q[ar, a.cut_coord[z]] >= a.cut_value[z])
-            r = r + np.where(hit, a.cut_stride[z], 0)
-        return np.where(ok & (a.row_base[i] >= 0), r, -1)
 
     def lookup_batch(
         self,
@@ -476,7 +685,7 @@ class CoefficientTable:
         T = np.empty((N, 2, m))
         ok = np.empty(N, dtype=np.bool_)
         _lookup_batch_kernel(  # type: ignore[call-arg]
-            np.ascontiguousarray(Q), *self._kernel.args(), self._nm, C.reshape(N, n * m),
+            np.ascontiguousarray(Q), *self._kernel.args(), self.n * self.m, C.reshape(N, n * m),
             T.reshape(N, 2 * m), L, ok, with_lengths)
         if with_knee_translation:
             return C, L, T, ok
@@ -485,44 +694,73 @@ class CoefficientTable:
     # ------------------------------------------------------------------ sampling
     def sample_in_band(self, rng: np.random.Generator, size: int) -> FloatArray:
         """``size`` random configurations (size, n) [rad] inside the band: knee uniform over the
-        knee span, each other coordinate uniform in its interpolated box, rejected if its cell
-        was not tabled at both nodes (rare, next to a cell edge)."""
+        knee span, each other coordinate uniform in its interpolated box, rejected unless in
+        band (its cells tabled; the box of a band union is the hull of its members)."""
         out = np.empty((0, self.n))
         lo, hi = self.knee_range
-        a = self._a
         band = self._band
         nb = band.size
+        tries = 0
         while out.shape[0] < size:
-            k = max(2 * (size - out.shape[0]), 16)
+            k = max(4 * (size - out.shape[0]), 64)
             th = rng.uniform(lo, hi, k)
-            i = np.clip(np.searchsorted(a.theta_nodes, th, side="right") - 1, 0, self._N - 2)
-            t = (th - a.theta_nodes[i]) * np.asarray(self._inv_dth)[i]
+            i = np.clip(np.searchsorted(self.theta_nodes, th, side="right") - 1, 0, self._N - 2)
+            t = (th - self.theta_nodes[i]) * self._inv[i]
             s = self._B[i] + t[:, None] * self._dB[i]
             Q = np.empty((k, self.n))
             Q[:, self.knee_index] = th
-            Q[:, band] = rng.uniform(-s[:, nb:], s[:, :nb])
+            with np.errstate(invalid="ignore"):
+                Q[:, band] = rng.uniform(-s[:, nb:], np.maximum(s[:, :nb], -s[:, nb:]))
             out = np.concatenate([out, Q[self.in_band_batch(Q)]])
+            tries += 1
+            if tries > 1000:
+                raise InputError("internal: the band is too sparse to sample")
         return out[:size]
 
     def info(self) -> str:
-        """A human-readable summary of the table (orders, band, grid, hashes, errors)."""
+        """A human-readable summary of the table (orders, band, blocks, hashes, errors)."""
         meta = self.meta
         lo, hi = self.knee_range
+        a = self._a
         lines = [
             f"coefficient table, format {meta.get('table_format_version')}, limb "
             f"{meta.get('limb_version', '?')}",
             f"coordinates ({self.n}): {', '.join(self.coordinates)}",
             f"muscles ({self.m}): {', '.join(self.muscles)}",
             f"knee span [{math.degrees(lo):.2f}, {math.degrees(hi):.2f}] deg, "
-            f"{self._N} nodes, {self._M.shape[0]} expansions, "
-            f"K={self.K} monomials x P={self.P} values",
-            "band half-widths [deg]: " + ", ".join(
-                f"{c}={math.degrees(self.half_width[j]):.2f}"
-                for j, c in enumerate(self.coordinates) if j != self.knee_index),
-            f"fDOF source: {meta.get('fdof', {}).get('source', '?')}",
-            f"URDF sha256 {meta.get('urdf_sha256', '?')[:16]}..., muscle set sha256 "
-            f"{meta.get('muscle_set_sha256', '?')[:16]}...",
+            f"{self._N} nodes, {self.n_expansions} expansions in {self.n_blocks} block"
+            f"{'s' if self.n_blocks > 1 else ''}, {self.columns.size} of {self.P} values "
+            f"stored, {a['M'].nbytes / 1e6:.1f} MB of {a['M'].dtype} coefficients",
         ]
+        bstats = meta.get("grid", {}).get("blocks", {})
+        for b, coords in enumerate(self.block_coordinates):
+            s = len(coords)
+            R = int(a["block_row_start"][b + 1] - a["block_row_start"][b])
+            mus = bstats.get(str(b), {}).get("muscles")
+            shared = bool(np.unique(a["node_grid"][b][a["node_grid"][b] >= 0]).size <= 1)
+            lines.append(
+                f"  block {b}: {', '.join(self.coordinates[j] for j in coords) or '-'}"
+                f"{' (knee-independent: one grid)' if shared and self.knee_index not in coords else ''}"  # noqa: E501
+                f"; {len(mus) if mus else '?'} muscles, {self.block_columns[b].size} values, "
+                f"K={1 + s + s * (s + 1) // 2} monomials, {R} expansions")
+        band = meta.get("bands")
+        if band:
+            for d in band:
+                src = d.get("source", "?")
+                if d.get("format") == "limb-fdof":
+                    hw = d.get("half_width", [])
+                    lines.append(f"band {src} (mean +- half-width): half-widths [deg] " + ", ".join(
+                        f"{c}={math.degrees(hw[j] or 0.0):.2f}"
+                        for j, c in enumerate(self.coordinates) if j != self.knee_index
+                        and j < len(hw)))
+                else:
+                    kr = d.get("knee_range", [math.nan, math.nan])
+                    lines.append(f"band {src} ({d.get('format', '?')}), knee "
+                                 f"[{math.degrees(kr[0]):.1f}, {math.degrees(kr[1]):.1f}] deg")
+        else:
+            lines.append(f"fDOF source: {meta.get('fdof', {}).get('source', '?')}")
+        lines.append(f"URDF sha256 {meta.get('urdf_sha256', '?')[:16]}..., muscle set sha256 "
+                     f"{meta.get('muscle_set_sha256', '?')[:16]}...")
         err = meta.get("interpolation_error")
         if err:
             lines.append(
@@ -532,65 +770,130 @@ class CoefficientTable:
             )
         bs = meta.get("build_seconds")
         if bs is not None:
-            lines.append(f"build time {bs:.1f} s, settings {meta.get('settings')}")
+            procs = meta.get("build_processes")
+            lines.append(f"build time {bs:.1f} s"
+                         f"{f' on {procs} processes' if procs else ''}, settings "
+                         f"{meta.get('settings')}")
         return "\n".join(lines)
 
 
-def group_columns(M: NDArray[Any], bound: FloatArray, nc: int, tol: float
-                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64],
-                             NDArray[np.int64], NDArray[np.int64], NDArray[np.float32], int]:
-    """The expansion coefficients ``M`` (rows, K, P) regrouped for the compiled lookup.
+def group_blocks(Ms: list[NDArray[Any]], bounds: list[FloatArray], columns: list[IntArray],
+                 nvc: int, tol: float) -> dict[str, Any]:
+    """The blocks' expansion coefficients regrouped for the compiled lookup.
 
-    Entry ``(k, c)`` is kept when ``max_rows |M[:, k, c]| * bound[k] > tol`` [m]; columns with
-    the same kept monomials form a group (coefficient columns ``c < nc`` before length
-    columns). Returns ``gcols`` (P,) the original column of each grouped position, ``gstart``
-    (G+1,) the groups' position ranges, ``gmono`` (G, K) their monomials (first ``gnmono[g]``
-    valid), ``gnmono`` (G,), ``goff`` (G,) the offset of group ``g``'s block (rows, K_g, P_g)
-    in ``Mg`` (flat float32), and the number of coefficient groups."""
-    R, K, P = M.shape
-    peak = np.abs(M).max(axis=0) if R else np.zeros((K, P))
-    keep = (peak * bound[:, None]) > tol
-    keep[0, :] = True  # the constant term always
-    groups: dict[tuple[bool, tuple[int, ...]], list[int]] = {}
-    for c in range(P):
-        groups.setdefault((c >= nc, tuple(np.flatnonzero(keep[:, c]).tolist())), []).append(c)
-    order = sorted(groups, key=lambda kv: (kv[0], -len(groups[kv])))
-    G = len(order)
-    gcols = np.empty(P, dtype=np.int64)
-    gstart = np.zeros(G + 1, dtype=np.int64)
-    gmono = np.full((G, K), -1, dtype=np.int64)
-    gnmono = np.zeros(G, dtype=np.int64)
-    goff = np.zeros(G, dtype=np.int64)
-    blocks = []
-    pos = off = 0
-    for g, key in enumerate(order):
-        cols = groups[key]
-        mono = list(key[1])
-        gcols[pos:pos + len(cols)] = cols
-        pos += len(cols)
-        gstart[g + 1] = pos
-        gmono[g, :len(mono)] = mono
-        gnmono[g] = len(mono)
-        goff[g] = off
-        blk = np.ascontiguousarray(M[:, mono][:, :, cols], dtype=np.float32)
-        blocks.append(blk.ravel())
-        off += blk.size
-    Mg = np.concatenate(blocks) if blocks else np.zeros(1, dtype=np.float32)
-    ncoef = sum(1 for key in order if not key[0])
-    return gcols, gstart, gmono, gnmono, goff, Mg.astype(np.float32, copy=False), ncoef
+    Block ``b``'s ``Ms[b]`` (rows, K_b, P_b) for its value indices ``columns[b]``: entry
+    ``(k, c)`` is kept when ``max_rows |M[:, k, c]| * bounds[b][k] > tol`` [m] (the constant
+    term always); the columns with the same kept monomials form a group. The groups come in
+    the order: every block's coefficient groups (value index ``< nvc``), then every block's
+    length groups. Returns ``Mg`` (flat float32: group ``g``'s (rows_b, K_g, P_g) at
+    ``goff[g]``), ``gdest`` (P,) each position's value index, ``gstart`` (G+1,) the groups'
+    position ranges, ``gmono`` (G, K) their monomials (first ``gnmono[g]`` valid), ``gnmono``,
+    ``goff``, and ``b_cg``/``b_lg`` (nblk+1,) the ranges of block ``b``'s coefficient and
+    length groups."""
+    nblk = len(Ms)
+    Kmax = max((M.shape[1] for M in Ms), default=1)
+    per: list[tuple[list[list[int]], list[list[int]], list[list[int]], list[list[int]]]] = []
+    for M, bound, cols in zip(Ms, bounds, columns, strict=True):
+        R, K, P = M.shape
+        peak = np.abs(M).max(axis=0) if R else np.zeros((K, P))
+        keep = (peak * bound[:, None]) > tol
+        keep[0, :] = True
+        groups: dict[tuple[bool, tuple[int, ...]], list[int]] = {}
+        for c in range(P):
+            groups.setdefault((bool(cols[c] >= nvc), tuple(np.flatnonzero(keep[:, c]).tolist())),
+                              []).append(c)
+        coef = sorted((k for k in groups if not k[0]), key=lambda k: -len(groups[k]))
+        leng = sorted((k for k in groups if k[0]), key=lambda k: -len(groups[k]))
+        per.append(([groups[k] for k in coef], [list(k[1]) for k in coef],
+                    [groups[k] for k in leng], [list(k[1]) for k in leng]))
+    gdest: list[int] = []
+    gstart = [0]
+    gmono: list[list[int]] = []
+    goff: list[int] = []
+    parts: list[NDArray[np.float32]] = []
+    off = 0
+    b_cg: list[int] = [0]
+    b_lg: list[int] = []
+    for phase in (0, 1):
+        for b in range(nblk):
+            cl, ml = (per[b][0], per[b][1]) if phase == 0 else (per[b][2], per[b][3])
+            for cols_g, mono in zip(cl, ml, strict=True):
+                gdest.extend(int(columns[b][c]) for c in cols_g)
+                gstart.append(len(gdest))
+                gmono.append(mono)
+                goff.append(off)
+                blk = np.ascontiguousarray(Ms[b][:, mono][:, :, cols_g], dtype=np.float32)
+                parts.append(blk.ravel())
+                off += blk.size
+            (b_cg if phase == 0 else b_lg).append(len(gmono))
+        if phase == 0:
+            b_lg.append(len(gmono))
+    G = len(gmono)
+    gm = np.full((G, Kmax), -1, dtype=np.int64)
+    for g, mono in enumerate(gmono):
+        gm[g, :len(mono)] = mono
+    return {
+        "Mg": np.concatenate(parts).astype(np.float32) if parts else np.zeros(1, np.float32),
+        "gdest": np.array(gdest, dtype=np.int64),
+        "gstart": np.array(gstart, dtype=np.int64),
+        "gmono": gm,
+        "gnmono": np.array([len(x) for x in gmono], dtype=np.int64),
+        "goff": np.array(goff, dtype=np.int64),
+        "b_cg": np.array(b_cg, dtype=np.int64),
+        "b_lg": np.array(b_lg, dtype=np.int64),
+    }
 
 
 _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
 
 @_jit
-def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, row_base, cut_start,  # type: ignore[no-untyped-def]  # noqa: E501
-                  cut_coord, cut_value, cut_stride, centres, pa, pb, Mg, gcols, gstart, gmono,
-                  gnmono, goff, gcoef, ccols, scale, nm, outC, outT, outL, w, d, buf,
-                  lengths=True):
+def _cell(q, g, grid_cut, grid_cell, cut_coord, cut_value, cut_stride, cut_run, cell_row):  # type: ignore[no-untyped-def]  # noqa: E501
+    """The row of ``q``'s cell in grid ``g`` (-1: not tabled): per coordinate the number of
+    its cuts at or below ``q`` (bisected), times its stride."""
+    idx = 0
+    z = grid_cut[g]
+    end = grid_cut[g + 1]
+    while z < end:
+        e = cut_run[z]
+        v = q[cut_coord[z]]
+        lo, hi = z, e
+        while lo < hi:  # first cut of the run above v
+            mid = (lo + hi) // 2
+            if cut_value[mid] <= v:
+                lo = mid + 1
+            else:
+                hi = mid
+        idx += (lo - z) * cut_stride[z]
+        z = e
+    return cell_row[grid_cell[g] + idx]
+
+
+@_jit
+def _accumulate(ga, gb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff):  # type: ignore[no-untyped-def]  # noqa: E501
+    """``buf[group positions] += w[monomials] @ M_g[row]`` for the groups ``ga:gb``."""
+    for g in range(ga, gb):
+        c0 = gstart[g]
+        Pg = gstart[g + 1] - c0
+        Kg = gnmono[g]
+        base = goff[g] + (r - rb) * Kg * Pg
+        bg = buf[c0:c0 + Pg]
+        for kk in range(Kg):
+            wk = w[gmono[g, kk]]
+            o = base + kk * Pg
+            Mk = Mg[o:o + Pg]
+            for c in range(Pg):
+                bg[c] += wk * Mk[c]
+
+
+@_jit
+def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords, b_pstart,  # type: ignore[no-untyped-def]  # noqa: E501
+                  b_pa, b_pb, b_rstart, b_cg, b_lg, node_grid, grid_cut, grid_cell, cut_coord,
+                  cut_value, cut_stride, cut_run, cell_row, centres, Mg, gdest, gstart, gmono,
+                  gnmono, goff, scale, nm, outC, outT, outL, w, d, buf, lengths=True):
     """One lookup (see the module documentation); False if out of band or not finite.
     Without ``lengths`` only the coefficient columns are evaluated (``outL`` untouched).
-    The coefficients are grouped as :func:`group_columns` returns them."""
+    The coefficients are grouped as :func:`group_blocks` returns them."""
     theta = q[kn]
     if not (klo <= theta <= khi):  # also NaN
         return False
@@ -609,78 +912,88 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, row_base, cut_start,
         v = q[band[k]]
         if not (-(B[i, nb + k] + t * dB[i, nb + k]) <= v <= B[i, k] + t * dB[i, k]):
             return False
-    r0 = row_base[i]
-    r1 = row_base[i + 1]
-    if r0 < 0 or r1 < 0:
-        return False
-    for z in range(cut_start[i], cut_start[i + 1]):
-        if q[cut_coord[z]] >= cut_value[z]:
-            r0 += cut_stride[z]
-    for z in range(cut_start[i + 1], cut_start[i + 2]):
-        if q[cut_coord[z]] >= cut_value[z]:
-            r1 += cut_stride[z]
-    n = q.shape[0]
-    nc = ccols.shape[0]
-    G = gstart.shape[0] - 1 if lengths else gcoef
-    P = gstart[G]
-    for c in range(P):
-        buf[c] = 0.0
-    npair = pa.shape[0]
-    for side in range(2):
-        r = r0 if side == 0 else r1
-        wt = 1.0 - t if side == 0 else t
-        if wt == 0.0:
-            continue
-        for j in range(n):
-            d[j] = q[j] - centres[r, j]
-        w[0] = wt
-        for j in range(n):
-            w[1 + j] = wt * d[j]
-        for p in range(npair):
-            w[1 + n + p] = wt * d[pa[p]] * d[pb[p]]
-        for g in range(G):
-            c0 = gstart[g]
-            Pg = gstart[g + 1] - c0
-            Kg = gnmono[g]
-            base = goff[g] + r * Kg * Pg
-            bg = buf[c0:c0 + Pg]
-            for kk in range(Kg):
-                wk = w[gmono[g, kk]]
-                o = base + kk * Pg
-                Mk = Mg[o:o + Pg]
-                for c in range(Pg):
-                    bg[c] += wk * Mk[c]
+    nblk = b_rstart.shape[0] - 1
+    for b in range(nblk):
+        g0 = node_grid[b, i]
+        g1 = node_grid[b, i + 1]
+        if g0 < 0 or g1 < 0:
+            return False
+        r0 = _cell(q, g0, grid_cut, grid_cell, cut_coord, cut_value, cut_stride, cut_run,
+                   cell_row)
+        if r0 < 0:
+            return False
+        r1 = r0 if g1 == g0 else _cell(q, g1, grid_cut, grid_cell, cut_coord, cut_value,
+                                       cut_stride, cut_run, cell_row)
+        if r1 < 0:
+            return False
+        ca, cb = b_cg[b], b_cg[b + 1]
+        la, lb = b_lg[b], b_lg[b + 1]
+        for c in range(gstart[ca], gstart[cb]):
+            buf[c] = 0.0
+        if lengths:
+            for c in range(gstart[la], gstart[lb]):
+                buf[c] = 0.0
+        c0 = b_cstart[b]
+        s = b_cstart[b + 1] - c0
+        p0 = b_pstart[b]
+        npr = b_pstart[b + 1] - p0
+        rb = b_rstart[b]
+        same = r0 == r1
+        for side in range(1 if same else 2):
+            if same:
+                r, wt = r0, 1.0
+            elif side == 0:
+                r, wt = r0, 1.0 - t
+            else:
+                r, wt = r1, t
+            if wt == 0.0:
+                continue
+            for k in range(s):
+                j = b_coords[c0 + k]
+                d[k] = q[j] - centres[r, j]
+            w[0] = wt
+            for k in range(s):
+                w[1 + k] = wt * d[k]
+            for p in range(npr):
+                w[1 + s + p] = wt * d[b_pa[p0 + p]] * d[b_pb[p0 + p]]
+            _accumulate(ca, cb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff)
+            if lengths:
+                _accumulate(la, lb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff)
     for c in range(outC.shape[0]):
         outC[c] = 0.0
     for c in range(outT.shape[0]):
         outT[c] = 0.0
-    for pos in range(P):
-        col = gcols[pos]
-        if col < nc:
-            idx = ccols[col]
-            if idx < nm:
-                outC[idx] = buf[pos]
-            else:
-                outT[idx - nm] = buf[pos] / scale
+    nT = nm + outT.shape[0]
+    pc = gstart[b_cg[nblk]]
+    for pos in range(pc):
+        v = gdest[pos]
+        if v < nm:
+            outC[v] = buf[pos]
         else:
-            outL[col - nc] = buf[pos]
+            outT[v - nm] = buf[pos] / scale
+    if lengths:
+        for pos in range(pc, gstart[gstart.shape[0] - 1]):
+            outL[gdest[pos] - nT] = buf[pos]
     return True
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, row_base, cut_start,  # type: ignore[no-untyped-def]  # noqa: E501
-                         cut_coord, cut_value, cut_stride, centres, pa, pb, Mg, gcols, gstart,
-                         gmono, gnmono, goff, gcoef, ccols, scale, nm, C, T, L, ok, lengths):
+def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords,  # type: ignore[no-untyped-def]  # noqa: E501
+                         b_pstart, b_pa, b_pb, b_rstart, b_cg, b_lg, node_grid, grid_cut,
+                         grid_cell, cut_coord, cut_value, cut_stride, cut_run, cell_row,
+                         centres, Mg, gdest, gstart, gmono, gnmono, goff, scale, nm, C, T, L,
+                         ok, lengths):
     N, n = Q.shape
-    K = gmono.shape[1]
-    P = gcols.shape[0]
+    K = max(gmono.shape[1], 1)
+    P = max(gdest.shape[0], 1)
     for s in numba.prange(N):
         w = np.empty(K)
         d = np.empty(n)
         buf = np.empty(P)
-        good = lookup_kernel(Q[s], kn, klo, khi, nodes, inv, band, B, dB, row_base,
-                             cut_start, cut_coord, cut_value, cut_stride, centres, pa, pb, Mg,
-                             gcols, gstart, gmono, gnmono, goff, gcoef, ccols, scale, nm, C[s],
+        good = lookup_kernel(Q[s], kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords,
+                             b_pstart, b_pa, b_pb, b_rstart, b_cg, b_lg, node_grid, grid_cut,
+                             grid_cell, cut_coord, cut_value, cut_stride, cut_run, cell_row,
+                             centres, Mg, gdest, gstart, gmono, gnmono, goff, scale, nm, C[s],
                              T[s], L[s], w, d, buf, lengths)
         ok[s] = good
         if not good:

@@ -25,93 +25,100 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view1(a, s, 2, np.int64),  # t_band
         view2(a, s, 3, np.float64),  # t_B
         view2(a, s, 4, np.float64),  # t_dB
-        view1(a, s, 5, np.int64),  # t_row_base
-        view1(a, s, 6, np.int64),  # t_cut_start
-        view1(a, s, 7, np.int64),  # t_cut_coord
-        view1(a, s, 8, np.float64),  # t_cut_value
-        view1(a, s, 9, np.int64),  # t_cut_stride
-        view2(a, s, 10, np.float64),  # t_centres
-        view1(a, s, 11, np.int64),  # t_pa
-        view1(a, s, 12, np.int64),  # t_pb
-        view1(a, s, 13, np.float32),  # t_Mg
-        view1(a, s, 14, np.int64),  # t_gcols
-        view1(a, s, 15, np.int64),  # t_gstart
-        view2(a, s, 16, np.int64),  # t_gmono
-        view1(a, s, 17, np.int64),  # t_gnmono
-        view1(a, s, 18, np.int64),  # t_goff
-        int(sc[3]),  # t_gcoef
-        view1(a, s, 19, np.int64),  # t_ccols
-        sc[4],  # t_scale
-        view1(a, s, 20, np.int64),  # q_cols
-        view1(a, s, 21, np.int64),  # v_cols
-        view1(a, s, 22, np.float64),  # q_locked
-        view1(a, s, 23, np.float64),  # lo
-        view1(a, s, 24, np.float64),  # hi
-        int(sc[5]),  # knee_index
-        int(sc[6]),  # iq_tx
-        int(sc[7]),  # iq_ty
-        int(sc[8]),  # iv_tx
-        int(sc[9]),  # iv_ty
-        view1(a, s, 25, np.int64),  # parent
-        view3(a, s, 26, np.float64),  # R0
-        view2(a, s, 27, np.float64),  # p0
-        view2(a, s, 28, np.float64),  # axis
-        view1(a, s, 29, np.bool_),  # revolute
-        view1(a, s, 30, np.float64),  # mass
-        view2(a, s, 31, np.float64),  # com
-        view3(a, s, 32, np.float64),  # inertia
-        view2(a, s, 33, np.bool_),  # supports
-        int(sc[10]),  # foot
-        view1(a, s, 34, np.float64),  # gravity
-        view1(a, s, 35, np.float64),  # w
-        view1(a, s, 36, np.float64),  # f_max
-        view1(a, s, 37, np.float64),  # fb
-        view1(a, s, 38, np.int64),  # g_pt_joint
-        view2(a, s, 39, np.float64),  # g_pt_x0
-        view1(a, s, 40, np.int64),  # g_mus_start
-        view1(a, s, 41, np.int64),  # g_cond_point
-        view1(a, s, 42, np.int64),  # g_cond_col
-        view2(a, s, 43, np.float64),  # g_cond_val
-        view1(a, s, 44, np.int64),  # g_mv_point
-        view1(a, s, 45, np.int64),  # g_mv_col
-        view2(a, s, 46, np.float64),  # g_mv_axis
-        view2(a, s, 47, np.float64),  # g_mv_par
-        view2(a, s, 48, np.float64),  # g_mv_x
-        view2(a, s, 49, np.float64),  # g_mv_y
-        view2(a, s, 50, np.float64),  # g_mv_b
-        view2(a, s, 51, np.float64),  # g_mv_c
-        view2(a, s, 52, np.float64),  # g_mv_d
-        int(sc[11]),  # g_mv_vcol
-        view2(a, s, 53, np.float64),  # g_P
-        view2(a, s, 54, np.float64),  # g_dP
-        view1(a, s, 55, np.bool_),  # g_active
-        view1(a, s, 56, np.float64),  # g_g
-        view2(a, s, 57, np.float64),  # g_s
-        view1(a, s, 58, np.float64),  # q_full
-        view1(a, s, 59, np.float64),  # pose
-        view1(a, s, 60, np.float64),  # tf
-        view3(a, s, 61, np.float64),  # Rw
-        view2(a, s, 62, np.float64),  # ow
-        view2(a, s, 63, np.float64),  # work
-        view2(a, s, 64, np.float64),  # C
-        view2(a, s, 65, np.float64),  # T
-        view1(a, s, 66, np.float64),  # L
-        view1(a, s, 67, np.float64),  # wk
-        view1(a, s, 68, np.float64),  # d
-        view1(a, s, 69, np.float64),  # buf
-        view1(a, s, 70, np.float64),  # tau
-        view1(a, s, 71, np.float64),  # forces
-        view1(a, s, 72, np.float64),  # act
-        view1(a, s, 73, np.float64),  # res
-        view1(a, s, 74, np.float64),  # knee
-        view1(a, s, 75, np.float64),  # v_in
-        view1(a, s, 76, np.float64),  # a_in
-        view1(a, s, 77, np.float64),  # vf
-        view1(a, s, 78, np.float64),  # af
-        view1(a, s, 79, np.float64),  # ti
-        view2(a, s, 80, np.float64),  # dW
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        view1(a, s, 5, np.int64),  # t_b_cstart
+        view1(a, s, 6, np.int64),  # t_b_coords
+        view1(a, s, 7, np.int64),  # t_b_pstart
+        view1(a, s, 8, np.int64),  # t_b_pa
+        view1(a, s, 9, np.int64),  # t_b_pb
+        view1(a, s, 10, np.int64),  # t_b_rstart
+        view1(a, s, 11, np.int64),  # t_b_cg
+        view1(a, s, 12, np.int64),  # t_b_lg
+        view2(a, s, 13, np.int64),  # t_node_grid
+        view1(a, s, 14, np.int64),  # t_grid_cut
+        view1(a, s, 15, np.int64),  # t_grid_cell
+        view1(a, s, 16, np.int64),  # t_cut_coord
+        view1(a, s, 17, np.float64),  # t_cut_value
+        view1(a, s, 18, np.int64),  # t_cut_stride
+        view1(a, s, 19, np.int64),  # t_cut_run
+        view1(a, s, 20, np.int64),  # t_cell_row
+        view2(a, s, 21, np.float64),  # t_centres
+        view1(a, s, 22, np.float32),  # t_Mg
+        view1(a, s, 23, np.int64),  # t_gdest
+        view1(a, s, 24, np.int64),  # t_gstart
+        view2(a, s, 25, np.int64),  # t_gmono
+        view1(a, s, 26, np.int64),  # t_gnmono
+        view1(a, s, 27, np.int64),  # t_goff
+        sc[3],  # t_scale
+        view1(a, s, 28, np.int64),  # q_cols
+        view1(a, s, 29, np.int64),  # v_cols
+        view1(a, s, 30, np.float64),  # q_locked
+        view1(a, s, 31, np.float64),  # lo
+        view1(a, s, 32, np.float64),  # hi
+        int(sc[4]),  # knee_index
+        int(sc[5]),  # iq_tx
+        int(sc[6]),  # iq_ty
+        int(sc[7]),  # iv_tx
+        int(sc[8]),  # iv_ty
+        view1(a, s, 33, np.int64),  # parent
+        view3(a, s, 34, np.float64),  # R0
+        view2(a, s, 35, np.float64),  # p0
+        view2(a, s, 36, np.float64),  # axis
+        view1(a, s, 37, np.bool_),  # revolute
+        view1(a, s, 38, np.float64),  # mass
+        view2(a, s, 39, np.float64),  # com
+        view3(a, s, 40, np.float64),  # inertia
+        view2(a, s, 41, np.bool_),  # supports
+        int(sc[9]),  # foot
+        view1(a, s, 42, np.float64),  # gravity
+        view1(a, s, 43, np.float64),  # w
+        view1(a, s, 44, np.float64),  # f_max
+        view1(a, s, 45, np.float64),  # fb
+        view1(a, s, 46, np.int64),  # g_pt_joint
+        view2(a, s, 47, np.float64),  # g_pt_x0
+        view1(a, s, 48, np.int64),  # g_mus_start
+        view1(a, s, 49, np.int64),  # g_cond_point
+        view1(a, s, 50, np.int64),  # g_cond_col
+        view2(a, s, 51, np.float64),  # g_cond_val
+        view1(a, s, 52, np.int64),  # g_mv_point
+        view1(a, s, 53, np.int64),  # g_mv_col
+        view2(a, s, 54, np.float64),  # g_mv_axis
+        view2(a, s, 55, np.float64),  # g_mv_par
+        view2(a, s, 56, np.float64),  # g_mv_x
+        view2(a, s, 57, np.float64),  # g_mv_y
+        view2(a, s, 58, np.float64),  # g_mv_b
+        view2(a, s, 59, np.float64),  # g_mv_c
+        view2(a, s, 60, np.float64),  # g_mv_d
+        int(sc[10]),  # g_mv_vcol
+        view2(a, s, 61, np.float64),  # g_P
+        view2(a, s, 62, np.float64),  # g_dP
+        view1(a, s, 63, np.bool_),  # g_active
+        view1(a, s, 64, np.float64),  # g_g
+        view2(a, s, 65, np.float64),  # g_s
+        view1(a, s, 66, np.float64),  # q_full
+        view1(a, s, 67, np.float64),  # pose
+        view1(a, s, 68, np.float64),  # tf
+        view3(a, s, 69, np.float64),  # Rw
+        view2(a, s, 70, np.float64),  # ow
+        view2(a, s, 71, np.float64),  # work
+        view2(a, s, 72, np.float64),  # C
+        view2(a, s, 73, np.float64),  # T
+        view1(a, s, 74, np.float64),  # L
+        view1(a, s, 75, np.float64),  # wk
+        view1(a, s, 76, np.float64),  # d
+        view1(a, s, 77, np.float64),  # buf
+        view1(a, s, 78, np.float64),  # tau
+        view1(a, s, 79, np.float64),  # forces
+        view1(a, s, 80, np.float64),  # act
+        view1(a, s, 81, np.float64),  # res
+        view1(a, s, 82, np.float64),  # knee
+        view1(a, s, 83, np.float64),  # v_in
+        view1(a, s, 84, np.float64),  # a_in
+        view1(a, s, 85, np.float64),  # vf
+        view1(a, s, 86, np.float64),  # af
+        view1(a, s, 87, np.float64),  # ti
+        view2(a, s, 88, np.float64),  # dW
+        sc[11] != 0.0,  # has_table
+        sc[12] != 0.0,  # has_geo
+        sc[13] != 0.0,  # tf_given
+        sc[14] != 0.0,  # dyn_given
     )

@@ -41,7 +41,7 @@ def test_build_and_info(tmp_path, capsys):
     assert math.degrees(lo) == pytest.approx(20.0 - 5.0, abs=0.05)
     assert math.degrees(hi) <= 70.0 + 5.0
     assert main(["tables", "info", str(out), "--lock", "subtalar_inversion=0"]) == 0
-    assert "coefficient table, format 2" in capsys.readouterr().out
+    assert "coefficient table, format 3" in capsys.readouterr().out
     # the full model does not match the 5-coordinate table: a typed error, exit code 2
     assert main(["tables", "info", str(out)]) == 2
     err = capsys.readouterr().err

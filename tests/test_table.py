@@ -230,7 +230,7 @@ def test_locked_model_table(tmp_path):
     t = CoefficientTable.load(path, model)
     assert t.n == 5 and t.K == 1 + 5 + 15
     assert rep.error["C_max_mm"] <= TOL_MM
-    with pytest.raises(InputError, match="fDOF coordinates"):
+    with pytest.raises(InputError, match="band 'generic-squat' coordinates"):
         build_table(model, generic_squat(), tmp_path / "x.npz", settings=SMALL, progress=False)
 
 
@@ -293,37 +293,27 @@ def test_compiled_tick_equals_the_general_path(table, limb_model, solver):
     assert fast.step(out, F, P, M).flags == slow.step(out, F, P, M).flags
 
 
-def _dense_lookup(table, q):
-    """The module docstring's formula on the stored (ungrouped) expansions, in numpy."""
-    ok, i, t, r0, r1 = table._batch_locate(q[None, :])
-    assert ok[0]
-    a = table._a
-    pa, pb = table._pa, table._pb
-    f = np.zeros(a.M.shape[2])
-    for r, wt in ((int(r0[0]), 1.0 - float(t[0])), (int(r1[0]), float(t[0]))):
-        d = q - a.centres[r]
-        w = np.concatenate([[1.0], d, d[pa] * d[pb]])
-        f += wt * (w @ a.M[r].astype(float))
-    return f
-
-
-def test_grouped_lookup_equals_the_dense_expansions(table, limb_model):
-    """The load-time regrouping (dropped entries below PRUNE_TOL) changes the lookup by less
-    than PRUNE_TOL per dropped monomial, and some entries are dropped at all."""
+def test_grouped_lookup_equals_the_stored_expansions(table, limb_model):
+    """The load-time regrouping (dropped entries below PRUNE_TOL, float32) changes the lookup
+    by less than PRUNE_TOL per dropped monomial against the module docstring's formula on the
+    stored expansions (CoefficientTable.lookup_reference), and some entries are dropped."""
     from online.table import PRUNE_TOL
 
-    assert table.arrays().Mg.size < table._a.M.size  # hip x ankle cross terms are zero, dropped
-    assert table.arrays().gcoef >= 2
+    ar = table.arrays()
+    assert ar.Mg.size < sum(table._block_M(b).size for b in range(table.n_blocks))
+    assert table.n_blocks >= 3 and ar.b_cg[-1] >= table.n_blocks
     n, m = table.n, table.m
     C, L, T = np.zeros((n, m)), np.zeros(m), np.zeros((2, m))
-    cols = table._cols
     worst = 0.0
     for q in table.sample_in_band(np.random.default_rng(5), 200):
         assert table.lookup(q, C, L, T)
-        f = _dense_lookup(table, q)
-        got = np.concatenate([C.ravel(), T.ravel() * 0.05, L])
-        worst = max(worst, float(np.abs(got[cols] - f).max()))
+        ref = table.lookup_reference(q)
+        assert ref is not None
+        worst = max(worst, float(np.abs(C - ref[0]).max()), float(np.abs(L - ref[1]).max()),
+                    0.05 * float(np.abs(T - ref[2]).max()))
     assert worst < table.K * PRUNE_TOL + 1e-7  # float32 products: ~1e-8 m
+    out = np.radians([40.0, 0.0, 0.0, 100.0, 0.0, 0.0])
+    assert table.lookup_reference(out) is None and not table.in_band(out)
 
 
 def test_batch_with_table_equals_streaming_in_every_field(table, limb_model):
