@@ -4,8 +4,10 @@ Default artefacts are built on first use and kept in the cache folder, ``$LIMB_C
 else ``~/.cache/limb/`` (:func:`cache_dir`):
 
 - the default coefficient table of a model (:func:`default_table`, :func:`load_default_table`;
-  generic slow-squat band, default build settings; ``coefficient-table-<hash>.npz``, about
-  105 MB and 1-4 minutes for the shipped limb on a 2-core machine);
+  the generic slow-squat band united with the generic gait envelope
+  (:func:`offline_tables.band.default_band`), default build settings;
+  ``coefficient-table-<hash>.npz``, about 19 MB and 10-20 s for the shipped limb on a 2-core
+  machine);
 - the quick coarse table of ``limb demo --quick`` (:func:`quick_table`;
   ``demo-quick-table-<hash>.npz``, about a second);
 - any other artefact through the generic :func:`artefact` (a file name and a build function).
@@ -78,8 +80,9 @@ __all__ = [
 T = TypeVar("T")
 Report = Callable[[str], None]
 
-DEFAULT_TABLE_REVISION: Final[int] = 4
-"""Bumped when the default build settings change, so that cached default tables are rebuilt."""
+DEFAULT_TABLE_REVISION: Final[int] = 5
+"""Bumped when the default table's build changes, so that cached default tables are rebuilt
+(5: format 3, blocks, the squat and gait band; the band and the settings are hashed too)."""
 QUICK_TABLE_REVISION: Final[int] = 1
 """Bumped when the quick demo table's band or settings change (see :func:`quick_spec`)."""
 DEFAULT_TABLE_WHAT: Final[str] = "default coefficient table"
@@ -178,16 +181,21 @@ def default_table_path(model: LimbModel | None = None) -> Path:
     Path
         ``cache_dir() / "coefficient-table-<hash>.npz"``, the 16-hex-digit hash covering the
         model identity (:func:`online.table.model_identity`), the table format version, the
-        band (generic squat) and :data:`DEFAULT_TABLE_REVISION`.
+        band (:func:`offline_tables.band.default_band`), the default build settings and
+        :data:`DEFAULT_TABLE_REVISION`.
     """
     from limb.artefact import canonical_hash
+    from offline_tables.band import default_band
+    from offline_tables.table import BuildSettings
     from online.table import TABLE_FORMAT_VERSION, model_identity
 
     m = _model(model)
     key = hashlib.sha256(
         canonical_hash({"identity": model_identity(m),
                         "table_format_version": TABLE_FORMAT_VERSION,
-                        "band": "generic-squat", "revision": DEFAULT_TABLE_REVISION}).encode()
+                        "band": default_band(m.coordinates).to_dict(),
+                        "settings": dataclasses.asdict(BuildSettings()),
+                        "revision": DEFAULT_TABLE_REVISION}).encode()
     ).hexdigest()[:16]
     return cache_dir() / f"coefficient-table-{key}.npz"
 
@@ -361,7 +369,7 @@ def artefact(key: str, build: Callable[[Path], object],
     what : str
         What the artefact is, for the messages (e.g. ``"default coefficient table"``).
     note : str
-        Added to the "building" line, e.g. ``"1-4 min, about 105 MB"``.
+        Added to the "building" line, e.g. ``"10-20 s, about 19 MB"``.
     report : callable, optional
         Receives the one-line messages (building, waiting for another process, damaged file
         rebuilt); default: printed to stderr.
@@ -429,9 +437,10 @@ def load_default_table(model: LimbModel | None = None, *,
     """The default coefficient table of ``model``, loaded (built on first use, rebuilt once
     when damaged; see :func:`artefact`).
 
-    The generic slow-squat band (:func:`offline_tables.fdof.generic_squat`) with the default
-    :class:`~offline_tables.table.BuildSettings`. For the shipped limb the build takes 1-4
-    minutes on a 2-core machine and writes about 105 MB.
+    The generic slow-squat band united with the generic gait envelope
+    (:func:`offline_tables.band.default_band`) with the default
+    :class:`~offline_tables.table.BuildSettings`. For the shipped limb the build takes 10-20 s
+    on a 2-core machine (two worker processes) and writes about 19 MB.
 
     Parameters
     ----------
@@ -463,7 +472,7 @@ def load_default_table(model: LimbModel | None = None, *,
 
     return artefact(default_table_path(m).name, build,
                     lambda p: CoefficientTable.load(p, m), what=DEFAULT_TABLE_WHAT,
-                    note="1-4 min and about 105 MB for the shipped limb",
+                    note="10-20 s and about 19 MB for the shipped limb",
                     report=report)
 
 

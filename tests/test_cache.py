@@ -266,7 +266,7 @@ def test_default_table_cached_and_damaged_table_rebuilt(tmp_path, monkeypatch, c
     p = cache.default_table(limb_model)
     assert p == cache.default_table_path(limb_model) and p.parent == tmp_path / "cache"
     assert p.is_file() and len(calls) == 1
-    assert "building the default coefficient table (first use, 1-4 min" in capsys.readouterr().err
+    assert "building the default coefficient table (first use, 10-20 s" in capsys.readouterr().err
     got = cache.load_default_table(limb_model)
     assert got.status == "cached" and len(calls) == 1
     assert isinstance(got.value, CoefficientTable) and capsys.readouterr().err == ""
