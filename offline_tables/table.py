@@ -625,7 +625,7 @@ def _run_grid(job: _GridJob, ctx: _Context, f: Direct) -> dict[str, Any]:
               else np.zeros((0, K, cols.size), dtype=st.dtype)),
         "S": {int(j): int(S[j]) for j in blk.band},
         "attempts": attempts,
-        "worst": worst if (st.refinements or st.probes) else float("nan"),
+        "worst": worst if (st.refinements or st.probes) else None,
         "evals": evals[0],
         "dropped_max": dropped_max,
         "seconds": time.perf_counter() - t_job,
@@ -1202,7 +1202,8 @@ def build_table(
             "max_subdivisions": {model.coordinates[j]: max((r["S"][j] for r in res_b),
                                                            default=1) for j in blk.band},
             "refinements": int(sum(r["attempts"] for r in res_b)),
-            "worst_probe_mm": 1e3 * max((r["worst"] for r in res_b), default=0.0),
+            "worst_probe_mm": (1e3 * max(w) if (w := [r["worst"] for r in res_b
+                                                     if r["worst"] is not None]) else None),
             "seconds": float(sum(r["seconds"] for r in res_b)),
             "longest_grid_seconds": float(max((r["seconds"] for r in res_b), default=0.0)),
         }

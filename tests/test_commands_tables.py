@@ -47,3 +47,39 @@ def test_build_and_info(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "is stale" in err and f"-o {out}" in err
 
+
+
+def test_two_calibrations_build_the_union(tmp_path, capsys):
+    """--calibration twice: the table covers each trial's band (here two squats over different
+    knee ranges and hip couplings); --envelope makes each band the trial's envelope."""
+    from limb.io.coordinates import coordinates_from_storage
+    from limb.io.storage import read_table
+
+    a, b = tmp_path / "a.mot", tmp_path / "b.mot"
+    _squat(a)
+    t = np.linspace(0.0, 6.0, 600)
+    q = np.zeros((600, 6))
+    th = math.radians(15.0) * (1.0 - np.cos(math.pi * t)) + math.radians(75.0)
+    q[:, COORDINATES.index("knee_flexion")] = th
+    q[:, COORDINATES.index("hip_flexion")] = 0.3 * th
+    write_coordinates_mot(b, t, q)
+    model = LimbModel(lock={"subtalar_inversion": 0.0})
+    for extra in ([], ["--envelope"]):
+        out = tmp_path / f"u{len(extra)}.npz"
+        rc = main(["tables", "build", "--calibration", str(a), "--calibration", str(b),
+                   *extra, "--lock", "subtalar_inversion=0", "--knee-step-deg", "6",
+                   "--check", "30", "--no-progress", "-o", str(out)])
+        assert rc == 0
+        text = capsys.readouterr().out
+        assert f"wrote {out}" in text
+        table = CoefficientTable.load(out, model)
+        assert [d["source"] for d in table.meta["bands"]] == ["a.mot", "b.mot"]
+        assert table.meta["fdof"]["source"] == "a.mot + b.mot"
+        lo, hi = table.knee_range
+        assert math.degrees(lo) == pytest.approx(15.0, abs=0.05)
+        assert math.degrees(hi) == pytest.approx(105.0 + 5.0, abs=0.05)
+        for trial in (a, b):
+            Q = coordinates_from_storage(read_table(trial))[:, :5]
+            assert table.in_band_batch(Q).mean() >= 0.97, (extra, trial)
+    assert main(["tables", "build", "--jobs", "0", "-o", str(tmp_path / "x.npz")]) == 2
+    assert "--jobs 0 must be >= 1" in capsys.readouterr().err
