@@ -75,11 +75,9 @@ def _solve_one(i, Q, Fe, Pe, Me, Ci, Ti, w, f_max, lo, hi, knee_index, fb, q_col
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb,  # type: ignore[no-untyped-def]
-                      t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_b_cstart,
-                      t_b_coords, t_b_pstart, t_b_pa, t_b_pb, t_b_rstart, t_b_cg, t_b_lg,
-                      t_node_grid, t_grid_cut, t_grid_cell, t_cut_coord, t_cut_value,
-                      t_cut_stride, t_cut_run, t_cell_row, t_centres, t_Mg, t_gdest, t_gstart,
-                      t_gmono, t_gnmono, t_goff, t_scale,
+                      t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords,
+                      t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row,
+                      t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale,
                       q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
                       parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot,
                       gravity,
@@ -141,11 +139,9 @@ def closed_form_batch(Q, Fe, Pe, Me, fb_index, Cfb, Tfb,  # type: ignore[no-unty
                     elif not (lo[j] <= x <= hi[j]):
                         served = False
                 served = served and lookup_kernel(
-                    Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_b_cstart,
-                    t_b_coords, t_b_pstart, t_b_pa, t_b_pb, t_b_rstart, t_b_cg, t_b_lg,
-                    t_node_grid, t_grid_cut, t_grid_cell, t_cut_coord, t_cut_value,
-                    t_cut_stride, t_cut_run, t_cell_row, t_centres, t_Mg, t_gdest, t_gstart,
-                    t_gmono, t_gnmono, t_goff, t_scale,
+                    Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk,
+                    t_b_coords, t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value,
+                    t_cell_row, t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale,
                     nm, Cf, Tf, Ls, wk, d, buf, False)
                 if not served:
                     direct = False

@@ -179,21 +179,25 @@ class _Bad(ArtefactError):
 class TableArrays(Bundle):
     """The constants of the compiled lookup (:func:`lookup_kernel`), from
     :meth:`CoefficientTable.arrays` (or :meth:`placeholders` for kernels run without a table).
+    The index arrays are few and packed in columns: every array argument of a compiled call
+    costs its unboxing or reference count.
 
     ``kn`` the knee's coordinate index, ``klo``/``khi`` [rad] the tabled knee span; ``nodes``
     (N,) [rad] the knee nodes and ``inv`` (N,) their inverse spacings [1/rad] (0 across a
     breakpoint); ``band`` (nb,) the band coordinates, ``B``/``dB`` (N, 2 nb) the node boxes as
-    slacks ``(hi, -lo)`` and their change to the next node. The blocks: ``b_cstart`` (nblk+1,)
-    ranges of ``b_coords`` (their coordinates), ``b_pstart`` ranges of ``b_pa``/``b_pb`` (their
-    quadratic monomials, local coordinate indices), ``b_rstart`` their expansion rows,
-    ``b_cg``/``b_lg`` (nblk+1,) their coefficient and length groups. The cells:
-    ``node_grid`` (nblk, N), ``grid_cut``/``grid_cell`` (ng+1,) each grid's cuts and lattice
-    entries, ``cut_coord``, ``cut_value`` [rad], ``cut_stride``, ``cell_row``; ``centres``
-    (rows, n) [rad] the expansion centres. The grouped coefficients (:func:`group_blocks`):
-    ``Mg`` (float32), ``gdest`` each position's value index in ``[C (n*m); C_txy (2*m); L (m)]``,
-    ``gstart``, ``gmono``, ``gnmono``, ``goff``; ``scale`` [m] the knee-translation rows' lever
-    (:data:`KNEE_TRANSLATION_SCALE`). Plain: ``K`` the largest block's monomials, ``P`` stored
-    positions, ``n`` coordinates, ``m`` muscles."""
+    slacks ``(hi, -lo)`` and their change to the next node. The blocks: ``blk`` (nblk, 9)
+    ``[coordinate start, count, pair start, count, first row, coefficient groups start, end,
+    length groups start, end]`` into ``b_coords`` (their coordinates) and ``b_pairs`` (np, 2)
+    (their quadratic monomials, local coordinate indices). The cells: ``node_grid`` (nblk, N)
+    each block's grid at each node (-1: none), ``grid`` (ng+1, 2) ``[first cut, first cell]``
+    of each grid, ``cuts`` (nc, 3) ``[coordinate, stride, end of its run]`` with ``cut_value``
+    (nc,) [rad], ``cell_row`` the lattice's rows (-1: not tabled); ``centres`` (rows, n) [rad]
+    the expansion centres. The grouped coefficients (:func:`group_blocks`): ``Mg`` (float32),
+    ``gdest`` each position's value index in ``[C (n*m); C_txy (2*m); L (m)]``, ``grp``
+    (G+1, 3) ``[first position, monomials, offset in Mg]``, ``gmono`` (G, K) the monomials;
+    ``scale`` [m] the knee-translation rows' lever (:data:`KNEE_TRANSLATION_SCALE`). Plain:
+    ``K`` the largest block's monomials, ``P`` stored positions, ``n`` coordinates, ``m``
+    muscles."""
 
     name = "table"
     kn: int = scalar_field("int64")
@@ -204,29 +208,19 @@ class TableArrays(Bundle):
     band: IntArray = array_field("int64", 1)
     B: FloatArray = array_field("float64", 2)
     dB: FloatArray = array_field("float64", 2)
-    b_cstart: IntArray = array_field("int64", 1)
+    blk: IntArray = array_field("int64", 2)
     b_coords: IntArray = array_field("int64", 1)
-    b_pstart: IntArray = array_field("int64", 1)
-    b_pa: IntArray = array_field("int64", 1)
-    b_pb: IntArray = array_field("int64", 1)
-    b_rstart: IntArray = array_field("int64", 1)
-    b_cg: IntArray = array_field("int64", 1)
-    b_lg: IntArray = array_field("int64", 1)
+    b_pairs: IntArray = array_field("int64", 2)
     node_grid: IntArray = array_field("int64", 2)
-    grid_cut: IntArray = array_field("int64", 1)
-    grid_cell: IntArray = array_field("int64", 1)
-    cut_coord: IntArray = array_field("int64", 1)
+    grid: IntArray = array_field("int64", 2)
+    cuts: IntArray = array_field("int64", 2)
     cut_value: FloatArray = array_field("float64", 1)
-    cut_stride: IntArray = array_field("int64", 1)
-    cut_run: IntArray = array_field("int64", 1)
     cell_row: IntArray = array_field("int64", 1)
     centres: FloatArray = array_field("float64", 2)
     Mg: NDArray[np.float32] = array_field("float32", 1)
     gdest: IntArray = array_field("int64", 1)
-    gstart: IntArray = array_field("int64", 1)
+    grp: IntArray = array_field("int64", 2)
     gmono: IntArray = array_field("int64", 2)
-    gnmono: IntArray = array_field("int64", 1)
-    goff: IntArray = array_field("int64", 1)
     scale: float = scalar_field("float64")
     K: int = 0
     P: int = 0
@@ -237,14 +231,14 @@ class TableArrays(Bundle):
     def placeholders(cls, n: int, knee_index: int) -> TableArrays:
         """Arrays of the right types for a kernel run without a table (the lookup then never
         serves: ``klo > khi``)."""
-        i0, i1 = np.zeros(0, np.int64), np.zeros(1, np.int64)
+        i0 = np.zeros(0, np.int64)
         f2 = np.zeros((2, 2))
         return cls(knee_index, 1.0, 0.0, np.zeros(2), np.zeros(2), i0.copy(), f2, f2.copy(),
-                   i1.copy(), i0.copy(), i1.copy(), i0.copy(), i0.copy(), i1.copy(), i1.copy(),
-                   i1.copy(), -np.ones((0, 2), np.int64), i1.copy(), i1.copy(), i0.copy(),
-                   np.zeros(0), i0.copy(), i0.copy(), i0.copy(), np.zeros((1, n)),
-                   np.zeros(1, np.float32), i0.copy(), i1.copy(), np.zeros((0, 1), np.int64),
-                   i0.copy(), i0.copy(), KNEE_TRANSLATION_SCALE, 1, 1, n, 0)
+                   np.zeros((0, 9), np.int64), i0.copy(), np.zeros((0, 2), np.int64),
+                   -np.ones((0, 2), np.int64), np.zeros((1, 2), np.int64),
+                   np.zeros((0, 3), np.int64), np.zeros(0), i0.copy(), np.zeros((1, n)),
+                   np.zeros(1, np.float32), i0.copy(), np.zeros((1, 3), np.int64),
+                   np.zeros((0, 1), np.int64), KNEE_TRANSLATION_SCALE, 1, 1, n, 0)
 
 
 def _v2_to_v3(a: dict[str, NDArray[Any]], n: int, m: int) -> dict[str, NDArray[Any]]:
@@ -467,30 +461,34 @@ class CoefficientTable:
         if a["M"].dtype not in (np.float32, np.float64):
             raise _Bad(f"M has dtype {a['M'].dtype}; expected float32 or float64")
         self._Mb = [self._block_M(b) for b in range(self.n_blocks)]
-        pa, pb, pst = [], [], [0]
-        for coords in self.block_coordinates:
-            x, y = block_pairs(len(coords))
-            pa.append(x)
-            pb.append(y)
-            pst.append(pst[-1] + x.size)
         g = group_blocks(self._Mb, [self._monomial_bound(c) for c in self.block_coordinates],
                          list(self.block_columns), nr * m, PRUNE_TOL)
         Kmax = max(1 + len(c) + len(c) * (len(c) + 1) // 2 for c in self.block_coordinates)
+        i64 = np.int64
+        nblk = self.n_blocks
+        blk = np.zeros((nblk, 9), dtype=i64)
+        pairs: list[IntArray] = []
+        npair = 0
+        for b, coords in enumerate(self.block_coordinates):
+            pa, pb = block_pairs(len(coords))
+            pairs.append(np.stack([pa, pb], axis=1))
+            blk[b] = (cst[b], len(coords), npair, pa.size, a["block_row_start"][b],
+                      g["b_cg"][b], g["b_cg"][b + 1], g["b_lg"][b], g["b_lg"][b + 1])
+            npair += pa.size
+        cuts = np.stack([a["cut_coord"], a["cut_stride"], _cut_runs(a)], axis=1).astype(i64)
+        grid = np.stack([a["grid_cut_start"], a["grid_cell_start"]], axis=1).astype(i64)
         # the compiled lookup's arrays are the table's own copies (writeable: numba compiles
         # read-only arrays separately)
-        i64 = np.int64
         self._kernel = TableArrays(
             self.knee_index, self.knee_range[0], self.knee_range[1],
             np.array(self.theta_nodes, dtype=np.float64), np.array(self._inv),
-            self._band.copy(), self._B, self._dB, cst.astype(i64), crd.astype(i64),
-            np.array(pst, dtype=i64), np.concatenate(pa).astype(i64),
-            np.concatenate(pb).astype(i64), a["block_row_start"].astype(i64),
-            g["b_cg"], g["b_lg"], a["node_grid"].astype(i64), a["grid_cut_start"].astype(i64),
-            a["grid_cell_start"].astype(i64), a["cut_coord"].astype(i64),
-            np.array(a["cut_value"], dtype=np.float64), a["cut_stride"].astype(i64),
-            _cut_runs(a), a["cell_row"].astype(i64), np.array(a["centres"], dtype=np.float64),
-            g["Mg"], g["gdest"], g["gstart"], g["gmono"], g["gnmono"], g["goff"],
-            KNEE_TRANSLATION_SCALE, Kmax, int(g["gdest"].size), n, m)
+            self._band.copy(), self._B, self._dB, blk, crd.astype(i64),
+            np.ascontiguousarray(np.concatenate(pairs).astype(i64).reshape(-1, 2)),
+            a["node_grid"].astype(i64), np.ascontiguousarray(grid),
+            np.ascontiguousarray(cuts.reshape(-1, 3)),
+            np.array(a["cut_value"], dtype=np.float64), a["cell_row"].astype(i64),
+            np.array(a["centres"], dtype=np.float64), g["Mg"], g["gdest"], g["grp"],
+            g["gmono"], KNEE_TRANSLATION_SCALE, Kmax, int(g["gdest"].size), n, m)
         self._k_w = np.empty(max(Kmax, 1))
         self._k_d = np.empty(n)
         self._k_buf = np.empty(max(int(g["gdest"].size), 1))
@@ -788,8 +786,8 @@ def group_blocks(Ms: list[NDArray[Any]], bounds: list[FloatArray], columns: list
     length groups. Returns ``Mg`` (flat float32: group ``g``'s (rows_b, K_g, P_g) at
     ``goff[g]``), ``gdest`` (P,) each position's value index, ``gstart`` (G+1,) the groups'
     position ranges, ``gmono`` (G, K) their monomials (first ``gnmono[g]`` valid), ``gnmono``,
-    ``goff``, and ``b_cg``/``b_lg`` (nblk+1,) the ranges of block ``b``'s coefficient and
-    length groups."""
+    ``goff``, the last three as ``grp`` (G+1, 3) ``[gstart, gnmono, goff]``, and
+    ``b_cg``/``b_lg`` (nblk+1,) the ranges of block ``b``'s coefficient and length groups."""
     nblk = len(Ms)
     Kmax = max((M.shape[1] for M in Ms), default=1)
     per: list[tuple[list[list[int]], list[list[int]], list[list[int]], list[list[int]]]] = []
@@ -832,8 +830,13 @@ def group_blocks(Ms: list[NDArray[Any]], bounds: list[FloatArray], columns: list
     gm = np.full((G, Kmax), -1, dtype=np.int64)
     for g, mono in enumerate(gmono):
         gm[g, :len(mono)] = mono
+    grp = np.zeros((G + 1, 3), dtype=np.int64)
+    grp[:, 0] = gstart
+    grp[:G, 1] = [len(x) for x in gmono]
+    grp[:G, 2] = goff
     return {
         "Mg": np.concatenate(parts).astype(np.float32) if parts else np.zeros(1, np.float32),
+        "grp": grp,
         "gdest": np.array(gdest, dtype=np.int64),
         "gstart": np.array(gstart, dtype=np.int64),
         "gmono": gm,
@@ -848,15 +851,15 @@ _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
 
 @_jit
-def _cell(q, g, grid_cut, grid_cell, cut_coord, cut_value, cut_stride, cut_run, cell_row):  # type: ignore[no-untyped-def]  # noqa: E501
+def _cell(q, g, grid, cuts, cut_value, cell_row):  # type: ignore[no-untyped-def]
     """The row of ``q``'s cell in grid ``g`` (-1: not tabled): per coordinate the number of
     its cuts at or below ``q`` (bisected), times its stride."""
     idx = 0
-    z = grid_cut[g]
-    end = grid_cut[g + 1]
+    z = grid[g, 0]
+    end = grid[g + 1, 0]
     while z < end:
-        e = cut_run[z]
-        v = q[cut_coord[z]]
+        e = cuts[z, 2]
+        v = q[cuts[z, 0]]
         lo, hi = z, e
         while lo < hi:  # first cut of the run above v
             mid = (lo + hi) // 2
@@ -864,19 +867,19 @@ def _cell(q, g, grid_cut, grid_cell, cut_coord, cut_value, cut_stride, cut_run, 
                 lo = mid + 1
             else:
                 hi = mid
-        idx += (lo - z) * cut_stride[z]
+        idx += (lo - z) * cuts[z, 1]
         z = e
-    return cell_row[grid_cell[g] + idx]
+    return cell_row[grid[g, 1] + idx]
 
 
 @_jit
-def _accumulate(ga, gb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff):  # type: ignore[no-untyped-def]  # noqa: E501
+def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono):  # type: ignore[no-untyped-def]
     """``buf[group positions] += w[monomials] @ M_g[row]`` for the groups ``ga:gb``."""
     for g in range(ga, gb):
-        c0 = gstart[g]
-        Pg = gstart[g + 1] - c0
-        Kg = gnmono[g]
-        base = goff[g] + (r - rb) * Kg * Pg
+        c0 = grp[g, 0]
+        Pg = grp[g + 1, 0] - c0
+        Kg = grp[g, 1]
+        base = grp[g, 2] + (r - rb) * Kg * Pg
         bg = buf[c0:c0 + Pg]
         for kk in range(Kg):
             wk = w[gmono[g, kk]]
@@ -887,10 +890,9 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff):  # type
 
 
 @_jit
-def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords, b_pstart,  # type: ignore[no-untyped-def]  # noqa: E501
-                  b_pa, b_pb, b_rstart, b_cg, b_lg, node_grid, grid_cut, grid_cell, cut_coord,
-                  cut_value, cut_stride, cut_run, cell_row, centres, Mg, gdest, gstart, gmono,
-                  gnmono, goff, scale, nm, outC, outT, outL, w, d, buf, lengths=True):
+def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs,  # type: ignore[no-untyped-def]  # noqa: E501
+                  node_grid, grid, cuts, cut_value, cell_row, centres, Mg, gdest, grp, gmono,
+                  scale, nm, outC, outT, outL, w, d, buf, lengths=True):
     """One lookup (see the module documentation); False if out of band or not finite.
     Without ``lengths`` only the coefficient columns are evaluated (``outL`` untouched).
     The coefficients are grouped as :func:`group_blocks` returns them."""
@@ -912,32 +914,25 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords, 
         v = q[band[k]]
         if not (-(B[i, nb + k] + t * dB[i, nb + k]) <= v <= B[i, k] + t * dB[i, k]):
             return False
-    nblk = b_rstart.shape[0] - 1
+    nblk = blk.shape[0]
     for b in range(nblk):
         g0 = node_grid[b, i]
         g1 = node_grid[b, i + 1]
         if g0 < 0 or g1 < 0:
             return False
-        r0 = _cell(q, g0, grid_cut, grid_cell, cut_coord, cut_value, cut_stride, cut_run,
-                   cell_row)
+        r0 = _cell(q, g0, grid, cuts, cut_value, cell_row)
         if r0 < 0:
             return False
-        r1 = r0 if g1 == g0 else _cell(q, g1, grid_cut, grid_cell, cut_coord, cut_value,
-                                       cut_stride, cut_run, cell_row)
+        r1 = r0 if g1 == g0 else _cell(q, g1, grid, cuts, cut_value, cell_row)
         if r1 < 0:
             return False
-        ca, cb = b_cg[b], b_cg[b + 1]
-        la, lb = b_lg[b], b_lg[b + 1]
-        for c in range(gstart[ca], gstart[cb]):
+        c0, s, p0, npr, rb = blk[b, 0], blk[b, 1], blk[b, 2], blk[b, 3], blk[b, 4]
+        ca, cb, la, lb = blk[b, 5], blk[b, 6], blk[b, 7], blk[b, 8]
+        for c in range(grp[ca, 0], grp[cb, 0]):
             buf[c] = 0.0
         if lengths:
-            for c in range(gstart[la], gstart[lb]):
+            for c in range(grp[la, 0], grp[lb, 0]):
                 buf[c] = 0.0
-        c0 = b_cstart[b]
-        s = b_cstart[b + 1] - c0
-        p0 = b_pstart[b]
-        npr = b_pstart[b + 1] - p0
-        rb = b_rstart[b]
         same = r0 == r1
         for side in range(1 if same else 2):
             if same:
@@ -955,16 +950,16 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords, 
             for k in range(s):
                 w[1 + k] = wt * d[k]
             for p in range(npr):
-                w[1 + s + p] = wt * d[b_pa[p0 + p]] * d[b_pb[p0 + p]]
-            _accumulate(ca, cb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff)
+                w[1 + s + p] = wt * d[b_pairs[p0 + p, 0]] * d[b_pairs[p0 + p, 1]]
+            _accumulate(ca, cb, r, rb, w, buf, Mg, grp, gmono)
             if lengths:
-                _accumulate(la, lb, r, rb, w, buf, Mg, gstart, gmono, gnmono, goff)
+                _accumulate(la, lb, r, rb, w, buf, Mg, grp, gmono)
     for c in range(outC.shape[0]):
         outC[c] = 0.0
     for c in range(outT.shape[0]):
         outT[c] = 0.0
     nT = nm + outT.shape[0]
-    pc = gstart[b_cg[nblk]]
+    pc = grp[blk[nblk - 1, 6], 0] if nblk else 0
     for pos in range(pc):
         v = gdest[pos]
         if v < nm:
@@ -972,17 +967,15 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords, 
         else:
             outT[v - nm] = buf[pos] / scale
     if lengths:
-        for pos in range(pc, gstart[gstart.shape[0] - 1]):
+        for pos in range(pc, grp[grp.shape[0] - 1, 0]):
             outL[gdest[pos] - nT] = buf[pos]
     return True
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords,  # type: ignore[no-untyped-def]  # noqa: E501
-                         b_pstart, b_pa, b_pb, b_rstart, b_cg, b_lg, node_grid, grid_cut,
-                         grid_cell, cut_coord, cut_value, cut_stride, cut_run, cell_row,
-                         centres, Mg, gdest, gstart, gmono, gnmono, goff, scale, nm, C, T, L,
-                         ok, lengths):
+def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs,  # type: ignore[no-untyped-def]  # noqa: E501
+                         node_grid, grid, cuts, cut_value, cell_row, centres, Mg, gdest, grp,
+                         gmono, scale, nm, C, T, L, ok, lengths):
     N, n = Q.shape
     K = max(gmono.shape[1], 1)
     P = max(gdest.shape[0], 1)
@@ -990,11 +983,9 @@ def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_c
         w = np.empty(K)
         d = np.empty(n)
         buf = np.empty(P)
-        good = lookup_kernel(Q[s], kn, klo, khi, nodes, inv, band, B, dB, b_cstart, b_coords,
-                             b_pstart, b_pa, b_pb, b_rstart, b_cg, b_lg, node_grid, grid_cut,
-                             grid_cell, cut_coord, cut_value, cut_stride, cut_run, cell_row,
-                             centres, Mg, gdest, gstart, gmono, gnmono, goff, scale, nm, C[s],
-                             T[s], L[s], w, d, buf, lengths)
+        good = lookup_kernel(Q[s], kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords,
+                             b_pairs, node_grid, grid, cuts, cut_value, cell_row, centres, Mg,
+                             gdest, grp, gmono, scale, nm, C[s], T[s], L[s], w, d, buf, lengths)
         ok[s] = good
         if not good:
             for c in range(C.shape[1]):

@@ -138,10 +138,9 @@ TICK_SPEC: tuple[tuple[str, Layout], ...] = tuple(
 
 @numba.njit(cache=True, nogil=True)
 def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
-         t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_b_cstart, t_b_coords,
-         t_b_pstart, t_b_pa, t_b_pb, t_b_rstart, t_b_cg, t_b_lg, t_node_grid, t_grid_cut,
-         t_grid_cell, t_cut_coord, t_cut_value, t_cut_stride, t_cut_run, t_cell_row, t_centres,
-         t_Mg, t_gdest, t_gstart, t_gmono, t_gnmono, t_goff, t_scale,
+         t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords, t_b_pairs,
+         t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row, t_centres, t_Mg, t_gdest, t_grp,
+         t_gmono, t_scale,
          q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
          parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot, gravity,
          w, f_max, fb,
@@ -188,10 +187,9 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
     served = False
     if has_table and not fl & kernel.OUT_OF_RANGE:
         served = lookup_kernel(
-            q, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_b_cstart, t_b_coords,
-            t_b_pstart, t_b_pa, t_b_pb, t_b_rstart, t_b_cg, t_b_lg, t_node_grid, t_grid_cut,
-            t_grid_cell, t_cut_coord, t_cut_value, t_cut_stride, t_cut_run, t_cell_row,
-            t_centres, t_Mg, t_gdest, t_gstart, t_gmono, t_gnmono, t_goff, t_scale,
+            q, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords,
+            t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row, t_centres, t_Mg,
+            t_gdest, t_grp, t_gmono, t_scale,
             C.shape[0] * C.shape[1], C.reshape(-1), T.reshape(-1), L, wk, d, buf, False)
     if not served:
         if not has_geo:

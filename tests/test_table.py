@@ -301,7 +301,7 @@ def test_grouped_lookup_equals_the_stored_expansions(table, limb_model):
 
     ar = table.arrays()
     assert ar.Mg.size < sum(table._block_M(b).size for b in range(table.n_blocks))
-    assert table.n_blocks >= 3 and ar.b_cg[-1] >= table.n_blocks
+    assert table.n_blocks >= 3 and ar.blk[-1, 6] >= table.n_blocks  # coefficient groups
     n, m = table.n, table.m
     C, L, T = np.zeros((n, m)), np.zeros(m), np.zeros((2, m))
     worst = 0.0
