@@ -2,7 +2,7 @@
 
     python examples/quickstart.py
 
-Builds the default coefficient table on first use (about a minute; cached afterwards).
+Builds the default coefficient table on first use (10-20 s; cached afterwards).
 """
 
 from __future__ import annotations

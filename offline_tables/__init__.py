@@ -7,8 +7,10 @@ It stands on :mod:`limb` and :mod:`online` (to check what it builds) and never i
 
 - :func:`default_table`, :func:`load_default_table`, :func:`quick_table` — the one artefact
   cache (built once, behind a file lock);
-- :func:`build_table`, :class:`BuildSettings` — a coefficient table over a functional-DOF band;
-- :func:`fit_fdof`, :func:`fdof_from_trial`, :func:`generic_squat` — the band;
+- :func:`build_table`, :class:`BuildSettings` — a coefficient table over a band;
+- :func:`fit_fdof`, :func:`fdof_from_trial`, :func:`generic_squat` — the functional-DOF band;
+  :func:`fit_envelope`, :func:`envelope_from_trials`, :func:`generic_gait`, :class:`BandUnion`,
+  :func:`default_band` — envelopes of calibration trials and unions of bands;
 - :func:`fit_fourbar` — the four-bar knee; :func:`build_model` — a model folder from OpenSim;
 - :func:`calibrate` — a subject model from a static trial.
 """
@@ -27,24 +29,39 @@ _LAZY: dict[str, str] = {
     "fit_fdof": "offline_tables.fdof", "fdof_from_trial": "offline_tables.fdof",
     "generic_squat": "offline_tables.fdof", "fit_fourbar": "offline_tables.knee_fit",
     "build_model": "offline_tables.model_build", "calibrate": "offline_tables.calibration",
+    "BandUnion": "offline_tables.band", "default_band": "offline_tables.band",
+    "envelope_from_trials": "offline_tables.band", "fit_envelope": "offline_tables.band",
+    "generic_gait": "offline_tables.band",
 }
 
 __all__ = [
+    "BandUnion",
     "BuildSettings",
     "build_model",
     "build_table",
     "calibrate",
     "default_table",
+    "default_band",
     "default_table_path",
+    "envelope_from_trials",
     "fdof_from_trial",
+    "fit_envelope",
     "fit_fdof",
     "fit_fourbar",
+    "generic_gait",
     "generic_squat",
     "load_default_table",
     "quick_table",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
+    from offline_tables.band import (
+        BandUnion,
+        default_band,
+        envelope_from_trials,
+        fit_envelope,
+        generic_gait,
+    )
     from offline_tables.cache import (
         default_table,
         default_table_path,

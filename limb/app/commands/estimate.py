@@ -40,7 +40,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--loads-xml", metavar="XML", help="OpenSim ExternalLoads file")
     p.add_argument("--table", metavar="TABLE",
                    help="coefficient table (.npz from 'limb tables build'), or 'default' for "
-                        "the cached default table (built on first use: minutes); omitted: "
+                        "the cached default table (built on first use: 10-20 s); omitted: "
                         "coefficients computed directly")
     p.add_argument("--solver", default="closed-form",
                    help="closed-form (default), qp (ProxSuite), daqp (exact, faster), dual "
