@@ -759,7 +759,11 @@ def _result_from_message(head: dict[str, Any], arrays: dict[str, NDArray[Any]]
 
 
 def _worker_main() -> int:  # pragma: no cover - runs in the worker processes
-    """A worker: read the model and the context, then answer jobs until the input closes."""
+    """A worker: read the model and the context, then answer jobs until the input closes
+    (Ctrl-C reaches the parent, which closes the pipes: the worker then ends quietly)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # nothing else may write to the result pipe
     head, _ = _recv(inp)
@@ -773,9 +777,9 @@ def _worker_main() -> int:  # pragma: no cover - runs in the worker processes
     while True:
         try:
             jh, ja = _recv(inp)
-        except _PipeClosed:
+            _send(out, *_result_message(jh["k"], _run_grid(_job_from_message(jh, ja), ctx, f)))
+        except (_PipeClosed, BrokenPipeError):
             return 0
-        _send(out, *_result_message(jh["k"], _run_grid(_job_from_message(jh, ja), ctx, f)))
 
 
 def _model_spec(model: LimbModel) -> dict[str, Any]:
@@ -884,19 +888,21 @@ def _run_jobs(jobs_list: list[_GridJob], ctx: _Context, f: Direct, model: LimbMo
                 failures.append(f"{type(exc).__name__}: {exc}")
 
     threads = [threading.Thread(target=serve, args=(p,), daemon=True) for p in procs]
+    finished = False
     try:
         for t in threads:
             t.start()
         for t in threads:
             t.join()
+        finished = True
     finally:
         for p in procs:
             with contextlib.suppress(OSError):
                 if p.stdin is not None:
                     p.stdin.close()
         for p in procs:
-            try:
-                p.wait(timeout=30)
+            try:  # interrupted (Ctrl-C): the workers' jobs are of no use, end them now
+                p.wait(timeout=30 if finished else 0.5)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
