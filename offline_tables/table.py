@@ -52,11 +52,13 @@ Derivatives
 
 Parallel build
     Each (block, knee node) grid, and each knee-independent block's one grid, is a job. With
-    ``jobs > 1`` they run in that many processes (``spawn``; each rebuilds the model from its
-    folder and checks its identity); the result does not depend on ``jobs`` (each job seeds its
-    own generator from ``seed`` and its place; results are assembled in job order), so a
-    parallel build equals the serial one bit for bit. Progress: one line per 10 % of the jobs
-    with the elapsed and the estimated remaining time, flushed, so that it shows in a log.
+    ``jobs > 1`` they run in that many worker processes (``python -m offline_tables.table``,
+    fed over pipes with JSON and ``numpy.lib.format`` arrays, no pickle; each rebuilds the
+    model from its folder and checks its identity); the result does not depend on ``jobs``
+    (each job seeds its own generator from ``seed`` and its place; results are assembled in
+    job order), so a parallel build equals the serial one bit for bit. Progress: one line per
+    10 % of the jobs with the elapsed and the estimated remaining time, flushed, so that it
+    shows in a log.
 
 Accuracy check
     After the build, ``check_points`` configurations drawn uniformly in the band (seeded) are
