@@ -126,10 +126,9 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
 
 @numba.njit(cache=True, parallel=True, nogil=True)
 def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-untyped-def]
-                t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base,
-                t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa,
-                t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef,
-                t_ccols, t_scale,
+                t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords,
+                t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row,
+                t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale,
                 q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
                 parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot,
                 gravity,
@@ -160,8 +159,8 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
     N, n = Q.shape
     nj = q_locked.shape[0]
     m = forces.shape[1]
-    K = t_gmono.shape[1]
-    P = t_gcols.shape[0]
+    K = max(t_gmono.shape[1], 1)
+    P = max(t_gdest.shape[0], 1)
     nm = n * m
     for ch in numba.prange(nchunk):
         q_full = q_locked.copy()
@@ -235,10 +234,10 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                     elif not (lo[j] <= x <= hi[j]):
                         served = False
                 served = served and lookup_kernel(
-                    Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB,
-                    t_row_base, t_cut_start, t_cut_coord, t_cut_value, t_cut_stride,
-                    t_centres, t_pa, t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff,
-                    t_gcoef, t_ccols, t_scale, nm, Cf, Tf, Ls, wk, d, buf, False)
+                    Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk,
+                    t_b_coords, t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value,
+                    t_cell_row, t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale,
+                    nm, Cf, Tf, Ls, wk, d, buf, False)
                 if not served:
                     direct = False
                     if has_geo and finite:

@@ -99,6 +99,10 @@ class ClosedForm:
         """Nothing to forget."""
 
 
+_CHUNK = 10
+"""ProxSuite iterations per chunk of the capped cold restart."""
+
+
 class ProxQP(BoundedQP):
     """The bounded QP above with ProxSuite's dense solver, built once and warm-started.
 
@@ -108,17 +112,22 @@ class ProxQP(BoundedQP):
     (ProxSuite is not used for phase 2: with reserve weights large enough to leave feasible
     samples unchanged, its iterations stall.)
 
-    A tick's time is bounded: the warm start runs at most ``warm_max_iter`` iterations, the
-    cold restart at most ``max_iter`` (~25 us each on the 43-muscle limb), and the restart is
-    skipped when the warm phase already took ``time_cap_us``; a sample that reaches a cap gets
-    the least-residual activations and the status ``CAPPED`` (flag ``FLAG_CAPPED``)."""
+    A tick's time is bounded: the warm start runs at most ``warm_max_iter`` iterations (~25 us
+    each on the 43-muscle limb); the cold restart runs in chunks of 10 iterations, each
+    continuing from the last, until solved, ``max_iter`` iterations, or ``time_cap_us`` since
+    the solve began (checked between chunks, so a tick overruns it by one chunk at most); a
+    sample that reaches a cap gets the least-residual activations and the status ``CAPPED``
+    (flag ``FLAG_CAPPED``). The default time cap (5 ms) only stops pathological solves, so
+    that results do not depend on the machine's load; a control loop with a hard budget sets
+    its own (e.g. ``time_cap_us=600``), knowing that a sample can then be capped on a busy
+    machine and not on a quiet one (the fast bounded solver is ``dual``)."""
 
     name = "qp"
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
-                 r_opt: float = 1e-3, eps_abs: float = 1e-10, max_iter: int = 20,
-                 reserve_tolerance: float = 1e-6, warm_max_iter: int = 12,
-                 time_cap_us: float = 300.0, max_iter_in: int = 40):
+                 r_opt: float = 1e-3, eps_abs: float = 1e-10, max_iter: int = 200,
+                 reserve_tolerance: float = 1e-6, warm_max_iter: int = 20,
+                 time_cap_us: float = 5000.0, max_iter_in: int = 1500):
         if not (max_iter >= 1 and warm_max_iter >= 1 and time_cap_us > 0):
             raise InputError(f"max_iter = {max_iter!r}, warm_max_iter = {warm_max_iter!r} "
                              f"must be >= 1 and time_cap_us = {time_cap_us!r} > 0")
@@ -190,11 +199,21 @@ class ProxQP(BoundedQP):
             # equality-constrained guess
             self.resolves += 1
             st = self.qp.settings
-            st.initial_guess, st.max_iter = self._cold_guess, self._max_iter
-            self.qp.solve()
+            # the cold restart runs in chunks of _CHUNK iterations, each continuing from the
+            # last, until solved, max_iter iterations in all, or time_cap_us since the start
+            st.initial_guess, st.max_iter = self._cold_guess, min(_CHUNK, self._max_iter)
+            done = 0
+            while True:
+                self.qp.solve()
+                res = self.qp.results
+                done += res.info.iter
+                if (res.info.status != self._max_iter_status or done >= self._max_iter
+                        or time.perf_counter() - t0 > self.time_cap_s):
+                    break
+                st.initial_guess = self._warm_guess
+                st.max_iter = min(_CHUNK, self._max_iter - done)
             st.initial_guess, st.max_iter = self._warm_guess, self._warm_max_iter
-            res = self.qp.results
-            self.iterations += res.info.iter
+            self.iterations += done
             capped = res.info.status == self._max_iter_status
         if res.info.status == self._solved_status and not capped:
             # ProxSuite meets the box to ~eps_abs: clip the round-off (a ~1e-9 change)

@@ -25,109 +25,106 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view1(a, s, 2, np.int64),  # t_band
         view2(a, s, 3, np.float64),  # t_B
         view2(a, s, 4, np.float64),  # t_dB
-        view1(a, s, 5, np.int64),  # t_row_base
-        view1(a, s, 6, np.int64),  # t_cut_start
-        view1(a, s, 7, np.int64),  # t_cut_coord
-        view1(a, s, 8, np.float64),  # t_cut_value
-        view1(a, s, 9, np.int64),  # t_cut_stride
-        view2(a, s, 10, np.float64),  # t_centres
-        view1(a, s, 11, np.int64),  # t_pa
-        view1(a, s, 12, np.int64),  # t_pb
-        view1(a, s, 13, np.float32),  # t_Mg
-        view1(a, s, 14, np.int64),  # t_gcols
-        view1(a, s, 15, np.int64),  # t_gstart
-        view2(a, s, 16, np.int64),  # t_gmono
-        view1(a, s, 17, np.int64),  # t_gnmono
-        view1(a, s, 18, np.int64),  # t_goff
-        int(sc[3]),  # t_gcoef
-        view1(a, s, 19, np.int64),  # t_ccols
-        sc[4],  # t_scale
-        view1(a, s, 20, np.int64),  # q_cols
-        view1(a, s, 21, np.int64),  # v_cols
-        view1(a, s, 22, np.float64),  # q_locked
-        view1(a, s, 23, np.float64),  # lo
-        view1(a, s, 24, np.float64),  # hi
-        int(sc[5]),  # knee_index
-        int(sc[6]),  # iq_tx
-        int(sc[7]),  # iq_ty
-        int(sc[8]),  # iv_tx
-        int(sc[9]),  # iv_ty
-        view1(a, s, 25, np.int64),  # parent
-        view3(a, s, 26, np.float64),  # R0
-        view2(a, s, 27, np.float64),  # p0
-        view2(a, s, 28, np.float64),  # axis
-        view1(a, s, 29, np.bool_),  # revolute
-        view1(a, s, 30, np.float64),  # mass
-        view2(a, s, 31, np.float64),  # com
-        view3(a, s, 32, np.float64),  # inertia
-        view2(a, s, 33, np.bool_),  # supports
-        int(sc[10]),  # foot
-        view1(a, s, 34, np.float64),  # gravity
-        view1(a, s, 35, np.float64),  # w
-        view1(a, s, 36, np.float64),  # f_max
-        view1(a, s, 37, np.float64),  # fb
-        view1(a, s, 38, np.int64),  # g_pt_joint
-        view2(a, s, 39, np.float64),  # g_pt_x0
-        view1(a, s, 40, np.int64),  # g_mus_start
-        view1(a, s, 41, np.int64),  # g_cond_point
-        view1(a, s, 42, np.int64),  # g_cond_col
-        view2(a, s, 43, np.float64),  # g_cond_val
-        view1(a, s, 44, np.int64),  # g_mv_point
-        view1(a, s, 45, np.int64),  # g_mv_col
-        view2(a, s, 46, np.float64),  # g_mv_axis
-        view2(a, s, 47, np.float64),  # g_mv_par
-        view2(a, s, 48, np.float64),  # g_mv_x
-        view2(a, s, 49, np.float64),  # g_mv_y
-        view2(a, s, 50, np.float64),  # g_mv_b
-        view2(a, s, 51, np.float64),  # g_mv_c
-        view2(a, s, 52, np.float64),  # g_mv_d
-        int(sc[11]),  # g_mv_vcol
-        view2(a, s, 53, np.float64),  # g_P
-        view2(a, s, 54, np.float64),  # g_dP
-        view1(a, s, 55, np.bool_),  # g_active
-        view1(a, s, 56, np.float64),  # g_g
-        view2(a, s, 57, np.float64),  # g_s
-        view1(a, s, 58, np.float64),  # q_full
-        view1(a, s, 59, np.float64),  # pose
-        view1(a, s, 60, np.float64),  # tf
-        view3(a, s, 61, np.float64),  # Rw
-        view2(a, s, 62, np.float64),  # ow
-        view2(a, s, 63, np.float64),  # work
-        view2(a, s, 64, np.float64),  # C
-        view2(a, s, 65, np.float64),  # T
-        view1(a, s, 66, np.float64),  # L
-        view1(a, s, 67, np.float64),  # wk
-        view1(a, s, 68, np.float64),  # d
-        view1(a, s, 69, np.float64),  # buf
-        view1(a, s, 70, np.float64),  # tau
-        view1(a, s, 71, np.float64),  # forces
-        view1(a, s, 72, np.float64),  # act
-        view1(a, s, 73, np.float64),  # res
-        view1(a, s, 74, np.float64),  # knee
-        view1(a, s, 75, np.float64),  # v_in
-        view1(a, s, 76, np.float64),  # a_in
-        view1(a, s, 77, np.float64),  # vf
-        view1(a, s, 78, np.float64),  # af
-        view1(a, s, 79, np.float64),  # ti
-        view2(a, s, 80, np.float64),  # dW
-        view2(a, s, 81, np.float64),  # d_Mb
-        view2(a, s, 82, np.float64),  # d_Nb
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        view2(a, s, 5, np.int64),  # t_blk
+        view1(a, s, 6, np.int64),  # t_b_coords
+        view2(a, s, 7, np.int64),  # t_b_pairs
+        view2(a, s, 8, np.int64),  # t_node_grid
+        view2(a, s, 9, np.int64),  # t_grid
+        view2(a, s, 10, np.int64),  # t_cuts
+        view1(a, s, 11, np.float64),  # t_cut_value
+        view1(a, s, 12, np.int64),  # t_cell_row
+        view2(a, s, 13, np.float64),  # t_centres
+        view1(a, s, 14, np.float32),  # t_Mg
+        view1(a, s, 15, np.int64),  # t_gdest
+        view2(a, s, 16, np.int64),  # t_grp
+        view2(a, s, 17, np.int64),  # t_gmono
+        sc[3],  # t_scale
+        view1(a, s, 18, np.int64),  # q_cols
+        view1(a, s, 19, np.int64),  # v_cols
+        view1(a, s, 20, np.float64),  # q_locked
+        view1(a, s, 21, np.float64),  # lo
+        view1(a, s, 22, np.float64),  # hi
+        int(sc[4]),  # knee_index
+        int(sc[5]),  # iq_tx
+        int(sc[6]),  # iq_ty
+        int(sc[7]),  # iv_tx
+        int(sc[8]),  # iv_ty
+        view1(a, s, 23, np.int64),  # parent
+        view3(a, s, 24, np.float64),  # R0
+        view2(a, s, 25, np.float64),  # p0
+        view2(a, s, 26, np.float64),  # axis
+        view1(a, s, 27, np.bool_),  # revolute
+        view1(a, s, 28, np.float64),  # mass
+        view2(a, s, 29, np.float64),  # com
+        view3(a, s, 30, np.float64),  # inertia
+        view2(a, s, 31, np.bool_),  # supports
+        int(sc[9]),  # foot
+        view1(a, s, 32, np.float64),  # gravity
+        view1(a, s, 33, np.float64),  # w
+        view1(a, s, 34, np.float64),  # f_max
+        view1(a, s, 35, np.float64),  # fb
+        view1(a, s, 36, np.int64),  # g_pt_joint
+        view2(a, s, 37, np.float64),  # g_pt_x0
+        view1(a, s, 38, np.int64),  # g_mus_start
+        view1(a, s, 39, np.int64),  # g_cond_point
+        view1(a, s, 40, np.int64),  # g_cond_col
+        view2(a, s, 41, np.float64),  # g_cond_val
+        view1(a, s, 42, np.int64),  # g_mv_point
+        view1(a, s, 43, np.int64),  # g_mv_col
+        view2(a, s, 44, np.float64),  # g_mv_axis
+        view2(a, s, 45, np.float64),  # g_mv_par
+        view2(a, s, 46, np.float64),  # g_mv_x
+        view2(a, s, 47, np.float64),  # g_mv_y
+        view2(a, s, 48, np.float64),  # g_mv_b
+        view2(a, s, 49, np.float64),  # g_mv_c
+        view2(a, s, 50, np.float64),  # g_mv_d
+        int(sc[10]),  # g_mv_vcol
+        view2(a, s, 51, np.float64),  # g_P
+        view2(a, s, 52, np.float64),  # g_dP
+        view1(a, s, 53, np.bool_),  # g_active
+        view1(a, s, 54, np.float64),  # g_g
+        view2(a, s, 55, np.float64),  # g_s
+        view1(a, s, 56, np.float64),  # q_full
+        view1(a, s, 57, np.float64),  # pose
+        view1(a, s, 58, np.float64),  # tf
+        view3(a, s, 59, np.float64),  # Rw
+        view2(a, s, 60, np.float64),  # ow
+        view2(a, s, 61, np.float64),  # work
+        view2(a, s, 62, np.float64),  # C
+        view2(a, s, 63, np.float64),  # T
+        view1(a, s, 64, np.float64),  # L
+        view1(a, s, 65, np.float64),  # wk
+        view1(a, s, 66, np.float64),  # d
+        view1(a, s, 67, np.float64),  # buf
+        view1(a, s, 68, np.float64),  # tau
+        view1(a, s, 69, np.float64),  # forces
+        view1(a, s, 70, np.float64),  # act
+        view1(a, s, 71, np.float64),  # res
+        view1(a, s, 72, np.float64),  # knee
+        view1(a, s, 73, np.float64),  # v_in
+        view1(a, s, 74, np.float64),  # a_in
+        view1(a, s, 75, np.float64),  # vf
+        view1(a, s, 76, np.float64),  # af
+        view1(a, s, 77, np.float64),  # ti
+        view2(a, s, 78, np.float64),  # dW
+        view2(a, s, 79, np.float64),  # d_Mb
+        view2(a, s, 80, np.float64),  # d_Nb
+        sc[11] != 0.0,  # has_table
+        sc[12] != 0.0,  # has_geo
+        sc[13] != 0.0,  # tf_given
+        sc[14] != 0.0,  # dyn_given
     )
 
 
 @numba.njit(cache=True, nogil=True)
 def tick_self(solve, p):  # type: ignore[no-untyped-def]
     """:func:`online.tick.tick` with everything, its per-call inputs (q, Fe, Pe, Me) included, in one :attr:`online.packing.Pack.table`."""
-    sc = tview1(p, 83, np.float64)
+    sc = tview1(p, 81, np.float64)
     return tick(
-        tview1(p, 84, np.float64),  # q
-        tview1(p, 85, np.float64),  # Fe
-        tview1(p, 86, np.float64),  # Pe
-        tview1(p, 87, np.float64),  # Me
+        tview1(p, 82, np.float64),  # q
+        tview1(p, 83, np.float64),  # Fe
+        tview1(p, 84, np.float64),  # Pe
+        tview1(p, 85, np.float64),  # Me
         solve,
         int(sc[0]),  # t_kn
         sc[1],  # t_klo
@@ -137,95 +134,92 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview1(p, 2, np.int64),  # t_band
         tview2(p, 3, np.float64),  # t_B
         tview2(p, 4, np.float64),  # t_dB
-        tview1(p, 5, np.int64),  # t_row_base
-        tview1(p, 6, np.int64),  # t_cut_start
-        tview1(p, 7, np.int64),  # t_cut_coord
-        tview1(p, 8, np.float64),  # t_cut_value
-        tview1(p, 9, np.int64),  # t_cut_stride
-        tview2(p, 10, np.float64),  # t_centres
-        tview1(p, 11, np.int64),  # t_pa
-        tview1(p, 12, np.int64),  # t_pb
-        tview1(p, 13, np.float32),  # t_Mg
-        tview1(p, 14, np.int64),  # t_gcols
-        tview1(p, 15, np.int64),  # t_gstart
-        tview2(p, 16, np.int64),  # t_gmono
-        tview1(p, 17, np.int64),  # t_gnmono
-        tview1(p, 18, np.int64),  # t_goff
-        int(sc[3]),  # t_gcoef
-        tview1(p, 19, np.int64),  # t_ccols
-        sc[4],  # t_scale
-        tview1(p, 20, np.int64),  # q_cols
-        tview1(p, 21, np.int64),  # v_cols
-        tview1(p, 22, np.float64),  # q_locked
-        tview1(p, 23, np.float64),  # lo
-        tview1(p, 24, np.float64),  # hi
-        int(sc[5]),  # knee_index
-        int(sc[6]),  # iq_tx
-        int(sc[7]),  # iq_ty
-        int(sc[8]),  # iv_tx
-        int(sc[9]),  # iv_ty
-        tview1(p, 25, np.int64),  # parent
-        tview3(p, 26, np.float64),  # R0
-        tview2(p, 27, np.float64),  # p0
-        tview2(p, 28, np.float64),  # axis
-        tview1(p, 29, np.bool_),  # revolute
-        tview1(p, 30, np.float64),  # mass
-        tview2(p, 31, np.float64),  # com
-        tview3(p, 32, np.float64),  # inertia
-        tview2(p, 33, np.bool_),  # supports
-        int(sc[10]),  # foot
-        tview1(p, 34, np.float64),  # gravity
-        tview1(p, 35, np.float64),  # w
-        tview1(p, 36, np.float64),  # f_max
-        tview1(p, 37, np.float64),  # fb
-        tview1(p, 38, np.int64),  # g_pt_joint
-        tview2(p, 39, np.float64),  # g_pt_x0
-        tview1(p, 40, np.int64),  # g_mus_start
-        tview1(p, 41, np.int64),  # g_cond_point
-        tview1(p, 42, np.int64),  # g_cond_col
-        tview2(p, 43, np.float64),  # g_cond_val
-        tview1(p, 44, np.int64),  # g_mv_point
-        tview1(p, 45, np.int64),  # g_mv_col
-        tview2(p, 46, np.float64),  # g_mv_axis
-        tview2(p, 47, np.float64),  # g_mv_par
-        tview2(p, 48, np.float64),  # g_mv_x
-        tview2(p, 49, np.float64),  # g_mv_y
-        tview2(p, 50, np.float64),  # g_mv_b
-        tview2(p, 51, np.float64),  # g_mv_c
-        tview2(p, 52, np.float64),  # g_mv_d
-        int(sc[11]),  # g_mv_vcol
-        tview2(p, 53, np.float64),  # g_P
-        tview2(p, 54, np.float64),  # g_dP
-        tview1(p, 55, np.bool_),  # g_active
-        tview1(p, 56, np.float64),  # g_g
-        tview2(p, 57, np.float64),  # g_s
-        tview1(p, 58, np.float64),  # q_full
-        tview1(p, 59, np.float64),  # pose
-        tview1(p, 60, np.float64),  # tf
-        tview3(p, 61, np.float64),  # Rw
-        tview2(p, 62, np.float64),  # ow
-        tview2(p, 63, np.float64),  # work
-        tview2(p, 64, np.float64),  # C
-        tview2(p, 65, np.float64),  # T
-        tview1(p, 66, np.float64),  # L
-        tview1(p, 67, np.float64),  # wk
-        tview1(p, 68, np.float64),  # d
-        tview1(p, 69, np.float64),  # buf
-        tview1(p, 70, np.float64),  # tau
-        tview1(p, 71, np.float64),  # forces
-        tview1(p, 72, np.float64),  # act
-        tview1(p, 73, np.float64),  # res
-        tview1(p, 74, np.float64),  # knee
-        tview1(p, 75, np.float64),  # v_in
-        tview1(p, 76, np.float64),  # a_in
-        tview1(p, 77, np.float64),  # vf
-        tview1(p, 78, np.float64),  # af
-        tview1(p, 79, np.float64),  # ti
-        tview2(p, 80, np.float64),  # dW
-        tview2(p, 81, np.float64),  # d_Mb
-        tview2(p, 82, np.float64),  # d_Nb
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        tview2(p, 5, np.int64),  # t_blk
+        tview1(p, 6, np.int64),  # t_b_coords
+        tview2(p, 7, np.int64),  # t_b_pairs
+        tview2(p, 8, np.int64),  # t_node_grid
+        tview2(p, 9, np.int64),  # t_grid
+        tview2(p, 10, np.int64),  # t_cuts
+        tview1(p, 11, np.float64),  # t_cut_value
+        tview1(p, 12, np.int64),  # t_cell_row
+        tview2(p, 13, np.float64),  # t_centres
+        tview1(p, 14, np.float32),  # t_Mg
+        tview1(p, 15, np.int64),  # t_gdest
+        tview2(p, 16, np.int64),  # t_grp
+        tview2(p, 17, np.int64),  # t_gmono
+        sc[3],  # t_scale
+        tview1(p, 18, np.int64),  # q_cols
+        tview1(p, 19, np.int64),  # v_cols
+        tview1(p, 20, np.float64),  # q_locked
+        tview1(p, 21, np.float64),  # lo
+        tview1(p, 22, np.float64),  # hi
+        int(sc[4]),  # knee_index
+        int(sc[5]),  # iq_tx
+        int(sc[6]),  # iq_ty
+        int(sc[7]),  # iv_tx
+        int(sc[8]),  # iv_ty
+        tview1(p, 23, np.int64),  # parent
+        tview3(p, 24, np.float64),  # R0
+        tview2(p, 25, np.float64),  # p0
+        tview2(p, 26, np.float64),  # axis
+        tview1(p, 27, np.bool_),  # revolute
+        tview1(p, 28, np.float64),  # mass
+        tview2(p, 29, np.float64),  # com
+        tview3(p, 30, np.float64),  # inertia
+        tview2(p, 31, np.bool_),  # supports
+        int(sc[9]),  # foot
+        tview1(p, 32, np.float64),  # gravity
+        tview1(p, 33, np.float64),  # w
+        tview1(p, 34, np.float64),  # f_max
+        tview1(p, 35, np.float64),  # fb
+        tview1(p, 36, np.int64),  # g_pt_joint
+        tview2(p, 37, np.float64),  # g_pt_x0
+        tview1(p, 38, np.int64),  # g_mus_start
+        tview1(p, 39, np.int64),  # g_cond_point
+        tview1(p, 40, np.int64),  # g_cond_col
+        tview2(p, 41, np.float64),  # g_cond_val
+        tview1(p, 42, np.int64),  # g_mv_point
+        tview1(p, 43, np.int64),  # g_mv_col
+        tview2(p, 44, np.float64),  # g_mv_axis
+        tview2(p, 45, np.float64),  # g_mv_par
+        tview2(p, 46, np.float64),  # g_mv_x
+        tview2(p, 47, np.float64),  # g_mv_y
+        tview2(p, 48, np.float64),  # g_mv_b
+        tview2(p, 49, np.float64),  # g_mv_c
+        tview2(p, 50, np.float64),  # g_mv_d
+        int(sc[10]),  # g_mv_vcol
+        tview2(p, 51, np.float64),  # g_P
+        tview2(p, 52, np.float64),  # g_dP
+        tview1(p, 53, np.bool_),  # g_active
+        tview1(p, 54, np.float64),  # g_g
+        tview2(p, 55, np.float64),  # g_s
+        tview1(p, 56, np.float64),  # q_full
+        tview1(p, 57, np.float64),  # pose
+        tview1(p, 58, np.float64),  # tf
+        tview3(p, 59, np.float64),  # Rw
+        tview2(p, 60, np.float64),  # ow
+        tview2(p, 61, np.float64),  # work
+        tview2(p, 62, np.float64),  # C
+        tview2(p, 63, np.float64),  # T
+        tview1(p, 64, np.float64),  # L
+        tview1(p, 65, np.float64),  # wk
+        tview1(p, 66, np.float64),  # d
+        tview1(p, 67, np.float64),  # buf
+        tview1(p, 68, np.float64),  # tau
+        tview1(p, 69, np.float64),  # forces
+        tview1(p, 70, np.float64),  # act
+        tview1(p, 71, np.float64),  # res
+        tview1(p, 72, np.float64),  # knee
+        tview1(p, 73, np.float64),  # v_in
+        tview1(p, 74, np.float64),  # a_in
+        tview1(p, 75, np.float64),  # vf
+        tview1(p, 76, np.float64),  # af
+        tview1(p, 77, np.float64),  # ti
+        tview2(p, 78, np.float64),  # dW
+        tview2(p, 79, np.float64),  # d_Mb
+        tview2(p, 80, np.float64),  # d_Nb
+        sc[11] != 0.0,  # has_table
+        sc[12] != 0.0,  # has_geo
+        sc[13] != 0.0,  # tf_given
+        sc[14] != 0.0,  # dyn_given
     )

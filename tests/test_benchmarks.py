@@ -43,6 +43,7 @@ def test_online_step_benchmark_keys() -> None:
         assert d[key] > 0, key
     assert 0.5 < d["in_band_fraction"] <= 1.0  # the squat is mostly in the default band
     assert d["infeasible_fraction_flagged"] == 1.0  # x25 the foot force: every tick flagged
+    assert "monitor_overhead_p99_us" in d and "monitor_overhead_p50_us" in d
 
 
 def test_online_step_benchmark_walk_trial() -> None:
@@ -51,7 +52,6 @@ def test_online_step_benchmark_walk_trial() -> None:
     assert d["trial"] == "walk" and 0.0 <= d["in_band_fraction"] <= 1.0
     for key in ("closed_form_p50_us", "dual_p50_us", "batch_samples_per_s", "direct_p50_us"):
         assert d[key] > 0, key
-    assert "monitor_overhead_p99_us" in d and "monitor_overhead_p50_us" in d
 
 
 def test_muscle_geometry_benchmark_keys() -> None:

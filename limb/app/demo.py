@@ -144,17 +144,27 @@ class _LineProgress:
 
     def __init__(self, total: int, desc: str, unit: str):
         self.total, self.desc, self.unit, self.n = max(int(total), 1), desc, unit, 0
+        self.postfix = ""
         self.t0 = time.perf_counter()
         self._next = 0.25
         print(f"limb demo: {desc}: 0/{self.total} {unit}s", file=sys.stderr, flush=True)
 
     def update(self, k: int = 1) -> None:
         self.n += k
+        self.total = max(int(self.total), 1)
         while self.n / self.total >= self._next and self._next <= 1.0:
+            post = f" ({self.postfix})" if self.postfix else ""
             print(f"limb demo: {self.desc}: {min(self.n, self.total)}/{self.total} "
-                  f"{self.unit}s, {time.perf_counter() - self.t0:.1f} s", file=sys.stderr,
-                  flush=True)
+                  f"{self.unit}s, {time.perf_counter() - self.t0:.1f} s{post}",
+                  file=sys.stderr, flush=True)
             self._next += 0.25
+
+    def set_postfix_str(self, text: str) -> None:
+        self.postfix = text
+
+    def refresh(self) -> None:
+        """Print a line when the count (set directly, as tqdm's ``n``) crossed a quarter."""
+        self.update(0)
 
     def close(self) -> None:
         pass
