@@ -14,8 +14,17 @@ Velocities and accelerations (:func:`smooth_derivatives`)
     (``scipy.signal.filtfilt``, an effective 4th order, -6 dB at the cutoff; default 6 Hz, the
     cutoff of OpenSim's subject01 ``Setup_InverseDynamics``), then the exact first and second
     derivatives of the quintic interpolating spline (``scipy.interpolate.make_interp_spline``,
-    ``k = 5``) of the filtered samples. Rows with a non-finite coordinate are bridged by linear
-    interpolation for the filter and returned as NaN (the estimator flags them).
+    ``k = 5``) of the filtered samples. Before the filter each end is extended by ``3 / f_c``
+    with its autoregressive prediction (:func:`burg`, one cutoff period of memory, fitted to
+    the last 10 s after their linear trend): the filter reaches that far beyond the data, and
+    filtfilt's own padding (odd reflection, 9 samples; OpenSim's ``Storage::pad`` reflects
+    oddly too) forces
+    the end accelerations towards zero. On a 1 Hz sine (0.5 rad) the end accelerations are
+    within 0.02 rad/s^2 of the truth at 60 Hz and 1 kHz (odd reflection: 20 and 54 rad/s^2);
+    on subject01's walk cut short, the first and last 50 ms are within a median 12.7 rad/s^2
+    of the uncut trial's (odd reflection: 19.0; ``tests/test_trial.py``). Rows with a
+    non-finite coordinate are bridged by linear interpolation for the filter and returned as
+    NaN (the estimator flags them).
 
 Loads (:func:`resample_loads`)
     External loads are put onto the kinematics time base by linear interpolation of every force,
@@ -116,6 +125,65 @@ class Derivatives:
     description: str
 
 
+_AR_RATE = 20.0
+"""The ends' autoregressive predictor runs at ``_AR_RATE * cutoff_hz`` (decimated if faster)."""
+
+_AR_SPAN = 10.0
+"""Seconds of data at each end to which the predictor is fitted (at most)."""
+
+
+def burg(x: FloatArray, order: int) -> FloatArray:
+    """Burg's autoregressive coefficients ``a`` (order + 1,), ``a[0] = 1``, of ``x`` (n,):
+    the prediction ``x[k] = -sum_{i>=1} a[i] x[k - i]`` minimises the sum of forward and
+    backward prediction errors lattice stage by stage; the predictor is stable (all reflection
+    coefficients ``|k_m| <= 1``), so an extrapolation decays instead of growing.
+
+    Burg, J. P. (1975) *Maximum entropy spectral analysis*, PhD thesis, Stanford; the
+    recursion as in Kay, S. M. (1988) *Modern spectral estimation*, sec. 7.4."""
+    f = np.array(x, dtype=float)
+    b = f.copy()
+    a = np.ones(1)
+    for m in range(order):
+        ff, bb = f[m + 1:], b[m:-1]
+        den = float(ff @ ff + bb @ bb)
+        k = -2.0 * float(ff @ bb) / den if den > 0.0 else 0.0
+        f_new, b_new = ff + k * bb, bb + k * ff
+        f[m + 1:], b[m + 1:] = f_new, b_new
+        a = np.r_[a, 0.0]
+        a = a + k * a[::-1]
+    return a
+
+
+def _predict(x: FloatArray, a: FloatArray, n: int) -> FloatArray:
+    """The next ``n`` samples after ``x`` by the autoregressive predictor ``a``."""
+    p = a.shape[0] - 1
+    y = np.r_[x[-p:], np.zeros(n)]
+    for i in range(n):
+        y[p + i] = -(a[1:] @ y[p + i - 1::-1][:p]) if p else 0.0
+    return y[p:]
+
+
+def _extend_end(t: FloatArray, x: FloatArray, pad: int, cutoff_hz: float) -> FloatArray | None:
+    """``pad`` samples after the end of ``x`` (n,) sampled at ``t``: the linear trend of the
+    last :data:`_AR_SPAN` s plus the Burg predictor (order ``fs_ar / cutoff_hz``, one cutoff
+    period of memory) of the residual at ``fs_ar = min(fs, _AR_RATE * cutoff_hz)``; ``None``
+    when there are too few samples for a predictor."""
+    h = t[1] - t[0]
+    step = max(1, int(1.0 / (h * _AR_RATE * cutoff_hz)))
+    span = min(t.shape[0], int(round(_AR_SPAN / h)))
+    ts, xs = t[-span:], x[-span:]
+    n_dec = (span - 1) // step + 1
+    if n_dec < 9:
+        return None
+    c = np.polyfit(ts - ts[-1], xs, 1)
+    r = (xs - np.polyval(c, ts - ts[-1]))[::-1][::step][::-1]  # decimated, ending at the end
+    order = max(2, min(int(round(1.0 / (step * h * cutoff_hz))), n_dec // 3))
+    n_pred = pad // step + 2
+    pred = np.r_[r[-1], _predict(r, burg(r, order), n_pred)]
+    tp = h * np.arange(1, pad + 1)
+    return np.interp(tp, step * h * np.arange(n_pred + 1), pred) + np.polyval(c, tp)
+
+
 def smooth_derivatives(time: ArrayLike, Q: ArrayLike, cutoff_hz: float | None = 6.0,
                        order: int = 2) -> Derivatives:
     """Low-pass (zero-phase Butterworth of ``order``, forward-backward, at ``cutoff_hz`` [Hz];
@@ -147,19 +215,38 @@ def smooth_derivatives(time: ArrayLike, Q: ArrayLike, cutoff_hz: float | None = 
             X[bad, j] = np.interp(t[bad], t[good], X[good, j])
     fs = 1.0 / h
     desc = "quintic interpolating spline derivatives"
+    T = t
+    pad = 0
     if cutoff_hz is not None:
         if not (0.0 < cutoff_hz):
             raise InputError(f"cutoff_hz = {cutoff_hz} must be > 0 [Hz]")
         if cutoff_hz < 0.5 * fs:
+            # the filter needs data beyond the ends: extend each end by 3/fc with its
+            # autoregressive prediction (Burg), so that the ends keep their velocity and
+            # acceleration (filtfilt's own odd padding, 9 samples, left a start-up transient:
+            # 36-40 rad/s^2 over the last 50 ms of a 1 Hz sine at 1 kHz)
+            pad = int(round(3.0 / cutoff_hz * fs))
+            ends = [(_extend_end(t[::-1] * -1.0, X[::-1, j], pad, cutoff_hz),
+                     _extend_end(t, X[:, j], pad, cutoff_hz)) for j in range(X.shape[1])]
+            if all(lo is not None and hi is not None for lo, hi in ends):
+                X = np.vstack([np.column_stack([lo[::-1] for lo, _ in ends]), X,
+                               np.column_stack([hi for _, hi in ends])])
+                T = np.concatenate([t[0] - h * np.arange(pad, 0, -1), t,
+                                    t[-1] + h * np.arange(1, pad + 1)])
+                how = "the ends extended by autoregressive (Burg) prediction"
+            else:
+                pad = 0
+                how = "the ends padded by odd reflection (too short for a predictor)"
             b, a = butter(order, cutoff_hz / (0.5 * fs))
-            X = filtfilt(b, a, X, axis=0)
+            X = filtfilt(b, a, X, axis=0, padlen=0) if pad else filtfilt(b, a, X, axis=0)
             desc = (f"zero-phase Butterworth low-pass order {order} (filtfilt) at "
-                    f"{cutoff_hz:g} Hz, then " + desc)
+                    f"{cutoff_hz:g} Hz, {how}, then " + desc)
         else:
             desc = f"no filter (cutoff {cutoff_hz:g} Hz >= Nyquist {0.5 * fs:g} Hz), " + desc
-    sp = make_interp_spline(t, X, k=5)
+    sp = make_interp_spline(T, X, k=5)
     V = sp.derivative(1)(t)
     A = sp.derivative(2)(t)
+    X = X[pad:pad + N] if pad else X
     for arr in (X, V, A):
         arr[bad] = np.nan
     return Derivatives(X, V, A, cutoff_hz, desc)

@@ -63,7 +63,11 @@ def _id(model_dir, kin, loads):
 def _id_errors(model_dir, kin, loads):
     *_, fd = _id(model_dir, kin, loads)
     ref = read_storage(S01 / "InverseDynamicsOutput.sto")
-    ok = (kin.time <= ref.time[-1]) & np.all(np.isfinite(fd.tau_muscle), axis=1)
+    # OpenSim's setup asks for 0.4-1.6 s of kinematics that start at 0.5 s: its first 0.1 s
+    # and ours come from each tool's end extension (OpenSim: odd reflection; limb: a predictor),
+    # so the comparison starts 0.1 s into the data
+    ok = ((kin.time >= kin.time[0] + 0.1) & (kin.time <= ref.time[-1])
+          & np.all(np.isfinite(fd.tau_muscle), axis=1))
     out = {}
     for j, c in enumerate(COORDINATES):
         os_name, s = OPENSIM_COORDINATES[c]

@@ -4,7 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from conftest import FIXTURES
 
+from limb.conventions import COORDINATES
 from limb.errors import DataFileError, InputError
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
@@ -77,3 +79,63 @@ def test_pelvis_columns_rotations_in_degrees_translations_in_metres():
     assert not has_pelvis(leg_only)
     with pytest.raises(DataFileError, match=r"missing pelvis columns pelvis_tilt"):
         trial_coordinates(leg_only, FLOATING_COORDINATES)
+
+
+@pytest.mark.parametrize("rate_hz", [60.0, 1000.0])
+def test_derivatives_are_right_at_the_ends(rate_hz):
+    """A 1 Hz sine (0.5 rad, several phases) low-passed at 6 Hz: the accelerations in the
+    first and last 50 ms within 1 rad/s^2 of the truth (with filtfilt's default padding they
+    were 36-40 rad/s^2 off at 1 kHz, against a peak of 19.7)."""
+    from limb.trial import smooth_derivatives
+
+    t = np.arange(0.0, 4.0, 1.0 / rate_hz)
+    edge = int(0.05 * rate_hz) + 1
+    for phase in np.linspace(0.0, 2 * np.pi, 7)[:-1]:
+        q = 0.5 * np.sin(2 * np.pi * t + phase)
+        truth_v = 0.5 * 2 * np.pi * np.cos(2 * np.pi * t + phase)
+        truth_a = -0.5 * (2 * np.pi) ** 2 * np.sin(2 * np.pi * t + phase)
+        d = smooth_derivatives(t, q[:, None], 6.0)
+        err = np.abs(d.a[:, 0] - truth_a)
+        assert max(err[:edge].max(), err[-edge:].max()) < 1.0, phase
+        assert err.max() < 1.0  # and inside
+        assert np.abs(d.v[:, 0] - truth_v).max() < 0.05
+        assert np.abs(d.q[:, 0] - q).max() < 1e-3
+
+
+@pytest.mark.parametrize("rate_hz", [60.0, 1000.0])
+def test_end_accelerations_of_a_real_walk_beat_odd_reflection(rate_hz):
+    """subject01's walk (60 Hz, and its cubic spline at 1 kHz) cut short by 0.3-0.85 s at each
+    end: the accelerations of the rotations in the first and last 50 ms against the uncut
+    trial's there. The predicted ends are closer than filtfilt's odd reflection (median 12.7 vs
+    19.0 rad/s^2 at 60 Hz, 11.4 vs 29.3 at 1 kHz; worst 22 vs 50 and 22 vs 76)."""
+    from scipy.interpolate import make_interp_spline
+    from scipy.signal import butter, filtfilt
+
+    from limb.io.storage import read_storage
+    from limb.trial import smooth_derivatives, trial_coordinates
+
+    kin = read_storage(FIXTURES / "subject01" / "subject01_walk1_ik.mot")
+    coords = FLOATING_COORDINATES + COORDINATES
+    Q = trial_coordinates(kin, coords)
+    t = kin.time
+    if rate_hz != 60.0:
+        t = np.arange(kin.time[0], kin.time[-1], 1.0 / rate_hz)
+        Q = make_interp_spline(kin.time, Q, k=3)(t)
+    rot = [j for j, c in enumerate(coords) if c not in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
+
+    def odd(tt, X):
+        b, a = butter(2, 6.0 / (0.5 * rate_hz))
+        return make_interp_spline(tt, filtfilt(b, a, X, axis=0), k=5).derivative(2)(tt)
+
+    full_new, full_odd = smooth_derivatives(t, Q, 6.0).a, odd(t, Q)
+    edge = int(0.05 * rate_hz) + 1
+    errs_new, errs_odd = [], []
+    for cut in np.arange(0.3, 0.9, 0.05):
+        i0 = int(round(cut * rate_hz))
+        i1 = t.size - i0
+        for errs, a, full in ((errs_new, smooth_derivatives(t[i0:i1], Q[i0:i1], 6.0).a,
+                               full_new), (errs_odd, odd(t[i0:i1], Q[i0:i1]), full_odd)):
+            errs.append(max(np.abs(a[:edge, rot] - full[i0:i0 + edge, rot]).max(),
+                            np.abs(a[-edge:, rot] - full[i1 - edge:i1, rot]).max()))
+    assert np.median(errs_new) < 0.75 * np.median(errs_odd), (errs_new, errs_odd)
+    assert max(errs_new) < 0.6 * max(errs_odd)
