@@ -270,7 +270,23 @@ class EnvelopeBand:
 
 @dataclass(frozen=True, eq=False)
 class BandUnion:
-    """The union of ``members`` (bands over the same coordinates)."""
+    """The union of ``members`` (bands over the same coordinates).
+
+    The table built over a union covers every member; its node box is the hull of the
+    members' boxes (:mod:`offline_tables.table`).
+
+    Attributes
+    ----------
+    members : the member bands (:class:`Band`: a
+        :class:`~offline_tables.fdof.FunctionalDOF`, an :class:`EnvelopeBand`, ...), at least
+        one, all over the same coordinates in the same order; a member that is itself a
+        :class:`BandUnion` is replaced by its members (the union is flat).
+
+    Raises
+    ------
+    InputError : no member, or a member over other coordinates (or another order) than the
+        first one's.
+    """
 
     members: tuple[Band, ...]
 
@@ -311,12 +327,23 @@ class BandUnion:
         return " + ".join(b.source for b in self.members)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON data (the members' dicts)."""
+        """JSON data (read back by :func:`band_from_dict`).
+
+        Returns
+        -------
+        dict : ``format="limb-band-union"``, ``format_version=1``, ``members`` (each member's
+            ``to_dict()``) and ``source`` (:attr:`source`).
+        """
         return {"format": "limb-band-union", "format_version": 1,
                 "members": [b.to_dict() for b in self.members], "source": self.source}
 
     def summary(self) -> str:
-        """The members' summaries."""
+        """The members' summaries.
+
+        Returns
+        -------
+        str : each member's ``summary()``, in member order, joined by newlines.
+        """
         return "\n".join(b.summary() for b in self.members)
 
 
@@ -363,11 +390,37 @@ def fit_envelope(
     Knee knots at the smallest knee angle minus ``knee_margin``, the largest plus
     ``knee_margin`` and the multiples of ``step`` [rad] in between (at least ``step / 2`` from
     the ends); at knot ``theta_k`` each coordinate's ``lo_k``/``hi_k`` is the
-    smallest/largest value over the samples with ``|theta - theta_k| <= window`` (the knee
-    clamped into the samples' range first, so the knee margin repeats the end boxes), then
-    widened by ``margin`` [rad]. With ``window >= step`` a sample between two knots is inside
-    both knots' boxes, hence inside the linear envelope. Knots without samples in their window
-    (a gap in the trials' knee angles) take the hull of the nearest knots on both sides.
+    smallest/largest value over the samples with ``|theta - theta_k| <= window`` (the knot
+    clamped into the samples' knee range first, so the knee margin repeats the end boxes),
+    then widened by ``margin`` [rad]. With ``window >= step`` and ``knee_margin >= step / 2``
+    (the defaults) every sample is inside the boxes of the two knots around it, hence inside
+    the linear envelope (with a smaller ``knee_margin`` the first or last inner knot can lie up
+    to ``1.5 step`` from the samples' end, and a sample near that end outside the envelope
+    when ``margin`` does not cover it). Knots without samples in their window (a gap in the
+    trials' knee angles) take the hull of the nearest knots with samples on both sides.
+
+    Parameters
+    ----------
+    trials : the calibration trials, each (N, n) coordinates [rad] in ``coordinates`` order.
+    coordinates : limb coordinate names, ``knee_flexion`` among them (e.g. a model's
+        ``coordinates`` with locks).
+    step : knot spacing in knee flexion [rad] (> 0).
+    window : half-width [rad] of the knee interval whose samples make a knot's box (>= 0).
+    margin : widening [rad] of every box on both sides (>= 0).
+    knee_margin : extension [rad] of the knee span beyond the samples' on both sides (>= 0).
+    source : where the trials come from (stored in the band and its messages).
+
+    Returns
+    -------
+    :class:`EnvelopeBand` : knots ``theta`` (M,) [rad], ``lo``/``hi`` (M, n) [rad] (the
+        knee columns are the knots), ``settings`` with the four settings [rad] and the
+        numbers of valid samples and trials.
+
+    Raises
+    ------
+    UnknownNameError : ``knee_flexion`` is not among ``coordinates``.
+    InputError : a setting out of range, a trial not of shape (N, n), or fewer than 2 valid
+        samples or a knee span under 5 deg over all trials.
     """
     coords = tuple(coordinates)
     kn = _knee_index(coords)
@@ -440,7 +493,26 @@ def read_trial_coordinates(path: str | os.PathLike[str],
 def envelope_from_trials(paths: Sequence[str | os.PathLike[str]],
                          coordinates: Sequence[str] = COORDINATES, **kwargs: Any
                          ) -> EnvelopeBand:
-    """:func:`fit_envelope` of the trials in ``paths`` (see :func:`read_trial_coordinates`)."""
+    """:func:`fit_envelope` of the trials in ``paths`` (see :func:`read_trial_coordinates`).
+
+    Parameters
+    ----------
+    paths : the calibration trials: OpenSim IK ``.mot``/``.sto`` or ``.csv`` files (OpenSim or
+        limb column names, angles as the file's header states them).
+    coordinates : limb coordinate names, ``knee_flexion`` among them; a coordinate not in it
+        (e.g. a locked subtalar) need not be in the files.
+    **kwargs : :func:`fit_envelope`'s ``step``, ``window``, ``margin``, ``knee_margin`` [rad]
+        and ``source`` (default: the files' names joined by ``" + "``).
+
+    Returns
+    -------
+    :class:`EnvelopeBand` : the envelope of every valid sample of the trials together.
+
+    Raises
+    ------
+    DataFileError : a file is malformed or lacks a coordinate column.
+    UnknownNameError, InputError : as :func:`fit_envelope`.
+    """
     kwargs.setdefault("source", " + ".join(Path(p).name for p in paths))
     return fit_envelope([read_trial_coordinates(p, coordinates) for p in paths], coordinates,
                         **kwargs)
@@ -448,7 +520,22 @@ def envelope_from_trials(paths: Sequence[str | os.PathLike[str]],
 
 def generic_gait(coordinates: Sequence[str] = COORDINATES) -> EnvelopeBand:
     """The built-in level-walking envelope (:data:`GENERIC_GAIT`) over ``coordinates`` (a
-    locked coordinate is dropped)."""
+    locked coordinate is dropped).
+
+    Parameters
+    ----------
+    coordinates : limb coordinate names, ``knee_flexion`` among them (e.g. a model's
+        ``coordinates`` with locks).
+
+    Returns
+    -------
+    :class:`EnvelopeBand` : knee knots [-6.01, 75.33] deg (every 5 deg in between), the
+        tabulated ``lo``/``hi`` [rad] of the other coordinates, ``source="generic-gait"``.
+
+    Raises
+    ------
+    UnknownNameError : a name that is not a limb coordinate, or no ``knee_flexion``.
+    """
     coords = tuple(coordinates)
     for c in coords:
         if c not in COORDINATES:
@@ -470,7 +557,22 @@ def generic_gait(coordinates: Sequence[str] = COORDINATES) -> EnvelopeBand:
 
 def default_band(coordinates: Sequence[str] = COORDINATES) -> BandUnion:
     """The default table's band: the generic slow squat united with the generic gait
-    envelope."""
+    envelope.
+
+    Parameters
+    ----------
+    coordinates : limb coordinate names, ``knee_flexion`` among them (e.g. a model's
+        ``coordinates`` with locks).
+
+    Returns
+    -------
+    :class:`BandUnion` : members :func:`~offline_tables.fdof.generic_squat` (knee
+        [-10, 120] deg) and :func:`generic_gait` (knee [-6.01, 75.33] deg), in that order.
+
+    Raises
+    ------
+    UnknownNameError : a name that is not a limb coordinate, or no ``knee_flexion``.
+    """
     from offline_tables.fdof import generic_squat
 
     return BandUnion((generic_squat(coordinates), generic_gait(coordinates)))

@@ -124,23 +124,34 @@ _CHORD_SAMPLES = 32
 class BuildSettings:
     """Table build settings.
 
-    knee_step : largest knee step ``h`` [rad]; ``None``: ``knee_step_fraction`` of the span.
-    knee_step_fraction : step as a fraction of the knee span (default 0.03; the paper uses 1 %,
-        but the expansions are second order in the knee too).
-    fd_step : finite-difference step ``h_fd`` [rad].
-    check_points : random in-band configurations for the accuracy check (0: skip).
+    Attributes
+    ----------
+    knee_step : largest knee step ``h`` [rad], in (0, 1); ``None``: ``knee_step_fraction`` of
+        the tabled knee span (the band's knee range clipped to the model's).
+    knee_step_fraction : step as a fraction of the knee span, in (0, 0.5] (default 0.03; the
+        paper uses 1 %, but the expansions are second order in the knee too).
+    fd_step : finite-difference step ``h_fd`` [rad], in [1e-6, 1e-2].
+    check_points : random in-band configurations for the accuracy check (0: skip), >= 0.
     seed : seed of the accuracy check's and the probes' generators.
     axis_tolerance : per-axis moment-arm error budget [m] that sets the first subdivision
-        ``S_j`` (see the module docstring). 0: no subdivision.
-    max_subdivisions : upper bound of ``S_j`` per grid and coordinate.
+        ``S_j`` (see the module docstring), >= 0. 0: no first subdivision (the cuts at the
+        breakpoints and the probes' refinements remain).
+    max_subdivisions : bound of ``S_j`` per grid and coordinate, >= 1; ``S_j`` is odd, so an
+        even bound is reached as the next odd number (97 for the default 96).
     node_tolerance : the largest error [m] a grid's probes may show before the coordinate that
         contributes most gets more slices (at most ``refinements`` times).
-    probes : random probe points per grid, besides one corner of every tabled cell.
+    probes : random probe points per grid, besides one corner of every tabled cell, >= 0
+        (with ``refinements`` also 0 nothing is probed).
+    refinements : how many times a grid's slices may be increased after its probes, >= 0.
     dtype : storage type of the expansion coefficients, ``"float32"`` (default: half the size
         and memory traffic; its rounding, ~1e-8 m, is far below the interpolation error) or
         ``"float64"``.
     blocks : split the columns into blocks by their support (default); ``False``: one block
         over every coordinate (each cell cut along every band coordinate, as format 2).
+
+    Raises
+    ------
+    InputError : a setting outside the range given above, or another ``dtype``.
     """
 
     knee_step: float | None = None
@@ -1030,20 +1041,43 @@ def build_table(
     progress: bool | Progress = True,
     jobs: int | None = None,
 ) -> BuildReport:
-    """Build the coefficient table of ``model`` over ``band`` (a
-    :class:`~offline_tables.fdof.FunctionalDOF`, an :class:`~offline_tables.band.EnvelopeBand`
-    or a :class:`~offline_tables.band.BandUnion`; default: :func:`offline_tables.band.
-    default_band`, the generic squat and gait) and save it atomically at ``path`` (``.npz``;
-    ``.json`` also works).
+    """Build the coefficient table of ``model`` over ``band`` and save it atomically at
+    ``path`` (see the module docstring for what is tabled and checked).
 
-    ``progress``: ``True`` prints one line per 10 % to stderr, a callable receives the lines,
-    ``False`` is quiet. ``jobs``: worker processes (1: this process; default
-    ``os.cpu_count()`` for a build of at least 128 grids, such as the default table's 221,
-    else this process: a worker takes about a second to start); the table does not depend on
-    it.
+    Parameters
+    ----------
+    model : the fixed-base limb (``floating_base=False``) the table is for; its identity
+        (:func:`online.table.model_identity`) is stored and checked at load.
+    band : a :class:`~offline_tables.fdof.FunctionalDOF`, an
+        :class:`~offline_tables.band.EnvelopeBand` or a :class:`~offline_tables.band.BandUnion`
+        over the model's coordinates (in its order); ``None``:
+        :func:`offline_tables.band.default_band`, the generic squat and gait.
+    path : the artefact file, ``.npz`` (``.json`` also works).
+    settings : the build settings; ``None``: ``BuildSettings()``.
+    progress : ``True`` prints a first line (blocks, nodes, grids, processes), one line per
+        10 % of the grids (elapsed and remaining time) and a last line (file, size, time) to
+        stderr, flushed (and a note when a worker could not rebuild the model); a callable
+        receives these lines; ``False`` is quiet.
+    jobs : worker processes (1: this process; ``None``, the default: ``os.cpu_count()`` for a
+        build of at least 128 grids, such as the default table's 221, else this process: a
+        worker takes about a second to start), at most one per grid; the table does not
+        depend on it.
 
-    Raises :class:`InputError` for a floating-base model, a band over other coordinates or one
-    that does not meet the model's knee range, or ``jobs < 1``.
+    Returns
+    -------
+    :class:`BuildReport` : the path, the numbers of knee nodes and expansions, the file size
+        [bytes], the build time [s], the measured interpolation error (``{}`` when
+        ``settings.check_points`` is 0) and the number of processes used (1 also when the
+        model could not be rebuilt from its folder in a worker).
+
+    Raises
+    ------
+    InputError : a floating-base model, ``jobs`` not an integer >= 1, a band member over
+        other coordinates than the model's, a band whose knee range does not overlap the
+        model's; a worker process that failed; a ``path`` extension other than ``.npz`` or
+        ``.json`` (from :func:`limb.artefact.save_artefact`, only when saving, after the
+        build); ``internal``: an entry of ``C`` taken as structurally zero that is not, or
+        the accuracy check's sampling failed (:meth:`CoefficientTable.sample_in_band`).
     """
     t_start = time.perf_counter()
     st = settings or BuildSettings()

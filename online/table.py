@@ -411,6 +411,45 @@ class CoefficientTable:
 
     Use :meth:`load`; :meth:`lookup` fills preallocated ``C`` (n, m) [m] and ``L`` (m,) [m]
     without allocating per call; :meth:`lookup_batch` is the vectorised form.
+
+    Parameters
+    ----------
+    arrays : the table's arrays by name: format 3 (the names of the module docstring's
+        blocks and cells: ``theta_nodes``, ``box``, ``block_coords``, ``M``, ``node_grid``,
+        ``cell_row``, ...) or, with ``meta["table_format_version"] == 2``, format 2 (converted
+        here into one block). Every index array is checked to its last index.
+    meta : the table's JSON metadata; ``coordinates`` (``knee_flexion`` among them) and
+        ``muscles`` give the orders, ``table_format_version`` the format; the rest (bands,
+        build settings, measured error) is kept for :meth:`info`.
+
+    Attributes
+    ----------
+    meta : the metadata as given.
+    coordinates, muscles : the ``n`` coordinate and ``m`` muscle names in table order.
+    n, m : number of coordinates and muscles.
+    knee_index : index of ``knee_flexion`` in :attr:`coordinates`.
+    format_version : ``meta["table_format_version"]`` (2 or 3 for a table from :meth:`load`;
+        0 when the metadata gives no integer).
+    nr : coefficient rows, ``n + 2`` (the coordinates, then ``knee_tx``, ``knee_ty``).
+    K : monomials of a block over every coordinate, ``1 + n + n (n + 1) / 2``.
+    P : values per configuration, ``(n + 2) m + m`` (``[C; C_txy; L]``).
+    theta_nodes : (N,) the knee nodes [rad] (a breakpoint appears twice).
+    knee_range : ``(theta_lo, theta_hi)`` [rad], the tabled knee span.
+    ranges : (n, 2) the model's coordinate ranges ``[lo, hi]`` [rad] at build time.
+    n_blocks : number of blocks.
+    block_coordinates : each block's coordinate indices (sorted).
+    block_columns : each block's value indices in ``[C (n*m); s C_txy (2*m); L (m)]``.
+    columns : every block's value indices, block after block (the stored values).
+    n_expansions : number of tabled cells (expansion centres) over all blocks and nodes.
+
+    Raises
+    ------
+    ArtefactError : ``reason="corrupted"`` (the message without the file's path, which
+        :meth:`load` adds): format-2 or format-3 arrays missing, of the wrong type or shape,
+        non-finite, with an index out of range or inconsistent ranges; or ``M`` neither
+        float32 nor float64.
+    KeyError, ValueError : ``meta`` lacks ``coordinates`` or ``muscles``, or ``knee_flexion``
+        is not among the coordinates (a table from :meth:`load` has matched the model's).
     """
 
     def __init__(self, arrays: dict[str, NDArray[Any]], meta: dict[str, Any]):
@@ -506,7 +545,13 @@ class CoefficientTable:
         return a["M"][lo:hi].reshape(R, Kb, self.block_columns[b].size)
 
     def arrays(self) -> TableArrays:
-        """The compiled lookup's constants (:class:`TableArrays`; shared: do not write)."""
+        """The compiled lookup's constants.
+
+        Returns
+        -------
+        :class:`TableArrays` : the arrays :func:`lookup_kernel` takes after ``q`` (shared with
+            this table, built once at load: do not write to them).
+        """
         return self._kernel
 
     def _monomial_bound(self, coords: tuple[int, ...]) -> FloatArray:
@@ -525,10 +570,24 @@ class CoefficientTable:
     def load(cls, path: str | os.PathLike[str], model: LimbModel) -> CoefficientTable:
         """Load and check a table for ``model`` once (formats :data:`READABLE_FORMATS`).
 
-        Raises :class:`~limb.errors.ArtefactError` (``missing``, ``truncated``, ``corrupted``:
-        also an inconsistent index array, ``version``: a table format this limb does not read,
-        ``mismatch``: another kind, ``stale``: built for another URDF, muscle set, four-bar,
-        coordinate/muscle order or locked coordinates), each with a rebuild hint.
+        Parameters
+        ----------
+        path : the table file (``.npz`` or ``.json`` artefact of kind :data:`TABLE_KIND`).
+        model : the limb the table must match (:func:`model_identity`: URDF, muscle set,
+            four-bar, coordinate and muscle orders, locked coordinates).
+
+        Returns
+        -------
+        :class:`CoefficientTable` : the loaded table, its index arrays checked.
+
+        Raises
+        ------
+        ArtefactError : with ``reason`` ``missing``, ``truncated``, ``corrupted`` (also an
+            unreadable file, an inconsistent index array or arrays the reader cannot use),
+            ``version`` (an artefact format or a table format this limb does not read),
+            ``mismatch`` (another kind of artefact) or ``stale`` (built for another URDF,
+            muscle set, four-bar, coordinate/muscle order or locked coordinates); each message
+            names the file and ends with a rebuild hint (:func:`rebuild_hint`).
         """
         hint = rebuild_hint(path)
         art = load_artefact(path, TABLE_KIND, expect=model_identity(model), rebuild_hint=hint)
@@ -549,7 +608,22 @@ class CoefficientTable:
 
     @classmethod
     def from_artefact(cls, art: Artefact) -> CoefficientTable:
-        """A table from an already loaded and checked artefact."""
+        """A table from an already loaded and checked artefact.
+
+        Parameters
+        ----------
+        art : a coefficient-table :class:`~limb.artefact.Artefact` whose identity and format
+            the caller has checked (:meth:`load` does).
+
+        Returns
+        -------
+        :class:`CoefficientTable` : the table.
+
+        Raises
+        ------
+        ArtefactError : ``reason="corrupted"``, from the constructor: inconsistent arrays (the
+            message does not name the file; :meth:`load` adds it).
+        """
         return cls(dict(art.arrays), dict(art.meta))
 
     # ------------------------------------------------------------------ streaming
@@ -561,7 +635,22 @@ class CoefficientTable:
         return qa
 
     def in_band(self, q: ArrayLike) -> bool:
-        """Whether ``q`` (n,) [rad] is inside the tabled band (every block's cell tabled)."""
+        """Whether ``q`` is inside the tabled band (the box test and every block's cell
+        tabled at both knee nodes; see the module docstring's band membership).
+
+        Parameters
+        ----------
+        q : (n,) coordinates [rad] in :attr:`coordinates` order.
+
+        Returns
+        -------
+        bool : ``True`` when :meth:`lookup` serves ``q``; ``False`` out of band or with a
+            non-finite entry.
+
+        Raises
+        ------
+        InputError : ``q`` is not of shape (n,).
+        """
         return bool(lookup_kernel(  # type: ignore[call-arg]
             self._check_q(q), *self._kernel.args(), self.n * self.m, self._k_C.reshape(-1),
             self._k_T.reshape(-1), self._k_L, self._k_w, self._k_d, self._k_buf, False))
@@ -572,9 +661,22 @@ class CoefficientTable:
         (the knee-translation coefficients ``C_txy``) at ``q`` (n,) [rad] in place (compiled,
         no allocation).
 
-        Returns ``False`` (outputs untouched) when ``q`` is out of band or not finite: the
-        caller then computes them directly. ``q`` must be a float64 (n,) array; the outputs
-        C-contiguous float64 arrays.
+        Nothing is checked (the streaming path): ``q`` must be a float64 (n,) array, the
+        outputs C-contiguous float64 arrays (a strided ``out_C`` or ``out_T`` is reshaped
+        into a copy, which is filled instead of the caller's array).
+
+        Parameters
+        ----------
+        q : (n,) coordinates [rad] in :attr:`coordinates` order.
+        out_C : (n, m) filled with the moment-arm coefficients ``C`` [m].
+        out_L : (m,) filled with the muscle-tendon lengths ``L`` [m].
+        out_T : (2, m) filled with ``C_txy`` [-] (rows ``knee_tx``, ``knee_ty``); ``None``:
+            computed into an internal buffer and not returned.
+
+        Returns
+        -------
+        bool : ``True`` when the outputs were filled; ``False`` (outputs untouched) when ``q``
+            is out of band or not finite: the caller then computes them directly.
         """
         T = self._k_T if out_T is None else out_T
         return bool(lookup_kernel(  # type: ignore[call-arg]
@@ -583,8 +685,21 @@ class CoefficientTable:
 
     def lookup_reference(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray] | None:
         """The module docstring's formula in numpy on the stored (ungrouped, unpruned)
-        expansions: ``(C (n, m), L (m,), C_txy (2, m))`` at ``q`` [rad], or ``None`` out of
-        band. Slow; the oracle of the compiled lookup's tests."""
+        expansions. Slow; the oracle of the compiled lookup's tests.
+
+        Parameters
+        ----------
+        q : (n,) coordinates [rad] in :attr:`coordinates` order.
+
+        Returns
+        -------
+        tuple or None : ``(C, L, C_txy)``: ``C`` (n, m) [m], ``L`` (m,) [m], ``C_txy``
+            (2, m) [-] at ``q``; ``None`` when ``q`` is out of band or not finite.
+
+        Raises
+        ------
+        InputError : ``q`` is not of shape (n,).
+        """
         qa = self._check_q(q)
         a = self._a
         kn = self.knee_index
@@ -631,7 +746,20 @@ class CoefficientTable:
 
     # ------------------------------------------------------------------ batch
     def in_band_batch(self, Q: ArrayLike) -> NDArray[np.bool_]:
-        """Vectorised :meth:`in_band` over ``Q`` (N, n) [rad]."""
+        """Vectorised :meth:`in_band` (compiled, parallel over samples).
+
+        Parameters
+        ----------
+        Q : (N, n) configurations [rad], one per row, in :attr:`coordinates` order.
+
+        Returns
+        -------
+        (N,) bool array : whether each row is in band (``False`` for a non-finite row).
+
+        Raises
+        ------
+        InputError : ``Q`` is not of shape (N, n).
+        """
         Qa = self._check_batch(Q)
         N = Qa.shape[0]
         C = np.empty((N, self.n * self.m))
@@ -663,12 +791,29 @@ class CoefficientTable:
     ) -> Any:
         """Vectorised lookup over ``Q`` (N, n) [rad] (compiled, parallel over samples).
 
-        Returns ``C`` (N, n, m) [m], ``L`` (N, m) [m] and ``in_band`` (N,) — with
-        ``with_knee_translation`` also ``C_txy`` (N, 2, m) before ``in_band``; rows out of band
-        are NaN (compute them directly). ``out_C``/``out_L`` (C-contiguous float64) are filled
-        instead of allocating. ``chunk`` is kept for compatibility (unused). With
-        ``with_lengths=False`` the lengths are not evaluated (``L`` is left unset): the force
-        estimation does not need them.
+        Rows out of band (or not finite) are NaN in every output: compute them directly.
+
+        Parameters
+        ----------
+        Q : (N, n) configurations [rad], one per row, in :attr:`coordinates` order.
+        out_C : (N, n, m) C-contiguous float64, filled with ``C`` [m] instead of allocating.
+        out_L : (N, m) C-contiguous float64, filled with ``L`` [m] instead of allocating.
+        chunk : kept for compatibility (unused).
+        with_knee_translation : also return ``C_txy``.
+        with_lengths : ``False``: the lengths are not evaluated (the force estimation does not
+            need them); ``L``'s in-band rows are then left unset (its out-of-band rows are
+            still NaN).
+
+        Returns
+        -------
+        tuple : ``(C, L, in_band)``: ``C`` (N, n, m) [m], ``L`` (N, m) [m] and ``in_band``
+            (N,) bool; with ``with_knee_translation`` ``(C, L, C_txy, in_band)`` with
+            ``C_txy`` (N, 2, m) [-]. ``C`` and ``L`` are ``out_C`` and ``out_L`` when given.
+
+        Raises
+        ------
+        InputError : ``Q`` is not of shape (N, n), or ``out_C``/``out_L`` are not of shapes
+            (N, n, m) and (N, m).
         """
         Q = self._check_batch(Q)
         N = Q.shape[0]
@@ -691,9 +836,25 @@ class CoefficientTable:
 
     # ------------------------------------------------------------------ sampling
     def sample_in_band(self, rng: np.random.Generator, size: int) -> FloatArray:
-        """``size`` random configurations (size, n) [rad] inside the band: knee uniform over the
-        knee span, each other coordinate uniform in its interpolated box, rejected unless in
-        band (its cells tabled; the box of a band union is the hull of its members)."""
+        """Random configurations inside the band: knee uniform over the knee span, each
+        other coordinate uniform in its interpolated node box, rejected unless in band (its
+        cells tabled; the box of a band union is the hull of its members).
+
+        Parameters
+        ----------
+        rng : the generator the configurations are drawn from.
+        size : number of configurations.
+
+        Returns
+        -------
+        (size, n) array : the configurations [rad], each :meth:`in_band`.
+
+        Raises
+        ------
+        InputError : ``internal``: more than 1000 rounds of rejection sampling did not gather
+            ``size`` in-band configurations (a band whose tabled cells fill almost none of its
+            box).
+        """
         out = np.empty((0, self.n))
         lo, hi = self.knee_range
         band = self._band
@@ -716,7 +877,15 @@ class CoefficientTable:
         return out[:size]
 
     def info(self) -> str:
-        """A human-readable summary of the table (orders, band, blocks, hashes, errors)."""
+        """A human-readable summary of the table (orders, band, blocks, hashes, errors).
+
+        Returns
+        -------
+        str : lines: format and limb version; coordinates and muscles; knee span [deg],
+            nodes, expansions, stored values and coefficient size; one line per block; one per
+            band member (or the fDOF source); the URDF and muscle-set hashes; the measured
+            interpolation error [mm] and the build time, when the metadata has them.
+        """
         meta = self.meta
         lo, hi = self.knee_range
         a = self._a
