@@ -62,6 +62,7 @@ __all__ = [
     "Artefact",
     "canonical_hash",
     "canonical_json",
+    "check_artefact_path",
     "file_sha256",
     "load_artefact",
     "save_artefact",
@@ -188,6 +189,20 @@ def _container(path: Path) -> str:
             f"artefact file '{path}' has extension '{ext}'; supported extensions are: .npz, .json"
         )
     return ext
+
+
+def check_artefact_path(path: str | os.PathLike[str]) -> None:
+    """Refuse an artefact path :func:`save_artefact` would refuse, before any long work.
+
+    Parameters
+    ----------
+    path : the file to write.
+
+    Raises
+    ------
+    InputError : an extension other than ``.npz`` or ``.json``.
+    """
+    _container(Path(path))
 
 
 def _check_arrays(arrays: Mapping[str, np.ndarray]) -> dict[str, NDArray[Any]]:

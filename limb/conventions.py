@@ -86,7 +86,9 @@ def rad(x: float) -> float:
 # ----------------------------------------------------------------------------- per-sample flags
 # A bit mask per output row of the force estimation (``flags`` column of ``limb estimate``,
 # :attr:`online.results.StepResult.flags`): a sample is never dropped silently; its row carries
-# the reasons it is not a plain result. Bits 10-11 are internal to the compiled tick.
+# the reasons it is not a plain result. Bits 10-11 are internal to the compiled tick. A NaN
+# output always carries a flag: FLAG_NONFINITE / FLAG_IMPLAUSIBLE / FLAG_KNEE (nothing
+# computed), FLAG_SOLVER (the solve, or any output, came out non-finite).
 
 FLAG_NONFINITE: Final[int] = 1
 """A non-finite input (NaN/inf): the sample is skipped, its outputs are NaN."""
@@ -108,11 +110,45 @@ FLAG_CAPPED: Final[int] = 128
 """The solver reached its iteration cap (the bound on a tick's time): the least-residual
 forces were returned (with ``FLAG_INFEASIBLE`` when they needed reserves)."""
 
+FLAG_IMPLAUSIBLE: Final[int] = 256
+"""An implausible input: a foot force above :data:`MAX_FOOT_FORCE`, a foot torque above
+:data:`MAX_FOOT_TORQUE`, or (under a load of at least :data:`LOADED_FOOT_FORCE`) the point of
+application farther than :data:`MAX_POINT_DISTANCE` from the foot (points in mm, a plate's
+origin instead of the centre of pressure): the sample is skipped, its outputs are NaN."""
+
+FLAG_EMG: Final[int] = 512
+"""An input of the EMG-driven Hill model was substituted (an envelope above its maximum
+saturated at 1, a NaN held, an angle outside its geometry's fitted range clamped: the Hill
+model's own flags): the forces stand, with those targets."""
+
 FLAGS: Final[dict[str, int]] = {
     "nonfinite": FLAG_NONFINITE, "out_of_range": FLAG_OUT_OF_RANGE,
     "out_of_band": FLAG_OUT_OF_BAND, "infeasible": FLAG_INFEASIBLE, "solver": FLAG_SOLVER,
-    "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED}
+    "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED,
+    "implausible": FLAG_IMPLAUSIBLE, "emg": FLAG_EMG}
 """Flag names (as in summaries and file headers) and their bits."""
+
+FLAGS_INFORMATIONAL: Final[int] = FLAG_BOUNDS
+"""Bits that describe a valid result rather than doubt it: ``bounds`` says the closed form's
+(unbounded) forces leave [0, F_max], where a bounded solver would differ. A row whose flags
+are only these counts as ``ok`` in summaries (:func:`online.trial.flag_counts`)."""
+
+# ----------------------------------------------------------------------------- physical limits
+# What a human foot can carry; beyond them the input is wrong (units, a bad channel), not a
+# load: the sample is flagged FLAG_IMPLAUSIBLE and skipped (never a quiet result).
+
+MAX_FOOT_FORCE: Final[float] = 15000.0
+"""Largest plausible foot force [N]: ~15 body weights of 100 kg (landing from a jump peaks at
+5-10 BW, running at 2-3 BW)."""
+MAX_FOOT_TORQUE: Final[float] = 1000.0
+"""Largest plausible foot torque about the point of application [N m] (ankle moments stay
+below ~300 N m, a plate's free moment below ~50 N m)."""
+MAX_POINT_DISTANCE: Final[float] = 0.5
+"""Largest plausible distance [m] from the foot body's origin (the calcaneus, at the heel) to
+the point of application of a foot load (a foot is ~0.25 m long)."""
+LOADED_FOOT_FORCE: Final[float] = 10.0
+"""Below this foot force [N] the point of application is not checked (an unloaded plate's
+centre of pressure is undefined)."""
 
 
 def describe_flags(flags: int) -> list[str]:

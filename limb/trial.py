@@ -53,6 +53,7 @@ Floating-base inverse dynamics (:func:`floating_inverse_dynamics`)
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -60,7 +61,14 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from limb.conventions import COORDINATES
+from limb.conventions import (
+    COORDINATES,
+    FLAG_IMPLAUSIBLE,
+    LOADED_FOOT_FORCE,
+    MAX_FOOT_FORCE,
+    MAX_FOOT_TORQUE,
+    MAX_POINT_DISTANCE,
+)
 from limb.errors import DataFileError, InputError
 from limb.io.coordinates import coordinates_from_storage
 from limb.io.loads import FootLoads
@@ -73,8 +81,10 @@ __all__ = [
     "Derivatives",
     "FloatingDynamics",
     "PreparedTrial",
+    "burg",
     "floating_inverse_dynamics",
     "has_pelvis",
+    "implausible_load",
     "prepare_trial",
     "resample",
     "resample_loads",
@@ -226,11 +236,14 @@ def smooth_derivatives(time: ArrayLike, Q: ArrayLike, cutoff_hz: float | None = 
             # acceleration (filtfilt's own odd padding, 9 samples, left a start-up transient:
             # 36-40 rad/s^2 over the last 50 ms of a 1 Hz sine at 1 kHz)
             pad = int(round(3.0 / cutoff_hz * fs))
-            ends = [(_extend_end(t[::-1] * -1.0, X[::-1, j], pad, cutoff_hz),
-                     _extend_end(t, X[:, j], pad, cutoff_hz)) for j in range(X.shape[1])]
-            if all(lo is not None and hi is not None for lo, hi in ends):
-                X = np.vstack([np.column_stack([lo[::-1] for lo, _ in ends]), X,
-                               np.column_stack([hi for _, hi in ends])])
+            los = [_extend_end(t[::-1] * -1.0, X[::-1, j], pad, cutoff_hz)
+                   for j in range(X.shape[1])]
+            his = [_extend_end(t, X[:, j], pad, cutoff_hz) for j in range(X.shape[1])]
+            lo_ok = [x for x in los if x is not None]
+            hi_ok = [x for x in his if x is not None]
+            if len(lo_ok) == len(hi_ok) == X.shape[1]:
+                X = np.vstack([np.column_stack([x[::-1] for x in lo_ok]), X,
+                               np.column_stack(hi_ok)])
                 T = np.concatenate([t[0] - h * np.arange(pad, 0, -1), t,
                                     t[-1] + h * np.arange(1, pad + 1)])
                 how = "the ends extended by autoregressive (Burg) prediction"
@@ -286,11 +299,27 @@ class FloatingDynamics:
     in the fixed-base model's Pinocchio velocity order [N m, N]; ``tau_muscle`` (N, n_leg):
     ``-G^T tau_full`` in the leg's independent coordinates [N m]; ``pelvis_load`` (N, 6): the
     generalized forces the rest of the body applies on the pelvis, in the order of
-    :data:`limb.model.FLOATING_COORDINATES` [N m, N]. NaN rows for non-finite inputs."""
+    :data:`limb.model.FLOATING_COORDINATES` [N m, N]. NaN rows for non-finite inputs, and for
+    implausible loads (:func:`implausible_load`), which ``flags`` (N,) marks
+    :data:`~limb.conventions.FLAG_IMPLAUSIBLE` (``None``: no row marked)."""
 
     tau_full: FloatArray
     tau_muscle: FloatArray
     pelvis_load: FloatArray
+    flags: NDArray[np.int64] | None = None
+
+
+def implausible_load(F: FloatArray, P: FloatArray, M: FloatArray, foot: FloatArray) -> bool:
+    """Whether a foot load is beyond what a foot can carry (``FLAG_IMPLAUSIBLE``): force
+    ``|F|`` above :data:`~limb.conventions.MAX_FOOT_FORCE` [N], torque ``|M|`` above
+    :data:`~limb.conventions.MAX_FOOT_TORQUE` [N m], or, under at least
+    :data:`~limb.conventions.LOADED_FOOT_FORCE`, the point ``P`` farther than
+    :data:`~limb.conventions.MAX_POINT_DISTANCE` from the foot body's origin ``foot`` [m]
+    (the rule of the compiled :func:`online.kernel.pre` and ``far_from_foot``)."""
+    f = math.hypot(*F)  # (no overflow for a finite 1e306 N)
+    if f > MAX_FOOT_FORCE or math.hypot(*M) > MAX_FOOT_TORQUE:
+        return True
+    return f >= LOADED_FOOT_FORCE and math.hypot(*(P - foot)) > MAX_POINT_DISTANCE
 
 
 def floating_inverse_dynamics(floating: LimbModel, leg: LimbModel, Q: ArrayLike, V: ArrayLike,
@@ -332,6 +361,7 @@ def floating_inverse_dynamics(floating: LimbModel, leg: LimbModel, Q: ArrayLike,
     k = floating.knee_index
     fix = floating.index()
     data = pf.createData()
+    flags = np.zeros(N, dtype=np.int64)
     for i in range(N):
         if not (np.all(np.isfinite(Qa[i])) and np.all(np.isfinite(Va[i]))
                 and np.all(np.isfinite(Aa[i])) and np.all(np.isfinite(F[i]))
@@ -341,6 +371,9 @@ def floating_inverse_dynamics(floating: LimbModel, leg: LimbModel, Q: ArrayLike,
             cfg = Configuration(floating, Qa[i], check=False, data=data)
         except InputError:
             continue  # the four-bar cannot close: the estimator flags the row
+        if implausible_load(F[i], P[i], M[i], data.oMi[foot].translation):
+            flags[i] = FLAG_IMPLAUSIBLE
+            continue
         J = pin.getJointJacobian(pf, data, foot, pin.ReferenceFrame.WORLD)
         ext = J[:3].T @ F[i] + J[3:].T @ (np.cross(P[i], F[i]) + M[i])
         vf = cfg.G @ Va[i]
@@ -351,7 +384,7 @@ def floating_inverse_dynamics(floating: LimbModel, leg: LimbModel, Q: ArrayLike,
         tau_full[i, rows_l] = tf[rows_f]
         tau_mus[i] = -(tf @ cfg.G)[leg_cols]
         pelvis[i] = -tf[pelvis_rows]
-    return FloatingDynamics(tau_full, tau_mus, pelvis)
+    return FloatingDynamics(tau_full, tau_mus, pelvis, flags)
 
 
 @dataclass(frozen=True, eq=False)
@@ -370,6 +403,8 @@ class PreparedTrial:
     coordinates : the names of ``Q``'s columns.
     notes : what was done (loads, filter, samples outside the loads' span).
     mode : ``"quasi-static, fixed base"``, ``"full dynamic model, floating base"``, ...
+    flags : (N,) flags found while preparing (``FLAG_IMPLAUSIBLE`` rows of a floating-base
+        trial: their ``tau_full`` is NaN), or ``None``; the estimator's run ORs them in.
     """
 
     time: FloatArray
@@ -384,6 +419,7 @@ class PreparedTrial:
     coordinates: tuple[str, ...]
     notes: tuple[str, ...]
     mode: str
+    flags: NDArray[np.int64] | None = None
 
     @property
     def floating(self) -> bool:
@@ -405,7 +441,8 @@ class PreparedTrial:
 
         return PreparedTrial(self.time[keep], self.Q[keep], self.force[keep], self.point[keep],
                              self.moment[keep], sub(self.V), sub(self.A), sub(self.tau_full),
-                             sub(self.pelvis_load), self.coordinates, self.notes, self.mode)
+                             sub(self.pelvis_load), self.coordinates, self.notes, self.mode,
+                             None if self.flags is None else self.flags[keep])
 
 
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,
@@ -470,8 +507,14 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
             Vf = Af = np.zeros_like(Qf)
         fd = idyn(fl, leg, Qf, Vf, Af, F, P, M, body)
         cols = [fl.coordinates.index(c) for c in leg.coordinates]
+        bad = 0 if fd.flags is None else int(np.count_nonzero(fd.flags & FLAG_IMPLAUSIBLE))
+        if bad:
+            notes.append(f"{bad} samples have an implausible foot load (force above "
+                         f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the "
+                         f"point more than {MAX_POINT_DISTANCE:g} m from {body}; flagged "
+                         "implausible: check the units of the loads file)")
         return PreparedTrial(t, Qf[:, cols], F, P, M, None, None, fd.tau_full, fd.pelvis_load,
-                             leg.coordinates, tuple(notes), f"{kind}, floating base")
+                             leg.coordinates, tuple(notes), f"{kind}, floating base", fd.flags)
     Q = trial_coordinates(kinematics, leg.coordinates)
     V = A = None
     if dynamic:

@@ -86,7 +86,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb import __version__ as LIMB_VERSION
-from limb.artefact import save_artefact
+from limb.artefact import check_artefact_path, save_artefact
 from limb.conventions import FROM_OPENSIM, MAIN_COORDINATE
 from limb.errors import InputError
 from limb.model import LimbModel
@@ -1075,11 +1075,12 @@ def build_table(
     InputError : a floating-base model, ``jobs`` not an integer >= 1, a band member over
         other coordinates than the model's, a band whose knee range does not overlap the
         model's; a worker process that failed; a ``path`` extension other than ``.npz`` or
-        ``.json`` (from :func:`limb.artefact.save_artefact`, only when saving, after the
-        build); ``internal``: an entry of ``C`` taken as structurally zero that is not, or
+        ``.json`` (:func:`limb.artefact.check_artefact_path`, before the build);
+        ``internal``: an entry of ``C`` taken as structurally zero that is not, or
         the accuracy check's sampling failed (:meth:`CoefficientTable.sample_in_band`).
     """
     t_start = time.perf_counter()
+    check_artefact_path(path)  # before minutes of work
     st = settings or BuildSettings()
     report: Progress | None = (_say if progress is True else None if progress is False
                                else progress)

@@ -69,7 +69,12 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
         for k in range(n):
             if not (math.isfinite(V[i, k]) and math.isfinite(A[i, k])):
                 fl |= kernel.NONFINITE
-    if fl & (kernel.NONFINITE | kernel.KNEE):
+    if not fl & kernel.SKIP and not tf_given:
+        chain.tau_full(q_full, Fe[i], Pe[i], Me[i], parent, R0, p0, axis, revolute, mass, com,
+                       supports, foot, gravity, Rw, ow, tf)
+        if kernel.far_from_foot(Fe[i], Pe[i], ow[foot]):
+            fl |= kernel.IMPLAUSIBLE
+    if fl & kernel.SKIP:
         flags[i] |= fl
         for k in range(m):
             forces[i, k] = np.nan
@@ -80,9 +85,6 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
         for k in range(4):
             knee[i, k] = np.nan
         return
-    if not tf_given:
-        chain.tau_full(q_full, Fe[i], Pe[i], Me[i], parent, R0, p0, axis, revolute, mass, com,
-                       supports, foot, gravity, Rw, ow, tf)
     if dyn_given:
         if tf_given:
             chain.forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
@@ -245,7 +247,7 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                             q_full[kk] = q_locked[kk]
                         pf = kernel.pre(Q[i], zero3, zero3, zero3, lo, hi, knee_index, fb,
                                         q_cols, iq_tx, iq_ty, q_full, pose)
-                        if not pf & (kernel.NONFINITE | kernel.KNEE):
+                        if not pf & kernel.SKIP:
                             if has_table and not pf & kernel.OUT_OF_RANGE:
                                 flags[i] |= kernel.OUT_OF_BAND
                             muscle_geometry(Q[i], q_full, pose, v_cols, knee_index, iv_tx,

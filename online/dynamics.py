@@ -39,10 +39,12 @@ FloatArray = NDArray[np.float64]
 def floating_batch(Q, V, A, F, P, M, q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx,  # type: ignore[no-untyped-def]  # noqa: E501
                    iq_ty, iv_tx, iv_ty, parent, R0, p0, axis, revolute, mass, com, inertia,
                    supports, foot, gravity, fb, rows_f, rows_l, pelvis_rows, leg_cols,
-                   tau_full, tau_mus, pelvis, nchunk):
-    """Every frame (see the module documentation); rows with a non-finite input, or where the
-    four-bar cannot close, stay NaN in the outputs (``tau_full`` (N, nv_leg), ``tau_mus``
-    (N, n_leg), ``pelvis`` (N, 6), NaN-filled by the caller)."""
+                   tau_full, tau_mus, pelvis, flags, nchunk):
+    """Every frame (see the module documentation); rows with a non-finite input, where the
+    four-bar cannot close, or with an implausible load (``flags[i] = IMPLAUSIBLE``, as
+    :func:`limb.trial.implausible_load`) stay NaN in the outputs (``tau_full`` (N, nv_leg),
+    ``tau_mus`` (N, n_leg), ``pelvis`` (N, 6), NaN-filled by the caller; ``flags`` (N,)
+    zeroed by the caller)."""
     N, n = Q.shape
     nj = q_locked.shape[0]
     for ch in numba.prange(nchunk):
@@ -68,8 +70,14 @@ def floating_batch(Q, V, A, F, P, M, q_cols, v_cols, q_locked, lo, hi, knee_inde
                             iq_ty, q_full, pose)
             if fl & (kernel.NONFINITE | kernel.KNEE):
                 continue
+            if fl & kernel.IMPLAUSIBLE:
+                flags[i] = kernel.IMPLAUSIBLE
+                continue
             chain.tau_full(q_full, F[i], P[i], M[i], parent, R0, p0, axis, revolute, mass,
                            com, supports, foot, gravity, Rw, ow, tf)
+            if kernel.far_from_foot(F[i], P[i], ow[foot]):
+                flags[i] = kernel.IMPLAUSIBLE
+                continue
             for k in range(nj):
                 vf[k] = 0.0
                 af[k] = 0.0
@@ -173,11 +181,12 @@ class FloatingDynamicsKernel:
         tau_full = np.full((N, leg.nv), np.nan)
         tau_mus = np.full((N, leg.n), np.nan)
         pelvis = np.full((N, 6), np.nan)
+        flags = np.zeros(N, dtype=np.int64)
         ix, ch = self.index, self.chain
         floating_batch(Qa, Va, Aa, Fa, Pa, Ma, ix.q_cols, ix.v_cols, ix.q_locked, ix.lo, ix.hi,
                        ix.knee_index, ix.iq_tx, ix.iq_ty, ix.iv_tx, ix.iv_ty, ch.parent, ch.R0,
                        ch.p0, ch.axis, ch.revolute, ch.mass, ch.com, ch.inertia, ch.supports,
                        ch.foot, ch.gravity, self.fb, self.rows_f, self.rows_l,
-                       self.pelvis_rows, self.leg_cols, tau_full, tau_mus, pelvis,
+                       self.pelvis_rows, self.leg_cols, tau_full, tau_mus, pelvis, flags,
                        max(1, min(N, 4 * numba.get_num_threads())))
-        return FloatingDynamics(tau_full, tau_mus, pelvis)
+        return FloatingDynamics(tau_full, tau_mus, pelvis, flags)

@@ -17,9 +17,11 @@ the band) go through the Python reference (:mod:`online.reference`). Trials
 (:meth:`ForceEstimator.run`) run the compiled, parallel batch for the closed form
 (:func:`online.batch.run_batch`) for the closed form and the dual QP, and the step otherwise.
 
-Bad samples never stop the loop: non-finite inputs give a row of NaN with ``FLAG_NONFINITE``;
-coordinates outside the model's ranges are computed directly and flagged; a QP that needs its
-reserve actuators is flagged infeasible (forces with the least torque residual are returned).
+Bad samples never stop the loop: non-finite inputs give a row of NaN with ``FLAG_NONFINITE``,
+implausible foot loads (beyond :data:`limb.conventions.MAX_FOOT_FORCE` and its companions) one
+with ``FLAG_IMPLAUSIBLE``; coordinates outside the model's ranges are computed directly and
+flagged; a QP that needs its reserve actuators is flagged infeasible (forces with the least
+torque residual are returned).
 
 The streaming API (:meth:`ForceEstimator.step`) writes into buffers allocated once; the result
 it returns is a view on them, valid until the next call (``.copy()`` to keep it).
@@ -37,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 from limb.conventions import (
     FLAG_BOUNDS,
     FLAG_CAPPED,
+    FLAG_IMPLAUSIBLE,
     FLAG_INFEASIBLE,
     FLAG_KNEE,
     FLAG_NONFINITE,
@@ -63,7 +66,8 @@ from online.tick_packed import tick_packed, tick_self
 if TYPE_CHECKING:  # pragma: no cover
     from online.table import CoefficientTable
 
-__all__ = ["FLAGS", "FLAG_BOUNDS", "FLAG_INFEASIBLE", "FLAG_KNEE", "FLAG_NONFINITE",
+__all__ = ["FLAGS", "FLAG_BOUNDS", "FLAG_CAPPED", "FLAG_IMPLAUSIBLE", "FLAG_INFEASIBLE",
+           "FLAG_KNEE", "FLAG_NONFINITE",
            "FLAG_OUT_OF_BAND", "FLAG_OUT_OF_RANGE", "FLAG_SOLVER", "BatchResult",
            "ForceEstimator", "StepResult", "describe_flags"]
 
@@ -263,7 +267,7 @@ class ForceEstimator:
         if fl & NEED_DIRECT:
             # no compiled coefficients for this sample: the Python reference
             fl = self.reference.prepare(qa, Fe, Pe, Me, va, aa, tf_in)
-            if fl & (FLAG_NONFINITE | FLAG_KNEE):
+            if fl & kernel.SKIP:
                 return self._fail(fl, t0)
             if self._closed_form:
                 if not kernel.closed_form(b.C, self._w, b.tau, b.forces, b.work):

@@ -35,7 +35,7 @@ from limb.errors import InputError
 from limb.layout import Bundle, array_field, scalar_field
 from limb.paths import COND_TOL
 from online.chain import ChainArrays, forward
-from online.kernel import KNEE, NONFINITE, fourbar_vector, pre
+from online.kernel import KNEE, NONFINITE, SKIP, fourbar_vector, pre
 
 if TYPE_CHECKING:  # pragma: no cover
     from limb.paths import MusclePaths
@@ -271,12 +271,12 @@ def geometry_at(q, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_locked, q_ful
                 mus_start, cond_point, cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par,
                 mv_x, mv_y, mv_b, mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L):
     """:func:`online.kernel.pre` (checks, four-bar, ``q_full``) then :func:`muscle_geometry`;
-    returns pre's flags (``KNEE``/``NONFINITE``: nothing computed)."""
+    returns pre's flags (``KNEE``/``NONFINITE``/``IMPLAUSIBLE``: nothing computed)."""
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
     z = np.zeros(3)
     fl = pre(q, z, z, z, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose)
-    if fl & (NONFINITE | KNEE):
+    if fl & SKIP:
         return fl
     muscle_geometry(q, q_full, pose, v_cols, knee_index, iq_tx, iq_ty, parent, R0, p0, axis,
                     revolute, supports, Rw, ow, pt_joint, pt_x0, mus_start, cond_point,

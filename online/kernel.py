@@ -24,12 +24,17 @@ import numpy as np
 from limb.conventions import (
     FLAG_BOUNDS,
     FLAG_CAPPED,
+    FLAG_IMPLAUSIBLE,
     FLAG_INFEASIBLE,
     FLAG_KNEE,
     FLAG_NONFINITE,
     FLAG_OUT_OF_BAND,
     FLAG_OUT_OF_RANGE,
     FLAG_SOLVER,
+    LOADED_FOOT_FORCE,
+    MAX_FOOT_FORCE,
+    MAX_FOOT_TORQUE,
+    MAX_POINT_DISTANCE,
 )
 
 _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -43,6 +48,14 @@ SOLVER = FLAG_SOLVER
 BOUNDS = FLAG_BOUNDS
 KNEE = FLAG_KNEE
 CAPPED = FLAG_CAPPED
+IMPLAUSIBLE = FLAG_IMPLAUSIBLE
+SKIP = NONFINITE | KNEE | IMPLAUSIBLE
+"""Flags of :func:`pre` after which nothing is computed (the outputs are NaN)."""
+
+_F2 = MAX_FOOT_FORCE * MAX_FOOT_FORCE
+_M2 = MAX_FOOT_TORQUE * MAX_FOOT_TORQUE
+_D2 = MAX_POINT_DISTANCE * MAX_POINT_DISTANCE
+_L2 = LOADED_FOOT_FORCE * LOADED_FOOT_FORCE
 
 
 @_jit
@@ -113,11 +126,16 @@ def fourbar_ddp(theta, fb, pose):  # type: ignore[no-untyped-def]
 @_jit
 def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):  # type: ignore[no-untyped-def]  # noqa: E501
     """Check the sample and write ``q_full`` and the four-bar ``pose``; returns the flags
-    (``NONFINITE`` means: skip the sample; ``KNEE``: the four-bar cannot close)."""
+    (``NONFINITE`` means: skip the sample; ``IMPLAUSIBLE``: a foot force or torque beyond
+    :data:`~limb.conventions.MAX_FOOT_FORCE` / :data:`~limb.conventions.MAX_FOOT_TORQUE`,
+    skip it; ``KNEE``: the four-bar cannot close)."""
     flags = 0
     for k in range(3):
         if not (math.isfinite(F[k]) and math.isfinite(P[k]) and math.isfinite(M[k])):
             return NONFINITE
+    if (F[0] * F[0] + F[1] * F[1] + F[2] * F[2] > _F2
+            or M[0] * M[0] + M[1] * M[1] + M[2] * M[2] > _M2):
+        return IMPLAUSIBLE
     for k in range(q.shape[0]):
         v = q[k]
         if not math.isfinite(v):
@@ -131,6 +149,17 @@ def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):
     q_full[iq_tx] = pose[0]
     q_full[iq_ty] = pose[1]
     return flags
+
+
+@_jit
+def far_from_foot(F, P, o):  # type: ignore[no-untyped-def]
+    """Whether the foot load ``F`` [N] (at least :data:`~limb.conventions.LOADED_FOOT_FORCE`)
+    acts at ``P`` [m] farther than :data:`~limb.conventions.MAX_POINT_DISTANCE` from the foot
+    body's origin ``o`` [m] (same frame)."""
+    if F[0] * F[0] + F[1] * F[1] + F[2] * F[2] < _L2:
+        return False
+    dx, dy, dz = P[0] - o[0], P[1] - o[1], P[2] - o[2]
+    return dx * dx + dy * dy + dz * dz > _D2
 
 
 @_jit
@@ -280,6 +309,15 @@ def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act
         knee[2], knee[3] = 0.0, best_T
     if best_v != 0.0:
         flags |= KNEE
+    # a NaN output always carries a flag: any non-finite force, activation, residual or knee
+    # force (a table or a solve gone wrong) is a solver failure
+    s = knee[0] + knee[1] + knee[2] + knee[3]
+    for k in range(m):
+        s += Fm[k] + act[k]
+    for i in range(n):
+        s += res[i]
+    if not math.isfinite(s) and not flags & KNEE:
+        flags |= SOLVER
     return flags
 
 

@@ -24,9 +24,14 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from limb.conventions import FLAG_KNEE, FLAG_NONFINITE, FLAG_OUT_OF_BAND, FLAG_OUT_OF_RANGE
+from limb.conventions import (
+    FLAG_IMPLAUSIBLE,
+    FLAG_OUT_OF_BAND,
+    FLAG_OUT_OF_RANGE,
+)
 from limb.model import Configuration, LimbModel
 from limb.paths import MusclePaths
+from limb.trial import implausible_load
 from online import kernel
 from online.table import CoefficientTable
 from online.tick import TickBuffers
@@ -71,19 +76,22 @@ class ReferenceTick:
 
         Returns
         -------
-        The flags; with ``FLAG_NONFINITE`` or ``FLAG_KNEE`` nothing else was computed.
+        The flags; with ``FLAG_NONFINITE``, ``FLAG_IMPLAUSIBLE`` or ``FLAG_KNEE`` nothing else
+        was computed.
         """
         b, ix, model = self.buffers, self.index, self.model
         b.q_full[:] = ix.q_locked
         flags = kernel.pre(q, F, P, M, ix.lo, ix.hi, ix.knee_index, self.fb, ix.q_cols,
                            ix.iq_tx, ix.iq_ty, b.q_full, b.pose)
-        if flags & (FLAG_NONFINITE | FLAG_KNEE):
+        if flags & kernel.SKIP:
             return int(flags)
         pm, data = model.pin_model, self._data
         q_full, tau, tf, pose = b.q_full, b.tau, b.tf, b.pose
         dyn = v is not None and a is not None
         if tau_full is None:
             pin.computeJointJacobians(pm, data, q_full)
+            if implausible_load(F, P, M, data.oMi[self.foot_joint].translation):
+                return int(flags) | FLAG_IMPLAUSIBLE
             g = pin.computeGeneralizedGravity(pm, data, q_full)
             J = pin.getJointJacobian(pm, data, self.foot_joint, pin.ReferenceFrame.WORLD)
         use_table = False

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from limb.conventions import FLAG_EMG, FLAG_NONFINITE
 from limb.errors import InputError, UnknownNameError
 from limb.model import LimbModel
 from online.estimator import ForceEstimator
@@ -66,10 +67,13 @@ class HillModel(Protocol):
     ``muscles`` (k names of the limb's muscle set) and ``coordinates`` (the limb coordinates it
     reads, in its order); ``step(envelope (channels,), q (len(coordinates),)) -> (k,)`` forces
     [N] for one sample (streaming, keeps its state); ``predict(envelope (N, channels),
-    Q (N, len(coordinates))) -> (N, k)`` forces [N] over a record."""
+    Q (N, len(coordinates))) -> (N, k)`` forces [N] over a record; ``flags``: the last call's
+    substitutions (an int after ``step``, an (N,) array after ``predict``; 0: none), which the
+    session turns into :data:`~limb.conventions.FLAG_EMG`."""
 
     muscles: tuple[str, ...]
     coordinates: tuple[str, ...]
+    flags: int | NDArray[np.int64]
 
     def step(self, envelope: FloatArray, q: FloatArray) -> FloatArray:
         """One sample's forces (streaming: the model keeps its state between calls).
@@ -146,6 +150,7 @@ class AnkleHill:
         self.predictor = predictor
         self.muscles = tuple(predictor.params.muscle_names)
         self.coordinates = tuple(predictor.coordinates)
+        self.flags: int | NDArray[np.int64] = 0
 
     def step(self, envelope: FloatArray, q: FloatArray) -> FloatArray:
         """One sample's forces (:meth:`limb.ankle.predictor.AnklePredictor.step`).
@@ -165,6 +170,7 @@ class AnkleHill:
         InputError : wrong shapes (raised by the predictor).
         """
         self.predictor.step(envelope, q)
+        self.flags = self.predictor.flags
         return self.predictor.forces
 
     def predict(self, envelope: FloatArray, Q: FloatArray) -> FloatArray:
@@ -178,13 +184,16 @@ class AnkleHill:
 
         Returns
         -------
-        (N, k) musculotendon forces [N] (k = 4 for the 2024 paper's muscles).
+        (N, k) musculotendon forces [N] (k = 4 for the 2024 paper's muscles); invalid
+        samples substituted, their flags in :attr:`flags`.
 
         Raises
         ------
-        InputError, CoordinateRangeError : invalid input (raised by the predictor's check).
+        InputError : wrong shapes (raised by the predictor).
         """
-        return self.predictor.predict(envelope, Q).force
+        out = self.predictor.predict(envelope, Q)
+        self.flags = out.flags
+        return out.force
 
 
 @dataclass
@@ -420,8 +429,11 @@ class Session:
         elif self.hill is not None:
             r.hill_forces.fill(np.nan)
         r.envelope = env
-        self.estimator.step(sample.q, sample.force, sample.point, sample.moment, sample.v,
-                            sample.a, tau_full=sample.tau_full, hill_forces=hill_forces)
+        res = self.estimator.step(sample.q, sample.force, sample.point, sample.moment,
+                                  sample.v, sample.a, tau_full=sample.tau_full,
+                                  hill_forces=hill_forces)
+        if hill_forces is not None and self.hill is not None and self.hill.flags:
+            res.flags |= FLAG_EMG
         return self._finish(r, sample, t0)
 
     def _finish(self, r: SessionResult, sample: Sample, t0: float) -> SessionResult:
@@ -486,6 +498,17 @@ class Session:
             HF = self.hill.predict(np.asarray(emg, dtype=float), trial.Q[:, self._hill_cols])
         est = self.estimator
         if trial.tau_full is not None:
-            return est.run(trial.Q, tau_full=trial.tau_full, hill_forces=HF)
-        return est.run(trial.Q, trial.force, trial.point, trial.moment, trial.V, trial.A,
-                       hill_forces=HF)
+            out = est.run(trial.Q, tau_full=trial.tau_full, hill_forces=HF)
+        else:
+            out = est.run(trial.Q, trial.force, trial.point, trial.moment, trial.V, trial.A,
+                          hill_forces=HF)
+        if emg is not None and self.hill is not None:
+            hf = np.asarray(self.hill.flags)
+            if hf.shape == out.flags.shape:
+                out.flags[hf != 0] |= FLAG_EMG
+        if trial.flags is not None:
+            # rows the preparation refused (their generalized forces are NaN): the reason is
+            # the preparation's, not a non-finite input
+            pre = trial.flags != 0
+            out.flags[pre] = (out.flags[pre] & ~FLAG_NONFINITE) | trial.flags[pre]
+        return out

@@ -48,9 +48,9 @@ NEED_DIRECT = 1 << 10
 the caller computes ``C``."""
 
 PRE_FAILED = 1 << 11
-""":func:`tick` stopped at its input checks (non-finite input, or the four-bar cannot close):
-nothing was computed. (A ``KNEE`` flag without it comes from the knee split of a computed
-sample, whose outputs stand.)"""
+""":func:`tick` stopped at its input checks (non-finite or implausible input, or the four-bar
+cannot close): nothing was computed. (A ``KNEE`` flag without it comes from the knee split of a
+computed sample, whose outputs stand.)"""
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,11 +180,13 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
     fl = kernel.pre(q, Fe, Pe, Me, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose)
-    if fl & (kernel.NONFINITE | kernel.KNEE):
+    if fl & kernel.SKIP:
         return fl | PRE_FAILED
     if not tf_given:
         chain.tau_full(q_full, Fe, Pe, Me, parent, R0, p0, axis, revolute, mass, com, supports,
                        foot, gravity, Rw, ow, tf)
+        if kernel.far_from_foot(Fe, Pe, ow[foot]):
+            return fl | kernel.IMPLAUSIBLE | PRE_FAILED
     if dyn_given:
         if tf_given:  # (the estimator refuses both; the frames would be missing)
             chain.forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)

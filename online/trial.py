@@ -29,7 +29,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from limb.conventions import FLAGS, flag_legend
+from limb.conventions import FLAGS, FLAGS_INFORMATIONAL, flag_legend
+from limb.io.coordinates import check_angle_units
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
 from limb.model import FLOATING_COORDINATES, LimbModel
@@ -52,7 +53,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["TrialResult", "estimate_trial", "fdm_vs_sgm", "flag_counts"]
+__all__ = ["TrialResult", "estimate_trial", "fdm_vs_sgm", "flag_counts", "summarise_flags"]
 
 
 def flag_counts(flags: NDArray[np.int64]) -> dict[str, int]:
@@ -64,13 +65,39 @@ def flag_counts(flags: NDArray[np.int64]) -> dict[str, int]:
 
     Returns
     -------
-    dict : ``{"ok": rows without flags, <flag name>: rows with that bit}``, every name of
-        :data:`~limb.conventions.FLAGS` present (0 when no row has it).
+    dict : ``{"ok": rows without flags other than the informational ``bounds``
+        (:data:`~limb.conventions.FLAGS_INFORMATIONAL`), <flag name>: rows with that bit}``,
+        every name of :data:`~limb.conventions.FLAGS` present (0 when no row has it). So
+        ``bounds``, which every closed-form row of a loaded trial may carry, hides no other
+        flag: ``ok`` drops only for rows that carry one.
     """
-    out = {"ok": int(np.count_nonzero(flags == 0))}
+    out = {"ok": int(np.count_nonzero((flags & ~FLAGS_INFORMATIONAL) == 0))}
     for name, bit in FLAGS.items():
         out[name] = int(np.count_nonzero(flags & bit))
     return out
+
+
+def summarise_flags(flags: NDArray[np.int64]) -> str:
+    """One line of :func:`flag_counts`: ``"ok 990 of 1001, implausible 11, bounds 1001
+    (informational: ...)"`` (names with a zero count left out).
+
+    Parameters
+    ----------
+    flags : (N,) bit masks.
+
+    Returns
+    -------
+    str : the summary (the ``flags:`` line of ``limb estimate``, the ``flag counts:`` line of
+        its results file).
+    """
+    counts = flag_counts(flags)
+    parts = [f"ok {counts.pop('ok')} of {flags.shape[0]}"]
+    parts += [f"{k} {v}" for k, v in counts.items() if v and k != "bounds"]
+    if counts["bounds"]:
+        parts.append(f"bounds {counts['bounds']} (informational: the closed form's unbounded "
+                     "forces leave [0, F_max]; a bounded solver, e.g. --solver dual, keeps "
+                     "them inside)")
+    return ", ".join(parts)
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +182,7 @@ class TrialResult:
             "flags bit mask: " + flag_legend(),
             f"mode: {self.mode}; solver: {self.solver}; model: {self.model}; "
             f"table: {self.table}",
+            "flag counts: " + summarise_flags(self.batch.flags),
         ]
         if self.source:
             lines.append(f"kinematics: {self.source}")
@@ -170,7 +198,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    table: CoefficientTable | None = None, solver: str = "closed-form",
                    dynamic: bool = False, cutoff_hz: float | None = 6.0,
                    body: str = "calcn_r", patella: bool = True, table_text: str | None = None,
-                   source: str = "") -> TrialResult:
+                   source: str = "", unit_check: bool = True) -> TrialResult:
     """Estimate muscle and knee forces for every row of ``kinematics`` (see the module
     documentation): :func:`limb.trial.prepare_trial`, then a :class:`online.session.Session`.
 
@@ -188,11 +216,15 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     patella : the quadriceps pull the tibia through their patellar links
         (:mod:`online.patella`).
     table_text, source : how to name the table and the kinematics in :meth:`TrialResult.header`.
+    unit_check : refuse kinematics whose angles look like the other unit than their header
+        says (:func:`limb.io.coordinates.check_angle_units`).
 
     Returns
     -------
     :class:`TrialResult`.
     """
+    if unit_check:
+        check_angle_units(kinematics)
     leg = LimbModel(model_dir, lock=lock)
     floating = idyn = None
     if has_pelvis(kinematics):

@@ -126,31 +126,60 @@ def test_streaming_flags_and_substitutions():
     assert pred.flags == 0
 
 
-def test_batch_errors_name_column_and_value():
+def test_strict_batch_errors_name_column_and_value():
     t, emg, q = _record(50)
     pred = AnklePredictor(TABLE1, GEO, 100.0)
     e = emg.copy()
     e[7, 2] = np.nan
     with pytest.raises(InputError) as ei:
-        pred.predict(e, q, t, emg_labels=["tib_ant_r", "soleus_r", "med_gas_r", "lat_gas_r"])
+        pred.predict(e, q, t, emg_labels=["tib_ant_r", "soleus_r", "med_gas_r", "lat_gas_r"],
+                     strict=True)
     assert str(ei.value) == ("EMG column 'med_gas_r' = nan at t = 0.07 s is not finite "
                              "(allowed range [0, 1]; 1 samples)")
     e = emg.copy()
     e[3, 0] = 1.5
     with pytest.raises(InputError, match=r"'tib_ant_r' = 1.5 at t = 0.03 s is above the max"):
-        pred.predict(e, q, t)
+        pred.predict(e, q, t, strict=True)
     e = emg.copy()
     e[4, 1] = -0.2
     with pytest.raises(InputError, match=r"'soleus_r' = -0.2 at t = 0.04 s is negative beyond"):
-        pred.predict(e, q, t)
+        pred.predict(e, q, t, strict=True)
     qq = q.copy()
     qq[5, 0] = math.radians(-45)
     with pytest.raises(CoordinateRangeError) as ce:
-        pred.predict(emg, qq, t, q_labels=["ankle_angle_r", "knee_angle_r", "subtalar_angle_r"])
+        pred.predict(emg, qq, t, q_labels=["ankle_angle_r", "knee_angle_r", "subtalar_angle_r"],
+                     strict=True)
     assert str(ce.value) == ("coordinate 'ankle_angle_r' = -45 deg is outside its range "
                              "[-40, 30] deg")
     with pytest.raises(InputError, match=r"EMG has shape \(50, 3\); expected \(T, 4\)"):
         pred.predict(emg[:, :3], q, t)
+
+
+def test_bad_samples_are_processed_flagged_and_equal_the_stream():
+    """Without strict, a record with NaN EMG, an envelope above 1 (a running trial's 1.0039),
+    EMG below the tolerance, an angle beyond the fitted range and a NaN angle is processed:
+    those samples substituted and flagged as the streaming tick does, the outputs equal."""
+    t, emg, q = _record(80)
+    pred = AnklePredictor(TABLE1, GEO, 100.0)
+    e, qq = emg.copy(), q.copy()
+    e[7, 2] = np.nan
+    e[9, 0] = 1.0039
+    e[11, 1] = -0.2
+    qq[20, 0] = math.radians(30.5)  # the fitted range ends at 30 deg
+    qq[30, 2] = np.nan
+    batch = pred.predict(e, qq, t)
+    stream = pred.stream(e, qq, t)
+    assert batch.flags[7] == FLAG_EMG_NAN and batch.flags[9] == FLAG_EMG_ABOVE_MAX
+    assert batch.flags[11] == FLAG_EMG_NEGATIVE and batch.flags[20] == FLAG_ANGLE_OUT_OF_RANGE
+    assert batch.flags[30] == FLAG_ANGLE_NAN
+    assert np.count_nonzero(batch.flags) == 5
+    np.testing.assert_array_equal(batch.flags, stream.flags)
+    np.testing.assert_allclose(batch.moment, stream.moment, rtol=1e-9, atol=1e-9)
+    assert np.all(np.isfinite(batch.moment))
+    # the saturated sample is the same as an envelope of exactly 1
+    e1 = e.copy()
+    e1[9, 0] = 1.0
+    np.testing.assert_allclose(pred.predict(e1, qq, t).moment, batch.moment, atol=1e-12)
 
 
 @settings(max_examples=40, deadline=None)

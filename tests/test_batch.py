@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from online_problems import under_foot
 
 from limb.errors import InputError
 from offline_tables.fdof import generic_squat
@@ -72,7 +73,7 @@ def test_packed_tick_equals_unpacked(small_table_estimator: ForceEstimator) -> N
     est = small_table_estimator
     values = _pack_inputs(est)
     q = est.table.sample_in_band(np.random.default_rng(3), 1)[0]
-    F, P, M = np.array([5.0, -300.0, 10.0]), np.array([0.05, -0.9, 0.0]), np.zeros(3)
+    F, P, M = np.array([5.0, -300.0, 10.0]), under_foot(est.model, q), np.zeros(3)
     pk = est.engine.pack
     fl = tick_packed(q, F, P, M, True, pk.addr, pk.shape, pk.scalars)
     b = est.buffers
@@ -123,7 +124,7 @@ def test_singular_closed_form_gives_nan_forces_and_the_solver_flag(
 
     est = small_table_estimator
     q = est.table.sample_in_band(np.random.default_rng(9), 1)[0]
-    F, P, M = np.array([5.0, 200.0, 0.0]), np.array([0.05, -0.9, 0.0]), np.zeros(3)
+    F, P, M = np.array([5.0, 200.0, 0.0]), under_foot(est.model, q), np.zeros(3)
     good = est.step(q, F, P, M).copy()
     assert np.all(np.isfinite(good.forces)) and not good.flags & FLAG_SOLVER
     weights = est.engine.constants.w
@@ -184,8 +185,10 @@ def test_dynamic_tick_equals_the_python_path(small_table_estimator: ForceEstimat
                          compiled=False)
     rng = np.random.default_rng(7)
     qs = list(est.table.sample_in_band(rng, 4)) + [np.radians([20, 3, 2, 95, 5, 1])]
-    F, P, M = np.array([5.0, 250.0, 10.0]), np.array([0.05, -0.9, 0.05]), np.zeros(3)
+    F, M = np.array([5.0, 250.0, 10.0]), np.zeros(3)
     for q in qs:
+        # under the foot (a point 0.5 m away is an implausible load: flagged, skipped)
+        P = limb_model.configuration(q).body_placement("calcn_r").translation + [0.05, -0.05, 0]
         v, a = rng.normal(0, 2.0, 6), rng.normal(0, 20.0, 6)
         x = est.step(q, F, P, M, v, a).copy()
         y = ref.step(q, F, P, M, v, a).copy()
@@ -243,8 +246,9 @@ def test_self_contained_tick_equals_the_step(small_table_estimator: ForceEstimat
     assert pk.table[k, 0] == pk.scalars.ctypes.data
     rng = np.random.default_rng(12)
     qs = list(est.table.sample_in_band(rng, 5)) + [np.radians([20, 3, 2, 95, 5, 1])]
-    F, P, M = np.array([5.0, 250.0, 10.0]), np.array([0.05, -0.9, 0.05]), np.zeros(3)
+    F, M = np.array([5.0, 250.0, 10.0]), np.zeros(3)
     for q in qs:
+        P = under_foot(limb_model, q)
         est.inputs["q"][:], est.inputs["Fe"][:] = q, F
         est.inputs["Pe"][:], est.inputs["Me"][:] = P, M
         a = est.step_inputs().copy()
@@ -270,7 +274,7 @@ def test_compiled_batch_equals_the_steps(small_table_estimator: ForceEstimator, 
                    np.radians([[40.0, 0, 0, 50.0, 60.0, 0]])])
     N = Q.shape[0]
     F = np.tile([5.0, 250.0, 10.0], (N, 1))
-    P = np.tile([0.05, -0.9, 0.05], (N, 1))
+    P = under_foot(limb_model, Q)
     M = np.zeros((N, 3))
     F[3] = np.nan
     kw: dict[str, object] = {}

@@ -154,27 +154,27 @@ def test_a_trial_with_emg_runs_the_fusion_solver(tmp_path) -> None:
     save_params(tmp_path / "ankle.json", params, limb_geometry(muscles=params.muscle_names))
     squat = ROOT / "limb" / "data" / "squat"
     emg = ROOT / "limb" / "data" / "ceinmsrt_subj06" / "walk36" / "emgFilt.sto"
-    # the squat inside the ankle model's range (ankle -40..30 deg, knee 0..90 deg; the squat
-    # reaches 30.5 deg of dorsiflexion, which the EMG model refuses: a recorded failure)
+    # the squat with the ankle 15 deg more dorsiflexed: beyond the ankle model's geometry
+    # (the limb's whole range, to 40 deg) in part, which the EMG model clamps and flags
     kin = read_storage(squat / "squat_6kg_ik.mot")
     data = np.column_stack([kin.column(c) for c in kin.labels])
     j = kin.labels.index("ankle_angle_r")
-    data[:, j] = np.clip(data[:, j], -39.0, 29.0)
-    k = kin.labels.index("knee_angle_r")  # the gastrocnemii's geometry: knee 0..90 deg flexion
-    data[:, k] = np.clip(data[:, k], -89.0, -0.1)
+    data[:, j] = np.minimum(data[:, j] + 15.0, 45.0)
     write_storage(tmp_path / "ik.mot", kin.labels, kin.time, data, in_degrees=True)
     loads = squat / "squat_6kg_loads.mot"
     (tmp_path / "m.csv").write_text(
         "subject,trial,kinematics,loads,emg,emg_model\n"
-        f"p1,emg,ik.mot,{loads},{emg},ankle.json\n"
-        f"p1,plain,ik.mot,{loads},,\n"
-        f"p1,range,{squat / 'squat_6kg_ik.mot'},{loads},{emg},ankle.json\n")
+        f"p1,emg,{squat / 'squat_6kg_ik.mot'},{loads},{emg},ankle.json\n"
+        f"p1,plain,{squat / 'squat_6kg_ik.mot'},{loads},,\n"
+        f"p1,range,ik.mot,{loads},{emg},ankle.json\n")
     rep = run_cohort(tmp_path / "m.csv", tmp_path / "out", scheduler="processes", workers=1,
                      options=CohortOptions(table="none", solver="dual"), plots=False,
                      say=lambda line: None)
-    assert rep.ran == 3 and len(rep.failed) == 1
-    assert rep.failed[0][0] == "p1/range" and "outside its range [-40, 30] deg" in \
-        rep.failed[0][1]
+    assert rep.ran == 3 and not rep.failed  # processed, not refused
+    summary = {s["trial"]: s["summary"] for s in rep.statuses}
+    beyond = int(np.count_nonzero(data[:, j] > 40.0))
+    assert beyond > 0 and summary["range"]["flags_emg"] == beyond
+    assert summary["emg"]["flags_emg"] == 0 and summary["plain"]["flags_emg"] == 0
     with_emg = pq.read_table(tmp_path / "out" / "forces" / "p1__emg.parquet").to_pydict()
     plain = pq.read_table(tmp_path / "out" / "forces" / "p1__plain.parquet").to_pydict()
     sol_e, sol_p = np.array(with_emg["soleus_r_force_N"]), np.array(plain["soleus_r_force_N"])

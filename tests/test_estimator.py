@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from online_problems import HEAVY, foot_load
+from online_problems import HEAVY, foot_load, under_foot
 
 from limb.errors import InputError
 from online.estimator import (
@@ -32,7 +32,7 @@ def test_nan_sample_is_flagged_and_the_loop_goes_on(limb_model):
 def test_out_of_range_is_flagged_and_computed_directly(limb_model):
     est = ForceEstimator(limb_model)
     q = np.radians([30, 0, 0, 60, 45, 0])  # ankle 45 deg > 40 deg
-    r = est.step(q, [0, 100, 0], [0.1, -0.9, 0.1])
+    r = est.step(q, [0, 100, 0], under_foot(limb_model, q))
     assert r.flags & FLAG_OUT_OF_RANGE
     assert np.all(np.isfinite(r.forces))
     assert "out_of_range" in describe_flags(r.flags)
@@ -87,10 +87,10 @@ def test_compiled_batch_equals_streaming_steps(limb_model):
                                     rng.uniform(-5, 5, N), rng.uniform(0, 100, N),
                                     rng.uniform(-10, 20, N), np.zeros(N)]))
     F = np.tile([0, 200.0, 10], (N, 1))
-    P = np.tile([0.1, -0.8, 0.1], (N, 1))
+    Q[5, 4] = 1.2  # ankle out of range
+    P = under_foot(limb_model, Q)
     M = np.tile([0.0, 0.0, 1.0], (N, 1))
     Q[3, 2] = np.nan  # non-finite
-    Q[5, 4] = 1.2  # ankle out of range
     out = est.run(Q, F, P, M)
     for i in range(N):
         r = est.step(Q[i], F[i], P[i], M[i])

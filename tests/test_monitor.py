@@ -311,7 +311,9 @@ def test_hazard_infeasible_torque(limb_model, squat) -> None:
     session = Session(limb_model, table, solver="dual", monitor=Monitor(example_profile()))
     sample = session.sample()
     sample.q[:], sample.point[:] = trial.Q[200], trial.point[200]
-    sample.force[:] = (0.0, 2e5, 0.0)  # 200 kN on the foot: no muscle forces can hold it
+    # 12 kN on the foot (below MAX_FOOT_FORCE, 15 kN: a plausible input) - no muscle forces
+    # can hold it
+    sample.force[:] = (0.0, 1.2e4, 0.0)
     out = session.tick(sample)
     assert out.flags & FLAG_INFEASIBLE
     assert out.alarm_level == 2 and out.alarms & ALARM_FLAGGED

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from online_problems import under_foot
 
 from limb.errors import InputError, SolverError
 from limb.io.loads import loads_from_columns
@@ -98,7 +99,7 @@ def test_hill_model_drives_the_fusion_targets(limb_model) -> None:
     assert session.estimator.solver_name == "fusion"
     sample = session.sample()
     sample.q[:] = np.radians([30.0, 0, 0, 40.0, 10.0, 0])
-    sample.force[:], sample.point[:] = (10.0, 250.0, 0.0), (0.05, -0.85, 0.0)
+    sample.force[:], sample.point[:] = (10.0, 250.0, 0.0), under_foot(limb_model, sample.q)
     sample.emg = np.array([0.1, 0.6, 0.5, 0.4])
     for _ in range(5):
         out = session.tick(sample)

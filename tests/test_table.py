@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from online_problems import under_foot
 
 from limb.artefact import load_artefact, save_artefact
 from limb.errors import ArtefactError, InputError
@@ -261,7 +262,7 @@ def test_knee_translation_rows_and_estimator_with_table(table, limb_model):
     with_table = ForceEstimator(limb_model, table, solver="qp")
     direct = ForceEstimator(limb_model, None, solver="qp")
     for q in Q[:10]:
-        F, P = np.array([10.0, 250.0, 0.0]), np.array([0.1, -0.85, 0.1])
+        F, P = np.array([10.0, 250.0, 0.0]), under_foot(limb_model, q)
         a = with_table.step(q, F, P).copy()
         b = direct.step(q, F, P).copy()
         assert a.flags == b.flags == 0
@@ -269,7 +270,7 @@ def test_knee_translation_rows_and_estimator_with_table(table, limb_model):
         assert np.abs(a.forces - b.forces).max() < 0.02 * np.abs(b.forces).max() + 1.0
         assert np.abs(a.knee - b.knee).max() < 0.02 * np.abs(b.knee).max() + 1.0
     out = np.radians([40.0, 0.0, 0.0, 100.0, 0.0, 0.0])  # knee 100 deg: outside this table
-    assert with_table.step(out, F, P).flags & FLAG_OUT_OF_BAND
+    assert with_table.step(out, F, under_foot(limb_model, out)).flags & FLAG_OUT_OF_BAND
 
 
 @pytest.mark.parametrize("solver", ["closed-form", "qp"])
@@ -279,8 +280,9 @@ def test_compiled_tick_equals_the_general_path(table, limb_model, solver):
     fast = ForceEstimator(limb_model, table, solver=solver)
     slow = ForceEstimator(limb_model, table, solver=solver, compiled=False)  # the reference
     Q = table.sample_in_band(np.random.default_rng(11), 8)
-    F, P, M = np.array([15.0, 240.0, -5.0]), np.array([0.1, -0.85, 0.1]), np.zeros(3)
+    F, M = np.array([15.0, 240.0, -5.0]), np.zeros(3)
     for q in Q:
+        P = under_foot(limb_model, q)
         a = fast.step(q, F, P, M).copy()
         b = slow.step(q, F, P, M).copy()
         assert a.flags == b.flags
@@ -290,6 +292,7 @@ def test_compiled_tick_equals_the_general_path(table, limb_model, solver):
         assert np.abs(a.activations - b.activations).max() < tol_act
         assert np.abs(a.knee - b.knee).max() < 1e-3 * max(1.0, np.abs(b.knee).max())
     out = np.radians([40.0, 0.0, 0.0, 100.0, 0.0, 0.0])  # out of this table's band
+    P = under_foot(limb_model, out)
     assert fast.step(out, F, P, M).flags == slow.step(out, F, P, M).flags
 
 
@@ -328,7 +331,7 @@ def test_batch_with_table_equals_streaming_in_every_field(table, limb_model):
                                   [np.nan, 0, 0, 50.0, 0, 0]])])
     N = Q.shape[0]
     F = np.tile([10.0, 250.0, -5.0], (N, 1))
-    P = np.tile([0.1, -0.85, 0.1], (N, 1))
+    P = np.nan_to_num(under_foot(limb_model, Q))  # the NaN row stays the q's
     M = np.tile([0.0, 0.0, 0.5], (N, 1))
     out = est.run(Q, F, P, M)
     assert out.flags[12] & FLAG_OUT_OF_BAND and out.flags[13] & FLAG_OUT_OF_RANGE
@@ -360,8 +363,9 @@ def test_compiled_tick_computes_out_of_band_samples_directly(table, limb_model, 
                     [10.0, 5, -5, 20.0, 0.0, 3],     # knee 20 deg: out of band
                     [60.0, 0, 0, 50.0, -20.0, 0],    # ankle far from the band
                     [40.0, 0, 0, 50.0, 60.0, 0]])    # ankle 60 deg: out of the model's range
-    F, P, M = np.array([15.0, 240.0, -5.0]), np.array([0.1, -0.85, 0.1]), np.zeros(3)
+    F, M = np.array([15.0, 240.0, -5.0]), np.zeros(3)
     for q in Q:
+        P = under_foot(limb_model, q)
         a = fast.step(q, F, P, M).copy()
         b = slow.step(q, F, P, M).copy()
         assert a.flags == b.flags and a.flags & (FLAG_OUT_OF_BAND | FLAG_OUT_OF_RANGE)

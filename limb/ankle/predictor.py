@@ -13,11 +13,11 @@ The first sample initialises every state at steady state (EMG history and ``u`` 
 first sample's, fibre at static equilibrium). Batch and streaming run the same arithmetic: the
 streaming output equals the batch output to rounding.
 
-Bad input: the batch entry point raises a typed error naming the column and the value (NaN,
-negative or above-maximum EMG, angle outside the polynomial's fitted range); the streaming
-entry point never raises for values: it substitutes (last valid EMG for NaN, clipping to
-``[0, EMG_max]``, clamping angles to the fitted range) and sets per-sample flag bits
-(:data:`FLAG_NAMES`).
+Bad input is processed, not refused: both entry points substitute (last valid EMG for NaN,
+clipping to ``[0, EMG_max]`` - an envelope above its maximum saturates at 1 -, the last valid
+angle for NaN, clamping angles to the polynomials' fitted range) and set per-sample flag bits
+(:data:`FLAG_NAMES`; :meth:`AnklePredictor.sanitise`). ``predict(..., strict=True)`` raises
+instead, a typed error naming the column, the value and the allowed range.
 """
 
 from __future__ import annotations
@@ -106,7 +106,8 @@ class Prediction:
         activation: ``(T, M)`` muscle activation [-].
         fibre_length: ``(T, M)`` [m].
         muscles: names of the columns of ``force``.
-        flags: ``(T,)`` streaming flag bits (zeros for a batch prediction).
+        flags: ``(T,)`` flag bits of the substitutions made (:data:`FLAG_NAMES`; zeros for
+            clean input).
         substeps: total RK4 sub-steps used.
     """
 
@@ -387,10 +388,7 @@ class AnklePredictor:
                           self.params.muscle_names, flags)
 
     # -- batch
-    def check(self, emg: NDArray[np.float64], q: NDArray[np.float64],
-              emg_labels: Sequence[str] | None = None, q_labels: Sequence[str] | None = None,
-              time: NDArray[np.float64] | None = None) -> None:
-        """Raise :class:`InputError` / :class:`CoordinateRangeError` for invalid input."""
+    def _check_shapes(self, emg: NDArray[np.float64], q: NDArray[np.float64]) -> None:
         nm = len(self.params.muscles)
         if emg.ndim != 2 or emg.shape[1] != nm:
             raise InputError(f"EMG has shape {emg.shape}; expected (T, {nm}) for muscles "
@@ -398,6 +396,13 @@ class AnklePredictor:
         if q.shape != (emg.shape[0], len(self.coordinates)):
             raise InputError(f"angles have shape {q.shape}; expected ({emg.shape[0]}, "
                              f"{len(self.coordinates)}) for {', '.join(self.coordinates)}")
+
+    def check(self, emg: NDArray[np.float64], q: NDArray[np.float64],
+              emg_labels: Sequence[str] | None = None, q_labels: Sequence[str] | None = None,
+              time: NDArray[np.float64] | None = None) -> None:
+        """Raise :class:`InputError` / :class:`CoordinateRangeError` for invalid input."""
+        self._check_shapes(emg, q)
+        nm = len(self.params.muscles)
         names = list(emg_labels) if emg_labels is not None else list(self.params.muscle_names)
         tt = time if time is not None else np.arange(emg.shape[0]) / self.rate_hz
         for m in range(nm):
@@ -424,21 +429,70 @@ class AnklePredictor:
                              f"not finite")
         self.geometry.check_range(q, q_labels)
 
+    def sanitise(self, emg: ArrayLike, q: ArrayLike
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+        """The substitutions of the streaming tick over a whole record, vectorised: EMG NaN ->
+        the last valid value (0 before any), below ``-negative_tolerance * emg_max`` -> 0
+        (flagged; above it, silently 0), above ``emg_max`` -> ``emg_max`` (saturated at 1
+        once normalised); angles NaN -> the last valid (mid-range before any), outside the
+        fitted range -> clamped.
+
+        Args:
+            emg: ``(T, M)`` EMG [EMG unit]; q: ``(T, C)`` angles [rad].
+
+        Returns:
+            ``(emg, q, flags)``: the substituted copies and ``(T,)`` flag bits
+            (:data:`FLAG_NAMES`).
+        """
+        e = np.array(emg, dtype=float)
+        qa = np.array(q, dtype=float)
+        self._check_shapes(e, qa)
+        nm = len(self.params.muscles)
+        flags = np.zeros(e.shape[0], dtype=np.int64)
+        for X, bit, first in ((e, FLAG_EMG_NAN, np.zeros(nm)),
+                              (qa, FLAG_ANGLE_NAN, 0.5 * (self._qlo + self._qhi))):
+            bad = ~np.isfinite(X)
+            if bad.any():
+                flags[bad.any(axis=1)] |= bit
+                for j in np.flatnonzero(bad.any(axis=0)):
+                    col = X[:, j]
+                    good = np.flatnonzero(~bad[:, j])
+                    prev = np.searchsorted(good, np.arange(col.size), side="right") - 1
+                    col[:] = np.where(prev >= 0, col[good[np.maximum(prev, 0)]], first[j])
+        em = self.emg_max[None, :]
+        neg = e < -self.negative_tolerance * em
+        flags[neg.any(axis=1)] |= FLAG_EMG_NEGATIVE
+        high = e > em * (1 + 1e-9)
+        flags[high.any(axis=1)] |= FLAG_EMG_ABOVE_MAX
+        np.clip(e, 0.0, em, out=e)
+        out = (qa < self._qlo[None, :] - 1e-12) | (qa > self._qhi[None, :] + 1e-12)
+        flags[out.any(axis=1)] |= FLAG_ANGLE_OUT_OF_RANGE
+        np.clip(qa, self._qlo[None, :], self._qhi[None, :], out=qa)
+        return e, qa, flags
+
     def predict(self, emg: ArrayLike, q: ArrayLike, time: ArrayLike | None = None, *,
                 emg_labels: Sequence[str] | None = None,
-                q_labels: Sequence[str] | None = None) -> Prediction:
-        """Whole-record prediction; raises for invalid input (see :meth:`check`).
+                q_labels: Sequence[str] | None = None, strict: bool = False) -> Prediction:
+        """Whole-record prediction: invalid samples substituted and flagged
+        (:meth:`sanitise`, the streaming tick's rules), or with ``strict`` refused (see
+        :meth:`check`).
 
         Args:
             emg: ``(T, M)`` EMG [EMG unit], columns in ``params.muscle_names`` order.
             q: ``(T, C)`` angles [rad] in :attr:`coordinates` order.
             time: ``(T,)`` [s] (default ``n / rate_hz``).
             emg_labels, q_labels: column names used in error messages (the files' own).
+            strict: raise for the first invalid sample instead.
         """
         e = np.ascontiguousarray(emg, dtype=float)
         qa = np.ascontiguousarray(q, dtype=float)
         tt = np.arange(e.shape[0]) / self.rate_hz if time is None else np.asarray(time, float)
-        self.check(e, qa, emg_labels, q_labels, tt)
+        if strict:
+            self.check(e, qa, emg_labels, q_labels, tt)
+            flags = np.zeros(e.shape[0], dtype=np.int64)
+        else:
+            self._check_shapes(e, qa)
+            e, qa, flags = self.sanitise(e, qa)
         act = activation(np.maximum(e / self.emg_max, 0.0), self.rate_hz, self.params)
         lmt = self.geometry.lengths(qa)
         arms = self.geometry.moment_arms(qa)
@@ -448,4 +502,4 @@ class AnklePredictor:
             hc.max_velocity, hc.damping, hc.max_pennation, hc.tendon == "rigid")
         mom = np.einsum("tmc,tm->tc", arms, force)[:, self._mom_idx]
         return Prediction(tt, mom, self.moment_coordinates, force, act, lm,
-                          self.params.muscle_names, np.zeros(e.shape[0], dtype=np.int64), n)
+                          self.params.muscle_names, flags, n)

@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from limb.errors import DataFileError, InputError
+from limb.io.coordinates import check_angle_units
 from limb.io.storage import Storage, read_storage
 
 STANCE_THRESHOLD_N = 20.0
@@ -88,10 +89,15 @@ def load_trial(
     muscles: Sequence[str] = ("tib_ant_r", "soleus_r", "med_gas_r", "lat_gas_r"),
     moments: str | Path | None = None, grf: str | Path | None = None,
     moment_column: str = "ankle_angle_r_moment", grf_column: str = "ground_force_vy",
+    unit_check: bool = True,
 ) -> Trial:
-    """Read and align EMG, kinematics, and optionally moments and GRF storage files."""
+    """Read and align EMG, kinematics, and optionally moments and GRF storage files (the
+    kinematics' angle units checked against their header unless ``unit_check`` is False:
+    :func:`limb.io.coordinates.check_angle_units`)."""
     se = read_storage(emg)
     sk = read_storage(kinematics)
+    if unit_check:
+        check_angle_units(sk)
     _same_time(se, emg, sk, kinematics)
     e = np.stack([_column(se, m, emg) for m in muscles], axis=1)
     cols, labels = [], []

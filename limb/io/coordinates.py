@@ -23,7 +23,70 @@ from limb.conventions import COORDINATES, OPENSIM_COORDINATES
 from limb.errors import DataFileError, InputError
 from limb.io.storage import Storage, write_storage
 
-__all__ = ["coordinates_from_storage", "coordinates_to_opensim", "write_coordinates_mot"]
+__all__ = ["check_angle_units", "coordinates_from_storage", "coordinates_to_opensim",
+           "write_coordinates_mot"]
+
+_ANGLE_COLUMNS = frozenset(
+    [*COORDINATES, *(os_name for os_name, _ in OPENSIM_COORDINATES.values()),
+     "pelvis_tilt", "pelvis_list", "pelvis_rotation"])
+"""The angle columns :func:`check_angle_units` looks at (limb's and OpenSim's leg names, the
+pelvis rotations)."""
+
+RADIANS_MAX: float = 1.02 * math.pi
+"""A degree file whose angles all stay within +-this [the file's unit] looks like radians..."""
+RADIANS_MIN_SPAN: float = 0.35
+"""...if one of them moves by at least this much (20 deg read as radians, 0.35 deg as degrees:
+a trial that moves that little is quiet standing, where the rule does not decide)."""
+DEGREES_MIN: float = 2.0 * math.pi + 0.2
+"""A radian file with an angle beyond +-this looks like degrees (no joint turns 360 deg)."""
+
+
+def check_angle_units(st: Storage) -> None:
+    """Refuse a coordinates table whose angles look like the other unit than its
+    ``inDegrees`` header says (the trial-level unit check of ``limb estimate``, ``limb ankle
+    identify/predict`` and ``limb view``; ``--no-unit-check`` skips it).
+
+    With ``inDegrees=yes``: every angle column (:data:`_ANGLE_COLUMNS` present) within
+    +-:data:`RADIANS_MAX` and one spanning at least :data:`RADIANS_MIN_SPAN` - radians (a
+    squat's knee 0..1.75) written under a degree header. With ``inDegrees=no``: an angle
+    beyond +-:data:`DEGREES_MIN` - degrees under a radian header.
+
+    Parameters
+    ----------
+    st : the table (as read: values in the file's unit).
+
+    Raises
+    ------
+    DataFileError : naming the column, its values, the rule and the fix.
+    """
+    cols = [c for c in st.labels if c in _ANGLE_COLUMNS]
+    if not cols:
+        return
+    X = np.column_stack([st.column(c) for c in cols])
+    good = np.isfinite(X)
+    if not good.any():
+        return
+    absmax = np.where(good, np.abs(X), 0.0).max(axis=0)
+    lo = np.where(good, X, np.inf).min(axis=0)
+    hi = np.where(good, X, -np.inf).max(axis=0)
+    span = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
+    if st.in_degrees:
+        j = int(np.argmax(span))
+        if absmax.max() <= RADIANS_MAX and span[j] >= RADIANS_MIN_SPAN:
+            raise DataFileError(
+                f"{st.where}: inDegrees=yes but every angle lies within +-{RADIANS_MAX:.2f} "
+                f"({cols[j]} spans {lo[j]:.3g}..{hi[j]:.3g}): these look like radians; set "
+                "inDegrees=no in the header, or pass --no-unit-check if they really are "
+                "degrees")
+    else:
+        j = int(np.argmax(absmax))
+        if absmax[j] > DEGREES_MIN:
+            peak = lo[j] if -lo[j] > hi[j] else hi[j]
+            raise DataFileError(
+                f"{st.where}: inDegrees=no but {cols[j]} reaches {peak:.4g}, "
+                f"beyond +-{DEGREES_MIN:.2f} rad (a full turn): these look like degrees; set "
+                "inDegrees=yes in the header, or pass --no-unit-check if they really are "
+                "radians")
 
 
 def coordinates_from_storage(

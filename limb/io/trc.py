@@ -29,7 +29,7 @@ from limb.errors import DataFileError, InputError, UnknownNameError
 from limb.io.atomic import atomic_open
 from limb.io.storage import check_time, read_text
 
-__all__ = ["UNIT_SCALE", "MarkerData", "read_trc", "write_trc"]
+__all__ = ["UNIT_SCALE", "MarkerData", "check_marker_units", "read_trc", "write_trc"]
 
 UNIT_SCALE: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 """Length unit name -> metres per unit."""
@@ -112,6 +112,50 @@ class MarkerData:
         return MarkerData(
             wanted, self.time, self.positions[:, idx, :], self.units, self.rate, self.source
         )
+
+
+BODY_EXTENT: tuple[float, float] = (0.25, 4.0)
+"""Plausible extent [m] of a person's marker cloud in one frame (the diagonal of its bounding
+box: ~1 m for a lower-limb set, ~1.6-2.3 m for a full body with the arms out)."""
+
+
+def check_marker_units(data: MarkerData) -> float:
+    """The trial-level unit check of markers: the median over frames (with at least 3 markers)
+    of the extent of the marker cloud must lie in :data:`BODY_EXTENT` once converted by the
+    file's units (a file in mm labelled m spans ~1700 m; one in m labelled mm, ~2 mm).
+
+    Parameters
+    ----------
+    data : markers as read (positions in metres by the file's ``units``).
+
+    Returns
+    -------
+    float : the median extent [m] (NaN with fewer than 3 markers in every frame).
+
+    Raises
+    ------
+    DataFileError : an extent outside :data:`BODY_EXTENT`, naming it, the file's unit and
+        the fix.
+    """
+    P = data.positions
+    ok = np.asarray(np.isfinite(P).all(axis=2), dtype=bool)
+    keep = ok.sum(axis=1) >= 3
+    if not keep.any():
+        return math.nan
+    Pk = np.where(ok[keep, :, None], P[keep], np.nan)
+    ext = float(np.median(np.linalg.norm(np.nanmax(Pk, axis=1) - np.nanmin(Pk, axis=1),
+                                         axis=1)))
+    lo, hi = BODY_EXTENT
+    if not (lo <= ext <= hi):
+        where = data.source or "markers"
+        unit = data.units or "m"
+        likely = min(UNIT_SCALE, key=lambda u: abs(math.log(ext / UNIT_SCALE[unit]
+                                                            * UNIT_SCALE[u] / 1.7)))
+        raise DataFileError(
+            f"{where}: the markers span {ext:.4g} m in a frame (units '{unit}'), a person spans "
+            f"{lo:g}-{hi:g} m: the values look like {likely}; fix the units field "
+            "(a .trc's Units, a C3D's POINT:UNITS or read_c3d(point_units=...))")
+    return ext
 
 
 def _float(field: str) -> float:

@@ -29,7 +29,7 @@ from limb.io.atomic import atomic_write
 from limb.io.c3d import C3DData, read_c3d
 from limb.io.loads import ExternalForceSpec, write_external_loads
 from limb.io.storage import write_storage
-from limb.io.trc import MarkerData, write_trc
+from limb.io.trc import MarkerData, check_marker_units, write_trc
 from limb.lab.axes import LabAxes, detect_lab_axes, parse_lab_axes
 from limb.lab.emg import EmgEnvelopes, emg_envelopes
 from limb.lab.names import BodyMap
@@ -204,6 +204,7 @@ def import_c3d(path: str | Path | C3DData, *, lab_axes: str | LabAxes = "auto",
     c3d = path if isinstance(path, C3DData) else read_c3d(path, point_units=point_units)
     if c3d.markers.time.size == 0:
         raise InputError(f"{c3d.source}: the file has no frames")
+    check_marker_units(c3d.markers)
     corners = [fp.corners for fp in c3d.force_plates]
     axes = resolve_axes(lab_axes, c3d.markers, corners, body_map)
     markers = axes.markers(c3d.markers)

@@ -43,6 +43,13 @@ def _inputs(p: argparse.ArgumentParser, moments_required: bool) -> None:
     p.add_argument("--emg-max", type=float, default=1.0,
                    help="EMG value that normalises to 1 (default 1: envelopes already 0..1)")
     p.add_argument("--plot", metavar="PNG", help="write a PNG of predicted vs measured moment")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse the trial at its first invalid sample (EMG above its maximum, "
+                        "an angle outside the geometry's fitted range, NaN) instead of "
+                        "substituting and flagging it")
+    p.add_argument("--no-unit-check", dest="unit_check", action="store_false",
+                   help="do not refuse kinematics whose angles look like the other unit than their "
+                   "header's inDegrees says")
 
 
 def register(subparsers: Any) -> None:
@@ -109,8 +116,23 @@ def _plot_ready(args: argparse.Namespace) -> None:
         require("matplotlib", "plots", "--plot")
 
 
-def _identify(args: argparse.Namespace) -> int:
+def _flags_text(flags: Any) -> str:
+    """``"ok 4990 of 5000, emg_above_max 7, angle_out_of_range 3"`` for the ankle flags."""
     import numpy as np
+
+    from limb.ankle.predictor import FLAG_NAMES
+
+    parts = [f"ok {int(np.count_nonzero(flags == 0))} of {flags.shape[0]}"]
+    parts += [f"{n} {int(np.count_nonzero(flags & b))}" for b, n in FLAG_NAMES.items()
+              if np.any(flags & b)]
+    text = ", ".join(parts)
+    if np.any(flags):
+        text += (" (substituted: EMG saturated at 1 or held, angles clamped or held; "
+                 "--strict refuses)")
+    return text
+
+
+def _identify(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from limb.ankle.geometry import gait2392_geometry
@@ -138,20 +160,23 @@ def _identify(args: argparse.Namespace) -> int:
 
         geo = geometry_from_csv(args.geometry, base.muscle_names)
     trial = load_trial(f["emg"], f["kinematics"], geo.coordinates, base.muscle_names,
-                       f["moments"], f["grf"])
+                       f["moments"], f["grf"], unit_check=args.unit_check)
     assert trial.moment is not None
     pred = AnklePredictor(base, geo, trial.rate_hz, args.emg_max)
-    pred.check(trial.emg, trial.q, trial.muscles, trial.q_labels, trial.time)
+    if args.strict:
+        pred.check(trial.emg, trial.q, trial.muscles, trial.q_labels, trial.time)
+    emg_all, q_all, flags = pred.sanitise(trial.emg, trial.q)
+    print("inputs: " + _flags_text(flags))
     t0, t1 = args.window
     if t0 < trial.time[0] - 1e-9 or t1 > trial.time[-1] + 1e-9:
         raise InputError(f"window {t0:g}:{t1:g} s is outside the trial "
                          f"{trial.time[0]:g}..{trial.time[-1]:g} s")
     span = trial.window(max(trial.time[0], t0 - args.warmup), t1)
     weight = trial.window(t0, t1)[span].astype(float)
-    emg = np.maximum(trial.emg[span] / pred.emg_max, 0.0)
+    emg = emg_all[span] / pred.emg_max
     target = lowpass(trial.moment[span], trial.rate_hz)
     space = (extended_space if args.extended else standard_space)(base)
-    problem = Problem.build(space, geo, trial.rate_hz, emg, trial.q[span], target, weight)
+    problem = Problem.build(space, geo, trial.rate_hz, emg, q_all[span], target, weight)
     total = args.generations if args.method == "ga" else None
     bar = tqdm(total=total, desc=f"ankle {args.method}", unit="gen", file=sys.stderr,
                disable=None)
@@ -170,8 +195,8 @@ def _identify(args: argparse.Namespace) -> int:
     res = identify(problem, args.method, seed=args.seed, progress=progress, **opts)
     bar.close()
     full = pred.__class__(res.params, geo, trial.rate_hz, args.emg_max)
-    out = full.predict(np.maximum(trial.emg, 0.0), trial.q, trial.time,
-                       emg_labels=trial.muscles, q_labels=trial.q_labels)
+    out = full.predict(emg_all, q_all, trial.time, emg_labels=trial.muscles,
+                       q_labels=trial.q_labels)
     measured = lowpass(trial.moment, trial.rate_hz)
     win = trial.window(t0, t1)
     sc_win = phase_scores(measured, out.moment[:, 0], trial.stance, win)
@@ -212,7 +237,7 @@ def _predict(args: argparse.Namespace) -> int:
 
     from limb.ankle.geometry import limb_to_opensim
     from limb.ankle.paramfile import load_params
-    from limb.ankle.predictor import AnklePredictor
+    from limb.ankle.predictor import FLAG_NAMES, AnklePredictor
     from limb.ankle.trial import load_trial, lowpass, phase_scores
     from limb.io.storage import write_storage
 
@@ -220,18 +245,29 @@ def _predict(args: argparse.Namespace) -> int:
     params, geo, info = load_params(args.params)
     f = _files(args, False)
     trial = load_trial(f["emg"], f["kinematics"], geo.coordinates, params.muscle_names,
-                       f["moments"], f["grf"])
+                       f["moments"], f["grf"], unit_check=args.unit_check)
     pred = AnklePredictor(params, geo, trial.rate_hz, args.emg_max)
     out = pred.predict(trial.emg, trial.q, trial.time, emg_labels=trial.muscles,
-                       q_labels=trial.q_labels)
+                       q_labels=trial.q_labels, strict=args.strict)
     labels = [f"{limb_to_opensim(c)[0]}_moment" for c in out.coordinates]
     signs = [limb_to_opensim(c)[1] for c in out.coordinates]
-    data = np.column_stack([out.moment * np.array(signs)[None, :], out.force])
-    labels += [f"{m}_force" for m in out.muscles]
+    data = np.column_stack([out.moment * np.array(signs)[None, :], out.force,
+                            out.flags.astype(float)])
+    labels += [f"{m}_force" for m in out.muscles] + ["flags"]
+    summary = _flags_text(out.flags)
+    lo, hi = geo.range()
+    ranges = ", ".join(f"{c} {math.degrees(a):.0f}..{math.degrees(b):.0f} deg"
+                       for c, a, b in zip(geo.coordinates, lo, hi, strict=True))
     write_storage(args.output, labels, trial.time, data, name="limb ankle predict",
                   comments=[f"Hill ankle model ({info.get('method', params.name)}, "
                             f"{info.get('parameter_space', 'standard')} set); moments N m "
-                            f"(+ dorsiflexion, + inversion), forces N"])
+                            f"(+ dorsiflexion, + inversion), forces N",
+                            "flags bit mask: " + ", ".join(f"{b} {n}" for b, n in
+                                                           FLAG_NAMES.items()) + " (0: ok)",
+                            f"flag counts: {summary}",
+                            f"geometry fitted over: {ranges} (angles beyond are clamped, "
+                            "flagged angle_out_of_range)"])
+    print(f"inputs: {summary}")
     print(f"wrote {args.output} ({trial.time.size} rows, columns {', '.join(labels)})")
     if trial.moment is not None:
         measured = lowpass(trial.moment, trial.rate_hz)

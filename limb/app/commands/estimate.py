@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from limb.app.commands.args import lock_argument
-from limb.conventions import FLAGS
+from limb.conventions import FLAGS, MAX_FOOT_FORCE, MAX_FOOT_TORQUE, MAX_POINT_DISTANCE
 from limb.errors import DataFileError, InputError
 
 
@@ -59,6 +59,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-patella", dest="patella", action="store_false",
                    help="apply the quadriceps' last path segments to the tibia as they are "
                         "(default: through their patellar links, online.patella)")
+    p.add_argument("--no-unit-check", dest="unit_check", action="store_false",
+                   help="do not refuse kinematics whose angles look like the other unit than "
+                        "their header's inDegrees says")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -91,7 +94,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
-    from online.trial import estimate_trial, flag_counts
+    from online.trial import estimate_trial, summarise_flags
 
     if not np.isfinite(args.cutoff_hz):
         raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
@@ -110,18 +113,24 @@ def _run(args: argparse.Namespace) -> int:
                          table=table, solver=args.solver, dynamic=args.dynamic,
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
                          body=args.body, patella=args.patella, table_text=table_text,
-                         source=args.kinematics)
+                         source=args.kinematics, unit_check=args.unit_check)
     labels, data = res.columns()
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))
-    counts = flag_counts(res.batch.flags)
-    computed = (res.batch.flags & FLAGS["nonfinite"]) == 0  # skipped rows cost ~0
+    # skipped rows (non-finite or implausible inputs) cost ~0
+    computed = (res.batch.flags & (FLAGS["nonfinite"] | FLAGS["implausible"])) == 0
     tu = res.batch.time_us[computed & np.isfinite(res.batch.time_us)]
     print(f"limb estimate: {res.time.shape[0]} samples, {res.mode}, solver {args.solver}, "
           f"table {table_text}")
     for n in (*res.notes, *load_notes):
         print(f"  note: {n}")
-    print("  flags: " + ", ".join(f"{k} {v}" for k, v in counts.items() if v or k == "ok"))
+    print("  flags: " + summarise_flags(res.batch.flags))
+    n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
+    if n_bad:
+        print(f"  warning: {n_bad} samples have an implausible foot load (force above "
+              f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the point more "
+              f"than {MAX_POINT_DISTANCE:g} m from {args.body}): skipped; check the loads' "
+              "units (points in m, forces in N) and columns")
     if tu.size:
         n_done = int(computed.sum())
         print(f"  time: {1e3 * res.run_s:.1f} ms for {res.time.shape[0]} samples "

@@ -33,6 +33,9 @@ def read_markers(path: str | Path, lab_axes: object = None, body_map: object = N
     else:
         raise DataFileError(f"{p}: unknown marker file type '{ext}'; valid types are: .trc, "
                             ".c3d")
+    from limb.io.trc import check_marker_units
+
+    check_marker_units(data)  # type: ignore[arg-type]
     if lab_axes is None:
         return data
     from limb.lab.trial import resolve_axes

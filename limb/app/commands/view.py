@@ -47,6 +47,9 @@ def register(sub: Any) -> None:
                     "through a Meshcat server.")
     p.add_argument("--model", default=None, help="model folder (default: the shipped limb)")
     p.add_argument("--kinematics", help="joint angles .mot/.sto (OpenSim names or limb names)")
+    p.add_argument("--no-unit-check", dest="unit_check", action="store_false",
+                   help="do not refuse kinematics whose angles look like the other unit than their "
+                   "header's inDegrees says")
     p.add_argument("--forces", help="muscle forces .sto with <muscle>_force_N columns")
     p.add_argument("--loads", help="foot load .mot/.sto with <prefix>force_vx/vy/vz columns")
     p.add_argument("--knee", type=float, default=None, metavar="DEG",
@@ -143,10 +146,12 @@ def run(args: argparse.Namespace) -> int:
     time: np.ndarray | None = None
     if args.kinematics:
         from limb.conventions import COORDINATES
-        from limb.io.coordinates import coordinates_from_storage
+        from limb.io.coordinates import check_angle_units, coordinates_from_storage
 
         fix = "give an OpenSim .mot/.sto of joint angles (e.g. from 'limb ik')"
         st = _read(args.kinematics, "--kinematics", fix)
+        if args.unit_check:
+            check_angle_units(st)
         try:
             leg = coordinates_from_storage(st, missing="error")
         except DataFileError as exc:

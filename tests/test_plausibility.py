@@ -1,0 +1,279 @@
+"""No silent wrong force (#13 item 4): implausible inputs carry their own flag or a one-line
+error, never a quiet result; a NaN output always carries a flag; ``bounds`` hides nothing."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import FIXTURES
+from online_problems import under_foot
+
+from limb.cli import main
+from limb.conventions import (
+    FLAG_BOUNDS,
+    FLAG_IMPLAUSIBLE,
+    FLAG_NONFINITE,
+    FLAG_SOLVER,
+    MAX_FOOT_FORCE,
+    MAX_FOOT_TORQUE,
+    MAX_POINT_DISTANCE,
+)
+from limb.errors import DataFileError
+from limb.io.coordinates import check_angle_units
+from limb.io.loads import external_loads_on, read_external_loads
+from limb.io.storage import Storage, read_storage, write_storage
+from limb.io.trc import MarkerData, check_marker_units, read_trc
+from limb.model import LimbModel
+from limb.trial import (
+    floating_inverse_dynamics,
+    implausible_load,
+    prepare_trial,
+    trial_coordinates,
+)
+from online import kernel
+from online.dynamics import FloatingDynamicsKernel
+from online.estimator import ForceEstimator
+from online.session import Session
+from online.trial import flag_counts, summarise_flags
+
+Q = np.radians([30.0, 0, 0, 60.0, 10.0, 0])
+SQUAT = Path(str(resources.files("limb"))) / "data" / "squat"
+S01 = FIXTURES / "subject01"
+
+
+def _cases(model: LimbModel):
+    o = model.configuration(Q).body_placement("calcn_r").translation
+    F, P, M = np.array([10.0, 300.0, 0.0]), under_foot(model, Q), np.zeros(3)
+    bad = {
+        "1e12 N": (np.array([0.0, 1e12, 0.0]), P, M),
+        "1e306 N": (np.array([0.0, 1e306, 0.0]), P, M),  # finite: was NaN forces, flags 0
+        "just above the force limit": (np.array([0.0, MAX_FOOT_FORCE * 1.001, 0.0]), P, M),
+        "points in mm": (F, 1000.0 * P, M),
+        "point beyond the distance": (F, o + [MAX_POINT_DISTANCE + 0.01, 0, 0], M),
+        "torque": (F, P, np.array([0.0, 0.0, MAX_FOOT_TORQUE * 1.01])),
+    }
+    good = {
+        "under the foot": (F, P, M),
+        "point just inside": (F, o + [MAX_POINT_DISTANCE - 0.01, 0, 0], M),
+        "unloaded foot, any point": (np.array([0.0, 5.0, 0.0]), 1000.0 * P, M),
+        "heavy but possible": (np.array([0.0, 0.9 * MAX_FOOT_FORCE, 0.0]), P, M),
+    }
+    return good, bad, o
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("solver", ["closed-form", "dual", "qp"])
+def test_implausible_loads_are_flagged_and_skipped(limb_model, solver, compiled):
+    est = ForceEstimator(limb_model, solver=solver, compiled=compiled)
+    good, bad, o = _cases(limb_model)
+    for name, (F, P, M) in bad.items():
+        assert implausible_load(F, P, M, o), name
+        r = est.step(Q, F, P, M)
+        assert r.flags == FLAG_IMPLAUSIBLE, (name, r.flags)
+        assert np.all(np.isnan(r.forces)) and np.all(np.isnan(r.knee)), name
+    for name, (F, P, M) in good.items():
+        assert not implausible_load(F, P, M, o), name
+        r = est.step(Q, F, P, M)
+        assert not r.flags & FLAG_IMPLAUSIBLE, name
+        assert np.all(np.isfinite(r.forces)), name
+
+
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_the_compiled_batch_flags_what_the_step_flags(limb_model, solver):
+    est = ForceEstimator(limb_model, solver=solver)
+    good, bad, _ = _cases(limb_model)
+    rows = list(good.values()) + list(bad.values())
+    F, P, M = (np.array([r[k] for r in rows], dtype=float) for k in range(3))
+    out = est.run(np.tile(Q, (len(rows), 1)), F, P, M)
+    for i in range(len(rows)):
+        r = est.step(Q, F[i], P[i], M[i])
+        assert out.flags[i] == r.flags, i
+        assert bool(out.flags[i] & FLAG_IMPLAUSIBLE) == (i >= len(good))
+        assert np.all(np.isnan(out.forces[i])) == (i >= len(good))
+
+
+@pytest.fixture(scope="module")
+def walk_mm():
+    kin = read_storage(S01 / "subject01_walk1_ik.mot")
+    spec = read_external_loads(S01 / "subject01_walk1_grf.xml")
+    grf = read_storage(S01 / "subject01_walk1_grf.mot")
+    data = grf.data.copy()
+    data[:, [j for j, c in enumerate(grf.labels) if c.endswith(("_px", "_py", "_pz"))]] *= 1e3
+    mm = Storage(grf.name, grf.labels, grf.time, data, grf.in_degrees, dict(grf.header))
+    return kin, external_loads_on(grf, spec, "calcn_r"), external_loads_on(mm, spec, "calcn_r")
+
+
+def test_a_floating_trial_with_points_in_mm_is_flagged_implausible(walk_mm):
+    """subject01's walk with the centres of pressure in mm: the loaded rows are flagged
+    implausible (not nonfinite), by the compiled and the Pinocchio inverse dynamics alike,
+    noted by the preparation and counted in the summary; in metres none is."""
+    kin, loads, loads_mm = walk_mm
+    leg, fl = LimbModel(), LimbModel(floating_base=True)
+    idyn = FloatingDynamicsKernel(fl, leg)
+    ok = prepare_trial(kin, loads, leg, floating=fl, inverse_dynamics=idyn)
+    bad = prepare_trial(kin, loads_mm, leg, floating=fl, inverse_dynamics=idyn)
+    assert ok.flags is not None and not ok.flags.any()
+    assert bad.flags is not None
+    loaded = np.linalg.norm(np.nan_to_num(bad.force), axis=1) >= 10.0
+    assert loaded.sum() > 50
+    assert np.array_equal(bad.flags != 0, loaded)
+    assert any("implausible foot load" in n for n in bad.notes)
+    Qf = trial_coordinates(kin, fl.coordinates)
+    Z = np.zeros_like(Qf)
+    ref = floating_inverse_dynamics(fl, leg, Qf, Z, Z, bad.force, bad.point, bad.moment)
+    assert ref.flags is not None and np.array_equal(ref.flags, bad.flags)
+    res = Session(leg).run(bad)
+    assert np.all(res.flags[loaded] & FLAG_IMPLAUSIBLE)
+    assert not np.any(res.flags[loaded] & FLAG_NONFINITE)
+    assert np.all(np.isnan(res.forces[loaded]))
+    assert flag_counts(res.flags)["implausible"] == loaded.sum()
+
+
+def test_a_nan_output_always_carries_a_flag(limb_model):
+    """The last check of every computed sample (online.kernel.finish): a non-finite force,
+    activation, residual or knee force is a solver failure, whatever produced it."""
+    est = ForceEstimator(limb_model)
+    F, P = np.array([10.0, 300.0, 0.0]), under_foot(limb_model, Q)
+    assert est.step(Q, F, P).flags == FLAG_BOUNDS or est.step(Q, F, P).flags == 0
+    b, ix = est.buffers, limb_model.index()
+    fb = kernel.fourbar_vector(limb_model.fourbar)
+
+    def finish() -> int:
+        return int(kernel.finish(b.C, b.T, b.forces, limb_model.muscles.max_isometric_force,
+                                 b.tau, b.tf, ix.iv_tx, ix.iv_ty, Q[ix.knee_index], b.pose, fb,
+                                 b.act, b.res, b.knee, True, ix.knee_index))
+
+    assert not finish() & FLAG_SOLVER
+    b.forces[7] = np.nan
+    assert finish() & FLAG_SOLVER
+    b.forces[7] = 0.0
+    b.tau[2] = np.inf
+    assert finish() & FLAG_SOLVER
+
+
+def test_bounds_hides_no_other_flag():
+    flags = np.array([0, FLAG_BOUNDS, FLAG_BOUNDS | FLAG_IMPLAUSIBLE, FLAG_NONFINITE])
+    counts = flag_counts(flags)
+    assert counts["ok"] == 2 and counts["bounds"] == 2 and counts["implausible"] == 1
+    text = summarise_flags(flags)
+    assert text.startswith("ok 2 of 4, nonfinite 1, implausible 1, bounds 2 (informational")
+
+
+def _squat(tmp_path: Path, factor: float, in_degrees: bool) -> Path:
+    k = read_storage(SQUAT / "squat_6kg_ik.mot")
+    out = tmp_path / f"squat_{factor:g}_{in_degrees}.mot"
+    write_storage(out, k.labels, k.time, factor * k.data, in_degrees=in_degrees)
+    return out
+
+
+def test_angles_in_the_other_unit_than_the_header_are_refused(tmp_path):
+    rad_in_deg = read_storage(_squat(tmp_path, np.pi / 180.0, True))
+    with pytest.raises(DataFileError, match=r"inDegrees=yes but every angle lies within "
+                       r"\+-3\.20 \(knee_angle_r spans -1\.75\.\.0\.00476\): these look like "
+                       r"radians; set inDegrees=no in the header, or pass --no-unit-check "
+                       r"if they really are degrees$"):
+        check_angle_units(rad_in_deg)
+    deg_in_rad = read_storage(_squat(tmp_path, 1.0, False))
+    with pytest.raises(DataFileError, match=r"inDegrees=no but knee_angle_r reaches -100\.2, "
+                       r"beyond \+-6\.48 rad \(a full turn\): these look like degrees"):
+        check_angle_units(deg_in_rad)
+    # the right headers, a real walk and quiet standing in degrees pass
+    check_angle_units(read_storage(SQUAT / "squat_6kg_ik.mot"))
+    check_angle_units(read_storage(_squat(tmp_path, np.pi / 180.0, False)))
+    check_angle_units(read_storage(S01 / "subject01_walk1_ik.mot"))
+    check_angle_units(read_storage(_squat(tmp_path, 0.003, True)))  # moves < 0.35 deg
+
+
+def test_limb_estimate_refuses_radians_in_a_degree_file(tmp_path, capsys):
+    ik = _squat(tmp_path, np.pi / 180.0, True)
+    out = tmp_path / "out.sto"
+    rc = main(["estimate", "--kinematics", str(ik), "--external-loads",
+               str(SQUAT / "squat_6kg_loads.mot"), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and not out.exists()
+    assert err.count("\n") == 1 and "these look like radians" in err
+    rc = main(["estimate", "--kinematics", str(ik), "--external-loads",
+               str(SQUAT / "squat_6kg_loads.mot"), "--no-unit-check", "-o", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0 and out.exists()
+    # the limb then stands straight while the plate's points stay where the squatting foot
+    # was: those samples are implausible loads, said so
+    assert "implausible" in text and "warning:" in text
+
+
+def test_limb_estimate_counts_implausible_samples_in_the_summary_and_the_header(tmp_path,
+                                                                                capsys):
+    L = read_storage(SQUAT / "squat_6kg_loads.mot")
+    data = L.data.copy()
+    data[:, [j for j, c in enumerate(L.labels) if "_p" in c]] *= 1000.0  # points in mm
+    loads = tmp_path / "loads_mm.mot"
+    write_storage(loads, L.labels, L.time, data)
+    out = tmp_path / "out.sto"
+    rc = main(["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"),
+               "--external-loads", str(loads), "-o", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0
+    assert f"flags: ok 0 of {L.n_rows}, implausible {L.n_rows}" in text
+    assert "check the loads' units" in text
+    res = read_storage(out)
+    assert np.all(res.column("flags") == FLAG_IMPLAUSIBLE)
+    assert any(line.startswith(f"flag counts: ok 0 of {L.n_rows}, implausible")
+               for line in res.comments)
+
+
+def test_markers_in_the_wrong_unit_are_refused():
+    walk = read_trc(S01 / "subject01_walk1.trc")
+    assert 1.5 < check_marker_units(walk) < 2.5
+    wrong = MarkerData(walk.names, walk.time, 1000.0 * walk.positions, "m", walk.rate,
+                       "walk.trc")
+    with pytest.raises(DataFileError, match=r"^walk\.trc: the markers span 1984 m in a frame "
+                       r"\(units 'm'\), a person spans 0\.25-4 m: the values look like mm; "
+                       r"fix the units field"):
+        check_marker_units(wrong)
+    tiny = MarkerData(walk.names, walk.time, walk.positions / 1000.0, "mm", walk.rate, "w.trc")
+    with pytest.raises(DataFileError, match=r"look like m;"):
+        check_marker_units(tiny)
+
+
+def test_substituted_emg_is_flagged_in_the_fused_estimate(limb_model):
+    """An EMG envelope above its maximum is saturated by the Hill model (processed, not
+    refused); the fused sample carries FLAG_EMG, in the tick and over a record."""
+    from limb.ankle.geometry import limb_geometry
+    from limb.ankle.params import named_set
+    from limb.ankle.predictor import AnklePredictor
+    from limb.conventions import FLAG_EMG
+    from online.session import AnkleHill
+
+    params = named_set("table1")
+    hill = AnkleHill(AnklePredictor(params, limb_geometry(muscles=params.muscle_names), 100.0))
+    session = Session(limb_model, hill=hill, fusion_weight=1.0)
+    sample = session.sample()
+    sample.q[:] = Q
+    sample.force[:], sample.point[:] = (10.0, 250.0, 0.0), under_foot(limb_model, Q)
+    sample.emg = np.array([0.1, 0.6, 0.5, 0.4])
+    assert not session.tick(sample).flags & FLAG_EMG
+    sample.emg = np.array([0.1, 1.2, 0.5, 0.4])
+    out = session.tick(sample)
+    assert out.flags & FLAG_EMG and np.all(np.isfinite(out.step.forces))
+    leg = LimbModel()
+    trial = prepare_trial(read_storage(SQUAT / "squat_6kg_ik.mot"), None, leg)
+    emg = np.full((trial.time.size, 4), 0.3)
+    emg[10, 1] = 1.0039
+    res = session.run(trial, emg=emg)
+    assert res.flags[10] & FLAG_EMG
+    assert np.count_nonzero(res.flags & FLAG_EMG) == 1
+
+
+def test_a_table_build_checks_its_output_extension_before_any_work(limb_model, tmp_path):
+    from limb.errors import InputError
+    from offline_tables.table import build_table
+
+    said: list[object] = []
+    out = tmp_path / "t.txt"
+    with pytest.raises(InputError, match=r"^artefact file '.*t\.txt' has extension '\.txt'; "
+                       r"supported extensions are: \.npz, \.json$"):
+        build_table(limb_model, None, out, progress=lambda *a: said.append(a))
+    assert said == [] and not out.exists()
