@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import bisect
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -34,6 +34,9 @@ from limb.conventions import FROM_OPENSIM
 from limb.errors import ModelFileError
 from limb.model import Configuration, LimbModel
 from limb.muscleset import MuscleSet
+
+if TYPE_CHECKING:  # pragma: no cover
+    from limb.wrapping import WrapArrays
 
 FloatArray = NDArray[np.float64]
 
@@ -244,6 +247,21 @@ class MusclePaths:
             self._cond_fixed, tuple(m[1] for m in self._moving), self._mv_point, self._mv_sign,
             self._mv_col, self._mv_axis, self._mv_fixed, self._mv_f0, int(self._mv_vcol),
             self._mv_eval, self._mvu_point, self._mvu_map, tuple(self._wrapped))
+
+    def wrap_arrays(self) -> WrapArrays:
+        """The wrapping surfaces and the muscles' PathWraps as arrays (for
+        :mod:`online.geometry`).
+
+        Returns
+        -------
+        :class:`limb.wrapping.WrapArrays` : empty (no surfaces, no PathWraps) when no muscle
+            wraps.
+        """
+        from limb.wrapping import WrapArrays
+
+        if self._wrapped:
+            return self._wrapper.arrays()
+        return WrapArrays.empty(self.m)
 
     def _coord(self, os_name: str, coord_col: dict[str, int]) -> tuple[int, float, float]:
         """Map an OpenSim coordinate to (independent column or -1 if locked, sign, value)."""

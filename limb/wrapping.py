@@ -33,7 +33,10 @@ When a segment wraps (OpenSim semantics, ``WrapCylinder::wrapLine`` / ``WrapSphe
     and its closest point to the axis is on the other side; otherwise it does not wrap. If
     neither end lies on that side it always wraps. The sense is the one that puts the path on the
     constrained side: the side normal of the chord, ``s (d_y, -d_x)``, must have a positive
-    ``sigma a`` component (the shorter sense on a tie). A sphere wraps only when the segment
+    ``sigma a`` component (the shorter sense on a tie). Arcs within :data:`TIE_TOL` of each
+    other are a tie, won by the sense ``+1`` (two end points aligned with a sphere's centre, or
+    opposite about a cylinder's axis, make both senses equally long: the choice then does not
+    hang on rounding). A sphere wraps only when the segment
     cuts it (with or without a quadrant); with a quadrant and an end point off the constrained
     side the great circle is followed on the constrained side (possibly the long way).
 
@@ -93,6 +96,9 @@ MAX_PASSES = 8
 PASS_TOL = 5e-4
 """Stop re-applying several wraps when the length changes by less than this [m] (OpenSim)."""
 
+TIE_TOL = 1e-12
+"""Arcs [rad] of the two senses closer than this are equally long: the sense +1 is taken."""
+
 DEFAULT_CYLINDER_LENGTH = 1.0
 """OpenSim's default ``WrapCylinder`` ``length`` [m], used when the file gives none (<= 0)."""
 
@@ -104,6 +110,12 @@ QUADRANTS: dict[str, tuple[int, int]] = {
 """OpenSim ``quadrant`` names -> (axis index or -1 for all, sign)."""
 
 SUPPORTED_KINDS = ("cylinder", "sphere", "ellipsoid", "torus")
+
+KIND_CYLINDER = 0
+"""``WrapArrays.kind`` of a cylinder."""
+
+KIND_SPHERE = 1
+"""``WrapArrays.kind`` of a sphere (ellipsoids included, as spheres of their mean radius)."""
 
 
 class WrapWarning(UserWarning):
@@ -179,7 +191,8 @@ def _side(x: float) -> int:
 def _choose_sense(p1: FloatArray, p2: FloatArray, r: float, axis: int, sign: int,
                   normal_of: Any) -> tuple[int, tuple[float, float, float, float, float]]:
     """The winding sense: the one on the constrained side when ``axis >= 0`` and the chord
-    side normal decides it, else the shorter one."""
+    side normal decides it, else the shorter one (``+1`` when the arcs tie within
+    :data:`TIE_TOL`)."""
     arcs = {s: _sense_arc(p1, p2, r, s) for s in (1, -1)}
     if axis >= 0:
         side = float(normal_of(1)[axis]) * sign  # side normal of sense +1, constrained axis
@@ -187,7 +200,7 @@ def _choose_sense(p1: FloatArray, p2: FloatArray, r: float, axis: int, sign: int
             return 1, arcs[1]
         if side < -1e-12:
             return -1, arcs[-1]
-    s = 1 if arcs[1][2] <= arcs[-1][2] else -1
+    s = 1 if arcs[1][2] <= arcs[-1][2] + TIE_TOL else -1
     return s, arcs[s]
 
 
@@ -342,6 +355,48 @@ class WrapSurface:
         return wrap_sphere(p1, p2, self.radius, self.quadrant)
 
 
+@dataclass(frozen=True, eq=False)
+class WrapArrays:
+    """The wrapping of a :class:`limb.paths.MusclePaths` as arrays
+    (:meth:`PathWrapper.arrays`, :meth:`limb.paths.MusclePaths.wrap_arrays`), for the rooms
+    that evaluate it in their own way (:mod:`online.wrap_kernels`).
+
+    Surfaces (the ``ns`` active ones that are computed: inactive objects and tori left out):
+    ``surfaces`` (the :class:`WrapSurface` objects), ``kind`` (ns,) :data:`KIND_CYLINDER` or
+    :data:`KIND_SPHERE`, ``radius`` [m], ``length`` [m] (cylinders; 0 for spheres),
+    ``quadrant_axis`` (0/1/2 for x/y/z, -1 for ``"all"``) and ``quadrant_sign`` (+1/-1, 0 for
+    ``"all"``), ``joint`` the Pinocchio joint id that carries the surface, ``rotation``
+    (ns, 3, 3) and ``translation`` (ns, 3) [m] the wrap frame in that joint's frame
+    (``x_joint = rotation x_wrap + translation``).
+
+    PathWraps, muscle by muscle in the muscle's order (``npw`` of them): muscle ``k``'s are
+    rows ``wrap_start[k]:wrap_start[k + 1]`` (``wrap_start`` (m+1,)) of ``wrap_surface``
+    (npw,) (a surface row), ``wrap_first`` and ``wrap_last`` (npw,) the 0-based indices of the
+    first and last path point of its range in the muscle's point list (``-1`` of the file
+    resolved). Muscles without an active PathWrap have none (their paths are polylines)."""
+
+    surfaces: tuple[WrapSurface, ...]
+    kind: NDArray[np.intp]
+    radius: FloatArray
+    length: FloatArray
+    quadrant_axis: NDArray[np.intp]
+    quadrant_sign: NDArray[np.intp]
+    joint: NDArray[np.intp]
+    rotation: FloatArray
+    translation: FloatArray
+    wrap_start: NDArray[np.intp]
+    wrap_surface: NDArray[np.intp]
+    wrap_first: NDArray[np.intp]
+    wrap_last: NDArray[np.intp]
+
+    @classmethod
+    def empty(cls, m: int) -> WrapArrays:
+        """No surfaces and no PathWraps for ``m`` muscles."""
+        i0 = np.zeros(0, dtype=np.intp)
+        return cls((), i0, np.zeros(0), np.zeros(0), i0, i0, i0, np.zeros((0, 3, 3)),
+                   np.zeros((0, 3)), np.zeros(m + 1, dtype=np.intp), i0, i0, i0)
+
+
 @dataclass
 class _Node:
     """A node of a wrapped path: an original path point (``point`` >= 0, global index) or a
@@ -413,6 +468,41 @@ class PathWrapper:
             own = np.flatnonzero(pa.muscle_of_point == k)
             mov = np.intersect1d(own, pa.mvu_point).astype(np.intp)
             self._muscles[k] = _MuscleWraps(own, mov, tuple(wl))
+
+    def arrays(self) -> WrapArrays:
+        """The surfaces and every muscle's PathWraps as arrays.
+
+        Returns
+        -------
+        :class:`WrapArrays` : new arrays (the surfaces are shared).
+        """
+        m = self.paths.m
+        start = np.zeros(m + 1, dtype=np.intp)
+        surf: list[int] = []
+        first: list[int] = []
+        last: list[int] = []
+        for k in range(m):
+            mw = self._muscles.get(k)
+            for si, lo, hi in (mw.wraps if mw is not None else ()):
+                surf.append(si)
+                first.append(lo)
+                last.append(hi)
+            start[k + 1] = len(surf)
+        quad = [parse_quadrant(s.quadrant) for s in self.surfaces]
+        ns = len(self.surfaces)
+        return WrapArrays(
+            tuple(self.surfaces),
+            np.array([KIND_CYLINDER if s.kind == "cylinder" else KIND_SPHERE
+                      for s in self.surfaces], dtype=np.intp),
+            np.array([s.radius for s in self.surfaces], dtype=float),
+            np.array([s.length for s in self.surfaces], dtype=float),
+            np.array([a for a, _ in quad], dtype=np.intp),
+            np.array([g for _, g in quad], dtype=np.intp),
+            np.array(self._joint, dtype=np.intp),
+            np.array([f.rotation for f in self._frame], dtype=float).reshape(ns, 3, 3),
+            np.array([f.translation for f in self._frame], dtype=float).reshape(ns, 3),
+            start, np.array(surf, dtype=np.intp), np.array(first, dtype=np.intp),
+            np.array(last, dtype=np.intp))
 
     # ------------------------------------------------------------------ path construction
     def _wrap_frames(self, cfg: Configuration) -> list[pin.SE3]:
