@@ -136,7 +136,8 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                 w, f_max, fb,
                 g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val,
                 g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c,
-                g_mv_d, g_mv_vcol,
+                g_mv_d, g_mv_vcol, g_wr_int, g_wr_par, g_wr_frame, g_pw_start, g_pw_int,
+                g_wr_nodes,
                 d_Mb, d_Nb,
                 forces, act, tau, res, knee, flags, nchunk, mark_direct, has_table,
                 has_geo, mode, tf_given, dyn_given):
@@ -184,6 +185,11 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
         gact = np.empty(npt, dtype=np.bool_)
         gg = np.empty(nj)
         gs = np.empty((nj, 3))
+        gwf = np.empty((g_wr_int.shape[0], 3, 4))
+        gnd_pos = np.empty((g_wr_nodes, 3))
+        gnd_int = np.empty((g_wr_nodes, 2), dtype=np.int64)
+        gnd_arc = np.empty(g_wr_nodes)
+        gwT = np.empty((4, 3))
         zero3 = np.zeros(3)
         vf = np.zeros(nj)
         af = np.zeros(nj)
@@ -254,8 +260,10 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                                             Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
                                             g_cond_point, g_cond_col, g_cond_val, g_mv_point,
                                             g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y,
-                                            g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, gP, gdP, gact,
-                                            gg, gs, Cs, Ts, Ls)
+                                            g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_wr_int,
+                                            g_wr_par, g_wr_frame, g_pw_start, g_pw_int,
+                                            g_wr_nodes, gP, gdP, gact, gg, gs, gwf, gnd_pos,
+                                            gnd_int, gnd_arc, gwT, Cs, Ts, Ls)
                             direct = True
                     if not direct:
                         if mark_direct and finite and not has_geo:

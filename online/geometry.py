@@ -1,24 +1,28 @@
 """Compiled muscle geometry: lengths ``L`` and coefficients ``C = -(dL/dq)^T`` without Pinocchio.
 
 The same quantities as :meth:`limb.paths.MusclePaths.compute` (the reference, tested to round-off),
-for the paths it can express without wrapping: fixed, conditional and moving path points whose
-moving functions are piecewise cubics of one coordinate (OpenSim's ``SimmSpline``, natural
-splines, piecewise-linear, linear and constant functions, and their multiples in scaled subject
-models: :func:`limb.functions.as_piecewise_cubic`). The joint frames come from :func:`online.chain.forward`; a path segment from ``P_a`` to ``P_b`` with unit
-vector ``u`` changes its length with open-chain joint ``k`` (world axis ``s_k``, origin ``o_k``)
-by
+for paths of fixed, conditional and moving path points whose moving functions are piecewise
+cubics of one coordinate (OpenSim's ``SimmSpline``, natural splines, piecewise-linear, linear and
+constant functions, and their multiples in scaled subject models:
+:func:`limb.functions.as_piecewise_cubic`), wrapping over cylinders and spheres included
+(:mod:`online.wrap_kernels`, the compiled :mod:`limb.wrapping`: ellipsoids as spheres of their
+mean radius, tori ignored). The joint frames come from :func:`online.chain.forward`; a path
+segment from ``P_a`` to ``P_b`` with unit vector ``u`` changes its length with open-chain joint
+``k`` (world axis ``s_k``, origin ``o_k``) by
 
     revolute:   dl/dq_k = [k moves b] s_k . ((P_b - o_k) x u) - [k moves a] s_k . ((P_a - o_k) x u)
     prismatic:  dl/dq_k = [k moves b] s_k . u - [k moves a] s_k . u
 
-plus, for a moving point, ``u . R_body dx/dq_c`` along its coordinate ``c``. Then
+plus, for a moving point, ``u . R_body dx/dq_c`` along its coordinate ``c``; a muscle with
+PathWraps is the polyline through its path points and the tangent points, those held fixed on
+their wrap bodies (envelope theorem, :func:`online.wrap_kernels.wrapped_muscle`). Then
 ``dL/dq = dL/dq_full G`` with ``G`` the four-bar velocity map (the knee column gains
 ``dtx/dtheta`` and ``dty/dtheta`` times the knee-translation columns), ``C = -(dL/dq)^T`` and the
 knee-translation coefficients ``-(dL/d(tx, ty))^T``.
 
 :class:`GeometryArrays` packs a :class:`~limb.paths.MusclePaths` for :func:`muscle_geometry`;
-``GeometryArrays.supported(paths)`` says whether the compiled form applies (no wrapping, moving
-functions piecewise cubic). The online tick uses it when the table cannot serve a sample.
+``GeometryArrays.supported(paths)`` says whether the compiled form applies (moving functions
+piecewise cubic). The online tick uses it when the table cannot serve a sample.
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ from limb.layout import Bundle, array_field, scalar_field
 from limb.paths import COND_TOL
 from online.chain import ChainArrays, forward
 from online.kernel import KNEE, NONFINITE, fourbar_vector, pre
+from online.wrap_kernels import wrap_frames, wrapped_muscle
 
 if TYPE_CHECKING:  # pragma: no cover
     from limb.paths import MusclePaths
@@ -55,7 +60,14 @@ class GeometryArrays(Bundle):
     (sign, lo, hi, fixed). Moving functions: ``mv_point``, ``mv_col``, ``mv_par`` (sign, fixed,
     f(0), knot count), ``mv_axis`` (joint frame), knots ``mv_x`` and coefficients ``mv_y``,
     ``mv_b``, ``mv_c``, ``mv_d`` (padded); ``mv_vcol`` the open-chain column of their
-    coordinate."""
+    coordinate. Wrapping (:meth:`limb.paths.MusclePaths.wrap_arrays`; one unused row when
+    nothing wraps): surfaces ``wr_int`` (ns, 4) ``(kind, quadrant axis, quadrant sign, chain
+    joint)`` (:data:`limb.wrapping.KIND_CYLINDER` / ``KIND_SPHERE``, axis -1 for ``"all"``,
+    joint -1 for the base), ``wr_par`` (ns, 2) ``(radius, length)`` [m], ``wr_frame``
+    (ns, 3, 4) ``[R | t]`` the wrap frame in its joint's frame [m]; PathWraps ``pw_start``
+    (m+1,) (muscle ``k``'s are rows ``pw_start[k]:pw_start[k+1]``) of ``pw_int`` (npw, 3)
+    ``(surface, first, last point of the range in the muscle's point list)``; ``wr_nodes``
+    the most nodes a wrapped path has (points plus two per PathWrap)."""
 
     name = "geometry"
     pt_joint: NDArray[np.int64] = array_field("int64", 1)
@@ -74,22 +86,31 @@ class GeometryArrays(Bundle):
     mv_c: FloatArray = array_field("float64", 2)
     mv_d: FloatArray = array_field("float64", 2)
     mv_vcol: int = scalar_field("int64")
+    wr_int: NDArray[np.int64] = array_field("int64", 2)
+    wr_par: FloatArray = array_field("float64", 2)
+    wr_frame: FloatArray = array_field("float64", 3)
+    pw_start: NDArray[np.int64] = array_field("int64", 1)
+    pw_int: NDArray[np.int64] = array_field("int64", 2)
+    wr_nodes: int = scalar_field("int64")
 
     @staticmethod
     def supported(paths: MusclePaths) -> bool:
-        """Whether :func:`muscle_geometry` can compute these paths."""
+        """Whether :func:`muscle_geometry` can compute these paths: every moving function is
+        a piecewise cubic (:func:`limb.functions.as_piecewise_cubic`); wrapping over
+        cylinders, spheres and ellipsoids (as spheres) is compiled."""
         from limb.functions import as_piecewise_cubic
 
         pa = paths.arrays()
-        return not pa.wrapped and all(as_piecewise_cubic(f) is not None for f in pa.moving)
+        return all(as_piecewise_cubic(f) is not None for f in pa.moving)
 
     @classmethod
     def from_paths(cls, paths: MusclePaths) -> GeometryArrays:
         """The compiled form of ``paths``; raises :class:`~limb.errors.InputError` when
-        :meth:`supported` is False (wrapping, or moving points not piecewise cubic)."""
+        :meth:`supported` is False (moving points not piecewise cubic)."""
         if not cls.supported(paths):
-            raise InputError("the compiled geometry needs paths without wrapping and with "
-                             "piecewise-cubic moving points")
+            raise InputError("the compiled geometry needs moving path points whose functions "
+                             "are piecewise cubic (limb.functions.as_piecewise_cubic); use "
+                             "ForceEstimator(..., compiled=False) for these paths")
         from limb.functions import as_piecewise_cubic
 
         pa = paths.arrays()
@@ -109,13 +130,32 @@ class GeometryArrays(Bundle):
             par[i] = (pa.mv_sign[i], pa.mv_fixed[i], pa.mv_f0[i], k)
             xs[i, :k], ys[i, :k] = f.x, f.y
             bs[i, :k], cs[i, :k], ds[i, :k] = f.b, f.c, f.d
+        wa = paths.wrap_arrays()
+        ns = max(len(wa.surfaces), 1)
+        wr_int = np.zeros((ns, 4), dtype=np.int64)
+        wr_int[:, 3] = -1
+        wr_par = np.zeros((ns, 2))
+        wr_frame = np.zeros((ns, 3, 4))
+        wr_frame[:, :, :3] = np.eye(3)
+        for i in range(len(wa.surfaces)):
+            wr_int[i] = (wa.kind[i], wa.quadrant_axis[i], wa.quadrant_sign[i], wa.joint[i] - 1)
+            wr_par[i] = (wa.radius[i], wa.length[i])
+            wr_frame[i, :, :3] = wa.rotation[i]
+            wr_frame[i, :, 3] = wa.translation[i]
+        npw = wa.wrap_surface.shape[0]
+        pw_int = np.zeros((max(npw, 1), 3), dtype=np.int64)
+        pw_int[:npw] = np.column_stack([wa.wrap_surface, wa.wrap_first, wa.wrap_last])
+        nodes = max([int(mus_start[k + 1] - mus_start[k]) + 2 * int(wa.wrap_start[k + 1]
+                                                                    - wa.wrap_start[k])
+                     for k in range(m) if wa.wrap_start[k + 1] > wa.wrap_start[k]], default=1)
         return cls(np.ascontiguousarray(jslot[pa.slot]),
                    np.ascontiguousarray(pa.x0, dtype=float), mus_start,
                    np.asarray(pa.cond_idx, dtype=np.int64),
                    np.asarray(pa.cond_col, dtype=np.int64), cond_val,
                    np.asarray(pa.mv_point, dtype=np.int64), np.asarray(pa.mv_col, dtype=np.int64),
                    np.ascontiguousarray(pa.mv_axis, dtype=float).reshape(-1, 3),
-                   par, xs, ys, bs, cs, ds, int(pa.mv_vcol))
+                   par, xs, ys, bs, cs, ds, int(pa.mv_vcol), wr_int, wr_par, wr_frame,
+                   np.asarray(wa.wrap_start, dtype=np.int64), pw_int, nodes)
 
     @classmethod
     def placeholders(cls) -> GeometryArrays:
@@ -128,14 +168,18 @@ class GeometryArrays(Bundle):
             return np.zeros((1, 1))
 
         return cls(i1(), f2(), i1(), i1(), i1(), f2(), i1(), i1(), f2(), f2(), f2(), f2(), f2(),
-                   f2(), f2(), 0)
+                   f2(), f2(), 0, np.zeros((1, 4), dtype=np.int64), f2(), np.zeros((1, 1, 1)),
+                   i1(), np.zeros((1, 3), dtype=np.int64), 1)
 
 
 @dataclass(frozen=True, eq=False)
 class GeometryScratch(Bundle):
     """Scratch arrays of :func:`muscle_geometry`: ``P`` (points, 3) and ``dP`` (points, 3)
     world positions and their derivatives along the moving coordinate, ``active`` (points,),
-    ``g`` (nj,) one muscle's ``dL/dq_full``, ``s`` (nj, 3) the joints' world axes."""
+    ``g`` (nj,) one muscle's ``dL/dq_full``, ``s`` (nj, 3) the joints' world axes; for the
+    wrapped paths (:func:`online.wrap_kernels.wrapped_muscle`) ``wf`` (ns, 3, 4) the wrap
+    frames in the world, the path nodes ``nd_pos`` (K, 3), ``nd_int`` (K, 2), ``nd_arc`` (K,)
+    and the tangent points ``wT`` (4, 3)."""
 
     name = "geometry scratch"
     P: FloatArray = array_field("float64", 2)
@@ -143,13 +187,21 @@ class GeometryScratch(Bundle):
     active: NDArray[np.bool_] = array_field("bool", 1)
     g: FloatArray = array_field("float64", 1)
     s: FloatArray = array_field("float64", 2)
+    wf: FloatArray = array_field("float64", 3)
+    nd_pos: FloatArray = array_field("float64", 2)
+    nd_int: NDArray[np.int64] = array_field("int64", 2)
+    nd_arc: FloatArray = array_field("float64", 1)
+    wT: FloatArray = array_field("float64", 2)
 
     @classmethod
     def for_geometry(cls, geo: GeometryArrays, nj: int) -> GeometryScratch:
         """Scratch for ``geo`` on a chain of ``nj`` joints."""
         npt = geo.pt_x0.shape[0]
+        K = max(int(geo.wr_nodes), 1)
         return cls(np.zeros((npt, 3)), np.zeros((npt, 3)), np.ones(npt, dtype=np.bool_),
-                   np.zeros(max(nj, 1)), np.zeros((max(nj, 1), 3)))
+                   np.zeros(max(nj, 1)), np.zeros((max(nj, 1), 3)),
+                   np.zeros((geo.wr_int.shape[0], 3, 4)), np.zeros((K, 3)),
+                   np.zeros((K, 2), dtype=np.int64), np.zeros(K), np.zeros((4, 3)))
 
 
 @_jit
@@ -178,11 +230,14 @@ def _cubic(i, x, mv_par, mv_x, mv_y, mv_b, mv_c, mv_d):  # type: ignore[no-untyp
 def muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R0, p0, axis,  # type: ignore[no-untyped-def]  # noqa: E501
                     revolute, supports, Rw, ow, pt_joint, pt_x0, mus_start, cond_point,
                     cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par, mv_x, mv_y, mv_b,
-                    mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L, frames_ready=False):
+                    mv_c, mv_d, mv_vcol, wr_int, wr_par, wr_frame, pw_start, pw_int, wr_nodes,
+                    P, dP, active, g, s, wf, nd_pos, nd_int, nd_arc, wT, C, T, L,
+                    frames_ready=False):
     """``L`` (m,) [m], ``C`` (n, m) [m] and ``T`` = ``C_txy`` (2, m) [-] at ``q`` (n,) with
     ``q_full`` and the four-bar ``pose`` from :func:`online.kernel.pre` (see the module
-    documentation). ``frames_ready``: ``Rw``/``ow`` already hold :func:`online.chain.forward`
-    at this ``q_full`` (the tick's chain computed them)."""
+    documentation; the muscles with PathWraps by :func:`online.wrap_kernels.wrapped_muscle`).
+    ``frames_ready``: ``Rw``/``ow`` already hold :func:`online.chain.forward` at this
+    ``q_full`` (the tick's chain computed them)."""
     if not frames_ready:
         forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
     nj = q_full.shape[0]
@@ -223,41 +278,48 @@ def muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R
     m = L.shape[0]
     n = q.shape[0]
     kv = v_cols[knee_index]
+    if pw_start[m] > 0:
+        wrap_frames(wr_int, wr_frame, Rw, ow, wf)
     for mu in range(m):
-        for k in range(nj):
-            g[k] = 0.0
-        length = 0.0
-        prev = -1
-        for b in range(mus_start[mu], mus_start[mu + 1]):
-            if not active[b]:
-                continue
-            a = prev
-            prev = b
-            if a < 0:
-                continue
-            e0, e1, e2 = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
-            ln = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            length += ln
-            u0, u1, u2 = e0 / ln, e1 / ln, e2 / ln
-            ja, jb = pt_joint[a], pt_joint[b]
+        if pw_start[mu + 1] > pw_start[mu]:
+            L[mu] = wrapped_muscle(mu, P, dP, active, mus_start, pt_joint, supports, revolute,
+                                   s, ow, mv_vcol, wr_int, wr_par, wf, pw_start, pw_int,
+                                   nd_pos, nd_int, nd_arc, wT, g)
+        else:
             for k in range(nj):
-                ma = ja >= 0 and supports[k, ja]
-                mb = jb >= 0 and supports[k, jb]
-                if ma == mb:
-                    continue  # both ends or neither move with joint k: no change
-                sg = 1.0 if mb else -1.0
-                pt = b if mb else a
-                if revolute[k]:
-                    x0 = P[pt, 0] - ow[k, 0]
-                    x1 = P[pt, 1] - ow[k, 1]
-                    x2 = P[pt, 2] - ow[k, 2]
-                    g[k] += sg * (s[k, 0] * (x1 * u2 - x2 * u1) + s[k, 1] * (x2 * u0 - x0 * u2)
-                                  + s[k, 2] * (x0 * u1 - x1 * u0))
-                else:
-                    g[k] += sg * (s[k, 0] * u0 + s[k, 1] * u1 + s[k, 2] * u2)
-            g[mv_vcol] += (u0 * (dP[b, 0] - dP[a, 0]) + u1 * (dP[b, 1] - dP[a, 1])
-                           + u2 * (dP[b, 2] - dP[a, 2]))
-        L[mu] = length
+                g[k] = 0.0
+            length = 0.0
+            prev = -1
+            for b in range(mus_start[mu], mus_start[mu + 1]):
+                if not active[b]:
+                    continue
+                a = prev
+                prev = b
+                if a < 0:
+                    continue
+                e0, e1, e2 = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
+                ln = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                length += ln
+                u0, u1, u2 = e0 / ln, e1 / ln, e2 / ln
+                ja, jb = pt_joint[a], pt_joint[b]
+                for k in range(nj):
+                    ma = ja >= 0 and supports[k, ja]
+                    mb = jb >= 0 and supports[k, jb]
+                    if ma == mb:
+                        continue  # both ends or neither move with joint k: no change
+                    sg = 1.0 if mb else -1.0
+                    pt = b if mb else a
+                    if revolute[k]:
+                        x0 = P[pt, 0] - ow[k, 0]
+                        x1 = P[pt, 1] - ow[k, 1]
+                        x2 = P[pt, 2] - ow[k, 2]
+                        g[k] += sg * (s[k, 0] * (x1 * u2 - x2 * u1) + s[k, 1] * (x2 * u0 - x0 * u2)
+                                      + s[k, 2] * (x0 * u1 - x1 * u0))
+                    else:
+                        g[k] += sg * (s[k, 0] * u0 + s[k, 1] * u1 + s[k, 2] * u2)
+                g[mv_vcol] += (u0 * (dP[b, 0] - dP[a, 0]) + u1 * (dP[b, 1] - dP[a, 1])
+                               + u2 * (dP[b, 2] - dP[a, 2]))
+            L[mu] = length
         for i in range(n):
             C[i, mu] = -g[v_cols[i]]
         C[knee_index, mu] = -(g[kv] + pose[2] * g[iv_tx] + pose[3] * g[iv_ty])
@@ -269,7 +331,9 @@ def muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R
 def geometry_at(q, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_locked, q_full, pose,  # type: ignore[no-untyped-def]  # noqa: E501
                 v_cols, parent, R0, p0, axis, revolute, supports, Rw, ow, pt_joint, pt_x0,
                 mus_start, cond_point, cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par,
-                mv_x, mv_y, mv_b, mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L):
+                mv_x, mv_y, mv_b, mv_c, mv_d, mv_vcol, wr_int, wr_par, wr_frame, pw_start,
+                pw_int, wr_nodes, P, dP, active, g, s, wf, nd_pos, nd_int, nd_arc, wT, C, T,
+                L):
     """:func:`online.kernel.pre` (checks, four-bar, ``q_full``) then :func:`muscle_geometry`;
     returns pre's flags (``KNEE``/``NONFINITE``: nothing computed)."""
     for k in range(q_locked.shape[0]):
@@ -281,14 +345,15 @@ def geometry_at(q, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_locked, q_ful
     muscle_geometry(q, q_full, pose, v_cols, knee_index, iq_tx, iq_ty, parent, R0, p0, axis,
                     revolute, supports, Rw, ow, pt_joint, pt_x0, mus_start, cond_point,
                     cond_col, cond_val, mv_point, mv_col, mv_axis, mv_par, mv_x, mv_y, mv_b,
-                    mv_c, mv_d, mv_vcol, P, dP, active, g, s, C, T, L)
+                    mv_c, mv_d, mv_vcol, wr_int, wr_par, wr_frame, pw_start, pw_int, wr_nodes,
+                    P, dP, active, g, s, wf, nd_pos, nd_int, nd_arc, wT, C, T, L)
     return fl
 
 
 class CompiledGeometry:
     """``L`` (m,) [m], ``C`` (n, m) [m], ``C_txy`` (2, m) [-] at ``q`` by one compiled call on
     preallocated buffers (:func:`geometry_at`): the compiled counterpart of
-    :meth:`limb.paths.MusclePaths.at` for paths without wrapping. Not thread-safe (one set of
+    :meth:`limb.paths.MusclePaths.at` (wrapping included). Not thread-safe (one set of
     buffers); the returned arrays are overwritten by the next call."""
 
     def __init__(self, paths: MusclePaths):

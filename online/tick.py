@@ -161,7 +161,8 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
          w, f_max, fb,
          g_pt_joint, g_pt_x0, g_mus_start, g_cond_point, g_cond_col, g_cond_val, g_mv_point,
          g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol,
-         g_P, g_dP, g_active, g_g, g_s,
+         g_wr_int, g_wr_par, g_wr_frame, g_pw_start, g_pw_int, g_wr_nodes,
+         g_P, g_dP, g_active, g_g, g_s, g_wf, g_nd_pos, g_nd_int, g_nd_arc, g_wT,
          q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee,
          v_in, a_in, vf, af, ti, dW,
          d_Mb, d_Nb,
@@ -220,8 +221,10 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
         muscle_geometry(q, q_full, pose, v_cols, knee_index, iv_tx, iv_ty, parent, R0, p0,
                         axis, revolute, supports, Rw, ow, g_pt_joint, g_pt_x0, g_mus_start,
                         g_cond_point, g_cond_col, g_cond_val, g_mv_point, g_mv_col, g_mv_axis,
-                        g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_P, g_dP,
-                        g_active, g_g, g_s, C, T, L, not tf_given)  # frames: chain.tau_full
+                        g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_wr_int,
+                        g_wr_par, g_wr_frame, g_pw_start, g_pw_int, g_wr_nodes, g_P, g_dP,
+                        g_active, g_g, g_s, g_wf, g_nd_pos, g_nd_int, g_nd_arc, g_wT, C, T, L,
+                        not tf_given)  # frames: chain.tau_full
     if solve == SOLVE_CLOSED_FORM:
         if not kernel.closed_form(C, w, tau, forces, work):
             fl |= kernel.SOLVER

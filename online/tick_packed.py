@@ -82,52 +82,63 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view2(a, s, 51, np.float64),  # g_mv_c
         view2(a, s, 52, np.float64),  # g_mv_d
         int(sc[11]),  # g_mv_vcol
-        view2(a, s, 53, np.float64),  # g_P
-        view2(a, s, 54, np.float64),  # g_dP
-        view1(a, s, 55, np.bool_),  # g_active
-        view1(a, s, 56, np.float64),  # g_g
-        view2(a, s, 57, np.float64),  # g_s
-        view1(a, s, 58, np.float64),  # q_full
-        view1(a, s, 59, np.float64),  # pose
-        view1(a, s, 60, np.float64),  # tf
-        view3(a, s, 61, np.float64),  # Rw
-        view2(a, s, 62, np.float64),  # ow
-        view2(a, s, 63, np.float64),  # work
-        view2(a, s, 64, np.float64),  # C
-        view2(a, s, 65, np.float64),  # T
-        view1(a, s, 66, np.float64),  # L
-        view1(a, s, 67, np.float64),  # wk
-        view1(a, s, 68, np.float64),  # d
-        view1(a, s, 69, np.float64),  # buf
-        view1(a, s, 70, np.float64),  # tau
-        view1(a, s, 71, np.float64),  # forces
-        view1(a, s, 72, np.float64),  # act
-        view1(a, s, 73, np.float64),  # res
-        view1(a, s, 74, np.float64),  # knee
-        view1(a, s, 75, np.float64),  # v_in
-        view1(a, s, 76, np.float64),  # a_in
-        view1(a, s, 77, np.float64),  # vf
-        view1(a, s, 78, np.float64),  # af
-        view1(a, s, 79, np.float64),  # ti
-        view2(a, s, 80, np.float64),  # dW
-        view2(a, s, 81, np.float64),  # d_Mb
-        view2(a, s, 82, np.float64),  # d_Nb
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        view2(a, s, 53, np.int64),  # g_wr_int
+        view2(a, s, 54, np.float64),  # g_wr_par
+        view3(a, s, 55, np.float64),  # g_wr_frame
+        view1(a, s, 56, np.int64),  # g_pw_start
+        view2(a, s, 57, np.int64),  # g_pw_int
+        int(sc[12]),  # g_wr_nodes
+        view2(a, s, 58, np.float64),  # g_P
+        view2(a, s, 59, np.float64),  # g_dP
+        view1(a, s, 60, np.bool_),  # g_active
+        view1(a, s, 61, np.float64),  # g_g
+        view2(a, s, 62, np.float64),  # g_s
+        view3(a, s, 63, np.float64),  # g_wf
+        view2(a, s, 64, np.float64),  # g_nd_pos
+        view2(a, s, 65, np.int64),  # g_nd_int
+        view1(a, s, 66, np.float64),  # g_nd_arc
+        view2(a, s, 67, np.float64),  # g_wT
+        view1(a, s, 68, np.float64),  # q_full
+        view1(a, s, 69, np.float64),  # pose
+        view1(a, s, 70, np.float64),  # tf
+        view3(a, s, 71, np.float64),  # Rw
+        view2(a, s, 72, np.float64),  # ow
+        view2(a, s, 73, np.float64),  # work
+        view2(a, s, 74, np.float64),  # C
+        view2(a, s, 75, np.float64),  # T
+        view1(a, s, 76, np.float64),  # L
+        view1(a, s, 77, np.float64),  # wk
+        view1(a, s, 78, np.float64),  # d
+        view1(a, s, 79, np.float64),  # buf
+        view1(a, s, 80, np.float64),  # tau
+        view1(a, s, 81, np.float64),  # forces
+        view1(a, s, 82, np.float64),  # act
+        view1(a, s, 83, np.float64),  # res
+        view1(a, s, 84, np.float64),  # knee
+        view1(a, s, 85, np.float64),  # v_in
+        view1(a, s, 86, np.float64),  # a_in
+        view1(a, s, 87, np.float64),  # vf
+        view1(a, s, 88, np.float64),  # af
+        view1(a, s, 89, np.float64),  # ti
+        view2(a, s, 90, np.float64),  # dW
+        view2(a, s, 91, np.float64),  # d_Mb
+        view2(a, s, 92, np.float64),  # d_Nb
+        sc[13] != 0.0,  # has_table
+        sc[14] != 0.0,  # has_geo
+        sc[15] != 0.0,  # tf_given
+        sc[16] != 0.0,  # dyn_given
     )
 
 
 @numba.njit(cache=True, nogil=True)
 def tick_self(solve, p):  # type: ignore[no-untyped-def]
     """:func:`online.tick.tick` with everything, its per-call inputs (q, Fe, Pe, Me) included, in one :attr:`online.packing.Pack.table`."""
-    sc = tview1(p, 83, np.float64)
+    sc = tview1(p, 93, np.float64)
     return tick(
-        tview1(p, 84, np.float64),  # q
-        tview1(p, 85, np.float64),  # Fe
-        tview1(p, 86, np.float64),  # Pe
-        tview1(p, 87, np.float64),  # Me
+        tview1(p, 94, np.float64),  # q
+        tview1(p, 95, np.float64),  # Fe
+        tview1(p, 96, np.float64),  # Pe
+        tview1(p, 97, np.float64),  # Me
         solve,
         int(sc[0]),  # t_kn
         sc[1],  # t_klo
@@ -194,38 +205,49 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview2(p, 51, np.float64),  # g_mv_c
         tview2(p, 52, np.float64),  # g_mv_d
         int(sc[11]),  # g_mv_vcol
-        tview2(p, 53, np.float64),  # g_P
-        tview2(p, 54, np.float64),  # g_dP
-        tview1(p, 55, np.bool_),  # g_active
-        tview1(p, 56, np.float64),  # g_g
-        tview2(p, 57, np.float64),  # g_s
-        tview1(p, 58, np.float64),  # q_full
-        tview1(p, 59, np.float64),  # pose
-        tview1(p, 60, np.float64),  # tf
-        tview3(p, 61, np.float64),  # Rw
-        tview2(p, 62, np.float64),  # ow
-        tview2(p, 63, np.float64),  # work
-        tview2(p, 64, np.float64),  # C
-        tview2(p, 65, np.float64),  # T
-        tview1(p, 66, np.float64),  # L
-        tview1(p, 67, np.float64),  # wk
-        tview1(p, 68, np.float64),  # d
-        tview1(p, 69, np.float64),  # buf
-        tview1(p, 70, np.float64),  # tau
-        tview1(p, 71, np.float64),  # forces
-        tview1(p, 72, np.float64),  # act
-        tview1(p, 73, np.float64),  # res
-        tview1(p, 74, np.float64),  # knee
-        tview1(p, 75, np.float64),  # v_in
-        tview1(p, 76, np.float64),  # a_in
-        tview1(p, 77, np.float64),  # vf
-        tview1(p, 78, np.float64),  # af
-        tview1(p, 79, np.float64),  # ti
-        tview2(p, 80, np.float64),  # dW
-        tview2(p, 81, np.float64),  # d_Mb
-        tview2(p, 82, np.float64),  # d_Nb
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        tview2(p, 53, np.int64),  # g_wr_int
+        tview2(p, 54, np.float64),  # g_wr_par
+        tview3(p, 55, np.float64),  # g_wr_frame
+        tview1(p, 56, np.int64),  # g_pw_start
+        tview2(p, 57, np.int64),  # g_pw_int
+        int(sc[12]),  # g_wr_nodes
+        tview2(p, 58, np.float64),  # g_P
+        tview2(p, 59, np.float64),  # g_dP
+        tview1(p, 60, np.bool_),  # g_active
+        tview1(p, 61, np.float64),  # g_g
+        tview2(p, 62, np.float64),  # g_s
+        tview3(p, 63, np.float64),  # g_wf
+        tview2(p, 64, np.float64),  # g_nd_pos
+        tview2(p, 65, np.int64),  # g_nd_int
+        tview1(p, 66, np.float64),  # g_nd_arc
+        tview2(p, 67, np.float64),  # g_wT
+        tview1(p, 68, np.float64),  # q_full
+        tview1(p, 69, np.float64),  # pose
+        tview1(p, 70, np.float64),  # tf
+        tview3(p, 71, np.float64),  # Rw
+        tview2(p, 72, np.float64),  # ow
+        tview2(p, 73, np.float64),  # work
+        tview2(p, 74, np.float64),  # C
+        tview2(p, 75, np.float64),  # T
+        tview1(p, 76, np.float64),  # L
+        tview1(p, 77, np.float64),  # wk
+        tview1(p, 78, np.float64),  # d
+        tview1(p, 79, np.float64),  # buf
+        tview1(p, 80, np.float64),  # tau
+        tview1(p, 81, np.float64),  # forces
+        tview1(p, 82, np.float64),  # act
+        tview1(p, 83, np.float64),  # res
+        tview1(p, 84, np.float64),  # knee
+        tview1(p, 85, np.float64),  # v_in
+        tview1(p, 86, np.float64),  # a_in
+        tview1(p, 87, np.float64),  # vf
+        tview1(p, 88, np.float64),  # af
+        tview1(p, 89, np.float64),  # ti
+        tview2(p, 90, np.float64),  # dW
+        tview2(p, 91, np.float64),  # d_Mb
+        tview2(p, 92, np.float64),  # d_Nb
+        sc[13] != 0.0,  # has_table
+        sc[14] != 0.0,  # has_geo
+        sc[15] != 0.0,  # tf_given
+        sc[16] != 0.0,  # dyn_given
     )

@@ -68,11 +68,15 @@ def test_moving_points_derivative_matches_finite_differences(limb_model, paths):
     assert np.abs(-(Lp - Lm) / (2 * h) - C[k]).max() < 1e-7
 
 
-def test_unsupported_paths_are_refused(limb_model):
+def test_unsupported_paths_are_refused(limb_model, monkeypatch):
+    import limb.functions
+
     paths = MusclePaths(limb_model)
-    paths._wrapped = [0]  # as if a muscle wrapped
+    # as if a moving point's function were not a piecewise cubic
+    monkeypatch.setattr(limb.functions, "as_piecewise_cubic", lambda f: None)
     assert not GeometryArrays.supported(paths)
-    with pytest.raises(ValueError, match="^the compiled geometry needs paths without wrapping"):
+    with pytest.raises(ValueError, match="^the compiled geometry needs moving path points whose "
+                       "functions are piecewise cubic"):
         GeometryArrays.from_paths(paths)
     assert math.isfinite(COND_TOL)
 
