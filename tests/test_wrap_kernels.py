@@ -314,3 +314,50 @@ def test_wrapping_model_runs_the_compiled_tick(wrap_model, solver):
     out, ref = fast.run(Q, F, P, M), slow.run(Q, F, P, M)
     assert np.array_equal(out.flags, ref.flags)
     assert np.abs(out.forces - ref.forces).max() < 1e-6 * max(1.0, np.abs(ref.forces).max())
+
+
+def test_wrapping_model_with_a_table_in_and_out_of_band(wrap_model, tmp_path):
+    """With a (small) table: in band the lookup, out of the band and the model's range the
+    compiled wrapping, every tick compiled; flags and forces as the Python reference; the
+    floating-base (tau_full) and full dynamic steps too."""
+    import dataclasses
+
+    from limb.conventions import FLAG_OUT_OF_BAND, FLAG_OUT_OF_RANGE
+    from offline_tables.fdof import generic_squat
+    from offline_tables.table import BuildSettings, build_table
+    from online.table import CoefficientTable
+
+    fd = dataclasses.replace(generic_squat(wrap_model.coordinates),
+                             knee_range=(math.radians(80.0), math.radians(100.0)))
+    build_table(wrap_model, fd, tmp_path / "t.npz", progress=False,
+                settings=BuildSettings(knee_step=math.radians(10.0), check_points=0,
+                                       refinements=0, axis_tolerance=0.0))
+    table = CoefficientTable.load(tmp_path / "t.npz", wrap_model)
+    fast = ForceEstimator(wrap_model, table)
+    slow = ForceEstimator(wrap_model, table, compiled=False)
+    assert fast.fast_tick is not None
+    tbl, mode = fast.fast_tick
+    Q = np.vstack([table.sample_in_band(np.random.default_rng(1), 4),
+                   np.radians([[40.0, 0, 0, 110.0, 20.0, 0],    # knee 110: out of the band
+                               [10.0, 5, -5, 40.0, 0.0, 3],     # knee 40: out of the band
+                               [40.0, 0, 0, 95.0, 60.0, 0]])])  # ankle 60: out of range
+    F, P, M = np.array([15.0, 240.0, -5.0]), np.array([0.1, -0.85, 0.1]), np.zeros(3)
+    v, a = np.full(wrap_model.n, 0.3), np.full(wrap_model.n, -1.0)
+    tf = np.linspace(-20.0, 20.0, wrap_model.nv)
+    seen = 0
+    for i, q in enumerate(Q):
+        ins = fast.inputs
+        ins["q"][:], ins["Fe"][:], ins["Pe"][:], ins["Me"][:] = q, F, P, M
+        assert not tick_self(mode, tbl) & NEED_DIRECT
+        for kw in ({}, {"v": v, "a": a}, {"tau_full": tf}):
+            args = () if "tau_full" in kw else (F, P, M)
+            r1 = fast.step(q, *args, **kw).copy()
+            r2 = slow.step(q, *args, **kw).copy()
+            assert r1.flags == r2.flags, (i, kw)
+            assert np.abs(fast.C - slow.C).max() < 1e-9  # (the table: float32 products)
+            scale = max(1.0, float(np.abs(r2.forces).max()))
+            assert np.abs(r1.forces - r2.forces).max() < 1e-8 * scale, (i, kw)
+            assert np.abs(r1.knee - r2.knee).max() < 1e-8 * max(1.0, np.abs(r2.knee).max())
+        seen |= r1.flags
+        assert bool(r1.flags & (FLAG_OUT_OF_BAND | FLAG_OUT_OF_RANGE)) == (i >= 4)
+    assert seen & FLAG_OUT_OF_BAND and seen & FLAG_OUT_OF_RANGE
