@@ -28,3 +28,26 @@ def report(out: Mapping[str, Any], as_json: bool, width: int = 34, fmt: str = ".
         return
     for k, v in out.items():
         print(f"{k:{width}s} {v:{fmt}}" if isinstance(v, float) else f"{k:{width}s} {v}")
+
+
+def wrapping_model(folder: Any) -> Any:
+    """gait2392 (``urdf/source``) with the wraps of ``tests/fixtures/wrapping/wrap_spec.json``
+    (a ``WrapCylinder`` for ``vas_int_r`` and ``rect_fem_r``, a ``WrapSphere`` for
+    ``med_gas_r``; their lengths checked against OpenSim 4.6) written as a model folder in
+    ``folder`` with the default model's four-bar (no fit), as ``limb build-model --osim``
+    does; returns its :class:`limb.model.LimbModel`."""
+    from pathlib import Path
+
+    from limb.model import LimbModel, default_model_dir
+    from limb.osim import load_osim
+    from offline_tables.model_build import build_model
+    from tools.opensim_wrap_reference import apply_wrap_spec
+
+    root = Path(__file__).resolve().parents[1]
+    folder = Path(folder)
+    spec = json.loads((root / "tests" / "fixtures" / "wrapping" / "wrap_spec.json").read_text())
+    osim = folder / "gait2392_wrapped.osim"
+    apply_wrap_spec(default_model_dir() / "source" / "gait2392_thelen2003muscle.osim", osim,
+                    spec)
+    build_model(load_osim(osim), folder / "model", fourbar=LimbModel().fourbar)
+    return LimbModel(folder / "model")

@@ -1,6 +1,7 @@
 """Benchmark: all muscles' lengths and coefficients C = -(dL/dq)^T at one configuration.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/muscle_geometry.py [--json] [--frames N]
+        [--model DIR]
 
 Times ``MusclePaths.at(q)`` (kinematics + four-bar + all 43 muscles' lengths and the 6 x 43
 coefficient matrix) at random configurations; median and p99 [us]. Side by side, when
@@ -8,6 +9,14 @@ coefficient matrix) at random configurations; median and p99 [us]. Side by side,
 on gait2392 (46 right-leg muscles x 6 coordinates), and the ratio. Target: p99 <= 100 us.
 ``compiled_*``: the same quantities by :class:`online.geometry.CompiledGeometry` (one compiled
 call, no Pinocchio; the online tick's direct path).
+
+Wrapping (``*_wrap_*``): the same two timings on a model whose paths wrap, ``--model DIR`` (a
+model folder) or by default gait2392 with the OpenSim-checked wraps of
+``tests/fixtures/wrapping`` (a cylinder for ``vas_int_r`` and ``rect_fem_r``, a sphere for
+``med_gas_r``): ``limb_wrap_*`` by ``MusclePaths.at`` (``limb.wrapping`` on Pinocchio),
+``compiled_wrap_*`` by the compiled geometry (``online.wrap_kernels``); ``wrap_active_fraction``
+is the fraction of the configurations where at least one wrap is on. Target: compiled p99 <= 25
+us.
 """
 
 from __future__ import annotations
@@ -30,11 +39,64 @@ sys.path.insert(0, str(ROOT))
 from benchmarks.common import percentile, report  # noqa: E402
 
 
+def _times(f, rows: list[np.ndarray]) -> list[float]:  # type: ignore[no-untyped-def]
+    """Per-call wall times [us] of ``f(q)`` over ``rows`` (after 200 warm-up calls)."""
+    for q in rows[:200]:
+        f(q)
+    ts = []
+    for q in rows:
+        t0 = time.perf_counter()
+        f(q)
+        ts.append((time.perf_counter() - t0) * 1e6)
+    return ts
+
+
+def wrap_timings(folder: str | None, frames: int) -> dict[str, object]:
+    """The ``*_wrap_*`` keys (module documentation)."""
+    import tempfile
+
+    from benchmarks.common import wrapping_model
+    from limb.model import LimbModel
+    from limb.muscleset import MuscleSet
+    from limb.osim import Muscle
+    from limb.paths import MusclePaths
+    from online.geometry import CompiledGeometry, GeometryArrays
+
+    with tempfile.TemporaryDirectory() as tmp:
+        model = LimbModel(folder) if folder else wrapping_model(tmp)
+    paths = MusclePaths(model)
+    wrapped = [k for k, m in enumerate(paths.muscles.muscles) if m.wraps]
+    out: dict[str, object] = {"wrap_model": folder or "gait2392 + tests/fixtures/wrapping",
+                              "wrap_muscles": len(wrapped)}
+    if not wrapped:
+        return out
+    bare = MusclePaths(model, MuscleSet(tuple(Muscle(*[getattr(m, f) for f in (
+        "name", "kind", "max_isometric_force", "optimal_fiber_length", "tendon_slack_length",
+        "pennation_angle", "points")], ()) for m in paths.muscles.muscles), ()))
+    rng = np.random.default_rng(1)
+    Q = rng.uniform(model.ranges[:, 0], model.ranges[:, 1], size=(frames, model.n))
+    rows = [np.ascontiguousarray(q) for q in Q]
+    on = [bool(np.any(paths.at(q).lengths[wrapped] > bare.at(q).lengths[wrapped] + 1e-6))
+          for q in rows[:500]]
+    out["wrap_active_fraction"] = float(np.mean(on))
+    ts = _times(paths.at, rows)
+    out["limb_wrap_p50_us"], out["limb_wrap_p99_us"] = statistics.median(ts), percentile(ts, 99)
+    if GeometryArrays.supported(paths):
+        cg = CompiledGeometry(paths)
+        ct = _times(cg.at, rows)
+        out["compiled_wrap_p50_us"] = statistics.median(ct)
+        out["compiled_wrap_p99_us"] = percentile(ct, 99)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--frames", type=int, default=5000)
     ap.add_argument("--opensim-frames", type=int, default=30)
+    ap.add_argument("--model", default=None,
+                    help="model folder for the *_wrap_* keys (default: gait2392 with the wraps "
+                    "of tests/fixtures/wrapping)")
     args = ap.parse_args()
 
     from limb.model import LimbModel, default_model_dir
@@ -73,6 +135,7 @@ def main() -> int:
             ct.append((time.perf_counter() - t0) * 1e6)
         out["compiled_p50_us"] = statistics.median(ct)
         out["compiled_p99_us"] = percentile(ct, 99)
+    out.update(wrap_timings(args.model, args.frames))
     try:
         from benchmarks.opensim_baseline import compute_moment_arm_times_ms, opensim_available
     except ImportError:  # pragma: no cover

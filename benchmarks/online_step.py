@@ -1,7 +1,7 @@
 """Benchmark: the online force-estimation tick, side by side with its baselines, in one run.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/online_step.py [--json] [--trial squat|walk]
-        [--samples N] [--no-opensim]
+        [--samples N] [--no-opensim] [--wrap-model DIR]
 
 Workloads (``--trial``):
 
@@ -23,6 +23,12 @@ and the dual QP):
   velocities and accelerations by finite differences), squat only;
 - ``step_closed_form``, ``step_dual``: :meth:`ForceEstimator.step` with the caller's arrays;
 - ``direct``: the closed form without a table (coefficients by the compiled geometry);
+- ``direct_wrap``: the same on a model whose paths wrap (``--wrap-model DIR``, by default
+  gait2392 with the OpenSim-checked wraps of ``tests/fixtures/wrapping``: a cylinder for
+  ``vas_int_r`` and ``rect_fem_r``, a sphere for ``med_gas_r``), the compiled wrapping
+  (``online.wrap_kernels``) inside the tick; ``direct_wrap_reference``: that model through the
+  Python reference (``compiled=False``: ``limb.paths``, ``limb.wrapping``, Pinocchio) on at
+  most 300 samples;
 - ``infeasible``: the dual QP on samples no muscle forces can meet (the squat's foot force x25:
   the compiled least-residual fallback), ``infeasible_qp``/``infeasible_daqp`` the same with
   ProxSuite and DAQP;
@@ -142,6 +148,9 @@ def main() -> int:
     ap.add_argument("--batch-samples", type=int, default=200_000)
     ap.add_argument("--table", default=None, help="table file (default: the cached default)")
     ap.add_argument("--no-opensim", action="store_true", help="skip the OpenSim baseline")
+    ap.add_argument("--wrap-model", default=None,
+                    help="model folder whose paths wrap, for the direct_wrap keys (default: "
+                    "gait2392 with the wraps of tests/fixtures/wrapping)")
     args = ap.parse_args()
 
     from limb.model import LimbModel
@@ -224,6 +233,17 @@ def main() -> int:
     direct = Session(model, None)
     ts = time_session(direct, filler(direct, kind, Q, F, P, M, TF), min(N, 1000))
     out["direct_p50_us"], out["direct_p99_us"] = p50_p99(ts)
+    import tempfile
+
+    from benchmarks.common import wrapping_model
+
+    with tempfile.TemporaryDirectory() as tmp:
+        wmodel = LimbModel(args.wrap_model) if args.wrap_model else wrapping_model(tmp)
+    for key, compiled, n_w in (("direct_wrap", True, min(N, 1000)),
+                               ("direct_wrap_reference", False, min(N, 300))):
+        ws = Session(wmodel, None, compiled=compiled)
+        ts = time_session(ws, filler(ws, kind, Q, F, P, M, TF), n_w)
+        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts)
     del Fd, Pd, Md
 
     # scipy SLSQP on the same per-frame QP (coefficients and tau from the estimator)
@@ -297,6 +317,8 @@ def main() -> int:
             out["opensim_so_ms_per_frame"] = None
     out["slsqp_over_qp"] = out["slsqp_p50_us"] / out["qp_p50_us"]  # type: ignore[operator]
     out["direct_over_closed_form"] = out["direct_p50_us"] / out["closed_form_p50_us"]  # type: ignore[operator]
+    out["direct_wrap_reference_over_compiled"] = (out["direct_wrap_reference_p50_us"]  # type: ignore[operator]
+                                                  / out["direct_wrap_p50_us"])
     report(out, args.json)
     return 0
 

@@ -38,7 +38,8 @@ def test_online_step_benchmark_keys() -> None:
                 "batch_samples_per_s", "direct_p50_us", "slsqp_p50_us", "dual_p50_us",
                 "dual_p99_us", "daqp_p50_us", "dynamic_p50_us", "dynamic_p99_us",
                 "step_closed_form_p50_us", "infeasible_p50_us", "infeasible_p99_us",
-                "batch_dual_samples_per_s"):
+                "batch_dual_samples_per_s", "direct_wrap_p50_us", "direct_wrap_p99_us",
+                "direct_wrap_reference_p50_us"):
         assert d[key] > 0, key
     assert 0.5 < d["in_band_fraction"] <= 1.0  # the squat is mostly in the default band
     assert d["infeasible_fraction_flagged"] == 1.0  # x25 the foot force: every tick flagged
@@ -56,6 +57,8 @@ def test_muscle_geometry_benchmark_keys() -> None:
     d = _run("muscle_geometry.py", "--frames", "300", "--opensim-frames", "2")
     assert 0 < d["limb_p50_us"] <= d["limb_p99_us"]
     assert 0 < d["compiled_p50_us"] <= d["compiled_p99_us"]
+    assert d["wrap_muscles"] == 3 and d["wrap_active_fraction"] > 0.2
+    assert 0 < d["limb_wrap_p50_us"] and 0 < d["compiled_wrap_p50_us"] <= d["compiled_wrap_p99_us"]
 
 
 def test_replay_benchmark_runs() -> None:
