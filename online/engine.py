@@ -10,9 +10,9 @@ generated :func:`online.tick_packed.tick_packed` with ``engine.pack``; the batch
 the same bundles (``*bundle.args()``).
 
 The compiled path is available when the table or the compiled geometry can serve a sample
-(:attr:`TickEngine.available`); samples that neither can (paths that wrap, out of the band)
-come back with :data:`online.tick.NEED_DIRECT` for the Python reference
-(:mod:`online.reference`).
+(:attr:`TickEngine.available`; the compiled geometry covers paths that wrap); samples that
+neither can (moving points whose functions are not piecewise cubic, out of the band) come back
+with :data:`online.tick.NEED_DIRECT` for the Python reference (:mod:`online.reference`).
 """
 
 from __future__ import annotations

@@ -12,8 +12,9 @@ moment ``M`` [N m] on the foot, all in the world frame):
 4. knee internal forces from the tibia's free body (:mod:`online.knee`).
 
 Steps 1-2 (and 3-4 for the closed form) run in one compiled call (:mod:`online.tick`, wired
-by :class:`online.engine.TickEngine`); samples it cannot serve (muscle paths that wrap, out of
-the band) go through the Python reference (:mod:`online.reference`). Trials
+by :class:`online.engine.TickEngine`; paths that wrap included); samples it cannot serve (moving
+points whose functions are not piecewise cubic, out of the band) go through the Python
+reference (:mod:`online.reference`). Trials
 (:meth:`ForceEstimator.run`) run the compiled, parallel batch for the closed form
 (:func:`online.batch.run_batch`) for the closed form and the dual QP, and the step otherwise.
 

@@ -10,12 +10,12 @@ instead of the compiled kernels:
   accelerations minus the inertial forces ``rnea(q, v_full, a_full) - g``, ``v_full = G v``,
   ``a_full = G a + p''(theta) v_knee^2``), mapped ``tau = -G^T tau_full``;
 - the coefficients ``C``, ``C_txy``, ``L`` from the table (:meth:`CoefficientTable.lookup`) or,
-  out of its band or without one, from :meth:`limb.paths.MusclePaths.compute` (Pinocchio; the
-  only path for muscles that wrap).
+  out of its band or without one, from :meth:`limb.paths.MusclePaths.compute` (Pinocchio and
+  :mod:`limb.wrapping`).
 
 It writes into the same :class:`online.tick.TickBuffers` as the compiled tick, so the solve and
-the knee split that follow are shared. About 100 us per sample; the compiled tick is tested
-against it.
+the knee split that follow are shared. About 100 us per sample (several hundred with
+wrapping); the compiled tick is tested against it.
 """
 
 from __future__ import annotations
