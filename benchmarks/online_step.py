@@ -51,6 +51,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -199,7 +200,9 @@ def main() -> int:
                              ("qp", "qp", 1), ("daqp", "daqp", 1)):
         s = sessions[key] = Session(model, table, solver=solver)
         ts = time_session(s, filler(s, kind, Q, F, P, M, TF), N, rep).reshape(rep, -1)
-        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
+        # (no sample in band, e.g. the walk on the default table: set from *_all_* below)
+        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = (p50_p99(ts[:, inband].ravel())
+                                                      if inband.any() else (math.nan, math.nan))
         out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = p50_p99(ts.ravel())
         out[f"{key}_max_us"] = float(ts.max())
 
