@@ -86,7 +86,7 @@ def rad(x: float) -> float:
 # ----------------------------------------------------------------------------- per-sample flags
 # A bit mask per output row of the force estimation (``flags`` column of ``limb estimate``,
 # :attr:`online.results.StepResult.flags`): a sample is never dropped silently; its row carries
-# the reasons it is not a plain result. Bits 10-11 are internal to the compiled tick. A NaN
+# the reasons it is not a plain result. Bits 20-21 are internal to the compiled tick. A NaN
 # output always carries a flag: FLAG_NONFINITE / FLAG_IMPLAUSIBLE / FLAG_KNEE (nothing
 # computed), FLAG_SOLVER (the solve, or any output, came out non-finite).
 

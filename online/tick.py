@@ -43,11 +43,11 @@ __all__ = ["NEED_DIRECT", "PRE_FAILED", "SOLVE_CLOSED_FORM", "SOLVE_DUAL", "SOLV
 
 FloatArray = NDArray[np.float64]
 
-NEED_DIRECT = 1 << 10
+NEED_DIRECT = 1 << 20
 """:func:`tick` could not use the table (out of range or band) and has no compiled geometry:
 the caller computes ``C``."""
 
-PRE_FAILED = 1 << 11
+PRE_FAILED = 1 << 21
 """:func:`tick` stopped at its input checks (non-finite or implausible input, or the four-bar
 cannot close): nothing was computed. (A ``KNEE`` flag without it comes from the knee split of a
 computed sample, whose outputs stand.)"""
