@@ -277,3 +277,23 @@ def test_a_table_build_checks_its_output_extension_before_any_work(limb_model, t
                        r"supported extensions are: \.npz, \.json$"):
         build_table(limb_model, None, out, progress=lambda *a: said.append(a))
     assert said == [] and not out.exists()
+
+
+def test_limb_estimate_strict_refuses_a_flagged_trial(tmp_path, capsys):
+    L = read_storage(SQUAT / "squat_6kg_loads.mot")
+    data = L.data.copy()
+    data[5, L.labels.index("ground_force_vy")] = 1e12  # one implausible sample
+    loads = tmp_path / "loads.mot"
+    write_storage(loads, L.labels, L.time, data)
+    out = tmp_path / "out.sto"
+    args = ["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",
+            str(loads), "-o", str(out)]
+    rc = main([*args, "--strict"])
+    err = capsys.readouterr().err
+    assert rc == 2 and not out.exists()
+    assert err.startswith(f"limb: error: --strict: 1 of {L.n_rows} samples are flagged, the "
+                          f"first at t = {L.time[5]:.6g} s: implausible (all: ok 1000 of 1001")
+    assert main(args) == 0 and out.exists()  # without: written, flagged
+    assert main(["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"),
+                 "--external-loads", str(SQUAT / "squat_6kg_loads.mot"), "--strict", "-o",
+                 str(tmp_path / "ok.sto")]) == 0  # bounds alone is not a flag for --strict

@@ -23,7 +23,14 @@ from pathlib import Path
 from typing import Any
 
 from limb.app.commands.args import lock_argument
-from limb.conventions import FLAGS, MAX_FOOT_FORCE, MAX_FOOT_TORQUE, MAX_POINT_DISTANCE
+from limb.conventions import (
+    FLAGS,
+    FLAGS_INFORMATIONAL,
+    MAX_FOOT_FORCE,
+    MAX_FOOT_TORQUE,
+    MAX_POINT_DISTANCE,
+    describe_flags,
+)
 from limb.errors import DataFileError, InputError
 
 
@@ -59,6 +66,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-patella", dest="patella", action="store_false",
                    help="apply the quadriceps' last path segments to the tibia as they are "
                         "(default: through their patellar links, online.patella)")
+    p.add_argument("--strict", action="store_true",
+                   help="refuse the trial (exit 2, no output) if any sample carries a flag "
+                        "other than the informational bounds (default: flag and count them)")
     p.add_argument("--no-unit-check", dest="unit_check", action="store_false",
                    help="do not refuse kinematics whose angles look like the other unit than "
                         "their header's inDegrees says")
@@ -114,6 +124,15 @@ def _run(args: argparse.Namespace) -> int:
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
                          body=args.body, patella=args.patella, table_text=table_text,
                          source=args.kinematics, unit_check=args.unit_check)
+    if args.strict:
+        bad = np.flatnonzero(res.batch.flags & ~FLAGS_INFORMATIONAL)
+        if bad.size:
+            i = int(bad[0])
+            raise InputError(
+                f"--strict: {bad.size} of {res.time.shape[0]} samples are flagged, the first at "
+                f"t = {res.time[i]:.6g} s: {', '.join(describe_flags(int(res.batch.flags[i])))}"
+                f" (all: {summarise_flags(res.batch.flags)}); drop --strict to write them "
+                "flagged")
     labels, data = res.columns()
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))
