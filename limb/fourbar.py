@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -234,6 +235,10 @@ class FourBar:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> FourBar:
+        """A :class:`FourBar` from :meth:`to_dict`'s keys; with a ``path`` entry, the
+        :class:`SplineKnee` whose tibia follows the model's own knee functions."""
+        if "path" in d:
+            return SplineKnee.from_dict(d)
         try:
             return cls(tuple(d["A"]), tuple(d["B"]), tuple(d["c"]),  # type: ignore[arg-type]
                        tuple(d["d"]), float(d["l_a"]), float(d["l_p"]),  # type: ignore[arg-type]
@@ -241,3 +246,97 @@ class FourBar:
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFileError(f"four-bar parameters malformed: {exc!r}; expected keys "
                                  "A, B, c, d, l_a, l_p, sigma") from None
+
+
+@dataclass(frozen=True)
+class SplineKnee(FourBar):
+    """A knee whose tibia follows the source model's own knee functions (OpenSim gait2392's
+    ``knee_r`` translations, SimmSplines of ``knee_angle_r = -theta``), with the four-bar kept
+    for the cruciate ligaments' attachments and directions:
+
+        p(theta) = (t_x(-theta), t_y(-theta)),   p' = -(t_x', t_y'),   p'' = (t_x'', t_y''),
+        C(theta) = p + R c,   D(theta) = p + R d                          (femur frame [m])
+
+    The four-bar's links then keep their lengths only approximately (the fit's residual, under
+    1 mm for gait2392; :attr:`FourBarPose.residual` reports it): they are the ligaments' lines of
+    action, not the joint's kinematics. Muscle lengths and moment arms are then those of the
+    OpenSim model (its ``computeMomentArm`` to round-off), where the fitted four-bar's differ by
+    2-3 mm for the gastrocnemii and hamstrings in gait (``tests/test_opensim_rra_so.py``).
+
+    Parameters
+    ----------
+    A, B, c, d, l_a, l_p, sigma : the four-bar (:class:`FourBar`), for the cruciates.
+    tx, ty : the tibia origin's x and y in the femur frame [m] as exact piecewise cubics of
+        OpenSim's knee angle [rad] (:func:`limb.functions.as_piecewise_cubic`).
+    """
+
+    tx: Any = None
+    ty: Any = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        from limb.functions import PiecewiseCubic
+
+        if not (isinstance(self.tx, PiecewiseCubic) and isinstance(self.ty, PiecewiseCubic)):
+            raise ModelFileError("a spline knee needs tx and ty as piecewise cubics (SimmSpline, "
+                                 "NaturalCubicSpline, PiecewiseLinear or a Multiplier of one)")
+
+    def pose(self, theta: float) -> FourBarPose:
+        """The tibia pose at flexion ``theta`` [rad] from the knee functions."""
+        tx, ty = self.tx, self.ty
+        x = -theta
+        px, py = float(tx.value(x)), float(ty.value(x))
+        dpx, dpy = -float(tx.d1(x)), -float(ty.d1(x))
+        ddpx, ddpy = float(tx.d2(x)), float(ty.d2(x))
+        cs, sn = math.cos(theta), math.sin(theta)
+        cx, cy = self.c
+        dx, dy = self.d
+        Cx, Cy = px + cs * cx + sn * cy, py - sn * cx + cs * cy
+        Dx, Dy = px + cs * dx + sn * dy, py - sn * dx + cs * dy
+        res = max(abs(math.hypot(Cx - self.A[0], Cy - self.A[1]) - self.l_a),
+                  abs(math.hypot(Dx - self.B[0], Dy - self.B[1]) - self.l_p))
+        return FourBarPose(theta, (px, py), (dpx, dpy), (ddpx, ddpy), (Cx, Cy), (Dx, Dy), res)
+
+    def positions(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Tibia origin ``p(theta)`` [m] for an array of flexion angles, shape (n, 2)."""
+        x = -np.asarray(theta, dtype=float)
+        return np.stack([np.asarray(self.tx.value(x), dtype=float),
+                         np.asarray(self.ty.value(x), dtype=float)], axis=-1)
+
+    def four_bar(self) -> FourBar:
+        """The fitted four-bar alone (its own closed-form kinematics)."""
+        return FourBar(self.A, self.B, self.c, self.d, self.l_a, self.l_p, self.sigma)
+
+    def to_dict(self) -> dict[str, object]:
+        d = super().to_dict()
+        d["path"] = {"coordinate": "knee_angle (= -knee_flexion)",
+                     "x": self.tx.to_dict(), "y": self.ty.to_dict()}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> SplineKnee:
+        from limb import functions as fn
+
+        base = FourBar.from_dict({k: v for k, v in d.items() if k != "path"})
+        try:
+            path = d["path"]
+            tx = fn.as_piecewise_cubic(fn.from_dict(path["x"]))  # type: ignore[index]
+            ty = fn.as_piecewise_cubic(fn.from_dict(path["y"]))  # type: ignore[index]
+        except (KeyError, TypeError) as exc:
+            raise ModelFileError(f"spline knee 'path' malformed: {exc!r}; expected keys x, y "
+                                 "(functions of the knee angle)") from None
+        return cls(base.A, base.B, base.c, base.d, base.l_a, base.l_p, base.sigma, tx, ty)
+
+    @classmethod
+    def from_functions(cls, fourbar: FourBar, fx: object, fy: object) -> SplineKnee:
+        """A spline knee from a fitted four-bar and the model's knee translation functions
+        (:mod:`limb.functions`, of OpenSim's knee angle)."""
+        from limb import functions as fn
+
+        tx, ty = fn.as_piecewise_cubic(fx), fn.as_piecewise_cubic(fy)  # type: ignore[arg-type]
+        if tx is None or ty is None:
+            raise ModelFileError("the knee translation functions are not piecewise cubics "
+                                 "(SimmSpline, NaturalCubicSpline, PiecewiseLinear, Linear, "
+                                 "Constant or a Multiplier of one); use the four-bar knee")
+        return cls(fourbar.A, fourbar.B, fourbar.c, fourbar.d, fourbar.l_a, fourbar.l_p,
+                   fourbar.sigma, tx, ty)

@@ -243,6 +243,73 @@ class LimbModel:
         """
         return self._index
 
+    @property
+    def body_mass(self) -> float | None:
+        """The whole subject's mass [kg] of the source model (``body_mass_kg`` of the model
+        description: every body of the ``.osim``, both legs and the trunk), or ``None`` when the
+        description does not state it."""
+        v = self.description.meta.get("body_mass_kg")
+        return None if v is None else float(v)  # type: ignore[arg-type]
+
+    def locked_rows(self) -> tuple[tuple[str, ...], FloatArray]:
+        """The equilibrium rows of the joints the limb welds that muscles cross (the model
+        description's ``locked_joints``: gait2392's ``mtp``): for each, the muscles' moment arms
+        ``r_k = -dL_k/d alpha`` [m] about its axis at zero angle. With the toes welded, a muscle
+        that crosses the mtp still loads it: OpenSim's static optimisation balances the
+        ``mtp_angle_r`` equation with those muscles; the bounded solvers can too
+        (``ForceEstimator(..., locked_joints=True)``).
+
+        Only path segments from a point on the joint's parent to a point on its child (or back)
+        cross it, so the rows are constant (checked: every crossing segment must join the two
+        bodies directly).
+
+        Returns
+        -------
+        (names, R) : the locked coordinates' names and ``R`` (e, m) [m].
+
+        Raises
+        ------
+        ModelFileError : a malformed ``locked_joints`` entry, or a muscle whose path jumps over
+            the parent to the child (its moment arm would depend on the coordinates).
+        """
+        import pinocchio
+
+        entries = self.description.meta.get("locked_joints") or []
+        names: list[str] = []
+        rows: list[FloatArray] = []
+        for e in entries:  # type: ignore[attr-defined]
+            try:
+                parent, child = str(e["parent"]), str(e["child"])
+                O = np.asarray(e["origin"], dtype=float)
+                o = np.asarray(e["orientation"], dtype=float)
+                axis = np.asarray(e["axis"], dtype=float)
+                coord = str(e["coordinate"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise ModelFileError(f"locked_joints entry malformed: {exc!r}; expected keys "
+                                     "parent, child, origin, orientation, axis, coordinate") \
+                    from None
+            R = (pinocchio.utils.rotate("x", o[0]) @ pinocchio.utils.rotate("y", o[1])
+                 @ pinocchio.utils.rotate("z", o[2]))
+            r = np.zeros(len(self.muscles.muscles))
+            for k, mus in enumerate(self.muscles.muscles):
+                pts = mus.points
+                for a, b in zip(pts[:-1], pts[1:], strict=True):
+                    if (a.body == child) == (b.body == child):
+                        continue
+                    inner, outer = (b, a) if b.body == child else (a, b)
+                    if outer.body != parent:
+                        raise ModelFileError(
+                            f"muscle {mus.name}: the segment {outer.name} -> {inner.name} "
+                            f"crosses {coord} from {outer.body}, not from {parent}; its "
+                            "moment arm about the locked joint is not constant")
+                    X = O + R @ np.asarray(inner.location, dtype=float)
+                    u = X - np.asarray(outer.location, dtype=float)
+                    r[k] -= float(u @ np.cross(axis, X - O)) / float(np.linalg.norm(u))
+            names.append(coord)
+            rows.append(r)
+        m = len(self.muscles.muscles)
+        return tuple(names), np.array(rows, dtype=float).reshape(len(rows), m)
+
     # ------------------------------------------------------------------ names and checks
     def coordinate_index(self, name: str) -> int:
         """The position of coordinate ``name`` in ``q``.

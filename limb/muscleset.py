@@ -2,9 +2,11 @@
 
 A muscle set is written once from an ``.osim`` file (:func:`from_osim`) and read by the limb
 model. It holds, per muscle, ``max_isometric_force`` [N], ``optimal_fiber_length`` [m],
-``tendon_slack_length`` [m], ``pennation_angle`` [rad], the path points (fixed, conditional,
-moving; body-frame locations [m], OpenSim coordinate names and ranges [rad]) and the wrap
-references; and the wrap objects.
+``tendon_slack_length`` [m], ``pennation_angle`` [rad] (at the optimal fibre length), the
+curve parameters of the muscle's model (``properties``, optional: OpenSim's names, e.g.
+Thelen 2003's ``KshapeActive``, ``Af``, ``Flen``, ``max_contraction_velocity``), the path
+points (fixed, conditional, moving; body-frame locations [m], OpenSim coordinate names and
+ranges [rad]) and the wrap references; and the wrap objects.
 
 Cross-sectional area
     ``A_i = F_max,i / sigma`` [m^2] with the specific tension ``sigma`` of
@@ -103,12 +105,16 @@ def _point_to_dict(p: PathPoint) -> dict[str, object]:
 
 
 def _muscle_to_dict(m: Muscle) -> dict[str, object]:
-    return {"name": m.name, "type": m.kind, "max_isometric_force": m.max_isometric_force,
-            "optimal_fiber_length": m.optimal_fiber_length,
-            "tendon_slack_length": m.tendon_slack_length, "pennation_angle": m.pennation_angle,
-            "points": [_point_to_dict(p) for p in m.points],
-            "wraps": [{"wrap_object": w.wrap_object, "method": w.method, "range": list(w.range)}
-                      for w in m.wraps]}
+    d: dict[str, object] = {
+        "name": m.name, "type": m.kind, "max_isometric_force": m.max_isometric_force,
+        "optimal_fiber_length": m.optimal_fiber_length,
+        "tendon_slack_length": m.tendon_slack_length, "pennation_angle": m.pennation_angle,
+        "points": [_point_to_dict(p) for p in m.points],
+        "wraps": [{"wrap_object": w.wrap_object, "method": w.method, "range": list(w.range)}
+                  for w in m.wraps]}
+    if m.properties:
+        d["properties"] = dict(m.properties)
+    return d
 
 
 def _wrap_to_dict(w: WrapObject) -> dict[str, object]:
@@ -149,7 +155,9 @@ def from_dict(d: dict[str, object], where: str = "muscle set") -> MuscleSet:
             muscles.append(Muscle(md["name"], md.get("type", ""), float(md["max_isometric_force"]),
                                   float(md["optimal_fiber_length"]),
                                   float(md["tendon_slack_length"]),
-                                  float(md["pennation_angle"]), tuple(pts), wraps))
+                                  float(md["pennation_angle"]), tuple(pts), wraps,
+                                  tuple((str(k), float(v))
+                                        for k, v in md.get("properties", {}).items())))
         wraps_o = tuple(WrapObject(
             w["name"], w["kind"], w["body"], _t3(w["translation"]), _t3(w["xyz_body_rotation"]),
             float(w["radius"]), float(w["length"]), _t3(w["dimensions"]), w["quadrant"],

@@ -246,6 +246,15 @@ class PathWrap:
     range: tuple[int, int]
 
 
+MUSCLE_PROPERTIES: dict[str, tuple[str, ...]] = {
+    "Thelen2003Muscle": ("max_contraction_velocity", "FmaxTendonStrain", "FmaxMuscleStrain",
+                         "KshapeActive", "KshapePassive", "Af", "Flen",
+                         "fv_linear_extrap_threshold"),
+    "Millard2012EquilibriumMuscle": ("max_contraction_velocity",),
+}
+"""The curve parameters read per muscle class (OpenSim's property names)."""
+
+
 @dataclass(frozen=True)
 class Muscle:
     name: str
@@ -256,6 +265,17 @@ class Muscle:
     pennation_angle: float
     points: tuple[PathPoint, ...]
     wraps: tuple[PathWrap, ...]
+    properties: tuple[tuple[str, float], ...] = ()
+    """The curve parameters of the muscle's own model, as ``(name, value)`` pairs with OpenSim's
+    property names (:data:`MUSCLE_PROPERTIES`; e.g. ``max_contraction_velocity`` [l0/s],
+    Thelen 2003's ``KshapeActive``, ``Af``, ``Flen``), where the file has them."""
+
+    def property(self, name: str, default: float) -> float:
+        """The value of curve parameter ``name`` (OpenSim's property name), or ``default``."""
+        for k, v in self.properties:
+            if k == name:
+                return v
+        return default
 
 
 @dataclass(frozen=True)
@@ -483,9 +503,14 @@ def _read_muscle(rd: _Reader, m: _Node, coordinates: dict[str, Coordinate]) -> M
     fmax = rd.float(m, "max_isometric_force")
     lopt = rd.float(m, "optimal_fiber_length")
     lts = rd.float(m, "tendon_slack_length")
-    penn = rd.float(m, "pennation_angle", "0")
+    penn = rd.float(m, "pennation_angle_at_optimal",
+                    rd.text(m, "pennation_angle", "0"))
     for label, v in (("max_isometric_force", fmax), ("optimal_fiber_length", lopt),
                      ("tendon_slack_length", lts)):
         if v <= 0:
             raise rd.err(m, f"<{label}> must be > 0, got {v}")
-    return Muscle(name, m.tag, fmax, lopt, lts, penn, tuple(pts), tuple(wraps))
+    props = []
+    for tag in MUSCLE_PROPERTIES.get(m.tag, ()):
+        if m.find(tag) is not None:
+            props.append((tag, rd.float(m, tag)))
+    return Muscle(name, m.tag, fmax, lopt, lts, penn, tuple(pts), tuple(wraps), tuple(props))

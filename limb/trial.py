@@ -277,7 +277,9 @@ class PreparedTrial:
     Q : (N, n) the leg's coordinates [rad] (filtered with ``dynamic``).
     force, point, moment : (N, 3) foot load on the kinematics times, world frame [N], [m],
         [N m] (NaN outside the loads' span: flagged rows).
-    V, A : (N, n) velocities and accelerations (fixed base with ``dynamic``), else ``None``.
+    V, A : (N, n) velocities and accelerations (fixed base with ``dynamic``; a floating-base
+        trial keeps ``V`` with ``dynamic``, for the muscles' speeds: its inertia is in
+        ``tau_full``), else ``None``.
     tau_full : (N, nv) the leg's open-chain generalized forces (floating base), else ``None``.
     pelvis_load : (N, 6) the rest of the body's load on the pelvis (floating base) [N m, N].
     coordinates : the names of ``Q``'s columns.
@@ -383,8 +385,9 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
             Vf = Af = np.zeros_like(Qf)
         fd = idyn(fl, leg, Qf, Vf, Af, F, P, M, body)
         cols = [fl.coordinates.index(c) for c in leg.coordinates]
-        return PreparedTrial(t, Qf[:, cols], F, P, M, None, None, fd.tau_full, fd.pelvis_load,
-                             leg.coordinates, tuple(notes), f"{kind}, floating base")
+        return PreparedTrial(t, Qf[:, cols], F, P, M, Vf[:, cols] if dynamic else None, None,
+                             fd.tau_full, fd.pelvis_load, leg.coordinates, tuple(notes),
+                             f"{kind}, floating base")
     Q = trial_coordinates(kinematics, leg.coordinates)
     V = A = None
     if dynamic:

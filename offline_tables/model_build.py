@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from limb.errors import ModelFileError
-from limb.fourbar import FourBar
+from limb.fourbar import FourBar, SplineKnee
 from limb.io.atomic import atomic_write
 from limb.markers import MARKER_SET_FILE, MarkerSet, marker_set_from_osim
 from limb.model import DEFAULT_MODEL_FILE, MODEL_FORMAT, MODEL_FORMAT_VERSION
@@ -62,9 +62,50 @@ def fit_knee_to_osim(osim: OsimModel, lo_deg: float = 0.0, hi_deg: float = 120.0
     return fit_fourbar(th, knee_reference(osim, th))
 
 
+KNEE_KINEMATICS = ("fourbar", "osim")
+"""``build_model``'s knee kinematics: the fitted four-bar's closed form, or the source model's
+own knee functions (:class:`limb.fourbar.SplineKnee`, the four-bar kept for the cruciates)."""
+
+
+def locked_joint(osim: OsimModel, child: str) -> dict[str, object]:
+    """The record of a joint the limb welds (``mtp``: toes on the calcaneus) for the
+    equilibrium row of the muscles that cross it (:meth:`limb.model.LimbModel.locked_rows`):
+    its coordinate, parent and child bodies, origin [m] and unit rotation axis in the parent's
+    frame at zero angle.
+
+    Parameters
+    ----------
+    osim : the source model.
+    child : the welded body, e.g. ``toes_r``.
+
+    Returns
+    -------
+    dict : ``name``, ``coordinate``, ``parent``, ``child``, ``origin`` [m] and
+        ``orientation`` [rad, body-fixed XYZ] of the child's frame in the parent's, ``axis``.
+
+    Raises
+    ------
+    ModelFileError : the joint has no rotation axis with a coordinate.
+    """
+    import pinocchio as pin
+
+    j = osim.joint_of_body(child)
+    rot = [a for a in j.axes if a.name.startswith("rotation") and a.coordinates
+           and any(v != 0 for v in a.axis)]
+    if not rot:
+        raise ModelFileError(f"joint {j.name}: no rotation axis with a coordinate to lock")
+    o = j.parent.orientation
+    R = pin.utils.rotate("x", o[0]) @ pin.utils.rotate("y", o[1]) @ pin.utils.rotate("z", o[2])
+    axis = R @ np.asarray(rot[0].axis, dtype=float)
+    return {"name": j.name, "coordinate": rot[0].coordinates[0], "parent": j.parent.body,
+            "child": child, "origin": list(j.parent.translation),
+            "orientation": list(o), "axis": list(axis / np.linalg.norm(axis))}
+
+
 def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
                 fourbar: FourBar | None = None, knee_fit: KneeFit | None = None,
-                marker_set: MarkerSet | None = None) -> dict[str, object]:
+                marker_set: MarkerSet | None = None, knee: str = "fourbar"
+                ) -> dict[str, object]:
     """Write the model folder ``out`` from an ``.osim`` path or an :class:`OsimModel` (e.g. a
     scaled one, :mod:`offline_tables.calibration`). ``markers.json`` is written from
     ``marker_set`` if given, else from the model's ``<MarkerSet>`` (limb bodies only) if it has
@@ -79,6 +120,10 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     knee_fit : the fit recorded with a given ``fourbar`` (ignored without one: the fit made
         here is recorded).
     marker_set : the markers to write (default: the model's).
+    knee : ``"fourbar"`` (the tibia moves as the fitted four-bar's coupler) or ``"osim"``
+        (:class:`limb.fourbar.SplineKnee`: the tibia follows the source model's knee
+        translation functions, the four-bar kept for the cruciates; muscle lengths and moment
+        arms then equal the OpenSim model's).
 
     Returns
     -------
@@ -87,8 +132,13 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     Raises
     ------
     ModelFileError : an ``.osim`` that cannot be read, or a knee without translations along
-        x and y (when fitting the four-bar).
+        x and y (when fitting the four-bar or taking its functions).
+    InputError : another ``knee``.
     """
+    if knee not in KNEE_KINEMATICS:
+        from limb.errors import InputError
+
+        raise InputError(f"knee kinematics {knee!r}; choose {', '.join(KNEE_KINEMATICS)}")
     osim = osim_path if isinstance(osim_path, OsimModel) else load_osim(osim_path)
     src = Path(osim.path)
     out = Path(out)
@@ -96,6 +146,12 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     if fourbar is None:
         knee_fit = fit_knee_to_osim(osim)
         fourbar = knee_fit.fourbar
+    if knee == "osim":
+        kj = osim.joint_of_body("tibia_r")
+        ax = {a.name: a for a in kj.axes}
+        knee_reference(osim, np.zeros(1))  # checks the translation axes
+        fourbar = SplineKnee.from_functions(fourbar, ax["translation1"].function,
+                                            ax["translation2"].function)
     urdf = limb_urdf(osim)
     urdf_f = limb_urdf(osim, floating=True)
     atomic_write(out / "limb_right.urdf", urdf)
@@ -123,6 +179,9 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
             "rms_error_mm": knee_fit.rms_error * 1e3,
             "max_error_mm": knee_fit.max_error * 1e3,
             "acl_length_mm": fourbar.l_a * 1e3, "pcl_length_mm": fourbar.l_p * 1e3},
+        "knee_kinematics": knee,
+        "body_mass_kg": float(sum(b.mass for b in osim.bodies.values())),
+        "locked_joints": [locked_joint(osim, "toes_r")] if "toes_r" in osim.bodies else [],
         "licence": "Geometry and parameters from OpenSim gait2392 (CC BY 3.0): Delp et al. "
                    "1990, Anderson & Pandy 1999, Thelen 2003.",
     }

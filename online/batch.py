@@ -32,6 +32,7 @@ from online.dual_kernels import OUT_CAPPED, OUT_FAILED, OUT_INFEASIBLE, dual_ful
 from online.dual_qp import DualArrays
 from online.engine import TickEngine
 from online.geometry import GeometryArrays, muscle_geometry
+from online.objective import ObjectiveArrays, muscle_limits
 from online.results import BatchResult
 from online.table import TableArrays, lookup_kernel
 from online.tick import NEED_DIRECT, SOLVE_CLOSED_FORM, SOLVE_DUAL, TickConstants
@@ -46,11 +47,13 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
                q_cols, v_cols, q_locked, iv_tx, iv_ty, parent, R0, p0, axis, revolute, mass,
                com, inertia, supports, foot, gravity, forces, act, tau, res, knee, flags,
                q_full, pose, tf, Rw, ow, work, zero3, vf, af, ti, dW, Mb, Nb, mode, tf_given,
-               dyn_given):
-    """Sample ``i`` of a trial with its coefficients ``Ci``, ``Ti``: checks and four-bar, the
-    generalized forces (the chain's; ``TF[i]`` with ``tf_given``; minus the inertial forces
-    at ``V[i]``, ``A[i]`` with ``dyn_given``), the solve (``mode``: closed form or the dual QP
-    in ``Mb``/``Nb``) and the knee split, as :func:`online.tick.tick` does."""
+               dyn_given, Li, o_mp, o_E, o_kind, o_physio, vel_given, fo, wc):
+    """Sample ``i`` of a trial with its coefficients ``Ci``, ``Ti`` and lengths ``Li``: checks
+    and four-bar, the generalized forces (the chain's; ``TF[i]`` with ``tf_given``; minus the
+    inertial forces at ``V[i]``, ``A[i]`` with ``dyn_given``), the objective's maxima and
+    weights (:func:`online.objective.muscle_limits`; muscle speeds from ``V[i]`` with
+    ``dyn_given`` or ``vel_given``), the solve (``mode``: closed form or the dual QP in
+    ``Mb``/``Nb``) and the knee split, as :func:`online.tick.tick` does."""
     n = Q.shape[1]
     m = forces.shape[1]
     for k in range(q_locked.shape[0]):
@@ -103,6 +106,11 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
     for k in range(n):
         tau[i, k] = -tf[v_cols[k]]
     tau[i, knee_index] -= pose[2] * tf[iv_tx] + pose[3] * tf[iv_ty]
+    custom = o_physio or o_kind == 1
+    if custom:
+        use_v = dyn_given or vel_given
+        muscle_limits(Ci, Li, V[i if use_v else 0], use_v, o_mp, o_kind, o_physio, fo,
+                      Mb[0:6], wc)
     if mode == SOLVE_DUAL:
         outcome = dual_full(Ci, tau[i], forces[i], Mb, Nb)
         if outcome & OUT_CAPPED:
@@ -114,18 +122,18 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
             fl |= kernel.SOLVER
         bounds = False
     else:
-        if not kernel.closed_form(Ci, w, tau[i], forces[i], work):
+        if not kernel.closed_form_rows(Ci, o_E, wc if custom else w, tau[i], forces[i], work):
             fl |= kernel.SOLVER
             for k in range(m):
                 forces[i, k] = np.nan
         bounds = True
-    fl |= kernel.finish(Ci, Ti, forces[i], f_max, tau[i], tf, iv_tx, iv_ty, Q[i, knee_index],
+    fl |= kernel.finish(Ci, Ti, forces[i], fo, tau[i], tf, iv_tx, iv_ty, Q[i, knee_index],
                         pose, fb, act[i], res[i], knee[i], bounds, knee_index)
     flags[i] |= fl
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-untyped-def]
+def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb,  # type: ignore[no-untyped-def]
                 t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base,
                 t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa,
                 t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef,
@@ -138,11 +146,12 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                 g_mv_point, g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c,
                 g_mv_d, g_mv_vcol,
                 d_Mb, d_Nb,
+                o_mp, o_E, o_kind, o_physio, o_vel_given,
                 forces, act, tau, res, knee, flags, nchunk, mark_direct, has_table,
                 has_geo, mode, tf_given, dyn_given):
     """Every sample of a trial, compiled and in parallel chunks (numba ``prange``).
 
-    ``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb[fb_index[i]]`` (computed directly);
+    ``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb/Lfb[fb_index[i]]`` (computed directly);
     otherwise the table (``has_table``). The constants come in the order of
     :data:`BATCH_GROUPS` (the bundles' fields). A finite sample the table cannot serve (out of
     the model's range or the band; every sample without a table) gets its coefficients from
@@ -154,7 +163,8 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
 
     The generalized forces: the foot load ``Fe``, ``Pe``, ``Me`` (N, 3) through the chain, or
     ``TF`` (N, nj) with ``tf_given``; with ``dyn_given`` minus the inertial forces at ``V``,
-    ``A`` (N, n). ``mode``: :data:`online.tick.SOLVE_CLOSED_FORM` or
+    ``A`` (N, n) (``V`` also gives the muscles' speeds with ``o_vel_given``, for the
+    objective's physiology). ``mode``: :data:`online.tick.SOLVE_CLOSED_FORM` or
     :data:`online.tick.SOLVE_DUAL` (each chunk solves in its own copy of the dual QP's
     buffers ``d_Mb``, ``d_Nb``, warm-started along the chunk)."""
     N, n = Q.shape
@@ -169,10 +179,13 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
         tf = np.zeros(nj)
         Rw = np.empty((nj, 3, 3))
         ow = np.empty((nj, 3))
-        work = np.zeros((n, n + 1))
+        nn = n + o_E.shape[0]
+        work = np.zeros((nn, nn + 1))
         Cs = np.empty((n, m))
         Ts = np.empty((2, m))
-        Ls = np.empty(m)
+        Ls = np.zeros(m)
+        fo = f_max.copy()
+        wc = np.ones(m)
         wk = np.empty(K)
         d = np.empty(n)
         buf = np.empty(P)
@@ -224,6 +237,7 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
             if k >= 0:
                 Ci = Cfb[k]
                 Ti = Tfb[k]
+                Li = Lfb[k]
             else:
                 served = has_table
                 finite = True
@@ -238,7 +252,7 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                     Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB,
                     t_row_base, t_cut_start, t_cut_coord, t_cut_value, t_cut_stride,
                     t_centres, t_pa, t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff,
-                    t_gcoef, t_ccols, t_scale, nm, Cf, Tf, Ls, wk, d, buf, False)
+                    t_gcoef, t_ccols, t_scale, nm, Cf, Tf, Ls, wk, d, buf, o_physio)
                 if not served:
                     direct = False
                     if has_geo and finite:
@@ -266,39 +280,44 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb,  # type: ignore[no-
                         Ts.fill(0.0)
                 Ci = Cs
                 Ti = Ts
+                Li = Ls
             _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index, fb,
                        q_cols, v_cols, q_locked, iv_tx, iv_ty, parent, R0, p0, axis, revolute,
                        mass, com, inertia, supports, foot, gravity, forces, act, tau, res,
                        knee, flags, q_full, pose, tf, Rw, ow, work, zero3, vf, af, ti, dW, Mb,
-                       Nb, mode, tf_given, dyn_given)
+                       Nb, mode, tf_given, dyn_given, Li, o_mp, o_E, o_kind, o_physio,
+                       o_vel_given, fo, wc)
 
 
 BATCH_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),
-    ("g_", GeometryArrays), ("d_", DualArrays))
+    ("g_", GeometryArrays), ("d_", DualArrays), ("o_", ObjectiveArrays))
 """The bundles of :func:`trial_batch`'s constants, in its order (after the samples and the
 direct coefficients; before the outputs)."""
 
 
 def _batch_call(engine: TickEngine, Q: FloatArray, Fa: FloatArray, Pa: FloatArray,
                 Ma: FloatArray, TF: FloatArray, V: FloatArray, A: FloatArray,
-                fb_index: NDArray[np.int64], Cfb: FloatArray, Tfb: FloatArray,
+                fb_index: NDArray[np.int64], Cfb: FloatArray, Tfb: FloatArray, Lfb: FloatArray,
                 out: BatchResult, mark_direct: bool, has_table: bool, mode: int,
-                tf_given: bool, dyn_given: bool) -> None:
+                tf_given: bool, dyn_given: bool, vel_given: bool) -> None:
     N = Q.shape[0]
     table = engine.table if has_table else TableArrays.placeholders(
         engine.index.lo.shape[0], engine.index.knee_index)
+    ob = engine.objective
     trial_batch(  # type: ignore[call-arg]
-        Q, Fa, Pa, Ma, TF, V, A, fb_index, Cfb, Tfb, *table.args(), *engine.index.args(),
-        *engine.chain.args(), *engine.constants.args(), *engine.geometry.args(),
-        *engine.dual.args(), out.forces, out.activations, out.tau, out.residual, out.knee,
+        Q, Fa, Pa, Ma, TF, V, A, fb_index, Cfb, Tfb, Lfb, *table.args(),
+        *engine.index.args(), *engine.chain.args(), *engine.constants.args(),
+        *engine.geometry.args(), *engine.dual.args(), ob.mp, ob.E, ob.kind, ob.physio,
+        vel_given, out.forces, out.activations, out.tau, out.residual, out.knee,
         out.flags, max(1, min(N, 4 * numba.get_num_threads())), mark_direct, has_table,
         engine.has_geo, mode, tf_given, dyn_given)
 
 
 def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q: FloatArray,
               Fa: FloatArray, Pa: FloatArray, Ma: FloatArray, *, TF: FloatArray | None = None,
-              V: FloatArray | None = None, A: FloatArray | None = None) -> BatchResult:
+              V: FloatArray | None = None, A: FloatArray | None = None,
+              speeds: FloatArray | None = None) -> BatchResult:
     """A whole trial compiled and in parallel (the engine's solve: the closed form or the
     dual QP), in two passes: every sample the table or the compiled geometry serves (flagged
     ``FLAG_OUT_OF_BAND`` / ``FLAG_OUT_OF_RANGE`` off the table), then, without the compiled
@@ -312,6 +331,8 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
     Q : (N, n) coordinates [rad]; Fa, Pa, Ma : (N, 3) foot force [N], point [m], moment [N m].
     TF : (N, nv) precomputed open-chain generalized forces (then the loads are not used).
     V, A : (N, n) velocities and accelerations: the full dynamic model.
+    speeds : (N, n) the coordinates' velocities [rad/s] for the muscles' lengthening speeds
+        alone (the objective's physiology; with ``V`` and ``A``, ``V`` serves).
 
     Returns
     -------
@@ -333,15 +354,18 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
     Q, Fa, Pa, Ma = (np.ascontiguousarray(x, dtype=float) for x in (Q, Fa, Pa, Ma))
     tf_given, dyn_given = TF is not None, V is not None and A is not None
     TFa = np.ascontiguousarray(TF, dtype=float) if TF is not None else np.zeros((1, ix.nv))
-    Va = np.ascontiguousarray(V, dtype=float) if dyn_given else np.zeros((1, n))
+    vel_given = speeds is not None and not dyn_given
+    Va = (np.ascontiguousarray(V, dtype=float) if dyn_given
+          else np.ascontiguousarray(speeds, dtype=float) if vel_given else np.zeros((1, n)))
     Aa = np.ascontiguousarray(A, dtype=float) if dyn_given else np.zeros((1, n))
     no_fb = np.full(N, -1, dtype=np.int64)
-    empty_C, empty_T = np.zeros((1, n, m)), np.zeros((1, 2, m))
+    empty_C, empty_T, empty_L = np.zeros((1, n, m)), np.zeros((1, 2, m)), np.zeros((1, m))
+    vrows = dyn_given or vel_given
     if engine.available:
         # pass 1: every sample; without the compiled geometry those the table cannot serve
         # are marked NEED_DIRECT
-        _batch_call(engine, Q, Fa, Pa, Ma, TFa, Va, Aa, no_fb, empty_C, empty_T, out, True,
-                    engine.has_table, mode, tf_given, dyn_given)
+        _batch_call(engine, Q, Fa, Pa, Ma, TFa, Va, Aa, no_fb, empty_C, empty_T, empty_L, out,
+                    True, engine.has_table, mode, tf_given, dyn_given, vel_given)
         rows = np.flatnonzero(out.flags & NEED_DIRECT)
         out.flags[rows] &= ~NEED_DIRECT
         if engine.has_table:
@@ -353,6 +377,7 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
         # pass 2: the coefficients of the remaining samples computed by limb.paths
         Cfb = np.zeros((rows.size, n, m))
         Tfb = np.zeros((rows.size, 2, m))
+        Lfb = np.zeros((rows.size, m))
         finite = np.all(np.isfinite(Q[rows]), axis=1)
         for k, i in enumerate(rows):
             if not finite[k]:
@@ -363,12 +388,13 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
                 continue  # the four-bar cannot close here: the compiled loop flags it
             Cfb[k] = geo.C
             Tfb[k] = geo.C_knee_translation
+            Lfb[k] = geo.lengths
         sub = BatchResult.empty(rows.size, m, n, names)
         sub.flags[:] = out.flags[rows]
         _batch_call(engine, Q[rows], Fa[rows], Pa[rows], Ma[rows],
-                    TFa[rows] if tf_given else TFa, Va[rows] if dyn_given else Va,
+                    TFa[rows] if tf_given else TFa, Va[rows] if vrows else Va,
                     Aa[rows] if dyn_given else Aa, np.arange(rows.size, dtype=np.int64), Cfb,
-                    Tfb, sub, False, False, mode, tf_given, dyn_given)
+                    Tfb, Lfb, sub, False, False, mode, tf_given, dyn_given, vel_given)
         for name in ("forces", "activations", "tau", "residual", "knee", "flags"):
             getattr(out, name)[rows] = getattr(sub, name)
     out.time_us[:] = (time.perf_counter() - t0) * 1e6 / max(N, 1)

@@ -36,10 +36,12 @@ _KAPPA_SINGULAR = 1e-2  # with fewer free muscles than rows: the start, adapted 
 
 
 @_jit
-def _evaluate(A, b, c, ic2, y, s, a, r):  # type: ignore[no-untyped-def]
+def _evaluate(A, b, P, y, s, a, r):  # type: ignore[no-untyped-def]
     """``s = A^T y``, ``a = a(y)``, ``r = A a - b``; returns ``g(y)`` and the sum of the
-    magnitudes of its terms (the scale of its round-off)."""
+    magnitudes of its terms (the scale of its round-off). ``P`` rows: ``F_max``, ``c``,
+    ``1/(2c)``, lower and upper activation bounds, the linear term ``g`` (:data:`P_ROWS`)."""
     n, m = A.shape
+    c, ic2, lo, hi, gl = P[1], P[2], P[3], P[4], P[5]
     y0 = y[0]
     for k in range(m):
         s[k] = A[0, k] * y0
@@ -50,11 +52,11 @@ def _evaluate(A, b, c, ic2, y, s, a, r):  # type: ignore[no-untyped-def]
     phi = 0.0
     mag = 0.0
     for k in range(m):
-        sk = s[k]
-        v = min(max(sk * ic2[k], 0.0), 1.0)
+        sk = s[k] + gl[k]
+        v = min(max(sk * ic2[k], lo[k]), hi[k])
         a[k] = v
         q = c[k] * v * v
-        phi += q - sk * v  # phi_k(s_k) = c a^2 - s a at the minimiser
+        phi += q - sk * v  # phi_k = c a^2 - (s + g) a at the minimiser
         mag += q + abs(sk) * v
     by = 0.0
     for i in range(n):
@@ -75,48 +77,53 @@ def _converged(r, thr):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def dual_solve(C, tau, P, y, reserve, A, Mw, Nw, work, out, tol, max_iter):  # type: ignore[no-untyped-def]  # noqa: E501
-    """Solve the bounded QP by semismooth Newton on its dual (module docstring).
+def dual_solve(A, b, P, y, reserve, Mw, Nw, work, out, tol, max_iter):  # type: ignore[no-untyped-def]  # noqa: E501
+    """Solve the bounded QP by semismooth Newton on its dual (module :mod:`online.dual_qp`):
 
-    Inputs: ``C`` (n, m), ``tau`` (n,), ``P`` (3, m) = rows ``F_max``, ``c``, ``1 / (2 c)``.
-    State: ``y`` (n,), the multiplier, read as the warm start and written at the end.
-    Scratch, preallocated:
-    ``A`` (n, m) receives ``C diag(F_max)`` (for the caller's fallback), ``Mw`` (4, m),
-    ``Nw`` (6, >= n), ``work`` (n, n + 1). On convergence ``out`` (m,) = ``a F_max`` [N] and
-    ``reserve`` (n,) = 0. Returns ``(status, iterations)``, status one of ``CONVERGED``,
-    ``INFEASIBLE``, ``MAX_ITER``, ``LINE_SEARCH``, ``NONFINITE``."""
-    n, m = C.shape
+        min  sum_i c_i a_i^2 - g_i a_i   s.t.  A a = b,   lo_i <= a_i <= hi_i.
+
+    Inputs: ``A`` (nn, m) = ``[C; E] diag(F_max)`` (built by the caller), ``b`` (nn,),
+    ``P`` (6, m) = rows ``F_max``, ``c``, ``1 / (2 c)``, ``lo``, ``hi``, ``g``.
+    State: ``y`` (nn,), the multiplier, read as the warm start and written at the end.
+    Scratch, preallocated: ``Mw`` (4, m), ``Nw`` (6, >= nn), ``work`` (nn, nn + 1). On
+    convergence ``out`` (m,) = ``a F_max`` [N] and ``reserve`` (nn,) = 0. Returns
+    ``(status, iterations)``, status one of ``CONVERGED``, ``INFEASIBLE``, ``MAX_ITER``,
+    ``LINE_SEARCH``, ``NONFINITE``."""
+    n, m = A.shape
     fm = P[0]
     c = P[1]
     ic2 = P[2]
+    lo, hi, gl = P[3], P[4], P[5]
     s, a, s_t, a_t = Mw[0], Mw[1], Mw[2], Mw[3]
     thr, grad, d = Nw[0, :n], Nw[1, :n], Nw[2, :n]
     y_t, r, r_t = Nw[3, :n], Nw[4, :n], Nw[5, :n]
+    # weak duality: g(y) <= p* <= the objective's largest value over the box (at a corner)
     csum = 0.0
+    cmean = 0.0
     for k in range(m):
-        csum += c[k]
+        csum += max(c[k] * lo[k] * lo[k] - gl[k] * lo[k], c[k] * hi[k] * hi[k] - gl[k] * hi[k])
+        cmean += c[k]
     rnmax = 0.0
     h0 = 0.0
     for i in range(n):
         q = 0.0
         h = 0.0
         for k in range(m):
-            v = C[i, k] * fm[k]
-            A[i, k] = v
+            v = A[i, k]
             q += v * v
             h += v * v * ic2[k]
         thr[i] = math.sqrt(q)
         rnmax = max(rnmax, thr[i])
         h0 = max(h0, h)
-        if not math.isfinite(tau[i]) or not math.isfinite(q):
+        if not math.isfinite(b[i]) or not math.isfinite(q):
             return NONFINITE, 0
-    cbar = csum / m
+    cbar = cmean / m
     floor = 1e-12 * rnmax
     for i in range(n):
         thr[i] = tol * max(thr[i], floor)
         if not math.isfinite(y[i]):
             y[:] = 0.0
-    g, mag = _evaluate(A, tau, c, ic2, y, s, a, r)
+    g, mag = _evaluate(A, b, P, y, s, a, r)
     it = 0
     lam = _KAPPA_SINGULAR
     while True:
@@ -127,7 +134,6 @@ def dual_solve(C, tau, P, y, reserve, A, Mw, Nw, work, out, tol, max_iter):  # t
                 out[k] = a[k] * fm[k]
             reserve[:] = 0.0
             return CONVERGED, it
-        # weak duality: g(y) <= p* <= sum_i c_i whenever a feasible a exists
         if g > csum * (1.0 + 1e-9) + 1e-14 * mag:
             return INFEASIBLE, it
         if it >= max_iter:
@@ -138,7 +144,8 @@ def dual_solve(C, tau, P, y, reserve, A, Mw, Nw, work, out, tol, max_iter):  # t
         w = a_t
         nfree = 0
         for k in range(m):
-            if 0.0 <= s[k] <= 2.0 * c[k]:
+            z = (s[k] + gl[k]) * ic2[k]
+            if lo[k] <= z <= hi[k]:
                 w[k] = ic2[k]
                 nfree += 1
             else:
@@ -179,7 +186,7 @@ def dual_solve(C, tau, P, y, reserve, A, Mw, Nw, work, out, tol, max_iter):  # t
         for _ in range(_BACKTRACKS):
             for i in range(n):
                 y_t[i] = y[i] + step * d[i]
-            g_t, mag_t = _evaluate(A, tau, c, ic2, y_t, s_t, a_t, r_t)
+            g_t, mag_t = _evaluate(A, b, P, y_t, s_t, a_t, r_t)
             if _converged(r_t, thr) or (
                     g_t >= g + _ARMIJO * step * slope - 1e-15 * (mag + mag_t)):
                 accepted = True
@@ -199,10 +206,10 @@ def dual_solve(C, tau, P, y, reserve, A, Mw, Nw, work, out, tol, max_iter):  # t
 
 
 @_jit
-def _evaluate_reserve(A, b, c, ic2, y, s, a, r, half_rho):  # type: ignore[no-untyped-def]
+def _evaluate_reserve(A, b, P, y, s, a, r, half_rho):  # type: ignore[no-untyped-def]
     """:func:`_evaluate` for the least-residual dual: ``g(y) - (rho/4)|y|^2`` and
     ``r = A a - b + (rho/2) y`` (minus its gradient)."""
-    g, mag = _evaluate(A, b, c, ic2, y, s, a, r)
+    g, mag = _evaluate(A, b, P, y, s, a, r)
     yy = 0.0
     for i in range(y.shape[0]):
         r[i] += half_rho * y[i]
@@ -211,12 +218,13 @@ def _evaluate_reserve(A, b, c, ic2, y, s, a, r, half_rho):  # type: ignore[no-un
 
 
 @_jit
-def _slope_along(A, b, c, ic2, y, d, u, s, t, half_rho, a_t):  # type: ignore[no-untyped-def]
+def _slope_along(A, b, P, y, d, u, s, t, half_rho, a_t):  # type: ignore[no-untyped-def]
     """``g'(y + t d)`` of the least-residual dual along ``d`` (``u = A^T d``, ``s = A^T y``):
     ``d . (b - A a(y + t d) - (rho/2)(y + t d))``, decreasing in ``t`` (``a_t`` scratch)."""
     n, m = A.shape
+    ic2, lo, hi, gl = P[2], P[3], P[4], P[5]
     for k in range(m):
-        a_t[k] = min(max((s[k] + t * u[k]) * ic2[k], 0.0), 1.0)
+        a_t[k] = min(max((s[k] + gl[k] + t * u[k]) * ic2[k], lo[k]), hi[k])
     out = 0.0
     for i in range(n):
         r = b[i] - half_rho * (y[i] + t * d[i])
@@ -227,10 +235,11 @@ def _slope_along(A, b, c, ic2, y, d, u, s, t, half_rho, a_t):  # type: ignore[no
 
 
 @_jit
-def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_iter, r_opt):  # type: ignore[no-untyped-def]  # noqa: E501
+def residual_solve(A, tau, P, y, reserve, Mw, Nw, work, a_out, tol, max_iter, r_opt):  # type: ignore[no-untyped-def]  # noqa: E501
     """The least-residual activations when ``A a = tau`` has no solution in the box:
 
-        min_a  sum_j (r_j / r_opt)^2 + sum_i c_i a_i^2,   r = tau - A a,   0 <= a <= 1,
+        min_a  sum_j (r_j / r_opt)^2 + sum_i c_i a_i^2 - g_i a_i,   r = tau - A a,
+        lo_i <= a_i <= hi_i   (``P`` rows as :func:`dual_solve`),
 
     (reserve actuators of optimal torque ``r_opt`` [N m], as OpenSim's static optimisation;
     the problem :func:`online.qp_base.least_residual_bvls` solves with scipy) by the same
@@ -253,6 +262,7 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
     (written: the optimum); writes ``a_out`` (m,) [-] and ``reserve`` (n,) = ``tau - A a``
     [N m]. Returns ``(status, iterations)``: ``CONVERGED``, ``MAX_ITER`` or ``NONFINITE``."""
     n, m = A.shape
+    c, ic2, lo, hi, gl = P[1], P[2], P[3], P[4], P[5]
     s, a, u, a_t = Mw[0], Mw[1], Mw[2], Mw[3]
     thr, grad, d = Nw[0, :n], Nw[1, :n], Nw[2, :n]
     r = Nw[4, :n]
@@ -268,7 +278,7 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
         if not (math.isfinite(tau[i]) and math.isfinite(q) and math.isfinite(y[i])):
             return NONFINITE, 0
     brk = np.empty(2 * m + 1)
-    _evaluate_reserve(A, tau, c, ic2, y, s, a, r, half_rho)
+    _evaluate_reserve(A, tau, P, y, s, a, r, half_rho)
     it = 0
     status = MAX_ITER
     floor = 1e-7 * (1.0 + tmax)
@@ -289,7 +299,8 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
             break
         it += 1
         for k in range(m):
-            a_t[k] = ic2[k] if 0.0 <= s[k] <= 2.0 * c[k] else 0.0
+            z = (s[k] + gl[k]) * ic2[k]
+            a_t[k] = ic2[k] if lo[k] <= z <= hi[k] else 0.0
         for i in range(n):
             grad[i] = -r[i]
         for i in range(n):
@@ -312,38 +323,38 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
             u[k] = t
         # exact line search on t in (0, 1]: the root of the decreasing, piecewise-linear g'
         step = 1.0
-        if _slope_along(A, tau, c, ic2, y, d, u, s, 1.0, half_rho, a_t) < 0.0:
+        if _slope_along(A, tau, P, y, d, u, s, 1.0, half_rho, a_t) < 0.0:
             nb = 0
             for k in range(m):
                 if u[k] != 0.0:
-                    for edge in (0.0, 2.0 * c[k]):
-                        tk = (edge - s[k]) / u[k]
+                    for edge in (2.0 * c[k] * lo[k], 2.0 * c[k] * hi[k]):
+                        tk = (edge - s[k] - gl[k]) / u[k]
                         if 0.0 < tk < 1.0:
                             brk[nb] = tk
                             nb += 1
             brk[nb] = 1.0
             nb += 1
             srt = np.sort(brk[:nb])
-            lo_t, lo_g = 0.0, _slope_along(A, tau, c, ic2, y, d, u, s, 0.0, half_rho, a_t)
+            lo_t, lo_g = 0.0, _slope_along(A, tau, P, y, d, u, s, 0.0, half_rho, a_t)
             i0, i1 = 0, nb - 1  # the first breakpoint with g' < 0: binary search
             while i0 < i1:
                 mid = (i0 + i1) // 2
-                if _slope_along(A, tau, c, ic2, y, d, u, s, srt[mid], half_rho, a_t) < 0.0:
+                if _slope_along(A, tau, P, y, d, u, s, srt[mid], half_rho, a_t) < 0.0:
                     i1 = mid
                 else:
                     i0 = mid + 1
             hi_t = srt[i0]
-            hi_g = _slope_along(A, tau, c, ic2, y, d, u, s, hi_t, half_rho, a_t)
+            hi_g = _slope_along(A, tau, P, y, d, u, s, hi_t, half_rho, a_t)
             if i0 > 0:
                 lo_t = srt[i0 - 1]
-                lo_g = _slope_along(A, tau, c, ic2, y, d, u, s, lo_t, half_rho, a_t)
+                lo_g = _slope_along(A, tau, P, y, d, u, s, lo_t, half_rho, a_t)
             # g' is linear on [lo_t, hi_t]: its root
             step = lo_t + (hi_t - lo_t) * lo_g / (lo_g - hi_g) if lo_g > hi_g else hi_t
             if not step > 0.0:
                 step = hi_t
         for i in range(n):
             y[i] += step * d[i]
-        _evaluate_reserve(A, tau, c, ic2, y, s, a, r, half_rho)
+        _evaluate_reserve(A, tau, P, y, s, a, r, half_rho)
     for k in range(m):
         a_out[k] = a[k]
     for i in range(n):
@@ -354,15 +365,20 @@ def residual_solve(A, tau, c, ic2, y, reserve, Mw, Nw, work, a_out, tol, max_ite
     return status, it
 
 
-@_jit
-def solve_packed(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
-    """:func:`dual_solve` with its arrays in two preallocated buffers (five arguments, so the
-    call from Python costs little; row slices, no reshape): ``Mb`` (7 + n, m) = rows ``P``
-    (3), ``Mw`` (4), ``A`` (n); ``Nb`` (9 + n, n + 1) = ``[tol, max_iter, ...]``, ``y``,
-    ``reserve``, ``Nw`` (6 rows), ``work`` (n rows), the n-vectors in the first n columns."""
-    n = C.shape[0]
-    return dual_solve(C, tau, Mb[0:3], Nb[1, :n], Nb[2, :n], Mb[7:7 + n], Mb[3:7], Nb[3:9],
-                      Nb[9:9 + n], out, Nb[0, 0], int(Nb[0, 1]))
+P_ROWS = 6
+"""Rows of the per-muscle block ``P``: ``F_max`` [N] (or the tick's force-length-velocity
+maximum), ``c`` [-], ``1/(2c)``, the activation bounds ``lo``, ``hi`` [-] and the linear term
+``g`` [-] of ``sum c a^2 - g a`` (the EMG targets' ``2 w t``)."""
+
+
+def mb_rows(n: int, e: int = 0) -> int:
+    """Rows of :func:`dual_full`'s ``Mb`` for ``n`` coordinates and ``e`` locked rows."""
+    return 15 + (n + e) + e
+
+
+def nb_rows(n: int, e: int = 0) -> int:
+    """Rows of :func:`dual_full`'s ``Nb`` (its columns: ``max(n + e + 1, 8)``)."""
+    return 16 + 2 * (n + e)
 
 
 # outcomes of dual_full (the Status values of online.qp_base), plus a bit for the cap
@@ -375,28 +391,50 @@ forces stand in for an exact solution that may exist)."""
 
 
 @_jit
-def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
-    """The whole bounded solve in one call: :func:`dual_solve` warm-started from ``y``, and
-    when it finds no exact solution (infeasible, iteration cap, stalled line search) the
-    least-residual activations of :func:`residual_solve`, started from the dual's last
-    multiplier; then the warm start is forgotten.
+def solve_packed(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
+    """:func:`dual_full` (the former five-argument entry point)."""
+    return dual_full(C, tau, out, Mb, Nb)
 
-    Buffers (preallocated by :class:`online.dual_qp.DualQP`): ``Mb`` (12 + n, m) = rows ``P``
-    (3: ``F_max``, ``c``, ``1/(2c)``), ``Mw`` (4), ``A`` (n), the residual solve's ``Mw`` (4)
-    and activations (1); ``Nb`` (15 + 2n, n + 1) = row 0 ``[tol, max_iter, kernel status,
-    iterations, outcome, r_opt, reserve_tolerance]``, ``y``, ``reserve``, ``Nw`` (6), ``work``
-    (n), the residual solve's ``Nw`` (6) and ``work`` (n). Writes ``out`` (m,) [N] and
-    ``reserve`` (n,) [N m]. Returns the outcome: ``OUT_SOLVED`` (exact, or reserves within
-    ``reserve_tolerance``), ``OUT_INFEASIBLE`` (reserves needed) or ``OUT_FAILED`` (non-finite
-    data: ``out`` NaN), with ``OUT_CAPPED`` OR'ed in when the dual reached its iteration cap
-    or stalled before the fallback."""
+
+@_jit
+def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
+    """The whole bounded solve in one call: the equality rows ``A = [C; E] diag(F_max)``,
+    ``b = [tau; tau_E]`` (the coordinates, then the ``e`` locked-joint rows ``E`` kept in
+    ``Mb``), :func:`dual_solve` warm-started from ``y``, and when it finds no exact solution
+    (infeasible, iteration cap, stalled line search) the least-residual activations of
+    :func:`residual_solve`, started from the dual's last multiplier; then the warm start is
+    forgotten.
+
+    Buffers (preallocated by :class:`online.dual_qp.DualQP`; ``nn = n + e``): ``Mb``
+    (:func:`mb_rows`, m) = rows ``P`` (:data:`P_ROWS`: ``F_max``, ``c``, ``1/(2c)``, ``lo``,
+    ``hi``, ``g``), ``Mw`` (4), ``A`` (nn), the residual solve's ``Mw`` (4) and activations
+    (1), ``E`` (e); ``Nb`` (:func:`nb_rows`, max(nn + 1, 8)) = row 0 ``[tol, max_iter,
+    kernel status, iterations, outcome, r_opt, reserve_tolerance, e]``, ``y``, ``reserve``,
+    ``Nw`` (6), ``work`` (nn), the residual solve's ``Nw`` (6) and ``work`` (nn), ``b`` (its
+    last ``e`` entries: the locked joints' generalized forces, set by the owner). Writes
+    ``out`` (m,) [N] and ``reserve`` (nn,) [N m]. Returns the outcome: ``OUT_SOLVED``
+    (exact, or reserves within ``reserve_tolerance``), ``OUT_INFEASIBLE`` (reserves needed)
+    or ``OUT_FAILED`` (non-finite data: ``out`` NaN), with ``OUT_CAPPED`` OR'ed in when the
+    dual reached its iteration cap or stalled before the fallback."""
     n = C.shape[0]
     m = C.shape[1]
-    P = Mb[0:3]
-    y = Nb[1, :n]
-    reserve = Nb[2, :n]
-    A = Mb[7:7 + n]
-    status, it = dual_solve(C, tau, P, y, reserve, A, Mb[3:7], Nb[3:9], Nb[9:9 + n], out,
+    e = int(Nb[0, 7])
+    nn = n + e
+    P = Mb[0:P_ROWS]
+    fm = P[0]
+    A = Mb[10:10 + nn]
+    b = Nb[15 + 2 * nn, :nn]
+    for i in range(n):
+        b[i] = tau[i]
+        for k in range(m):
+            A[i, k] = C[i, k] * fm[k]
+    for j in range(e):
+        row = Mb[15 + nn + j]
+        for k in range(m):
+            A[n + j, k] = row[k] * fm[k]
+    y = Nb[1, :nn]
+    reserve = Nb[2, :nn]
+    status, it = dual_solve(A, b, P, y, reserve, Mb[6:10], Nb[3:9], Nb[9:9 + nn], out,
                             Nb[0, 0], int(Nb[0, 1]))
     Nb[0, 2] = status
     Nb[0, 3] = it
@@ -404,22 +442,21 @@ def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
         Nb[0, 4] = OUT_SOLVED
         return OUT_SOLVED
     if status == NONFINITE:
-        for i in range(n):
+        for i in range(nn):
             y[i] = 0.0
             reserve[i] = np.nan
         for k in range(m):
             out[k] = np.nan
         Nb[0, 4] = OUT_FAILED
         return OUT_FAILED
-    a = Mb[11 + n]
-    rst, rit = residual_solve(A, tau, P[1], P[2], y, reserve, Mb[7 + n:11 + n],
-                              Nb[9 + n:15 + n], Nb[15 + n:15 + 2 * n], a, Nb[0, 0], 200,
-                              Nb[0, 5])
+    a = Mb[14 + nn]
+    rst, rit = residual_solve(A, b, P, y, reserve, Mb[10 + nn:14 + nn], Nb[9 + nn:15 + nn],
+                              Nb[15 + nn:15 + 2 * nn], a, Nb[0, 0], 200, Nb[0, 5])
     Nb[0, 3] = it + rit
-    for i in range(n):
+    for i in range(nn):
         y[i] = 0.0
     if rst != CONVERGED:
-        for i in range(n):
+        for i in range(nn):
             reserve[i] = np.nan
         for k in range(m):
             out[k] = np.nan
@@ -427,8 +464,8 @@ def dual_full(C, tau, out, Mb, Nb):  # type: ignore[no-untyped-def]
         return OUT_FAILED
     worst = 0.0
     for k in range(m):
-        out[k] = a[k] * P[0, k]
-    for i in range(n):
+        out[k] = a[k] * fm[k]
+    for i in range(nn):
         worst = max(worst, abs(reserve[i]))
     outcome = OUT_SOLVED if worst <= Nb[0, 6] else OUT_INFEASIBLE
     Nb[0, 4] = outcome

@@ -44,6 +44,15 @@ closed-form cost exceeds ``sum_i c_i`` is certified after one step (``g`` is abo
 closed-form cost there). An iteration cap and a line search that cannot increase ``g`` also end
 the iteration; the caller then falls back to the least-residual solution.
 
+Generalisations (same method, :func:`online.dual_kernels.dual_solve`): the weights ``c_i`` per
+call (the activation objective, physiology's per-tick ``F_max,i(t)``: :mod:`online.objective`),
+a lower bound ``lo_i`` (OpenSim's ``min_control``, 0.01) and a linear term ``g_i`` (soft EMG
+targets ``c_i (a_i - t_i)^2`` give ``g_i = 2 c_i t_i``): ``a_i(y) = clip((s_i + g_i) / (2 c_i),
+lo_i, 1)``, a muscle is free while that clip is inactive, and the infeasibility bound is the
+objective's largest value over the box, ``sum_i max(c_i lo_i^2 - g_i lo_i, c_i - g_i)``. Extra
+equality rows ``E diag(F_max) a = 0`` (joints the limb welds that muscles cross, the mtp:
+:meth:`limb.model.LimbModel.locked_rows`) make the dual ``n + e``-dimensional.
+
 Why this method rather than an active-set method in the primal: the dual has n = 6 unknowns
 whatever the number of muscles, every iteration costs O(n^2 m) flops with no allocation and no
 combinatorial bookkeeping, and a warm start from the previous tick's multiplier needs one or two
@@ -70,9 +79,12 @@ from online.dual_kernels import (
     OUT_FAILED,
     OUT_INFEASIBLE,
     OUT_SOLVED,
+    P_ROWS,
     STATUS,
     dual_full,
     dual_solve,
+    mb_rows,
+    nb_rows,
     residual_solve,
     solve_packed,
 )
@@ -89,9 +101,12 @@ __all__ = [
     "OUT_FAILED",
     "OUT_INFEASIBLE",
     "OUT_SOLVED",
+    "P_ROWS",
     "STATUS",
     "dual_full",
     "dual_solve",
+    "mb_rows",
+    "nb_rows",
     "residual_solve",
     "solve_packed",
 ]
@@ -102,8 +117,9 @@ FloatArray = NDArray[np.float64]
 @dataclass(frozen=True, eq=False)
 class DualArrays(Bundle):
     """The dual QP's buffers for the compiled tick (:meth:`DualQP.arrays`; layout in
-    :func:`online.dual_kernels.dual_full`): ``Mb`` (12 + n, m), ``Nb`` (15 + 2n, n + 1). The
-    placeholders of :meth:`placeholders` stand in when the tick does not solve the QP."""
+    :func:`online.dual_kernels.dual_full`): ``Mb`` (:func:`~online.dual_kernels.mb_rows`, m),
+    ``Nb`` (:func:`~online.dual_kernels.nb_rows`, max(n + e + 1, 8)). The placeholders of
+    :meth:`placeholders` stand in when the tick does not run the dual QP."""
 
     name = "dual QP"
     Mb: FloatArray = array_field("float64", 2)
@@ -119,24 +135,27 @@ class DualQP(BoundedQP):
     """The bounded QP of :class:`online.solvers.ProxQP`, solved exactly through its dual by a
     compiled semismooth Newton method (this module's docstring), warm-started:
 
-        min  sum_i c_i a_i^2     s.t.  C diag(F_max) a = tau,   0 <= a <= 1,
+        min  sum_i c_i a_i^2 - g_i a_i   s.t.  C diag(F_max) a = tau,  E diag(F_max) a = 0,
+             lo_i <= a_i <= 1,
 
     activations ``a`` [-], moment arms ``C`` [m or -], ``F_max`` [N], ``tau`` [N m or N],
-    stress weights ``c_i`` [-]. With the dual multiplier ``y`` [1 / (N m)],
-    ``a_i = clip((A^T y)_i / (2 c_i), 0, 1)`` and ``A = C diag(F_max)``; Newton steps on
-    ``g(y) = b^T y + sum_i min_{0<=a<=1} (c_i a^2 - (A^T y)_i a)`` until
-    ``|C F - tau|_j <= tol ||A_j||_2`` on every row (``tol`` = 1e-10 [-], relative to the row's
-    largest torque per unit activation), at most ``max_iter`` Newton steps. The multiplier ``y``
-    is kept between calls: each solve starts from the previous sample's ``y`` (reset to 0, the
-    closed-form start, after a failure).
+    weights ``c_i`` [-], the lower bounds ``lo`` (``min_activation``, 0 by default; OpenSim
+    uses 0.01), the linear term ``g`` (0 unless EMG targets set it: ``c (a - t)^2``), and the
+    locked-joint rows ``E`` (``locked``, e.g. the mtp). With the dual multiplier ``y``
+    [1 / (N m)], ``a_i = clip(((A^T y)_i + g_i) / (2 c_i), lo_i, 1)`` and
+    ``A = [C; E] diag(F_max)``; Newton steps on ``g(y)`` until ``|A a - b|_j <= tol ||A_j||_2``
+    on every row (``tol`` = 1e-10 [-], relative to the row's largest torque per unit
+    activation), at most ``max_iter`` Newton steps. The multiplier ``y`` is kept between calls:
+    each solve starts from the previous sample's ``y`` (reset to 0, the closed-form start,
+    after a failure).
 
-    Infeasible samples (no ``a`` in the box meets ``C F = tau``): the dual is unbounded above.
-    The kernel stops as soon as ``g(y) > sum_i c_i`` (weak duality: every feasible ``a`` costs at
-    most ``sum_i c_i``, so this certifies infeasibility; strongly infeasible samples are caught on
-    the first step, since ``g`` is then above the closed-form cost), or at the iteration cap.
-    Then, as :class:`~online.solvers.ProxQP` and :class:`~online.solvers.DaqpQP`, the
-    least-residual activations of :func:`online.solvers.least_residual` are returned, with the
-    reserve torques in ``reserve`` [N m or N], and the status is ``INFEASIBLE`` when they exceed
+    Infeasible samples (no ``a`` in the box meets the rows): the dual is unbounded above.
+    The kernel stops as soon as ``g(y)`` exceeds the objective's largest value over the box
+    (weak duality: this certifies infeasibility; strongly infeasible samples are caught on the
+    first step), or at the iteration cap. Then, as :class:`~online.solvers.ProxQP` and
+    :class:`~online.solvers.DaqpQP`, the least-residual activations of
+    :func:`online.solvers.least_residual` are returned, with the reserve torques in
+    ``reserve`` [N m or N], and the status is ``INFEASIBLE`` when they exceed
     ``reserve_tolerance``. ``kernel_status`` names the kernel's outcome of the last call,
     ``iterations`` its Newton steps."""
 
@@ -144,7 +163,8 @@ class DualQP(BoundedQP):
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
                  r_opt: float = 1e-3, reserve_tolerance: float = 1e-6, tol: float = 1e-10,
-                 max_iter: int = 100):
+                 max_iter: int = 100, min_activation: float = 0.0,
+                 locked: FloatArray | None = None):
         fm = np.asarray(f_max, dtype=float)
         c = np.asarray(stress_weights, dtype=float)
         m = fm.size
@@ -155,17 +175,23 @@ class DualQP(BoundedQP):
             raise InputError("the dual QP needs positive, finite stress weights and F_max")
         if not (tol > 0 and max_iter >= 1):
             raise InputError(f"tol = {tol!r} must be > 0 and max_iter = {max_iter!r} >= 1")
-        self._Mb = np.zeros((12 + n, m))
-        self._Nb = np.zeros((15 + 2 * n, n + 1))  # before the base sets status, iterations
-        super().__init__(n, fm, c, r_opt, reserve_tolerance)
+        e = 0 if locked is None else np.asarray(locked).reshape(-1, m).shape[0]
+        nn = n + e
+        self._Mb = np.zeros((mb_rows(n, e), m))
+        # before the base sets status and iterations (they live in Nb)
+        self._Nb = np.zeros((nb_rows(n, e), max(nn + 1, 8)))
+        super().__init__(n, fm, c, r_opt, reserve_tolerance, min_activation, locked,
+                         P=self._Mb[0:P_ROWS])
         self.tol = float(tol)
         self.max_iter = int(max_iter)
-        self._Nb[0, :7] = (self.tol, self.max_iter, CONVERGED, 0, 0, self.r_opt,
-                           self.reserve_tolerance)
-        self._Mb[0:3] = np.vstack([fm, c, 0.5 / c])
-        self.y = self._Nb[1, :n]  # views: the kernel writes them
+        self._Nb[0, :8] = (self.tol, self.max_iter, CONVERGED, 0, 0, self.r_opt,
+                           self.reserve_tolerance, e)
+        if e:
+            self._Mb[15 + nn:15 + nn + e] = self.E
+        self.y = self._Nb[1, :nn]  # views: the kernel writes them
+        self._reserve_all = self._Nb[2, :nn]
         self.reserve = self._Nb[2, :n]
-        self._A = self._Mb[7:7 + n]
+        self._A = self._Mb[10:10 + nn]
 
     def arrays(self) -> DualArrays:
         """The solver's buffers as a bundle, for the compiled tick (which then solves in
@@ -204,14 +230,16 @@ class DualQP(BoundedQP):
         """Write the forces [N] into ``out``; returns a :class:`~online.qp_base.Status`
         (``FAILED`` with ``out`` NaN for non-finite inputs; the least-residual forces answer
         when no exact solution exists, all in one compiled call, :func:`dual_full`).
-        ``targets`` are not used."""
+        ``targets`` are not used (EMG targets enter through the linear term,
+        :meth:`set_muscles`)."""
         self._last = (C, tau, out)
         outcome = int(dual_full(C, tau, out, self._Mb, self._Nb))
         self.infeasible = (outcome & ~OUT_CAPPED) == OUT_INFEASIBLE
         return Status.CAPPED if outcome & OUT_CAPPED else outcome
 
     def multipliers(self) -> FloatArray | None:
-        """The dual multiplier ``y`` (n,) [1/(N m)] of the last solve (0 after a fallback)."""
+        """The dual multiplier ``y`` (n + e,) [1/(N m)] of the last solve (0 after a
+        fallback)."""
         return self.y
 
     def reset(self) -> None:

@@ -27,6 +27,7 @@ from limb.paths import MusclePaths
 from online.chain import ChainArrays
 from online.dual_qp import DualArrays, DualQP
 from online.geometry import GeometryArrays, GeometryScratch
+from online.objective import ObjectiveArrays
 from online.packing import Pack
 from online.solvers import ClosedForm
 from online.table import CoefficientTable, TableArrays
@@ -60,11 +61,13 @@ class TickEngine:
     knee_vector : :func:`online.kernel.knee_vector` of the model's four-bar and patellar links.
     solver : the estimator's solver: the closed form and the dual QP run inside the tick
         (:attr:`solve_mode`); others after it, in Python.
+    objective : the objective's arrays (:class:`online.objective.ObjectiveArrays`; default:
+        the stress objective, no physiology).
 
     Attributes
     ----------
-    index, chain, table, constants, geometry, scratch, buffers, dual, switches : the bundles,
-        in :data:`online.tick.TICK_GROUPS` order.
+    index, chain, table, constants, geometry, scratch, buffers, dual, objective, switches : the
+        bundles, in :data:`online.tick.TICK_GROUPS` order.
     solve_mode : the tick's ``solve`` argument for this solver.
     inputs : ``{"q": (n,), "Fe": (3,), "Pe": (3,), "Me": (3,)}``, the input buffers the
         self-contained tick (:func:`online.tick_packed.tick_self`) reads (the pack's own
@@ -75,7 +78,8 @@ class TickEngine:
 
     def __init__(self, model: LimbModel, paths: MusclePaths, table: CoefficientTable | None,
                  foot_joint: int, weights: FloatArray, f_max: FloatArray,
-                 knee_vector: FloatArray, solver: object | None = None):
+                 knee_vector: FloatArray, solver: object | None = None,
+                 objective: ObjectiveArrays | None = None):
         pm = model.pin_model
         self.index = model.index()
         self.chain = ChainArrays.from_model(pm, foot_joint)
@@ -88,7 +92,10 @@ class TickEngine:
         self.geometry = (GeometryArrays.from_paths(paths) if has_geo
                          else GeometryArrays.placeholders())
         self.scratch = GeometryScratch.for_geometry(self.geometry, self.chain.nj)
-        self.buffers = TickBuffers.allocate(self.index, paths.m, self.table)
+        self.objective = (objective if objective is not None
+                          else ObjectiveArrays.placeholders(paths.m))
+        self.buffers = TickBuffers.allocate(self.index, paths.m, self.table, f_max,
+                                            self.objective.E.shape[0])
         # the dual QP solves inside the tick in its own buffers (shared with the solver object)
         self.dual = solver.arrays() if isinstance(solver, DualQP) else DualArrays.placeholders()
         self.solve_mode = (SOLVE_DUAL if isinstance(solver, DualQP)
@@ -108,8 +115,9 @@ class TickEngine:
         self.pack = Pack(TICK_SPEC, values, inputs=self.inputs)
         self.tf_slot = self.pack.slot("tf_given")
         self.dyn_slot = self.pack.slot("dyn_given")
+        self.vel_slot = self.pack.slot("o_vel_given")
 
     def bundles(self) -> tuple[Any, ...]:
         """The bundles in :data:`online.tick.TICK_GROUPS` order."""
         return (self.table, self.index, self.chain, self.constants, self.geometry,
-                self.scratch, self.buffers, self.dual, self.switches)
+                self.scratch, self.buffers, self.dual, self.objective, self.switches)

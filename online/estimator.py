@@ -52,6 +52,7 @@ from limb.paths import MusclePaths
 from online import kernel
 from online.batch import run_batch
 from online.engine import TickEngine
+from online.objective import Objective, ObjectiveArrays, muscle_limits
 from online.patella import no_links, patellar_links
 from online.qp_base import Solver, Status
 from online.reference import ReferenceTick
@@ -101,6 +102,9 @@ class ForceEstimator:
         with the patellofemoral force.
     compiled : ``False``: every sample through the Python reference (:mod:`online.reference`,
         Pinocchio, ~100 us; the oracle of the tests), the batch included.
+    objective : the objective and OpenSim's static-optimisation options
+        (:class:`online.objective.Objective`: ``kind`` stress or activation, ``exponent`` 2,
+        ``physiology``, ``min_activation``, ``locked_joints``); default the stress objective.
     **solver_options : the solver's own options (e.g. ``tol``, ``max_iter``).
 
     Raises
@@ -114,7 +118,8 @@ class ForceEstimator:
                  solver: str = "closed-form", areas: ArrayLike | None = None,
                  foot_body: str = "calcn_r", emg_muscles: tuple[str, ...] = (),
                  fusion_weight: float = 1.0, free_coordinates: tuple[str, ...] = (),
-                 patella: bool = True, compiled: bool = True, **solver_options: float):
+                 patella: bool = True, compiled: bool = True,
+                 objective: Objective | None = None, **solver_options: float):
         self.model = model
         self.paths = MusclePaths(model)
         self.table = table
@@ -127,7 +132,19 @@ class ForceEstimator:
             raise InputError(f"areas must be {self.m} positive numbers [m^2]")
         self.solver_name = solver
         self.emg_index = np.array([ms.index(nm) for nm in emg_muscles], dtype=np.intp)
+        self.objective = ob = objective if objective is not None else Objective()
+        self.locked_names: tuple[str, ...] = ()
+        locked: FloatArray | None = None
+        if ob.locked_joints:
+            self.locked_names, locked = model.locked_rows()
+        if locked is not None and locked.shape[0] == 0:
+            locked = None
         options: dict[str, object] = dict(solver_options)
+        if solver != "closed-form":
+            if ob.min_activation:
+                options["min_activation"] = ob.min_activation
+            if locked is not None:
+                options["locked"] = locked
         if solver == "fusion":
             options.update(emg_index=self.emg_index, weight=fusion_weight,
                            free_rows=tuple(model.coordinate_index(c) for c in free_coordinates))
@@ -141,8 +158,12 @@ class ForceEstimator:
         w = (self.areas**2) / (self.areas**2).max()
         self.patella = patellar_links(model) if patella else no_links(model)
         fb = kernel.knee_vector(model.fourbar, self.patella)
+        self.objective_arrays = ObjectiveArrays.build(ms, self.areas, ms.specific_tension, ob,
+                                                      locked)
         self.engine = TickEngine(model, self.paths, table, foot_joint, w, self.f_max, fb,
-                                 self.solver)
+                                 self.solver, self.objective_arrays)
+        self._custom = ob.physiology or ob.kind == "activation"
+        self._P = getattr(self.solver, "P", np.zeros((1, 1)))
         b = self.buffers = self.engine.buffers
         self.reference = ReferenceTick(model, self.paths, table, foot_joint, fb, b)
         # public views of the buffers (kept for users of earlier versions)
@@ -152,6 +173,7 @@ class ForceEstimator:
         pk = self.engine.pack
         self._addr, self._shape, self._sc = pk.addr, pk.shape, pk.scalars
         self._tf_slot, self._dyn_slot = self.engine.tf_slot, self.engine.dyn_slot
+        self._vel_slot = self.engine.vel_slot
         self._compiled = compiled and self.engine.available
         # the closed form and the dual QP solve inside the compiled tick
         self._mode = self.engine.solve_mode
@@ -179,8 +201,8 @@ class ForceEstimator:
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),
              point: ArrayLike = (0.0, 0.0, 0.0), moment: ArrayLike = (0.0, 0.0, 0.0),
              v: ArrayLike | None = None, a: ArrayLike | None = None, *,
-             tau_full: ArrayLike | None = None, hill_forces: ArrayLike | None = None
-             ) -> StepResult:
+             tau_full: ArrayLike | None = None, hill_forces: ArrayLike | None = None,
+             speeds: ArrayLike | None = None) -> StepResult:
         """One control tick; see the module documentation. Pass float64 numpy arrays for the
         fastest path (tuples and lists are converted).
 
@@ -195,6 +217,9 @@ class ForceEstimator:
             floating-base inverse dynamics, :mod:`limb.trial`). Then ``force``/``point``/
             ``moment`` and ``v``/``a`` are not used and ``tau_Mus = -G^T tau_full``.
         hill_forces : Hill-model forces [N] of the ``emg_muscles`` (``fusion`` solver).
+        speeds : (n,) the coordinates' velocities [rad/s] for the muscles' speeds alone (the
+            objective's physiology, e.g. with ``tau_full``; with ``v`` and ``a``, ``v``
+            serves).
 
         Returns
         -------
@@ -234,6 +259,11 @@ class ForceEstimator:
                                  f"{aa.shape}")
             if not (math.isfinite(va.sum()) and math.isfinite(aa.sum())):
                 return self._fail(FLAG_NONFINITE, t0)
+        sp = None
+        if speeds is not None and not dyn:
+            sp = _f64(speeds)
+            if sp.shape != (self.n,):
+                raise InputError(f"speeds must have shape ({self.n},), got {sp.shape}")
         fl = NEED_DIRECT
         if self._compiled:
             b = self.buffers
@@ -248,11 +278,15 @@ class ForceEstimator:
             sc = self._sc
             if slot >= 0:
                 sc[slot] = 1.0
+            if sp is not None:
+                b.v_in[:] = sp
+                sc[self._vel_slot] = 1.0
             try:
                 fl = tick_packed(qa, Fe, Pe, Me, self._mode, self._addr, self._shape, sc)
             finally:
                 if slot >= 0:
                     sc[slot] = 0.0
+                sc[self._vel_slot] = 0.0
             if fl & PRE_FAILED:
                 return self._fail(fl & ~PRE_FAILED, t0)
             if not fl & NEED_DIRECT and self._in_tick:
@@ -260,22 +294,30 @@ class ForceEstimator:
                 r.time_us = (time.perf_counter() - t0) * 1e6
                 return r
         b = self.buffers
-        if fl & NEED_DIRECT:
+        direct = bool(fl & NEED_DIRECT)
+        if direct:
             # no compiled coefficients for this sample: the Python reference
             fl = self.reference.prepare(qa, Fe, Pe, Me, va, aa, tf_in)
             if fl & (FLAG_NONFINITE | FLAG_KNEE):
                 return self._fail(fl, t0)
-            if self._closed_form:
-                if not kernel.closed_form(b.C, self._w, b.tau, b.forces, b.work):
-                    b.forces.fill(np.nan)
-                    fl |= FLAG_SOLVER
+        if self._custom:
+            ob = self.objective_arrays
+            vv = va if va is not None else sp
+            muscle_limits(b.C, b.L, b.v_in if vv is None else vv, vv is not None, ob.mp,
+                          ob.kind, ob.physio, b.fo, self._P, b.wc)
+        if direct and self._closed_form:
+            if not kernel.closed_form_rows(b.C, self.objective_arrays.E,
+                                           b.wc if self._custom else self._w, b.tau, b.forces,
+                                           b.work):
+                b.forces.fill(np.nan)
+                fl |= FLAG_SOLVER
         if not self._closed_form:
             st = self.solver.solve(b.C, b.tau, b.forces,
                                    None if hill_forces is None else _f64(hill_forces))
             fl |= _STATUS_FLAGS[st]
             if st == Status.CAPPED and getattr(self.solver, "infeasible", False):
                 fl |= FLAG_INFEASIBLE
-        r.flags = fl | kernel.finish(b.C, b.T, b.forces, self.f_max, b.tau, b.tf, self._iv_tx,
+        r.flags = fl | kernel.finish(b.C, b.T, b.forces, b.fo, b.tau, b.tf, self._iv_tx,
                                      self._iv_ty, qa[self._k], b.pose, self._fb, b.act, b.res,
                                      b.knee, self._closed_form, self._k)
         r.time_us = (time.perf_counter() - t0) * 1e6
@@ -390,7 +432,8 @@ class ForceEstimator:
     def run(self, Q: ArrayLike, force: ArrayLike | None = None, point: ArrayLike | None = None,
             moment: ArrayLike | None = None, V: ArrayLike | None = None,
             A: ArrayLike | None = None, *, tau_full: ArrayLike | None = None,
-            hill_forces: ArrayLike | None = None) -> BatchResult:
+            hill_forces: ArrayLike | None = None, speeds: ArrayLike | None = None
+            ) -> BatchResult:
         """Every sample of a trial (one output row per input row).
 
         The closed form and the dual QP run compiled and in parallel
@@ -405,6 +448,8 @@ class ForceEstimator:
         V, A : (N, n) velocities [rad/s] and accelerations [rad/s^2] (full dynamic model).
         tau_full : (N, nv) precomputed open-chain generalized forces [N m, N] (see :meth:`step`).
         hill_forces : (N, len(emg_muscles)) Hill forces [N] (``fusion``).
+        speeds : (N, n) the coordinates' velocities [rad/s] for the muscles' speeds alone (the
+            objective's physiology; see :meth:`step`).
 
         Returns
         -------
@@ -435,6 +480,11 @@ class ForceEstimator:
             if TF.shape != (N, self.model.nv):
                 raise InputError(f"tau_full must have shape ({N}, {self.model.nv}), got "
                                  f"{TF.shape}")
+        SP = None
+        if speeds is not None and self.objective.physiology:
+            SP = np.asarray(speeds, dtype=float)
+            if SP.shape != (N, self.n):
+                raise InputError(f"speeds must have shape ({N}, {self.n}), got {SP.shape}")
         HF = None if hill_forces is None else np.asarray(hill_forces, dtype=float)
         if HF is not None and HF.shape != (N, self.emg_index.size):
             raise InputError(f"hill_forces must have shape ({N}, {self.emg_index.size}), got "
@@ -442,7 +492,8 @@ class ForceEstimator:
         if self._in_tick and self._batch and HF is None:
             return run_batch(self.engine, self.paths, self.names, Qa, Fa, Pa, Ma, TF=TF,
                              V=None if not dyn else np.asarray(V, dtype=float),
-                             A=None if not dyn else np.asarray(A, dtype=float))
+                             A=None if not dyn else np.asarray(A, dtype=float),
+                             speeds=SP)
         Va = np.asarray(V, dtype=float) if dyn else None
         Aa = np.asarray(A, dtype=float) if dyn else None
         out = BatchResult.empty(N, self.m, self.n, self.names)
@@ -450,6 +501,7 @@ class ForceEstimator:
             res = self.step(Qa[i], Fa[i], Pa[i], Ma[i],
                             None if Va is None else Va[i], None if Aa is None else Aa[i],
                             tau_full=None if TF is None else TF[i],
-                            hill_forces=None if HF is None else HF[i])
+                            hill_forces=None if HF is None else HF[i],
+                            speeds=None if SP is None else SP[i])
             out.store(i, res)
         return out

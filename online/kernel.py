@@ -17,6 +17,7 @@ The equations are those of the pure-Python reference implementations (``FourBar.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numba
 import numpy as np
@@ -46,14 +47,49 @@ CAPPED = FLAG_CAPPED
 
 
 @_jit
+def _cubic(fb, o, x):  # type: ignore[no-untyped-def]
+    """``(f, f', f'')`` of the piecewise cubic packed at ``fb[o:]`` (``K``, knots, values,
+    ``b``, ``c``, ``d``, one per knot; :class:`limb.functions.PiecewiseCubic`), extended
+    linearly outside the knots."""
+    K = int(fb[o])
+    xs = o + 1
+    ys, bs, cs, ds = xs + K, xs + 2 * K, xs + 3 * K, xs + 4 * K
+    if x <= fb[xs]:
+        return fb[ys] + fb[bs] * (x - fb[xs]), fb[bs], 0.0
+    if x >= fb[xs + K - 1]:
+        return fb[ys + K - 1] + fb[bs + K - 1] * (x - fb[xs + K - 1]), fb[bs + K - 1], 0.0
+    lo, hi = 0, K - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if fb[xs + mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    t = x - fb[xs + lo]
+    b, c, d = fb[bs + lo], fb[cs + lo], fb[ds + lo]
+    return (fb[ys + lo] + t * (b + t * (c + t * d)), b + t * (2.0 * c + 3.0 * t * d),
+            2.0 * c + 6.0 * t * d)
+
+
+@_jit
 def fourbar_pose(theta, fb, pose):  # type: ignore[no-untyped-def]
     """Closed-form four-bar at ``theta``; ``fb`` = (Ax, Ay, Bx, By, cx, cy, dx, dy, l_a, l_p,
-    sigma); writes ``pose`` = (px, py, dpx, dpy, Cx, Cy, Dx, Dy). Returns False if it cannot
-    close."""
+    sigma, spline start, patella start, ...); writes ``pose`` = (px, py, dpx, dpy, Cx, Cy, Dx,
+    Dy). Returns False if it cannot close. With a spline block (``fb[11] > 0``, a
+    :class:`limb.fourbar.SplineKnee`) the tibia origin comes from the knee functions of
+    ``-theta`` and the links' tibial points move with it."""
     Ax, Ay, Bx, By = fb[0], fb[1], fb[2], fb[3]
     cx, cy, dx, dy = fb[4], fb[5], fb[6], fb[7]
     la, lp, sigma = fb[8], fb[9], fb[10]
     cs, sn = math.cos(theta), math.sin(theta)
+    if fb[11] > 0.0:
+        o = int(fb[11])
+        px, dx_, _ = _cubic(fb, o, -theta)
+        py, dy_, _ = _cubic(fb, o + 1 + 5 * int(fb[o]), -theta)
+        pose[0], pose[1], pose[2], pose[3] = px, py, -dx_, -dy_
+        pose[4], pose[5] = px + cs * cx + sn * cy, py - sn * cx + cs * cy
+        pose[6], pose[7] = px + cs * dx + sn * dy, py - sn * dx + cs * dy
+        return True
     ex = cs * (dx - cx) + sn * (dy - cy)
     ey = -sn * (dx - cx) + cs * (dy - cy)
     ox, oy = Bx - ex - Ax, By - ey - Ay
@@ -91,6 +127,9 @@ def fourbar_ddp(theta, fb, pose):  # type: ignore[no-untyped-def]
     from ``pose`` of :func:`fourbar_pose` at the same angle (both links keep their lengths:
     ``(C - A) . C'' + |C'|^2 = 0``, likewise for ``D``; as :meth:`limb.fourbar.FourBar.pose`).
     Returns ``(ddpx, ddpy)``."""
+    if fb[11] > 0.0:  # a spline knee: the functions' second derivatives
+        o = int(fb[11])
+        return (_cubic(fb, o, -theta)[2], _cubic(fb, o + 1 + 5 * int(fb[o]), -theta)[2])
     Ax, Ay, Bx, By = fb[0], fb[1], fb[2], fb[3]
     cx, cy, dx, dy = fb[4], fb[5], fb[6], fb[7]
     cs, sn = math.cos(theta), math.sin(theta)
@@ -210,6 +249,43 @@ def closed_form(C, w, tau, Fout, work):  # type: ignore[no-untyped-def]
 
 
 @_jit
+def closed_form_rows(C, E, w, tau, Fout, work):  # type: ignore[no-untyped-def]
+    """:func:`closed_form` with ``e`` more equality rows ``E`` (e, m) whose right-hand side is
+    0 (the locked joints', :meth:`limb.model.LimbModel.locked_rows`): ``F = W B^T (B W B^T)^-1
+    [tau; 0]``, ``B = [C; E]``; ``work`` is (n + e, n + e + 1) scratch. Without rows it is
+    :func:`closed_form`."""
+    n, m = C.shape
+    e = E.shape[0]
+    if e == 0:
+        return closed_form(C, w, tau, Fout, work)
+    nn = n + e
+    L = work
+    for i in range(nn):
+        Ri = C[i] if i < n else E[i - n]
+        for k in range(m):
+            Fout[k] = Ri[k] * w[k]
+        for j in range(i + 1):
+            Rj = C[j] if j < n else E[j - n]
+            s = 0.0
+            for k in range(m):
+                s += Fout[k] * Rj[k]
+            L[i, j] = s
+    y = work[:, nn]
+    for i in range(nn):
+        y[i] = tau[i] if i < n else 0.0
+    if not cholesky_solve(work, nn):
+        return False
+    for k in range(m):
+        s = 0.0
+        for i in range(n):
+            s += C[i, k] * y[i]
+        for j in range(e):
+            s += E[j, k] * y[n + j]
+        Fout[k] = w[k] * s
+    return True
+
+
+@_jit
 def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act, res, knee,
            check_bounds, knee_row):  # type: ignore[no-untyped-def]
     """Activations, residual ``C F - tau`` and the knee forces; returns flags. ``fb`` is the
@@ -231,10 +307,10 @@ def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act
     for k in range(m):
         Rx -= Ctxy[0, k] * Fm[k]
         Ry -= Ctxy[1, k] * Fm[k]
-    if fb.shape[0] > FOURBAR_LEN:
+    if fb[12] > 0.0:
         # patellar links (online.patella): muscle k pulls the tibia along its link with the
         # tension that gives its knee moment, C_txy[:, k] -> C[knee, k] w_k(theta)
-        b = FOURBAR_LEN
+        b = int(fb[12])
         nq = int(fb[b])
         g0, gs, ng = fb[b + 1], fb[b + 2], int(fb[b + 3])
         x = (theta - g0) / gs
@@ -328,21 +404,35 @@ def kkt_ok(A, a, c, tol, work):  # type: ignore[no-untyped-def]
     return True
 
 
-FOURBAR_LEN = 11
-"""Length of :func:`fourbar_vector`; a knee vector longer than that carries patellar links."""
+FOURBAR_LEN = 13
+"""Length of the knee vector's head: the four-bar's 11 parameters, then the start of the
+spline block (0: none) and of the patellar block (0: none)."""
 
 
 def knee_vector(fb: object, links: object | None = None) -> np.ndarray:
     """The kernel's knee vector: :func:`fourbar_vector` then, when ``links`` (an
     :class:`online.patella.PatellarLinks`) has muscles, its grid
-    (:meth:`~online.patella.PatellarLinks.vector`)."""
+    (:meth:`~online.patella.PatellarLinks.vector`), whose start is written at index 12."""
     v = fourbar_vector(fb)
     if links is None or len(links.muscles) == 0:  # type: ignore[attr-defined]
         return v
+    v[12] = v.shape[0]
     return np.concatenate([v, links.vector()])  # type: ignore[attr-defined]
 
 
-def fourbar_vector(fb: object) -> np.ndarray:
-    """The kernel's packing of a :class:`limb.fourbar.FourBar` (:data:`FOURBAR_LEN` floats)."""
-    return np.array([fb.A[0], fb.A[1], fb.B[0], fb.B[1], fb.c[0], fb.c[1],  # type: ignore[attr-defined]
-                     fb.d[0], fb.d[1], fb.l_a, fb.l_p, fb.sigma], dtype=float)  # type: ignore[attr-defined]
+def _cubic_block(f: Any) -> np.ndarray:
+    x = np.asarray(f.x, dtype=np.float64)
+    return np.concatenate([[x.size], x, np.asarray(f.y, dtype=np.float64), f.b, f.c, f.d])
+
+
+def fourbar_vector(fb: Any) -> np.ndarray:
+    """The kernel's packing of a :class:`limb.fourbar.FourBar` (:data:`FOURBAR_LEN` floats;
+    a :class:`limb.fourbar.SplineKnee` appends its two knee functions, their start at index
+    11)."""
+    head = np.array([fb.A[0], fb.A[1], fb.B[0], fb.B[1], fb.c[0], fb.c[1],
+                     fb.d[0], fb.d[1], fb.l_a, fb.l_p, fb.sigma, 0.0, 0.0], dtype=np.float64)
+    tx = getattr(fb, "tx", None)
+    if tx is None:
+        return head
+    head[11] = FOURBAR_LEN
+    return np.concatenate([head, _cubic_block(tx), _cubic_block(fb.ty)])

@@ -23,7 +23,8 @@ from numpy.typing import NDArray
 
 from limb.errors import InputError
 
-__all__ = ["BoundedQP", "SolveInfo", "Solver", "Status", "least_residual", "least_residual_bvls"]
+__all__ = ["BoundedQP", "SolveInfo", "Solver", "Status", "least_residual", "least_residual_bvls",
+           "problem_block"]
 
 FloatArray = NDArray[np.float64]
 
@@ -115,11 +116,13 @@ class Solver(Protocol):
         ...
 
 
-def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
+def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float,
+                   lower: FloatArray | None = None, linear: FloatArray | None = None
                    ) -> tuple[FloatArray, FloatArray]:
     """Activations with the least torque residual when ``tau`` cannot be met within bounds:
 
-        min_a  sum_j (r_j / r_opt)^2 + sum_i c_i a_i^2,   r = tau - Ab a,   0 <= a <= 1,
+        min_a  sum_j (r_j / r_opt)^2 + sum_i c_i a_i^2 - g_i a_i,   r = tau - Ab a,
+        lo_i <= a_i <= 1,
 
     i.e. reserve actuators of optimal torque ``r_opt`` [N m] (OpenSim's static optimisation
     adds such reserves), solved exactly by the compiled semismooth Newton method on the
@@ -134,6 +137,8 @@ def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
     tau : (n,) [N m or N].
     c : (m,) activation weights [-] (> 0).
     r_opt : the reserves' optimal torque [N m].
+    lower : (m,) lower activation bounds ``lo`` [-] (default 0).
+    linear : (m,) the linear term ``g`` [-] (default 0).
 
     Returns
     -------
@@ -141,10 +146,36 @@ def least_residual(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
     """
     n, m = Ab.shape
     scratch = _ResidualScratch(n, m)
+    P = problem_block(np.ones(m), c, lower, linear)
     return scratch.solve(np.ascontiguousarray(Ab, dtype=float),
-                         np.ascontiguousarray(tau, dtype=float),
-                         np.ascontiguousarray(c, dtype=float), 0.5 / np.asarray(c, float),
-                         r_opt)
+                         np.ascontiguousarray(tau, dtype=float), P, r_opt)
+
+
+def problem_block(f_max: FloatArray, c: FloatArray, lower: FloatArray | float | None = None,
+                  linear: FloatArray | None = None) -> FloatArray:
+    """The compiled solvers' per-muscle block ``P`` (:data:`online.dual_kernels.P_ROWS` rows):
+    ``F_max`` [N], ``c`` [-], ``1/(2c)``, ``lo`` [-], ``hi`` = 1, ``g`` [-].
+
+    Parameters
+    ----------
+    f_max : (m,) [N]; c : (m,) > 0; lower : lower activation bounds (default 0); linear :
+        (m,) the linear term (default 0).
+
+    Returns
+    -------
+    (6, m) float64.
+    """
+    fm = np.asarray(f_max, dtype=float)
+    m = fm.size
+    P = np.zeros((6, m))
+    P[0] = fm
+    P[1] = c
+    P[2] = 0.5 / np.asarray(c, dtype=float)
+    P[3] = 0.0 if lower is None else lower
+    P[4] = 1.0
+    if linear is not None:
+        P[5] = linear
+    return P
 
 
 def least_residual_bvls(Ab: FloatArray, tau: FloatArray, c: FloatArray, r_opt: float
@@ -183,26 +214,31 @@ class _ResidualScratch:
         self.a = np.zeros(m)
         self.iterations = 0
 
-    def solve(self, Ab: FloatArray, tau: FloatArray, c: FloatArray, ic2: FloatArray,
-              r_opt: float, y0: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    def solve(self, Ab: FloatArray, tau: FloatArray, P: FloatArray, r_opt: float,
+              y0: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
         from online.dual_kernels import CONVERGED, residual_solve
 
-        if y0 is not None and np.all(np.isfinite(y0)):
+        if y0 is not None and y0.shape == self.y.shape and np.all(np.isfinite(y0)):
             self.y[:] = y0
         else:
             self.y.fill(0.0)
-        status, self.iterations = residual_solve(Ab, tau, c, ic2, self.y, self.reserve, self.Mw,
+        status, self.iterations = residual_solve(Ab, tau, P, self.y, self.reserve, self.Mw,
                                                  self.Nw, self.work, self.a, 1e-10, 200, r_opt)
         if status != CONVERGED:  # pragma: no cover - a safety net, never seen
-            return least_residual_bvls(Ab, tau, c, r_opt)
+            return least_residual_bvls(Ab, tau, P[1], r_opt)
         return self.a, self.reserve
 
 
 class BoundedQP:
-    """What the bounded-QP solvers share: their problem data (``m``, ``n``, ``f_max`` [N],
-    weights ``c``, ``r_opt`` [N m], ``reserve_tolerance``, ``reserve`` (n,), ``iterations``),
-    the exact-solution acceptance and the least-residual fallback (reserve torques), and
-    :meth:`info`. Subclasses call :meth:`_accept` / :meth:`_fallback` from ``solve``.
+    """What the bounded-QP solvers share: their problem data (``m``, ``n``, the per-muscle
+    block :attr:`P`: ``f_max`` [N], weights ``c``, lower activation bounds ``lo`` and the
+    linear term ``g`` of ``sum c a^2 - g a``; ``r_opt`` [N m], ``reserve_tolerance``,
+    ``reserve`` (n,), ``iterations``), the locked-joint rows ``E`` (e, m) [m] met with the
+    coordinates' (``E F = tau_E``, :meth:`limb.model.LimbModel.locked_rows`), the
+    exact-solution acceptance and the least-residual fallback (reserve torques), and
+    :meth:`info`. Subclasses call :meth:`_accept` / :meth:`_fallback` from ``solve``; the
+    estimator sets the per-tick maxima and weights (force-length-velocity physiology) with
+    :meth:`set_muscles`.
 
     Parameters
     ----------
@@ -211,22 +247,36 @@ class BoundedQP:
     stress_weights : (m,) the activation weights ``c_i`` [-].
     r_opt : reserve actuators' optimal torque [N m].
     reserve_tolerance : reserves above this [N m] make the sample infeasible.
+    min_activation : the lower activation bound [-] (scalar or (m,); OpenSim's static
+        optimisation uses 0.01, the muscles' ``min_control``), in [0, 1).
+    locked : (e, m) locked-joint rows [m] (``None``: none).
     """
 
     name = "qp"
     bounded = True
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, r_opt: float,
-                 reserve_tolerance: float):
-        self.f_max = np.asarray(f_max, dtype=float)
-        self.c = np.asarray(stress_weights, dtype=float)
-        if self.f_max.ndim != 1 or self.c.shape != self.f_max.shape:
+                 reserve_tolerance: float, min_activation: float | FloatArray = 0.0,
+                 locked: FloatArray | None = None, P: FloatArray | None = None):
+        fm = np.asarray(f_max, dtype=float)
+        c = np.asarray(stress_weights, dtype=float)
+        if fm.ndim != 1 or c.shape != fm.shape:
             raise InputError(f"f_max and stress_weights must be vectors of one length, got "
-                             f"{self.f_max.shape} and {self.c.shape}")
+                             f"{fm.shape} and {c.shape}")
         if not (r_opt > 0 and reserve_tolerance >= 0):
             raise InputError(f"r_opt = {r_opt!r} must be > 0 and reserve_tolerance = "
                              f"{reserve_tolerance!r} >= 0")
-        self.m, self.n = self.f_max.size, n
+        lo = np.broadcast_to(np.asarray(min_activation, dtype=float), fm.shape)
+        if not np.all((lo >= 0.0) & (lo < 1.0)):
+            raise InputError(f"min_activation = {min_activation!r} must lie in [0, 1) (OpenSim "
+                             "uses 0.01)")
+        self.m, self.n = fm.size, n
+        self.E = (np.zeros((0, fm.size)) if locked is None
+                  else np.ascontiguousarray(locked, dtype=float).reshape(-1, fm.size))
+        self.e = self.E.shape[0]
+        self.P = problem_block(fm, c, lo) if P is None else P
+        if P is not None:
+            P[:] = problem_block(fm, c, lo)
         self.r_opt = r_opt
         self.reserve_tolerance = reserve_tolerance
         self.reserve = np.zeros(n)
@@ -234,12 +284,63 @@ class BoundedQP:
         self.status = Status.SOLVED
         self.infeasible = False
         self._last: tuple[FloatArray, FloatArray, FloatArray] | None = None
-        self._ic2 = 0.5 / self.c
         self._rows_scratch: dict[int, _ResidualScratch] = {}
+        self._Ax = np.zeros((n + self.e, fm.size))
+        self._bx = np.zeros(n + self.e)
+        self._seen = self.P[1:6].copy()
+
+    def _changed(self) -> bool:
+        """Whether the weights, bounds or linear term changed since the last call (a solver
+        that keeps a factorised Hessian updates it then)."""
+        if np.array_equal(self._seen, self.P[1:6]):
+            return False
+        self._seen[:] = self.P[1:6]
+        return True
+
+    @property
+    def f_max(self) -> FloatArray:
+        """(m,) the muscles' maximum forces of the current solve [N] (a view of :attr:`P`)."""
+        return self.P[0]
+
+    @property
+    def c(self) -> FloatArray:
+        """(m,) the activation weights ``c_i`` [-] (a view of :attr:`P`)."""
+        return self.P[1]
+
+    @property
+    def lower(self) -> FloatArray:
+        """(m,) the lower activation bounds [-] (a view of :attr:`P`)."""
+        return self.P[3]
+
+    def set_muscles(self, f_max: FloatArray | None = None, c: FloatArray | None = None,
+                    linear: FloatArray | None = None) -> None:
+        """Set this tick's maximum forces [N], weights and linear term in place (the compiled
+        tick writes :attr:`P` itself).
+
+        Parameters
+        ----------
+        f_max, c, linear : (m,) each, or ``None`` to keep.
+        """
+        if f_max is not None:
+            self.P[0] = f_max
+        if c is not None:
+            self.P[1] = c
+            np.divide(0.5, self.P[1], out=self.P[2])
+        if linear is not None:
+            self.P[5] = linear
+
+    def _rows(self, C: FloatArray, tau: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``([C; E] diag(f_max), [tau; 0])`` in preallocated arrays."""
+        n = C.shape[0]
+        np.multiply(C, self.P[0], out=self._Ax[:n])
+        if self.e:
+            np.multiply(self.E, self.P[0], out=self._Ax[n:])
+        self._bx[:n] = tau
+        return self._Ax, self._bx
 
     def _accept(self, a: FloatArray, out: FloatArray) -> int:
         """An exact solution ``a`` (activations, met to the solver's tolerance)."""
-        np.multiply(np.clip(a, 0.0, 1.0), self.f_max, out=out)
+        np.multiply(np.clip(a, self.P[3], 1.0), self.f_max, out=out)
         self.reserve.fill(0.0)
         self.status = Status.SOLVED
         return Status.SOLVED
@@ -253,13 +354,14 @@ class BoundedQP:
         if scratch is None:
             scratch = self._rows_scratch[n] = _ResidualScratch(n, self.m)
         a, r = scratch.solve(np.ascontiguousarray(Ab), np.ascontiguousarray(tau, dtype=float),
-                             self.c, self._ic2, self.r_opt, self._residual_start(n))
+                             self.P, self.r_opt, self._residual_start(n))
         np.multiply(a, self.f_max, out=out)
         self.reserve.fill(0.0)
+        k = self.reserve.shape[0]
         if rows is None:
-            self.reserve[:] = r
+            self.reserve[:] = r[:k]
         else:
-            self.reserve[rows] = r
+            self.reserve[rows] = r[:rows.size]
         self.infeasible = bool(np.abs(r).max() > self.reserve_tolerance)
         if capped:
             self.status = Status.CAPPED
@@ -298,7 +400,8 @@ class BoundedQP:
         act = out / self.f_max
         y = self.multipliers()
         return SolveInfo(self.name, Status(self.status), int(self.iterations), res,
-                         np.flatnonzero(act <= tol), np.flatnonzero(act >= 1.0 - tol),
+                         np.flatnonzero(act <= self.P[3] + tol),
+                         np.flatnonzero(act >= 1.0 - tol),
                          self.reserve.copy(), None if y is None else y.copy())
 
     def reset(self) -> None:

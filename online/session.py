@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from limb.errors import InputError, UnknownNameError
 from limb.model import LimbModel
 from online.estimator import ForceEstimator
+from online.objective import Objective
 from online.results import BatchResult, StepResult
 from online.tick import NEED_DIRECT, PRE_FAILED
 from online.tick_packed import tick_self
@@ -255,7 +256,7 @@ class Session:
     fusion_weight : the Hill targets' weight ``w`` [-].
     free_coordinates : coordinates whose generalized force is not imposed (``fusion``).
     monitors, sinks : see :class:`Monitor`, :class:`Sink`.
-    patella, foot_body, compiled, **solver_options : as :class:`ForceEstimator`.
+    patella, foot_body, compiled, objective, **solver_options : as :class:`ForceEstimator`.
 
     Raises
     ------
@@ -272,7 +273,8 @@ class Session:
                  fusion_weight: float = 1.0,
                  free_coordinates: tuple[str, ...] = (), monitors: Sequence[Monitor] = (),
                  sinks: Sequence[Sink] = (), patella: bool = True, foot_body: str = "calcn_r",
-                 compiled: bool = True, **solver_options: float):
+                 compiled: bool = True, objective: Objective | None = None,
+                 **solver_options: float):
         kind = solver or ("fusion" if hill is not None else "closed-form")
         if hill is not None and kind != "fusion":
             raise InputError(f"a Hill model's forces are targets of the 'fusion' solver; got "
@@ -286,7 +288,7 @@ class Session:
                                         fusion_weight=fusion_weight,
                                         free_coordinates=free_coordinates, patella=patella,
                                         foot_body=foot_body, compiled=compiled,
-                                        **solver_options)
+                                        objective=objective, **solver_options)
         self._hill_cols = (np.array([model.coordinate_index(c) for c in hill.coordinates],
                                     dtype=np.intp) if hill is not None else np.zeros(0, np.intp))
         self._q_hill = np.zeros(self._hill_cols.size)
@@ -465,6 +467,6 @@ class Session:
             HF = self.hill.predict(np.asarray(emg, dtype=float), trial.Q[:, self._hill_cols])
         est = self.estimator
         if trial.tau_full is not None:
-            return est.run(trial.Q, tau_full=trial.tau_full, hill_forces=HF)
+            return est.run(trial.Q, tau_full=trial.tau_full, hill_forces=HF, speeds=trial.V)
         return est.run(trial.Q, trial.force, trial.point, trial.moment, trial.V, trial.A,
                        hill_forces=HF)

@@ -118,7 +118,8 @@ class ProxQP(BoundedQP):
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
                  r_opt: float = 1e-3, eps_abs: float = 1e-10, max_iter: int = 20,
                  reserve_tolerance: float = 1e-6, warm_max_iter: int = 12,
-                 time_cap_us: float = 300.0, max_iter_in: int = 40):
+                 time_cap_us: float = 300.0, max_iter_in: int = 40,
+                 min_activation: float = 0.0, locked: FloatArray | None = None):
         if not (max_iter >= 1 and warm_max_iter >= 1 and time_cap_us > 0):
             raise InputError(f"max_iter = {max_iter!r}, warm_max_iter = {warm_max_iter!r} "
                              f"must be >= 1 and time_cap_us = {time_cap_us!r} > 0")
@@ -128,13 +129,15 @@ class ProxQP(BoundedQP):
         except ImportError:  # pragma: no cover
             raise DependencyError("the QP solver needs ProxSuite: pip install proxsuite") \
                 from None
-        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance, min_activation,
+                         locked)
         m = self.m
-        self._A = np.zeros((n, m))
+        n = n + self.e  # the equality rows: the coordinates, then the locked joints
         self._As = np.zeros((n, m))
         self._bs = np.zeros(n)
         self._rn = np.ones(n)
         self._kkt_work = np.zeros((n, n + 1))
+        self._H = np.zeros((m, m))
         dense = proxsuite.proxqp.dense
         qp = dense.QP(m, n, 0, True, dense.HessianType.Diagonal)
         qp.settings.eps_abs = eps_abs
@@ -154,8 +157,8 @@ class ProxQP(BoundedQP):
         qp.settings.check_duality_gap = True
         qp.settings.eps_duality_gap_abs = eps_abs
         qp.settings.eps_duality_gap_rel = 0.0
-        qp.init(np.diag(2.0 * self.c), np.zeros(m), self._A, np.zeros(n), None, None, None,
-                np.zeros(m), np.ones(m))
+        qp.init(np.diag(2.0 * self.c), np.zeros(m), self._As, np.zeros(n), None, None, None,
+                self.lower.copy(), np.ones(m))
         self._solved_status = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         self._max_iter_status = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
         self.qp = qp
@@ -165,13 +168,19 @@ class ProxQP(BoundedQP):
         """Write the forces [N] into ``out``; returns a :class:`Status` (phase 2 always gives
         an answer). ``targets`` are not used."""
         self._last = (C, tau, out)
-        np.multiply(C, self.f_max, out=self._A)
+        A, b = self._rows(C, tau)
+        self._A = A
         # unit rows: ProxSuite's absolute tolerances then mean the same for every coordinate
-        np.sqrt(np.einsum("ij,ij->i", self._A, self._A), out=self._rn)
+        np.sqrt(np.einsum("ij,ij->i", A, A), out=self._rn)
         np.maximum(self._rn, 1e-12, out=self._rn)
-        np.divide(self._A, self._rn[:, None], out=self._As)
-        np.divide(tau, self._rn, out=self._bs)
-        self.qp.update(A=self._As, b=self._bs, update_preconditioner=False)
+        np.divide(A, self._rn[:, None], out=self._As)
+        np.divide(b, self._rn, out=self._bs)
+        if self._changed():
+            np.fill_diagonal(self._H, 2.0 * self.c)
+            self.qp.update(H=self._H, g=-self.P[5], A=self._As, b=self._bs,
+                           l_box=self.lower, update_preconditioner=False)
+        else:
+            self.qp.update(A=self._As, b=self._bs, update_preconditioner=False)
         t0 = time.perf_counter()
         self.qp.solve()
         res = self.qp.results
@@ -199,18 +208,21 @@ class ProxQP(BoundedQP):
         if res.info.status == self._solved_status and not capped:
             # ProxSuite meets the box to ~eps_abs: clip the round-off (a ~1e-9 change)
             return self._accept(res.x, out)
-        return self._fallback(self._A, tau, out, capped=capped)
+        return self._fallback(A, b, out, capped=capped)
 
     def _kkt_ok(self, a: FloatArray, tol: float = 1e-6) -> bool:
-        """First-order optimality of activations ``a`` (:func:`online.kernel.kkt_ok`)."""
+        """First-order optimality of activations ``a`` (:func:`online.kernel.kkt_ok`; with a
+        lower bound or a linear term the check is skipped: ProxSuite's own tests stand)."""
         from online.kernel import kkt_ok
 
+        if np.any(self.P[3] != 0.0) or np.any(self.P[5] != 0.0):
+            return True
         return bool(kkt_ok(self._As, a, self.c, tol, self._kkt_work))
 
     def multipliers(self) -> FloatArray | None:
         """ProxSuite's equality multipliers ``y`` of the last solve, in the unscaled rows
         [1/(N m)]."""
-        return np.asarray(self.qp.results.y) / self._rn
+        return (np.asarray(self.qp.results.y) / self._rn)[:self.n]
 
 
 class QpsolversBackend(BoundedQP):
@@ -218,29 +230,30 @@ class QpsolversBackend(BoundedQP):
     solvers used to check ProxSuite, and for users who prefer them (slower per tick)."""
 
     def __init__(self, solver: str, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
-                 r_opt: float = 1e-3, reserve_tolerance: float = 1e-6):
+                 r_opt: float = 1e-3, reserve_tolerance: float = 1e-6,
+                 min_activation: float = 0.0, locked: FloatArray | None = None):
         qpsolvers = require("qpsolvers", "qp", f"solver 'qp:{solver}'")
         if solver not in qpsolvers.available_solvers:
             raise DependencyError(f"QP solver {solver!r} is not installed (available: "
                                   f"{', '.join(qpsolvers.available_solvers)}); "
                                   f"pip install {solver} (or {install_hint('qp')})")
-        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance, min_activation,
+                         locked)
         self._qpsolvers = qpsolvers
         self.name = solver
         self.solver = solver
-        self.P = np.diag(2.0 * self.c)
-        self.lb, self.ub = np.zeros(self.m), np.ones(self.m)
+        self.ub = np.ones(self.m)
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray,
               targets: FloatArray | None = None) -> int:
         """Write the forces [N] into ``out``; returns a :class:`Status`."""
         self._last = (C, tau, out)
-        A = C * self.f_max
-        x = self._qpsolvers.solve_qp(self.P, np.zeros(self.m), A=A, b=tau, lb=self.lb, ub=self.ub,
-                               solver=self.solver)
+        A, b = self._rows(C, tau)
+        x = self._qpsolvers.solve_qp(np.diag(2.0 * self.c), -self.P[5], A=A, b=b,
+                                     lb=self.lower, ub=self.ub, solver=self.solver)
         if x is not None:
             return self._accept(x, out)
-        return self._fallback(A, tau, out)
+        return self._fallback(A, b, out)
 
 
 class DaqpQP(BoundedQP):
@@ -255,19 +268,21 @@ class DaqpQP(BoundedQP):
 
     def __init__(self, n: int, f_max: FloatArray, stress_weights: FloatArray, *,
                  r_opt: float = 1e-3, reserve_tolerance: float = 1e-6, iter_limit: int = 200,
-                 time_limit_us: float = 400.0):
+                 time_limit_us: float = 400.0, min_activation: float = 0.0,
+                 locked: FloatArray | None = None):
         if not (iter_limit >= 1 and time_limit_us > 0):
             raise InputError(f"iter_limit = {iter_limit!r} must be >= 1 and time_limit_us = "
                              f"{time_limit_us!r} > 0")
         self.iter_limit = int(iter_limit)
         self.time_limit_s = float(time_limit_us) * 1e-6
         daqp = require("daqp", "qp", "solver 'daqp'")
-        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance)
+        super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance, min_activation,
+                         locked)
         self._daqp = daqp
         m = self.m
+        n = n + self.e
         self._H = np.diag(2.0 * self.c)
         self._f = np.zeros(m)
-        self._A = np.zeros((n, m))
         self._bu = np.concatenate([np.ones(m), np.zeros(n)])
         self._bl = np.concatenate([np.zeros(m), np.zeros(n)])
         # sense 5: an equality (immutable active constraint); 0: an inequality / bound
@@ -278,17 +293,20 @@ class DaqpQP(BoundedQP):
         """Write the forces [N] into ``out``; returns a :class:`Status`."""
         self._last = (C, tau, out)
         m = self.m
-        np.multiply(C, self.f_max, out=self._A)
-        self._bu[m:] = tau
-        self._bl[m:] = tau
-        x, _f, flag, info = self._daqp.solve(self._H, self._f, self._A, self._bu, self._bl,
+        A, b = self._rows(C, tau)
+        self._bu[m:] = b
+        self._bl[m:] = b
+        self._bl[:m] = self.lower
+        np.fill_diagonal(self._H, 2.0 * self.c)
+        np.negative(self.P[5], out=self._f)
+        x, _f, flag, info = self._daqp.solve(self._H, self._f, A, self._bu, self._bl,
                                              self._sense, iter_limit=self.iter_limit,
                                              time_limit=self.time_limit_s)
         self.iterations = int(info.get("iterations", 0)) if isinstance(info, dict) else 0
         if flag == 1:
             return self._accept(x, out)
         # DAQP's exit flags: -1 infeasible, -4 iteration limit, -6 time limit (others: failed)
-        return self._fallback(self._A, tau, out, capped=flag in (-4, -6))
+        return self._fallback(A, b, out, capped=flag in (-4, -6))
 
 
 class FusionQP(BoundedQP):

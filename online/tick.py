@@ -35,6 +35,7 @@ from online.chain import ChainArrays
 from online.dual_kernels import OUT_CAPPED, OUT_FAILED, OUT_INFEASIBLE, dual_full
 from online.dual_qp import DualArrays
 from online.geometry import GeometryArrays, GeometryScratch, muscle_geometry
+from online.objective import ObjectiveArrays, muscle_limits
 from online.table import TableArrays, lookup_kernel
 
 __all__ = ["NEED_DIRECT", "PRE_FAILED", "SOLVE_CLOSED_FORM", "SOLVE_DUAL", "SOLVE_NONE",
@@ -72,8 +73,11 @@ class TickBuffers(Bundle):
     only), ``tau`` (n,) [N m or N] the generalized muscle forces, ``forces`` (m,) [N],
     ``act`` (m,) [-], ``res`` (n,) = C F - tau, ``knee`` (4,) [N]; ``tf`` (nj,) the open-chain
     generalized forces (an input with the ``tf_given`` switch), ``pose`` (8,) the four-bar
-    pose, ``q_full`` (nj,). Inputs of the dynamic model: ``v_in``, ``a_in`` (n,). Scratch:
-    ``Rw``, ``ow``, ``work``, ``wk``, ``d``, ``buf``, ``vf``, ``af``, ``ti``, ``dW``."""
+    pose, ``q_full`` (nj,), ``fo`` (m,) the muscles' maximum forces of the tick [N] (``F_max``,
+    or the force-length-velocity limit with physiology), ``wc`` (m,) the closed form's weights
+    of the tick. Inputs of the dynamic model: ``v_in``, ``a_in`` (n,). Scratch: ``Rw``, ``ow``,
+    ``work`` (n + e, n + e + 1; ``e`` locked-joint rows), ``wk``, ``d``, ``buf``, ``vf``,
+    ``af``, ``ti``, ``dW``."""
 
     name = "tick buffers"
     q_full: FloatArray = array_field("float64", 1)
@@ -99,17 +103,23 @@ class TickBuffers(Bundle):
     af: FloatArray = array_field("float64", 1)
     ti: FloatArray = array_field("float64", 1)
     dW: FloatArray = array_field("float64", 2)
+    fo: FloatArray = array_field("float64", 1)
+    wc: FloatArray = array_field("float64", 1)
 
     @classmethod
-    def allocate(cls, index: ModelIndex, m: int, table: TableArrays) -> TickBuffers:
-        """Buffers for a model of ``index`` with ``m`` muscles and ``table``'s lookup sizes."""
+    def allocate(cls, index: ModelIndex, m: int, table: TableArrays,
+                 f_max: FloatArray | None = None, locked: int = 0) -> TickBuffers:
+        """Buffers for a model of ``index`` with ``m`` muscles, ``table``'s lookup sizes, the
+        maximum forces ``f_max`` [N] (``fo``'s start) and ``locked`` locked-joint rows."""
         n, nj = index.lo.shape[0], index.nq
+        nn = n + locked
+        fo = np.ones(m) if f_max is None else np.array(f_max, dtype=float)
         return cls(index.q_locked.copy(), np.zeros(8), np.zeros(nj), np.zeros((nj, 3, 3)),
-                   np.zeros((nj, 3)), np.zeros((n, n + 1)), np.zeros((n, m)), np.zeros((2, m)),
-                   np.zeros(m), np.zeros(max(table.K, 1)), np.zeros(n),
+                   np.zeros((nj, 3)), np.zeros((nn, nn + 1)), np.zeros((n, m)),
+                   np.zeros((2, m)), np.zeros(m), np.zeros(max(table.K, 1)), np.zeros(n),
                    np.zeros(max(table.P, 1)), np.zeros(n), np.zeros(m), np.zeros(m),
                    np.zeros(n), np.zeros(4), np.zeros(n), np.zeros(n), np.zeros(nj),
-                   np.zeros(nj), np.zeros(nj), np.zeros((nj, 18)))
+                   np.zeros(nj), np.zeros(nj), np.zeros((nj, 18)), fo, np.ones(m))
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,7 +153,7 @@ engine's input buffers, filled in place by the caller: :meth:`online.session.Ses
 TICK_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),
     ("g_", GeometryArrays), ("g_", GeometryScratch), ("", TickBuffers), ("d_", DualArrays),
-    ("", TickSwitches))
+    ("o_", ObjectiveArrays), ("", TickSwitches))
 """The bundles of :func:`tick`'s packed arguments, in order, with their name prefixes."""
 
 TICK_SPEC: tuple[tuple[str, Layout], ...] = tuple(
@@ -163,8 +173,9 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
          g_mv_col, g_mv_axis, g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol,
          g_P, g_dP, g_active, g_g, g_s,
          q_full, pose, tf, Rw, ow, work, C, T, L, wk, d, buf, tau, forces, act, res, knee,
-         v_in, a_in, vf, af, ti, dW,
+         v_in, a_in, vf, af, ti, dW, fo, wc,
          d_Mb, d_Nb,
+         o_mp, o_E, o_kind, o_physio, o_vel_given,
          has_table, has_geo, tf_given, dyn_given):
     """One streaming tick (see the module documentation). With ``tf_given``, ``tf`` already
     holds the caller's open-chain generalized forces (e.g. a floating-base inverse dynamics)
@@ -175,7 +186,12 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
     ``solve``: :data:`SOLVE_NONE` (coefficients and generalized forces only: the caller
     solves), :data:`SOLVE_CLOSED_FORM` or :data:`SOLVE_DUAL` (the bounded QP by
     :func:`online.dual_kernels.dual_full` in the dual QP's buffers ``d_Mb``, ``d_Nb``: exact,
-    or the least-residual forces, flagged ``INFEASIBLE``), each followed by the knee split."""
+    or the least-residual forces, flagged ``INFEASIBLE``), each followed by the knee split.
+    With the activation objective or physiology (``o_kind``, ``o_physio``,
+    :mod:`online.objective`) the tick first writes the muscles' maxima ``fo`` and the weights
+    (:func:`online.objective.muscle_limits`; the lengths come from the table or the geometry,
+    the speeds from ``v_in`` with ``dyn_given`` or ``o_vel_given``); the closed form meets the
+    locked-joint rows ``o_E`` too."""
     n = q.shape[0]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
@@ -211,7 +227,7 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
             q, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base, t_cut_start,
             t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa, t_pb, t_Mg, t_gcols,
             t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef, t_ccols, t_scale,
-            C.shape[0] * C.shape[1], C.reshape(-1), T.reshape(-1), L, wk, d, buf, False)
+            C.shape[0] * C.shape[1], C.reshape(-1), T.reshape(-1), L, wk, d, buf, o_physio)
     if not served:
         if not has_geo:
             return fl | NEED_DIRECT
@@ -222,12 +238,16 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
                         g_cond_point, g_cond_col, g_cond_val, g_mv_point, g_mv_col, g_mv_axis,
                         g_mv_par, g_mv_x, g_mv_y, g_mv_b, g_mv_c, g_mv_d, g_mv_vcol, g_P, g_dP,
                         g_active, g_g, g_s, C, T, L, not tf_given)  # frames: chain.tau_full
+    custom = o_physio or o_kind == 1
+    if custom and solve != SOLVE_NONE:
+        muscle_limits(C, L, v_in, dyn_given or o_vel_given, o_mp, o_kind, o_physio, fo,
+                      d_Mb[0:6], wc)
     if solve == SOLVE_CLOSED_FORM:
-        if not kernel.closed_form(C, w, tau, forces, work):
+        if not kernel.closed_form_rows(C, o_E, wc if custom else w, tau, forces, work):
             fl |= kernel.SOLVER
             for k in range(forces.shape[0]):
                 forces[k] = np.nan
-        fl |= kernel.finish(C, T, forces, f_max, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
+        fl |= kernel.finish(C, T, forces, fo, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
                             fb, act, res, knee, True, knee_index)
     elif solve == SOLVE_DUAL:
         outcome = dual_full(C, tau, forces, d_Mb, d_Nb)
@@ -238,6 +258,6 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
             fl |= kernel.INFEASIBLE
         elif outcome == OUT_FAILED:
             fl |= kernel.SOLVER
-        fl |= kernel.finish(C, T, forces, f_max, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
+        fl |= kernel.finish(C, T, forces, fo, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
                             fb, act, res, knee, False, knee_index)
     return fl

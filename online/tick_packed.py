@@ -110,24 +110,31 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view1(a, s, 78, np.float64),  # af
         view1(a, s, 79, np.float64),  # ti
         view2(a, s, 80, np.float64),  # dW
-        view2(a, s, 81, np.float64),  # d_Mb
-        view2(a, s, 82, np.float64),  # d_Nb
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        view1(a, s, 81, np.float64),  # fo
+        view1(a, s, 82, np.float64),  # wc
+        view2(a, s, 83, np.float64),  # d_Mb
+        view2(a, s, 84, np.float64),  # d_Nb
+        view2(a, s, 85, np.float64),  # o_mp
+        view2(a, s, 86, np.float64),  # o_E
+        int(sc[12]),  # o_kind
+        sc[13] != 0.0,  # o_physio
+        sc[14] != 0.0,  # o_vel_given
+        sc[15] != 0.0,  # has_table
+        sc[16] != 0.0,  # has_geo
+        sc[17] != 0.0,  # tf_given
+        sc[18] != 0.0,  # dyn_given
     )
 
 
 @numba.njit(cache=True, nogil=True)
 def tick_self(solve, p):  # type: ignore[no-untyped-def]
     """:func:`online.tick.tick` with everything, its per-call inputs (q, Fe, Pe, Me) included, in one :attr:`online.packing.Pack.table`."""
-    sc = tview1(p, 83, np.float64)
+    sc = tview1(p, 87, np.float64)
     return tick(
-        tview1(p, 84, np.float64),  # q
-        tview1(p, 85, np.float64),  # Fe
-        tview1(p, 86, np.float64),  # Pe
-        tview1(p, 87, np.float64),  # Me
+        tview1(p, 88, np.float64),  # q
+        tview1(p, 89, np.float64),  # Fe
+        tview1(p, 90, np.float64),  # Pe
+        tview1(p, 91, np.float64),  # Me
         solve,
         int(sc[0]),  # t_kn
         sc[1],  # t_klo
@@ -222,10 +229,17 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview1(p, 78, np.float64),  # af
         tview1(p, 79, np.float64),  # ti
         tview2(p, 80, np.float64),  # dW
-        tview2(p, 81, np.float64),  # d_Mb
-        tview2(p, 82, np.float64),  # d_Nb
-        sc[12] != 0.0,  # has_table
-        sc[13] != 0.0,  # has_geo
-        sc[14] != 0.0,  # tf_given
-        sc[15] != 0.0,  # dyn_given
+        tview1(p, 81, np.float64),  # fo
+        tview1(p, 82, np.float64),  # wc
+        tview2(p, 83, np.float64),  # d_Mb
+        tview2(p, 84, np.float64),  # d_Nb
+        tview2(p, 85, np.float64),  # o_mp
+        tview2(p, 86, np.float64),  # o_E
+        int(sc[12]),  # o_kind
+        sc[13] != 0.0,  # o_physio
+        sc[14] != 0.0,  # o_vel_given
+        sc[15] != 0.0,  # has_table
+        sc[16] != 0.0,  # has_geo
+        sc[17] != 0.0,  # tf_given
+        sc[18] != 0.0,  # dyn_given
     )

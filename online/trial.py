@@ -44,6 +44,7 @@ from limb.trial import (
 from online.dynamics import FloatingDynamicsKernel
 from online.estimator import ForceEstimator
 from online.knee import KNEE_COLUMNS
+from online.objective import Objective
 from online.results import BatchResult
 from online.session import Session
 
@@ -90,6 +91,7 @@ class TrialResult:
     source : the kinematics file.
     startup_s : wall time of the first sample [s] (loading or compiling the kernels).
     run_s : wall time of the whole trial after it [s].
+    objective : the objective's description (:meth:`online.objective.Objective.describe`).
     """
 
     time: FloatArray
@@ -105,6 +107,7 @@ class TrialResult:
     source: str = ""
     startup_s: float = 0.0
     run_s: float = 0.0
+    objective: str = "objective sum (F/A)^2 (stress)"
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
@@ -155,6 +158,7 @@ class TrialResult:
             "flags bit mask: " + flag_legend(),
             f"mode: {self.mode}; solver: {self.solver}; model: {self.model}; "
             f"table: {self.table}",
+            self.objective,
         ]
         if self.source:
             lines.append(f"kinematics: {self.source}")
@@ -170,7 +174,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    table: CoefficientTable | None = None, solver: str = "closed-form",
                    dynamic: bool = False, cutoff_hz: float | None = 6.0,
                    body: str = "calcn_r", patella: bool = True, table_text: str | None = None,
-                   source: str = "") -> TrialResult:
+                   source: str = "", objective: Objective | None = None) -> TrialResult:
     """Estimate muscle and knee forces for every row of ``kinematics`` (see the module
     documentation): :func:`limb.trial.prepare_trial`, then a :class:`online.session.Session`.
 
@@ -188,6 +192,9 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     patella : the quadriceps pull the tibia through their patellar links
         (:mod:`online.patella`).
     table_text, source : how to name the table and the kinematics in :meth:`TrialResult.header`.
+    objective : the objective and OpenSim's options (:class:`online.objective.Objective`);
+        with ``physiology`` the muscles' speeds come from the trial's velocities
+        (``dynamic``), else the force-length limit alone.
 
     Returns
     -------
@@ -200,7 +207,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         idyn = FloatingDynamicsKernel(floating, leg, body)  # compiled, parallel
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
                          body=body, floating=floating, inverse_dynamics=idyn)
-    session = Session(leg, table, solver=solver, foot_body=body, patella=patella)
+    session = Session(leg, table, solver=solver, foot_body=body, patella=patella,
+                      objective=objective)
     t0 = time.perf_counter()
     session.run(prep.rows(np.arange(min(1, prep.time.size))))  # load the compiled kernels
     t1 = time.perf_counter()
@@ -211,7 +219,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                       else "given (CoefficientTable)")
     return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
-                       table_text, patella, source, t1 - t0, t2 - t1)
+                       table_text, patella, source, t1 - t0, t2 - t1,
+                       (objective or Objective()).describe())
 
 
 @dataclass(frozen=True, eq=False)

@@ -161,7 +161,7 @@ def test_make_solver_names_an_unknown_option(limb_model) -> None:
     with pytest.raises(SolverError) as err:
         make_solver("dual", 6, ms.max_isometric_force, ms.areas, ms.specific_tension, tolx=1)
     assert str(err.value) == ("solver 'dual' has no option 'tolx'; its options are: r_opt, "
-                              "reserve_tolerance, tol, max_iter")
+                              "reserve_tolerance, tol, max_iter, min_activation, locked")
     with pytest.raises(SolverError, match="^solver 'closed-form' has no option 'tol'; its "
                        "options are: none$"):
         make_solver("closed-form", 6, ms.max_isometric_force, ms.areas, ms.specific_tension,

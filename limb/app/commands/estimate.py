@@ -2,7 +2,13 @@
 
     limb estimate --kinematics ik.mot --external-loads grf.mot [--loads-xml grf.xml]
         [--table TABLE|default] [--solver closed-form|qp|daqp|dual|qp:<backend>] [--model DIR]
-        [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r] -o forces.sto
+        [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r]
+        [--objective stress|activation] [--exponent 2] [--physiology] [--min-activation A]
+        [--locked-joints] -o forces.sto
+
+OpenSim's static optimisation on the same inputs: ``--objective activation --physiology
+--min-activation 0.01 --locked-joints --dynamic`` on a model built with ``limb build-model
+--knee osim`` (:mod:`online.objective`).
 
 Inputs: ``.mot``/``.sto`` (OpenSim) or ``.csv`` tables. The kinematics hold the leg coordinates
 (OpenSim gait2392 names and signs, or limb names; degrees when the file says so) and, for a
@@ -25,6 +31,8 @@ from typing import Any
 from limb.app.commands.args import lock_argument
 from limb.conventions import FLAGS
 from limb.errors import DataFileError, InputError
+
+OBJECTIVES = ("stress", "activation")
 
 
 def register(subparsers: Any) -> None:
@@ -59,6 +67,19 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-patella", dest="patella", action="store_false",
                    help="apply the quadriceps' last path segments to the tibia as they are "
                         "(default: through their patellar links, online.patella)")
+    p.add_argument("--objective", choices=OBJECTIVES, default="stress",
+                   help="stress: sum (F/A)^2 (default, the 2022 paper); activation: sum a^p "
+                        "(OpenSim's static optimisation)")
+    p.add_argument("--exponent", type=float, default=2.0, metavar="P",
+                   help="the exponent p of sum a^p (2 only: a quadratic programme)")
+    p.add_argument("--physiology", action="store_true",
+                   help="maximum forces from the muscles' force-length-velocity curves "
+                        "(Thelen 2003; OpenSim's use_muscle_physiology; speeds need --dynamic)")
+    p.add_argument("--min-activation", type=float, default=0.0, metavar="A",
+                   help="lower activation bound of the bounded solvers (OpenSim: 0.01)")
+    p.add_argument("--locked-joints", action="store_true",
+                   help="balance the welded joints that muscles cross (the mtp) as OpenSim "
+                        "does with its mtp coordinate")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -84,7 +105,11 @@ def _run(args: argparse.Namespace) -> int:
 
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
+    from online.objective import Objective
     from online.trial import estimate_trial, flag_counts
+
+    objective = Objective(args.objective, args.exponent, args.physiology, args.min_activation,
+                          args.locked_joints)
 
     if not np.isfinite(args.cutoff_hz):
         raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
@@ -103,7 +128,7 @@ def _run(args: argparse.Namespace) -> int:
                          table=table, solver=args.solver, dynamic=args.dynamic,
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
                          body=args.body, patella=args.patella, table_text=table_text,
-                         source=args.kinematics)
+                         source=args.kinematics, objective=objective)
     labels, data = res.columns()
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))

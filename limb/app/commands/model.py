@@ -227,8 +227,9 @@ def _build_model(args: argparse.Namespace) -> int:
         if not isinstance(d, dict) or not isinstance(d.get("fourbar"), dict):
             raise DataFileError(f"--fourbar {args.fourbar}: no 'fourbar' object; {hint}")
         fb = FourBar.from_dict(d["fourbar"])
-    desc = build_model(args.osim, args.output, fourbar=fb)
-    print(f"wrote model folder {args.output} (four-bar: {desc['knee_fit']})")
+    desc = build_model(args.osim, args.output, fourbar=fb, knee=args.knee)
+    print(f"wrote model folder {args.output} (knee kinematics: {args.knee}; four-bar: "
+          f"{desc['knee_fit']})")
     return 0
 
 
@@ -261,5 +262,9 @@ def register(sub: Any) -> None:
     p = sub.add_parser("build-model", help="build a limb model folder from an .osim file")
     p.add_argument("--osim", required=True)
     p.add_argument("--fourbar", help="four-bar JSON from 'limb fit-knee -o' (default: fit it)")
+    p.add_argument("--knee", choices=("fourbar", "osim"), default="fourbar",
+                   help="tibia kinematics: the fitted four-bar's (default) or the .osim's own "
+                        "knee functions (the four-bar kept for the cruciates; muscle moment "
+                        "arms then equal OpenSim's)")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.set_defaults(func=_build_model)
