@@ -108,10 +108,15 @@ FLAG_CAPPED: Final[int] = 128
 """The solver reached its iteration cap (the bound on a tick's time): the least-residual
 forces were returned (with ``FLAG_INFEASIBLE`` when they needed reserves)."""
 
+FLAG_TENSION: Final[int] = 256
+"""The knee's contact normal force came out negative: the solution pulls the femur and tibia
+apart (the closed form's pushing antagonists can do that). A contact cannot pull: the contact
+columns of such rows are not a contact force (``FLAG_KNEE`` is set too)."""
+
 FLAGS: Final[dict[str, int]] = {
     "nonfinite": FLAG_NONFINITE, "out_of_range": FLAG_OUT_OF_RANGE,
     "out_of_band": FLAG_OUT_OF_BAND, "infeasible": FLAG_INFEASIBLE, "solver": FLAG_SOLVER,
-    "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED}
+    "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED, "tension": FLAG_TENSION}
 """Flag names (as in summaries and file headers) and their bits."""
 
 

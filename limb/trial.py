@@ -285,6 +285,8 @@ class PreparedTrial:
     coordinates : the names of ``Q``'s columns.
     notes : what was done (loads, filter, samples outside the loads' span).
     mode : ``"quasi-static, fixed base"``, ``"full dynamic model, floating base"``, ...
+    floating_Q : (N, 6 + n) the floating-base coordinates (pelvis first) the inverse dynamics
+        used (floating base only, else ``None``).
     """
 
     time: FloatArray
@@ -299,6 +301,7 @@ class PreparedTrial:
     coordinates: tuple[str, ...]
     notes: tuple[str, ...]
     mode: str
+    floating_Q: FloatArray | None = None
 
     @property
     def floating(self) -> bool:
@@ -320,7 +323,8 @@ class PreparedTrial:
 
         return PreparedTrial(self.time[keep], self.Q[keep], self.force[keep], self.point[keep],
                              self.moment[keep], sub(self.V), sub(self.A), sub(self.tau_full),
-                             sub(self.pelvis_load), self.coordinates, self.notes, self.mode)
+                             sub(self.pelvis_load), self.coordinates, self.notes, self.mode,
+                             sub(self.floating_Q))
 
 
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,
@@ -387,7 +391,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         cols = [fl.coordinates.index(c) for c in leg.coordinates]
         return PreparedTrial(t, Qf[:, cols], F, P, M, Vf[:, cols] if dynamic else None, None,
                              fd.tau_full, fd.pelvis_load, leg.coordinates, tuple(notes),
-                             f"{kind}, floating base")
+                             f"{kind}, floating base", Qf)
     Q = trial_coordinates(kinematics, leg.coordinates)
     V = A = None
     if dynamic:

@@ -102,6 +102,10 @@ class ForceEstimator:
         with the patellofemoral force.
     compiled : ``False``: every sample through the Python reference (:mod:`online.reference`,
         Pinocchio, ~100 us; the oracle of the tests), the batch included.
+    ligaments : the knee split (:data:`online.kernel.LIGAMENTS`): ``"cruciates"`` (the cruciate
+        that resists the shear takes it in tension) or ``"none"`` (a total knee replacement
+        without cruciates: the insert carries the shear, the contact normal force is the
+        reaction's axial component).
     objective : the objective and OpenSim's static-optimisation options
         (:class:`online.objective.Objective`: ``kind`` stress or activation, ``exponent`` 2,
         ``physiology``, ``min_activation``, ``locked_joints``); default the stress objective.
@@ -119,7 +123,8 @@ class ForceEstimator:
                  foot_body: str = "calcn_r", emg_muscles: tuple[str, ...] = (),
                  fusion_weight: float = 1.0, free_coordinates: tuple[str, ...] = (),
                  patella: bool = True, compiled: bool = True,
-                 objective: Objective | None = None, **solver_options: float):
+                 objective: Objective | None = None, ligaments: str = "cruciates",
+                 **solver_options: float):
         self.model = model
         self.paths = MusclePaths(model)
         self.table = table
@@ -157,7 +162,13 @@ class ForceEstimator:
         self._closed_form = solver == "closed-form"
         w = (self.areas**2) / (self.areas**2).max()
         self.patella = patellar_links(model) if patella else no_links(model)
-        fb = kernel.knee_vector(model.fourbar, self.patella)
+        if ligaments not in kernel.LIGAMENTS:
+            from limb.errors import OptionError
+
+            raise OptionError(f"knee ligaments {ligaments!r}; choose "
+                              f"{', '.join(kernel.LIGAMENTS)}")
+        self.ligaments = ligaments
+        fb = kernel.knee_vector(model.fourbar, self.patella, ligaments)
         self.objective_arrays = ObjectiveArrays.build(ms, self.areas, ms.specific_tension, ob,
                                                       locked)
         self.engine = TickEngine(model, self.paths, table, foot_joint, w, self.f_max, fb,

@@ -31,6 +31,7 @@ from limb.conventions import (
     FLAG_OUT_OF_BAND,
     FLAG_OUT_OF_RANGE,
     FLAG_SOLVER,
+    FLAG_TENSION,
 )
 
 _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -44,6 +45,7 @@ SOLVER = FLAG_SOLVER
 BOUNDS = FLAG_BOUNDS
 KNEE = FLAG_KNEE
 CAPPED = FLAG_CAPPED
+TENSION = FLAG_TENSION
 
 
 @_jit
@@ -328,6 +330,15 @@ def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act
     cs, sn = math.cos(theta), math.sin(theta)
     nx, ny = sn, cs
     knee[1] = Rx * cs - Ry * sn
+    if fb[13] > 0.0:
+        # no cruciates (a replaced knee): the insert carries the shear, the contact force is
+        # the whole reaction, its normal component the axial load
+        N = -(Rx * nx + Ry * ny)
+        knee[0] = N
+        knee[2], knee[3] = 0.0, 0.0
+        if N < 0.0:
+            flags |= KNEE | TENSION
+        return flags
     best_v = 1e300
     best_N = math.nan
     best_T = math.nan
@@ -356,6 +367,8 @@ def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act
         knee[2], knee[3] = 0.0, best_T
     if best_v != 0.0:
         flags |= KNEE
+    if best_N < 0.0:
+        flags |= TENSION  # the joint is pulled apart: a contact cannot pull
     return flags
 
 
@@ -404,16 +417,25 @@ def kkt_ok(A, a, c, tol, work):  # type: ignore[no-untyped-def]
     return True
 
 
-FOURBAR_LEN = 13
+FOURBAR_LEN = 14
 """Length of the knee vector's head: the four-bar's 11 parameters, then the start of the
-spline block (0: none) and of the patellar block (0: none)."""
+spline block (0: none), of the patellar block (0: none), and the ligament mode (0: the
+cruciates carry the shear, 1: none, :data:`LIGAMENTS`)."""
+
+LIGAMENTS = ("cruciates", "none")
+"""The knee split's ligament modes: the cruciate that resists the shear takes it in tension
+(the natural knee, the default), or no cruciates (a total knee replacement without them: the
+insert carries the shear, the contact force is the whole reaction)."""
 
 
-def knee_vector(fb: object, links: object | None = None) -> np.ndarray:
+def knee_vector(fb: object, links: object | None = None, ligaments: str = "cruciates"
+                ) -> np.ndarray:
     """The kernel's knee vector: :func:`fourbar_vector` then, when ``links`` (an
     :class:`online.patella.PatellarLinks`) has muscles, its grid
-    (:meth:`~online.patella.PatellarLinks.vector`), whose start is written at index 12."""
+    (:meth:`~online.patella.PatellarLinks.vector`), whose start is written at index 12; the
+    ligament mode (:data:`LIGAMENTS`) at index 13."""
     v = fourbar_vector(fb)
+    v[13] = float(LIGAMENTS.index(ligaments))
     if links is None or len(links.muscles) == 0:  # type: ignore[attr-defined]
         return v
     v[12] = v.shape[0]
@@ -430,7 +452,8 @@ def fourbar_vector(fb: Any) -> np.ndarray:
     a :class:`limb.fourbar.SplineKnee` appends its two knee functions, their start at index
     11)."""
     head = np.array([fb.A[0], fb.A[1], fb.B[0], fb.B[1], fb.c[0], fb.c[1],
-                     fb.d[0], fb.d[1], fb.l_a, fb.l_p, fb.sigma, 0.0, 0.0], dtype=np.float64)
+                     fb.d[0], fb.d[1], fb.l_a, fb.l_p, fb.sigma, 0.0, 0.0, 0.0],
+                    dtype=np.float64)
     tx = getattr(fb, "tx", None)
     if tx is None:
         return head

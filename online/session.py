@@ -256,7 +256,8 @@ class Session:
     fusion_weight : the Hill targets' weight ``w`` [-].
     free_coordinates : coordinates whose generalized force is not imposed (``fusion``).
     monitors, sinks : see :class:`Monitor`, :class:`Sink`.
-    patella, foot_body, compiled, objective, **solver_options : as :class:`ForceEstimator`.
+    patella, foot_body, compiled, objective, ligaments, **solver_options : as
+        :class:`ForceEstimator`.
 
     Raises
     ------
@@ -274,7 +275,7 @@ class Session:
                  free_coordinates: tuple[str, ...] = (), monitors: Sequence[Monitor] = (),
                  sinks: Sequence[Sink] = (), patella: bool = True, foot_body: str = "calcn_r",
                  compiled: bool = True, objective: Objective | None = None,
-                 **solver_options: float):
+                 ligaments: str = "cruciates", **solver_options: float):
         kind = solver or ("fusion" if hill is not None else "closed-form")
         if hill is not None and kind != "fusion":
             raise InputError(f"a Hill model's forces are targets of the 'fusion' solver; got "
@@ -288,7 +289,8 @@ class Session:
                                         fusion_weight=fusion_weight,
                                         free_coordinates=free_coordinates, patella=patella,
                                         foot_body=foot_body, compiled=compiled,
-                                        objective=objective, **solver_options)
+                                        objective=objective, ligaments=ligaments,
+                                        **solver_options)
         self._hill_cols = (np.array([model.coordinate_index(c) for c in hill.coordinates],
                                     dtype=np.intp) if hill is not None else np.zeros(0, np.intp))
         self._q_hill = np.zeros(self._hill_cols.size)

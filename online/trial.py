@@ -43,7 +43,15 @@ from limb.trial import (
 )
 from online.dynamics import FloatingDynamicsKernel
 from online.estimator import ForceEstimator
-from online.knee import KNEE_COLUMNS
+from online.knee import (
+    KNEE_COLUMNS,
+    KNEE_LOAD_COLUMNS,
+    ContactBreakdown,
+    KneeLoads,
+    contact_breakdown,
+    femur_rotations,
+    knee_loads,
+)
 from online.objective import Objective
 from online.results import BatchResult
 from online.session import Session
@@ -92,6 +100,11 @@ class TrialResult:
     startup_s : wall time of the first sample [s] (loading or compiling the kernels).
     run_s : wall time of the whole trial after it [s].
     objective : the objective's description (:meth:`online.objective.Objective.describe`).
+    loads : the implant-comparison loads (:class:`online.knee.KneeLoads`: body weights, the
+        resultant's angle), when a mass is known.
+    breakdown : the contact force's contributions (:class:`online.knee.ContactBreakdown`),
+        when asked for.
+    ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
     """
 
     time: FloatArray
@@ -108,21 +121,36 @@ class TrialResult:
     startup_s: float = 0.0
     run_s: float = 0.0
     objective: str = "objective sum (F/A)^2 (stress)"
+    loads: KneeLoads | None = None
+    breakdown: ContactBreakdown | None = None
+    ligaments: str = "cruciates"
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
 
         Returns
         -------
-        (labels, data) : ``<muscle>_force_N``, the knee columns, ``tau_<coordinate>_Nm``,
+        (labels, data) : ``<muscle>_force_N``, the knee columns (with :attr:`loads`
+            ``knee_contact_normal_BW``, ``knee_resultant_angle_deg``; with :attr:`breakdown`
+            ``knee_contact_<muscle>_N`` and the gravity, external, inertial and ligament
+            terms), ``tau_<coordinate>_Nm``,
             ``residual_<coordinate>_Nm``, the pelvis loads ``pelvis_<...>_load_Nm`` /
             ``_load_N`` (floating base), ``flags``; data (N, len(labels)) [N, N m or N, -].
         """
         b = self.batch
         labels = [f"{n}_force_N" for n in b.names] + list(KNEE_COLUMNS)
+        parts = [b.forces, b.knee]
+        if self.loads is not None:
+            labels += list(KNEE_LOAD_COLUMNS)
+            parts.append(np.column_stack([self.loads.normal_bw,
+                                          self.loads.resultant_angle_deg]))
+        if self.breakdown is not None:
+            bl, bd = self.breakdown.columns()
+            labels += bl
+            parts.append(bd)
         labels += [f"tau_{c}_Nm" for c in self.coordinates]
         labels += [f"residual_{c}_Nm" for c in self.coordinates]
-        parts = [b.forces, b.knee, b.tau, b.residual]
+        parts += [b.tau, b.residual]
         if self.pelvis_load is not None:
             labels += [f"{c}_load_{'N' if c.endswith(('tx', 'ty', 'tz')) else 'Nm'}"
                        for c in FLOATING_COORDINATES]
@@ -154,7 +182,13 @@ class TrialResult:
             "knee_contact_tangential_N > 0 pushes the tibia anteriorly, acl_force_N and "
             "pcl_force_N > 0 tension in the cruciate link; the quadriceps "
             + ("pull the tibia along their patellar links (online.patella)" if self.patella
-               else "act on the tibia through their last path segments (--no-patella)"),
+               else "act on the tibia through their last path segments (--no-patella)")
+            + ("" if self.ligaments == "cruciates" else
+               "; no cruciates (--knee-ligaments none): the insert carries the shear, "
+               "knee_contact_normal_N is the reaction's axial component"),
+            "A contact cannot pull: rows whose knee_contact_normal_N < 0 (the solution pulls "
+            "femur and tibia apart, e.g. the closed form's pushing antagonists) carry flag "
+            "256 tension; their contact columns are not a contact force",
             "flags bit mask: " + flag_legend(),
             f"mode: {self.mode}; solver: {self.solver}; model: {self.model}; "
             f"table: {self.table}",
@@ -166,6 +200,18 @@ class TrialResult:
         if self.pelvis_load is not None:
             lines.append("pelvis_<coordinate>_load: generalized force the rest of the body "
                          "(absent from the limb) applies on the pelvis [N m or N]")
+        if self.loads is not None:
+            lines.append(f"knee_contact_normal_BW = knee_contact_normal_N / (m g), m = "
+                         f"{self.loads.mass:g} kg; knee_resultant_angle_deg: angle between "
+                         "the resultant the tibia receives (contact + ligaments) and the plateau "
+                         "normal (0: along it, compressive)")
+        if self.breakdown is not None:
+            lines.append("knee_contact_<muscle>_N + knee_contact_gravity_N (shank and foot "
+                         "weight) + knee_contact_external_N (foot load) + "
+                         "knee_contact_inertial_N = knee_contact_normal_N (each source's share "
+                         "of the contact normal force, for the cruciate that carries the shear); "
+                         "knee_contact_ligament_axial_N: that cruciate's pull along the plateau "
+                         "normal, already inside the shares")
         return lines
 
 
@@ -174,7 +220,9 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    table: CoefficientTable | None = None, solver: str = "closed-form",
                    dynamic: bool = False, cutoff_hz: float | None = 6.0,
                    body: str = "calcn_r", patella: bool = True, table_text: str | None = None,
-                   source: str = "", objective: Objective | None = None) -> TrialResult:
+                   source: str = "", objective: Objective | None = None,
+                   mass: float | None = None, contributions: bool = False,
+                   ligaments: str = "cruciates") -> TrialResult:
     """Estimate muscle and knee forces for every row of ``kinematics`` (see the module
     documentation): :func:`limb.trial.prepare_trial`, then a :class:`online.session.Session`.
 
@@ -195,6 +243,11 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     objective : the objective and OpenSim's options (:class:`online.objective.Objective`);
         with ``physiology`` the muscles' speeds come from the trial's velocities
         (``dynamic``), else the force-length limit alone.
+    mass : the subject's mass [kg] for the loads in body weights (default: the model's
+        ``body_mass``; ``None`` there too: no body-weight columns).
+    contributions : split the contact force into its sources
+        (:func:`online.knee.contact_breakdown`; Python, ~0.1 ms per sample).
+    ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
 
     Returns
     -------
@@ -208,7 +261,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
                          body=body, floating=floating, inverse_dynamics=idyn)
     session = Session(leg, table, solver=solver, foot_body=body, patella=patella,
-                      objective=objective)
+                      objective=objective, ligaments=ligaments)
     t0 = time.perf_counter()
     session.run(prep.rows(np.arange(min(1, prep.time.size))))  # load the compiled kernels
     t1 = time.perf_counter()
@@ -217,10 +270,21 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
                       else "given (CoefficientTable)")
+    mass = mass if mass is not None else leg.body_mass
+    kl = (knee_loads(leg.fourbar, prep.Q[:, leg.knee_index], out.knee, mass)
+          if mass is not None else None)
+    bd = None
+    if contributions:
+        if floating is not None and prep.floating_Q is not None:
+            Rf = femur_rotations(floating, prep.floating_Q)
+        else:
+            Rf = femur_rotations(leg, prep.Q)
+        bd = contact_breakdown(leg, session.estimator.patella, prep.Q, out.forces, out.knee,
+                               Rf, prep.force)
     return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
                        table_text, patella, source, t1 - t0, t2 - t1,
-                       (objective or Objective()).describe())
+                       (objective or Objective()).describe(), kl, bd, ligaments)
 
 
 @dataclass(frozen=True, eq=False)

@@ -148,7 +148,10 @@ def test_no_patella_changes_only_the_knee_forces(tmp_path, capsys):
     sa, sb = read_storage(a), read_storage(b)
     assert any("patellar links" in c for c in sa.comments)
     assert any("--no-patella" in c for c in sb.comments)
-    knee = [sa.labels.index(c) for c in KNEE_COLUMNS]
+    from online.knee import KNEE_LOAD_COLUMNS
+
+    # the knee forces, with their body-weight and angle columns
+    knee = [sa.labels.index(c) for c in (*KNEE_COLUMNS, *KNEE_LOAD_COLUMNS)]
     rest = [j for j in range(len(sa.labels)) if j not in knee]
     assert np.array_equal(sa.data[:, rest], sb.data[:, rest])
     shear = sa.labels.index("knee_contact_tangential_N")

@@ -4,7 +4,13 @@
         [--table TABLE|default] [--solver closed-form|qp|daqp|dual|qp:<backend>] [--model DIR]
         [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r]
         [--objective stress|activation] [--exponent 2] [--physiology] [--min-activation A]
-        [--locked-joints] -o forces.sto
+        [--locked-joints] [--mass KG] [--contributions] [--knee-ligaments cruciates|none]
+        -o forces.sto
+
+Knee loads for comparison with instrumented implants: ``knee_contact_normal_BW`` (with the
+subject's ``--mass``, default the model's body mass), ``knee_resultant_angle_deg``, and with
+``--contributions`` each muscle's, the gravity's, the foot load's and the inertial forces' share
+of the contact force (``knee_contact_<muscle>_N``, ...; they sum to it).
 
 OpenSim's static optimisation on the same inputs: ``--objective activation --physiology
 --min-activation 0.01 --locked-joints --dynamic`` on a model built with ``limb build-model
@@ -80,6 +86,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--locked-joints", action="store_true",
                    help="balance the welded joints that muscles cross (the mtp) as OpenSim "
                         "does with its mtp coordinate")
+    p.add_argument("--mass", type=float, metavar="KG",
+                   help="the subject's mass for knee_contact_normal_BW [kg] (default: the "
+                        "model's body mass)")
+    p.add_argument("--contributions", action="store_true",
+                   help="each muscle's, gravity's, the foot load's and the inertial forces' "
+                        "share of the knee contact force (knee_contact_<muscle>_N, ...)")
+    p.add_argument("--knee-ligaments", choices=("cruciates", "none"), default="cruciates",
+                   help="cruciates (default): the tensed cruciate takes the shear; none: a "
+                        "knee replacement without cruciates, the insert carries the shear")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -111,6 +126,9 @@ def _run(args: argparse.Namespace) -> int:
     objective = Objective(args.objective, args.exponent, args.physiology, args.min_activation,
                           args.locked_joints)
 
+    if args.mass is not None and not (np.isfinite(args.mass) and args.mass > 0):
+        raise InputError(f"--mass {args.mass} must be the subject's mass, a positive number "
+                         "[kg]")
     if not np.isfinite(args.cutoff_hz):
         raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
                          "no filter; default 6)")
@@ -128,7 +146,8 @@ def _run(args: argparse.Namespace) -> int:
                          table=table, solver=args.solver, dynamic=args.dynamic,
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
                          body=args.body, patella=args.patella, table_text=table_text,
-                         source=args.kinematics, objective=objective)
+                         source=args.kinematics, objective=objective, mass=args.mass,
+                         contributions=args.contributions, ligaments=args.knee_ligaments)
     labels, data = res.columns()
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))

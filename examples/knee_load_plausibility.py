@@ -1,0 +1,153 @@
+"""Knee loads of every bundled trial against in vivo measurements (Kutzner et al. 2010).
+
+    python examples/knee_load_plausibility.py [--solvers closed-form,dual,qp]
+        [--ligaments cruciates,none] [--trials squat_0kg,...] [--emg]
+
+For each bundled trial (the leg-press squats at 0, 6 and 12 kg, the force-plate squats, OpenSim's
+subject01 walk on its scaled model, CEINMS-RT's walk36 19-39 s on the generic limb), each solver
+and each knee-ligament mode (``cruciates``: the tensed cruciate takes the shear; ``none``: a knee
+replacement without cruciates, the insert takes it), it prints the contact force's peak and
+mean in body weights [BW] (mean over the loaded samples: foot load above 20 N), the
+shear/axial ratio and the resultant's angle to the plateau normal at the peak, and the peak's
+breakdown (:func:`online.knee.contact_breakdown`: quadriceps, hamstrings, gastrocnemii, other
+muscles, the shank and foot's weight, the foot load, inertia; and the tensed cruciate's axial
+pull inside those), the quadriceps' effective lever (knee moment over the quadriceps' force)
+and the patellar tendon's share of their force there.
+
+In vivo reference (Kutzner I, Heinlein B, Graichen F, et al. 2010, J Biomech 43:2164-2173; five
+instrumented knee replacements, average peak resultant tibiofemoral force): knee bending 253 %
+BW, walking 261 %, stair ascent 316 %, descent 346 %, standing up 246 %, two-legged stance
+107 %; shear 10-20 times smaller than the axial force. Body weights: the squats' synthetic
+subject 60 kg (``limb/data/squat/PROVENANCE.md``), subject01 72.6 kg (its model), walk36 58 kg
+(``limb/data/ceinmsrt_subj06/PROVENANCE.md``).
+
+With ``--emg`` the walk36 rows are repeated with the EMG-informed modes (``examples`` of
+:mod:`limb.app.emg_validation`, the calibration -> prediction protocol).
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from limb.io.loads import select_foot_loads
+from limb.io.storage import read_table
+from limb.model import LimbModel
+from online.session import Session
+from online.trial import estimate_trial
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = ROOT / "limb" / "data"
+S01 = ROOT / "tests" / "fixtures" / "subject01"
+GROUPS = {
+    "quadriceps": ("rect_fem_r", "vas_med_r", "vas_int_r", "vas_lat_r"),
+    "hamstrings": ("semimem_r", "semiten_r", "bifemlh_r", "bifemsh_r"),
+    "gastrocnemii": ("med_gas_r", "lat_gas_r"),
+}
+KUTZNER = {"squat": 2.53, "walk": 2.61}
+"""Kutzner 2010's average peaks [BW]: knee bending, walking."""
+
+
+def trials() -> dict[str, dict[str, object]]:
+    """The bundled trials: kinematics, loads, mass [kg], model folder (``None``: the generic
+    limb), kind (``squat`` or ``walk``)."""
+    out: dict[str, dict[str, object]] = {}
+    for load in (0, 6, 12):
+        for stem in (f"squat_{load}kg", f"squat_closed_{load}kg"):
+            out[stem] = {"ik": DATA / "squat" / f"{stem}_ik.mot",
+                         "loads": DATA / "squat" / f"{stem}_loads.mot", "xml": None,
+                         "mass": 60.0, "model": None, "kind": "squat"}
+    out["subject01_walk1"] = {"ik": S01 / "subject01_walk1_ik.mot",
+                              "loads": S01 / "subject01_walk1_grf.mot",
+                              "xml": S01 / "subject01_walk1_grf.xml", "mass": 72.6,
+                              "model": "subject01", "kind": "walk"}
+    w = DATA / "ceinmsrt_subj06" / "walk36_knee"
+    out["walk36"] = {"ik": w / "ik.sto", "loads": w / "XLD.mot", "xml": None, "mass": 58.0,
+                     "model": None, "kind": "walk"}
+    return out
+
+
+def report_one(name: str, spec: dict[str, object], solver: str, ligaments: str,
+               model_dir: Path | None) -> dict[str, float]:
+    """One trial, solver and ligament mode: the peak and its breakdown."""
+    kin = read_table(spec["ik"])  # type: ignore[arg-type]
+    loads, _ = select_foot_loads(spec["loads"], spec["xml"], "calcn_r")  # type: ignore[arg-type]
+    res = estimate_trial(kin, loads, model_dir=model_dir, solver=solver,
+                         mass=float(spec["mass"]),  # type: ignore[arg-type]
+                         contributions=True, ligaments=ligaments)
+    leg = LimbModel(model_dir)
+    b, kl, bd = res.batch, res.loads, res.breakdown
+    assert kl is not None and bd is not None
+    from limb.trial import prepare_trial
+
+    prep = prepare_trial(kin, loads, leg)
+    loaded = np.linalg.norm(np.nan_to_num(prep.force), axis=1) > 20.0
+    N = np.where(loaded, kl.normal_bw, np.nan)
+    i = int(np.nanargmax(N))
+    names = b.names
+    k = leg.knee_index
+    quad = [names.index(n) for n in GROUPS["quadriceps"]]
+    fq = float(b.forces[i, quad].sum())
+    lever = -float(b.tau[i, k]) / fq if fq > 100.0 else float("nan")  # quadriceps active
+    s = Session(leg, None, solver="closed-form")
+    links = s.estimator.patella
+    C = s.estimator.paths.at(prep.Q[i], check=False).C
+    ratios = [links.tendon_ratio(j, float(prep.Q[i, k]), float(C[k, links.muscles[j]]))
+              for j in range(len(links.muscles))]
+    pt = (sum(r * b.forces[i, int(m)] for r, m in zip(ratios, links.muscles, strict=True))
+          / max(float(b.forces[i, links.muscles].sum()), 1e-9))
+    row = {"peak_bw": float(N[i]), "mean_bw": float(np.nanmean(N)),
+           "shear_axial": float(abs(kl.shear[i]) / kl.axial[i]),
+           "angle_deg": float(kl.resultant_angle_deg[i]),
+           "knee_deg": float(np.degrees(prep.Q[i, k])),
+           "acl_N": float(b.knee[i, 2]), "pcl_N": float(b.knee[i, 3]),
+           "lever_mm": 1e3 * lever, "pt_ratio": float(pt),
+           "ligament_axial_N": float(bd.ligament_axial[i]),
+           "gravity_N": float(bd.gravity[i]), "external_N": float(bd.external[i]),
+           "inertial_N": float(bd.inertial[i]), "total_N": float(bd.total[i])}
+    for g, ms in GROUPS.items():
+        row[f"{g}_N"] = float(bd.group(ms)[i])
+    grouped = {n for ms in GROUPS.values() for n in ms}
+    row["other_N"] = float(np.nansum([bd.muscles[i, j] for j, n in enumerate(names)
+                                      if n not in grouped]))
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--solvers", default="closed-form,dual,qp")
+    ap.add_argument("--ligaments", default="cruciates,none")
+    ap.add_argument("--trials", default=",".join(trials()))
+    args = ap.parse_args()
+    specs = trials()
+    with tempfile.TemporaryDirectory() as tmp:
+        from offline_tables.model_build import build_model
+
+        s01 = Path(tmp) / "subject01"
+        build_model(S01 / "subject01_simbody.osim", s01)
+        print(f"{'trial':20s} {'solver':11s} {'ligaments':9s} {'peak BW':>7s} {'/Kutzner':>8s} "
+              f"{'mean BW':>7s} {'shear/ax':>8s} {'angle':>6s} {'knee':>5s} {'PCL N':>6s} "
+              f"{'ACL N':>6s} {'lever mm':>8s} {'PT/Q':>5s} | at the peak [N]: quad ham gas "
+              "other gravity external inertial (cruciate axial)")
+        for name in args.trials.split(","):
+            spec = specs[name]
+            model_dir = s01 if spec["model"] == "subject01" else None
+            for solver in args.solvers.split(","):
+                for lig in args.ligaments.split(","):
+                    r = report_one(name, spec, solver, lig, model_dir)
+                    ref = KUTZNER[str(spec["kind"])]
+                    print(f"{name:20s} {solver:11s} {lig:9s} {r['peak_bw']:7.2f} "
+                          f"{r['peak_bw'] / ref:8.2f} {r['mean_bw']:7.2f} "
+                          f"{r['shear_axial']:8.3f} {r['angle_deg']:6.1f} {r['knee_deg']:5.0f} "
+                          f"{r['pcl_N']:6.0f} {r['acl_N']:6.0f} {r['lever_mm']:8.1f} "
+                          f"{r['pt_ratio']:5.2f} | {r['quadriceps_N']:5.0f} "
+                          f"{r['hamstrings_N']:5.0f} {r['gastrocnemii_N']:5.0f} "
+                          f"{r['other_N']:5.0f} {r['gravity_N']:5.0f} {r['external_N']:5.0f} "
+                          f"{r['inertial_N']:5.0f} ({r['ligament_axial_N']:.0f})")
+
+
+if __name__ == "__main__":
+    main()
