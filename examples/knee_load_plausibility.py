@@ -21,8 +21,14 @@ BW, walking 261 %, stair ascent 316 %, descent 346 %, standing up 246 %, two-leg
 subject 60 kg (``limb/data/squat/PROVENANCE.md``), subject01 72.6 kg (its model), walk36 58 kg
 (``limb/data/ceinmsrt_subj06/PROVENANCE.md``).
 
-With ``--emg`` the walk36 rows are repeated with the EMG-informed modes (``examples`` of
-:mod:`limb.app.emg_validation`, the calibration -> prediction protocol).
+With ``--emg``: the EMG-informed modes on walk36 (all nine channels, 0-61 s: the calibration
+-> prediction protocol). The EMG-driven Hill model is calibrated on 19-24 s (``limb emg
+calibrate``'s defaults, :mod:`offline_tables.emg_calibration`), then it predicts open loop (EMG
+-> forces -> torque) the ankle moment of the other 5 s windows, scored by RMSE against limb's
+inverse dynamics low-passed at 10 Hz (as :mod:`limb.ankle.trial` scores), beside the 2024
+paper's 16-parameter GA identified on the same window (``limb ankle identify``'s defaults); and
+the whole trial's knee load peaks with ``--mode hybrid`` and ``assisted`` against the dual QP
+without EMG.
 """
 
 from __future__ import annotations
@@ -116,12 +122,110 @@ def report_one(name: str, spec: dict[str, object], solver: str, ligaments: str,
     return row
 
 
+WINDOWS = ((2, 7), (7, 12), (12, 17), (24, 29), (29, 34), (34, 39), (39, 44), (44, 49),
+           (49, 54), (54, 59))
+"""The prediction windows [s] (the calibration window 19-24 s left out)."""
+
+
+def emg_protocol(evaluations: int = 4000) -> None:
+    """Calibrate on walk36 19-24 s, predict the other windows (module documentation)."""
+    from limb.ankle import identify as ident
+    from limb.ankle.geometry import limb_geometry
+    from limb.ankle.params import TABLE1, standard_space
+    from limb.ankle.predictor import AnklePredictor
+    from limb.ankle.trial import load_trial, lowpass
+    from limb.emgmodel import EmgModel
+    from offline_tables.emg_calibration import calibrate, predict_torques, trial_data
+
+    w = DATA / "ceinmsrt_subj06" / "walk36"
+    emg, kin = read_table(w / "emgFilt.sto"), read_table(w / "ik.sto")
+    loads, _ = select_foot_loads(w / "XLD.mot", None, "calcn_r")
+    leg = LimbModel()
+    m0 = EmgModel.default(leg.muscles, emg.labels)
+    res = calibrate(m0, trial_data(m0, leg, emg, kin, loads, window=(19.0, 24.0)),
+                    max_evaluations=evaluations)
+    model = res.model
+    print(f"EMG-driven Hill model, calibrated on 19-24 s ({res.evaluations} evaluations, "
+          f"{res.seconds:.1f} s): window RMSE " + ", ".join(
+              f"{k} {v:.1f}" for k, v in res.rmse.items()) + " N m")
+    full = trial_data(model, leg, emg, kin, loads)
+    tau = predict_torques(model, full)
+    j = full.coordinates.index("ankle_dorsiflexion")
+    ref = lowpass(full.torques[:, j], full.rate_hz)
+    # the 2024 paper's model, its GA on the same window (the ankle module's defaults)
+    geo = limb_geometry(subtalar=True, muscles=TABLE1.muscle_names)
+    tr = load_trial(w / "emgFilt.sto", w / "ik.sto", geo.coordinates, TABLE1.muscle_names,
+                    w / "id.sto", w / "XLD.mot")
+    assert tr.moment is not None
+    mask = tr.window(18.5, 24.0)
+    weight = tr.window(19.0, 24.0)[mask].astype(float)
+    e = np.maximum(tr.emg, 0.0)
+    pb = ident.Problem.build(standard_space(TABLE1), geo, tr.rate_hz, e[mask], tr.q[mask],
+                             lowpass(tr.moment, tr.rate_hz)[mask], weight)
+    ga = ident.identify(pb, "ga", seed=0)
+    pred = AnklePredictor(ga.params, geo, tr.rate_hz).predict(e, tr.q).moment_about(
+        "ankle_dorsiflexion")
+    idm = lowpass(tr.moment, tr.rate_hz)
+    print(f"{'window s':>9s} {'limb Hill (all muscles) RMSE N m':>33s} "
+          f"{'2024 paper GA RMSE N m':>23s}")
+    for a, b in ((19, 24), *WINDOWS):
+        k = (full.time >= a) & (full.time <= b)
+        kk = (tr.time >= a) & (tr.time <= b)
+        r1 = float(np.sqrt(np.mean((tau[k, j] - ref[k]) ** 2)))
+        r2 = float(np.sqrt(np.mean((pred[kk] - idm[kk]) ** 2)))
+        tag = " (calibration)" if (a, b) == (19, 24) else ""
+        print(f"{a:4d}-{b:<4d} {r1:33.1f} {r2:23.1f}{tag}")
+    oth = np.zeros(full.time.size, dtype=bool)
+    for a, b in WINDOWS:
+        oth |= (full.time >= a) & (full.time <= b)
+    ooth = np.zeros(tr.time.size, dtype=bool)
+    for a, b in WINDOWS:
+        ooth |= (tr.time >= a) & (tr.time <= b)
+    print(f"{'held-out':>9s} {np.sqrt(np.mean((tau[oth, j] - ref[oth]) ** 2)):33.1f} "
+          f"{np.sqrt(np.mean((pred[ooth] - idm[ooth]) ** 2)):23.1f}")
+    # knee loads with the EMG-informed modes
+    from online.objective import Objective
+
+    ob = Objective("activation", 2.0, True, 0.01)
+    for label, kw in (("dual (no EMG)", {}), ("hybrid w=1", {"emg_mode": "hybrid"}),
+                      ("assisted 0.25", {"emg_mode": "assisted"})):
+        extra = dict(kw)
+        if kw:
+            extra.update(emg=emg, emg_model=model)
+        r = estimate_trial(kin, loads, solver="dual", dynamic=True, mass=58.0, objective=ob,
+                           **extra)  # type: ignore[arg-type]
+        N = r.loads.normal_bw  # type: ignore[union-attr]
+        st = np.linalg.norm(np.nan_to_num(r.batch.tau[:, :3]), axis=1) >= 0
+        i = int(np.nanargmax(np.where(st, N, np.nan)))
+        nm = r.batch.names
+        g = r.batch.forces[i, nm.index("med_gas_r")] + r.batch.forces[i, nm.index("lat_gas_r")]
+        fl = int(np.count_nonzero(r.batch.flags & 8))
+        print(f"walk36 0-61 s {label:14s}: peak {N[i]:.2f} BW (mean of the stride peaks "
+              f"{_stride_peaks(r.time, N):.2f}), gastrocnemii {g:.0f} N, soleus "
+              f"{r.batch.forces[i, nm.index('soleus_r')]:.0f} N at the peak; infeasible rows "
+              f"{fl}")
+
+
+def _stride_peaks(t: np.ndarray, N: np.ndarray) -> float:
+    """The mean of the 1.1 s windows' maxima (about one stride each at 3.6 km/h)."""
+    peaks = []
+    for a in np.arange(t[0], t[-1] - 1.1, 1.1):
+        k = (t >= a) & (t < a + 1.1)
+        if np.any(np.isfinite(N[k])):
+            peaks.append(np.nanmax(N[k]))
+    return float(np.mean(peaks))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--solvers", default="closed-form,dual,qp")
     ap.add_argument("--ligaments", default="cruciates,none")
     ap.add_argument("--trials", default=",".join(trials()))
+    ap.add_argument("--emg", action="store_true", help="the EMG-informed modes on walk36")
     args = ap.parse_args()
+    if args.emg:
+        emg_protocol()
+        return
     specs = trials()
     with tempfile.TemporaryDirectory() as tmp:
         from offline_tables.model_build import build_model

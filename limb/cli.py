@@ -22,6 +22,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "limb.app.commands.ankle",
     "limb.app.commands.tables",
     "limb.app.commands.estimate",
+    "limb.app.commands.emg",
     "limb.app.commands.markers",
     "limb.app.commands.view",
     "limb.app.commands.demo",

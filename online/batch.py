@@ -30,6 +30,7 @@ from online import chain, kernel
 from online.chain import ChainArrays
 from online.dual_kernels import OUT_CAPPED, OUT_FAILED, OUT_INFEASIBLE, dual_full
 from online.dual_qp import DualArrays
+from online.emg import EmgArrays, apply_targets
 from online.engine import TickEngine
 from online.geometry import GeometryArrays, muscle_geometry
 from online.objective import ObjectiveArrays, muscle_limits
@@ -47,13 +48,14 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
                q_cols, v_cols, q_locked, iv_tx, iv_ty, parent, R0, p0, axis, revolute, mass,
                com, inertia, supports, foot, gravity, forces, act, tau, res, knee, flags,
                q_full, pose, tf, Rw, ow, work, zero3, vf, af, ti, dW, Mb, Nb, mode, tf_given,
-               dyn_given, Li, o_mp, o_E, o_kind, o_physio, vel_given, fo, wc):
+               dyn_given, Li, o_mp, o_E, o_kind, o_physio, vel_given, fo, wc, TG, em, ea):
     """Sample ``i`` of a trial with its coefficients ``Ci``, ``Ti`` and lengths ``Li``: checks
     and four-bar, the generalized forces (the chain's; ``TF[i]`` with ``tf_given``; minus the
     inertial forces at ``V[i]``, ``A[i]`` with ``dyn_given``), the objective's maxima and
     weights (:func:`online.objective.muscle_limits`; muscle speeds from ``V[i]`` with
-    ``dyn_given`` or ``vel_given``), the solve (``mode``: closed form or the dual QP in
-    ``Mb``/``Nb``) and the knee split, as :func:`online.tick.tick` does."""
+    ``dyn_given`` or ``vel_given``), the EMG targets ``TG[i]`` (an EMG mode in ``ea``: the
+    dual's rows, :func:`online.emg.apply_targets`), the solve (``mode``: closed form or the
+    dual QP in ``Mb``/``Nb``) and the knee split, as :func:`online.tick.tick` does."""
     n = Q.shape[1]
     m = forces.shape[1]
     for k in range(q_locked.shape[0]):
@@ -112,6 +114,8 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
         muscle_limits(Ci, Li, V[i if use_v else 0], use_v, o_mp, o_kind, o_physio, fo,
                       Mb[0:6], wc)
     if mode == SOLVE_DUAL:
+        if ea[5] > 0.0:
+            apply_targets(TG[i], em, ea, Mb[0:6])
         outcome = dual_full(Ci, tau[i], forces[i], Mb, Nb)
         if outcome & OUT_CAPPED:
             fl |= kernel.CAPPED
@@ -133,7 +137,7 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
 
 
 @numba.njit(cache=True, parallel=True, nogil=True)
-def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb,  # type: ignore[no-untyped-def]
+def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb, TG,  # type: ignore[no-untyped-def]
                 t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_row_base,
                 t_cut_start, t_cut_coord, t_cut_value, t_cut_stride, t_centres, t_pa,
                 t_pb, t_Mg, t_gcols, t_gstart, t_gmono, t_gnmono, t_goff, t_gcoef,
@@ -147,11 +151,13 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb,  # type: ignor
                 g_mv_d, g_mv_vcol,
                 d_Mb, d_Nb,
                 o_mp, o_E, o_kind, o_physio, o_vel_given,
+                em, ea, eh, es, emg_in, et, e_given,
                 forces, act, tau, res, knee, flags, nchunk, mark_direct, has_table,
                 has_geo, mode, tf_given, dyn_given):
     """Every sample of a trial, compiled and in parallel chunks (numba ``prange``).
 
     ``fb_index[i] >= 0``: sample ``i`` uses ``Cfb/Tfb/Lfb[fb_index[i]]`` (computed directly);
+    ``TG`` (N, k) the EMG muscles' target activations (an EMG mode; NaN: none that sample);
     otherwise the table (``has_table``). The constants come in the order of
     :data:`BATCH_GROUPS` (the bundles' fields). A finite sample the table cannot serve (out of
     the model's range or the band; every sample without a table) gets its coefficients from
@@ -286,12 +292,12 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb,  # type: ignor
                        mass, com, inertia, supports, foot, gravity, forces, act, tau, res,
                        knee, flags, q_full, pose, tf, Rw, ow, work, zero3, vf, af, ti, dW, Mb,
                        Nb, mode, tf_given, dyn_given, Li, o_mp, o_E, o_kind, o_physio,
-                       o_vel_given, fo, wc)
+                       o_vel_given, fo, wc, TG, em, ea)
 
 
 BATCH_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),
-    ("g_", GeometryArrays), ("d_", DualArrays), ("o_", ObjectiveArrays))
+    ("g_", GeometryArrays), ("d_", DualArrays), ("o_", ObjectiveArrays), ("", EmgArrays))
 """The bundles of :func:`trial_batch`'s constants, in its order (after the samples and the
 direct coefficients; before the outputs)."""
 
@@ -299,17 +305,17 @@ direct coefficients; before the outputs)."""
 def _batch_call(engine: TickEngine, Q: FloatArray, Fa: FloatArray, Pa: FloatArray,
                 Ma: FloatArray, TF: FloatArray, V: FloatArray, A: FloatArray,
                 fb_index: NDArray[np.int64], Cfb: FloatArray, Tfb: FloatArray, Lfb: FloatArray,
-                out: BatchResult, mark_direct: bool, has_table: bool, mode: int,
-                tf_given: bool, dyn_given: bool, vel_given: bool) -> None:
+                TG: FloatArray, out: BatchResult, mark_direct: bool, has_table: bool,
+                mode: int, tf_given: bool, dyn_given: bool, vel_given: bool) -> None:
     N = Q.shape[0]
     table = engine.table if has_table else TableArrays.placeholders(
         engine.index.lo.shape[0], engine.index.knee_index)
     ob = engine.objective
     trial_batch(  # type: ignore[call-arg]
-        Q, Fa, Pa, Ma, TF, V, A, fb_index, Cfb, Tfb, Lfb, *table.args(),
+        Q, Fa, Pa, Ma, TF, V, A, fb_index, Cfb, Tfb, Lfb, TG, *table.args(),
         *engine.index.args(), *engine.chain.args(), *engine.constants.args(),
         *engine.geometry.args(), *engine.dual.args(), ob.mp, ob.E, ob.kind, ob.physio,
-        vel_given, out.forces, out.activations, out.tau, out.residual, out.knee,
+        vel_given, *engine.emg.args(), out.forces, out.activations, out.tau, out.residual, out.knee,
         out.flags, max(1, min(N, 4 * numba.get_num_threads())), mark_direct, has_table,
         engine.has_geo, mode, tf_given, dyn_given)
 
@@ -317,7 +323,8 @@ def _batch_call(engine: TickEngine, Q: FloatArray, Fa: FloatArray, Pa: FloatArra
 def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q: FloatArray,
               Fa: FloatArray, Pa: FloatArray, Ma: FloatArray, *, TF: FloatArray | None = None,
               V: FloatArray | None = None, A: FloatArray | None = None,
-              speeds: FloatArray | None = None) -> BatchResult:
+              speeds: FloatArray | None = None, targets: FloatArray | None = None
+              ) -> BatchResult:
     """A whole trial compiled and in parallel (the engine's solve: the closed form or the
     dual QP), in two passes: every sample the table or the compiled geometry serves (flagged
     ``FLAG_OUT_OF_BAND`` / ``FLAG_OUT_OF_RANGE`` off the table), then, without the compiled
@@ -333,6 +340,7 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
     V, A : (N, n) velocities and accelerations: the full dynamic model.
     speeds : (N, n) the coordinates' velocities [rad/s] for the muscles' lengthening speeds
         alone (the objective's physiology; with ``V`` and ``A``, ``V`` serves).
+    targets : (N, k) the EMG muscles' target activations [-] (the engine's EMG mode).
 
     Returns
     -------
@@ -361,11 +369,14 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
     no_fb = np.full(N, -1, dtype=np.int64)
     empty_C, empty_T, empty_L = np.zeros((1, n, m)), np.zeros((1, 2, m)), np.zeros((1, m))
     vrows = dyn_given or vel_given
+    k_emg = engine.emg.em.shape[1]
+    TG = (np.ascontiguousarray(targets, dtype=float) if targets is not None
+          else np.full((N, k_emg), np.nan))
     if engine.available:
         # pass 1: every sample; without the compiled geometry those the table cannot serve
         # are marked NEED_DIRECT
-        _batch_call(engine, Q, Fa, Pa, Ma, TFa, Va, Aa, no_fb, empty_C, empty_T, empty_L, out,
-                    True, engine.has_table, mode, tf_given, dyn_given, vel_given)
+        _batch_call(engine, Q, Fa, Pa, Ma, TFa, Va, Aa, no_fb, empty_C, empty_T, empty_L, TG,
+                    out, True, engine.has_table, mode, tf_given, dyn_given, vel_given)
         rows = np.flatnonzero(out.flags & NEED_DIRECT)
         out.flags[rows] &= ~NEED_DIRECT
         if engine.has_table:
@@ -394,7 +405,8 @@ def run_batch(engine: TickEngine, paths: MusclePaths, names: tuple[str, ...], Q:
         _batch_call(engine, Q[rows], Fa[rows], Pa[rows], Ma[rows],
                     TFa[rows] if tf_given else TFa, Va[rows] if vrows else Va,
                     Aa[rows] if dyn_given else Aa, np.arange(rows.size, dtype=np.int64), Cfb,
-                    Tfb, Lfb, sub, False, False, mode, tf_given, dyn_given, vel_given)
+                    Tfb, Lfb, TG[rows], sub, False, False, mode, tf_given, dyn_given,
+                    vel_given)
         for name in ("forces", "activations", "tau", "residual", "knee", "flags"):
             getattr(out, name)[rows] = getattr(sub, name)
     out.time_us[:] = (time.perf_counter() - t0) * 1e6 / max(N, 1)

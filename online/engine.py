@@ -26,6 +26,7 @@ from limb.model import LimbModel
 from limb.paths import MusclePaths
 from online.chain import ChainArrays
 from online.dual_qp import DualArrays, DualQP
+from online.emg import EmgArrays
 from online.geometry import GeometryArrays, GeometryScratch
 from online.objective import ObjectiveArrays
 from online.packing import Pack
@@ -63,11 +64,12 @@ class TickEngine:
         (:attr:`solve_mode`); others after it, in Python.
     objective : the objective's arrays (:class:`online.objective.ObjectiveArrays`; default:
         the stress objective, no physiology).
+    emg : the EMG model's arrays (:class:`online.emg.EmgArrays`; default: none).
 
     Attributes
     ----------
-    index, chain, table, constants, geometry, scratch, buffers, dual, objective, switches : the
-        bundles, in :data:`online.tick.TICK_GROUPS` order.
+    index, chain, table, constants, geometry, scratch, buffers, dual, objective, emg,
+        switches : the bundles, in :data:`online.tick.TICK_GROUPS` order.
     solve_mode : the tick's ``solve`` argument for this solver.
     inputs : ``{"q": (n,), "Fe": (3,), "Pe": (3,), "Me": (3,)}``, the input buffers the
         self-contained tick (:func:`online.tick_packed.tick_self`) reads (the pack's own
@@ -79,7 +81,7 @@ class TickEngine:
     def __init__(self, model: LimbModel, paths: MusclePaths, table: CoefficientTable | None,
                  foot_joint: int, weights: FloatArray, f_max: FloatArray,
                  knee_vector: FloatArray, solver: object | None = None,
-                 objective: ObjectiveArrays | None = None):
+                 objective: ObjectiveArrays | None = None, emg: EmgArrays | None = None):
         pm = model.pin_model
         self.index = model.index()
         self.chain = ChainArrays.from_model(pm, foot_joint)
@@ -94,6 +96,7 @@ class TickEngine:
         self.scratch = GeometryScratch.for_geometry(self.geometry, self.chain.nj)
         self.objective = (objective if objective is not None
                           else ObjectiveArrays.placeholders(paths.m))
+        self.emg = emg if emg is not None else EmgArrays.placeholders()
         self.buffers = TickBuffers.allocate(self.index, paths.m, self.table, f_max,
                                             self.objective.E.shape[0])
         # the dual QP solves inside the tick in its own buffers (shared with the solver object)
@@ -116,8 +119,10 @@ class TickEngine:
         self.tf_slot = self.pack.slot("tf_given")
         self.dyn_slot = self.pack.slot("dyn_given")
         self.vel_slot = self.pack.slot("o_vel_given")
+        self.emg_slot = self.pack.slot("e_given")
 
     def bundles(self) -> tuple[Any, ...]:
         """The bundles in :data:`online.tick.TICK_GROUPS` order."""
         return (self.table, self.index, self.chain, self.constants, self.geometry,
-                self.scratch, self.buffers, self.dual, self.objective, self.switches)
+                self.scratch, self.buffers, self.dual, self.objective, self.emg,
+                self.switches)

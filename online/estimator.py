@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -51,6 +52,7 @@ from limb.model import LimbModel
 from limb.paths import MusclePaths
 from online import kernel
 from online.batch import run_batch
+from online.emg import EmgArrays, apply_targets, emg_step
 from online.engine import TickEngine
 from online.objective import Objective, ObjectiveArrays, muscle_limits
 from online.patella import no_links, patellar_links
@@ -62,6 +64,7 @@ from online.tick import NEED_DIRECT, PRE_FAILED, SOLVE_NONE
 from online.tick_packed import tick_packed, tick_self
 
 if TYPE_CHECKING:  # pragma: no cover
+    from limb.emgmodel import EmgModel
     from online.table import CoefficientTable
 
 __all__ = ["FLAGS", "FLAG_BOUNDS", "FLAG_INFEASIBLE", "FLAG_KNEE", "FLAG_NONFINITE",
@@ -102,6 +105,12 @@ class ForceEstimator:
         with the patellofemoral force.
     compiled : ``False``: every sample through the Python reference (:mod:`online.reference`,
         Pinocchio, ~100 us; the oracle of the tests), the batch included.
+    emg_model : an EMG-driven Hill model (:class:`limb.emgmodel.EmgModel`): its muscles'
+        activations become targets (``emg_mode`` ``"hybrid"``, weight ``emg_weight``) or
+        bounds (``"assisted"``, ``emg_band``) of the bounded solver (:mod:`online.emg`); the
+        objective's physiology is then on (the Hill model of every muscle), the driven
+        muscles' lengths the model's. Pass the envelopes to :meth:`step` (``emg=``) at
+        ``rate_hz`` [Hz], or :meth:`run` the model's activations (``targets=``).
     ligaments : the knee split (:data:`online.kernel.LIGAMENTS`): ``"cruciates"`` (the cruciate
         that resists the shear takes it in tension) or ``"none"`` (a total knee replacement
         without cruciates: the insert carries the shear, the contact normal force is the
@@ -124,6 +133,8 @@ class ForceEstimator:
                  fusion_weight: float = 1.0, free_coordinates: tuple[str, ...] = (),
                  patella: bool = True, compiled: bool = True,
                  objective: Objective | None = None, ligaments: str = "cruciates",
+                 emg_model: EmgModel | None = None, emg_mode: str = "hybrid",
+                 emg_weight: float = 1.0, emg_band: float = 0.25, rate_hz: float = 100.0,
                  **solver_options: float):
         self.model = model
         self.paths = MusclePaths(model)
@@ -137,7 +148,18 @@ class ForceEstimator:
             raise InputError(f"areas must be {self.m} positive numbers [m^2]")
         self.solver_name = solver
         self.emg_index = np.array([ms.index(nm) for nm in emg_muscles], dtype=np.intp)
-        self.objective = ob = objective if objective is not None else Objective()
+        ob = objective if objective is not None else Objective()
+        self.emg_model = emg_model
+        self.rate_hz = float(rate_hz)
+        if emg_model is not None:
+            if solver not in ("dual", "qp", "daqp") and not solver.startswith("qp:"):
+                from limb.errors import OptionError
+
+                raise OptionError(f"EMG-informed modes need a bounded solver (dual, qp, daqp); "
+                                  f"got solver {solver!r}")
+            ob = replace(ob, physiology=True)
+            ms = emg_model.muscle_set(ms)
+        self.objective = ob
         self.locked_names: tuple[str, ...] = ()
         locked: FloatArray | None = None
         if ob.locked_joints:
@@ -171,8 +193,11 @@ class ForceEstimator:
         fb = kernel.knee_vector(model.fourbar, self.patella, ligaments)
         self.objective_arrays = ObjectiveArrays.build(ms, self.areas, ms.specific_tension, ob,
                                                       locked)
+        self.emg_arrays = (EmgArrays.build(emg_model, self.names, rate_hz, emg_mode,
+                                           emg_weight, emg_band, ob.min_activation)
+                           if emg_model is not None else EmgArrays.placeholders())
         self.engine = TickEngine(model, self.paths, table, foot_joint, w, self.f_max, fb,
-                                 self.solver, self.objective_arrays)
+                                 self.solver, self.objective_arrays, self.emg_arrays)
         self._custom = ob.physiology or ob.kind == "activation"
         self._P = getattr(self.solver, "P", np.zeros((1, 1)))
         b = self.buffers = self.engine.buffers
@@ -185,6 +210,9 @@ class ForceEstimator:
         self._addr, self._shape, self._sc = pk.addr, pk.shape, pk.scalars
         self._tf_slot, self._dyn_slot = self.engine.tf_slot, self.engine.dyn_slot
         self._vel_slot = self.engine.vel_slot
+        self._emg_slot = self.engine.emg_slot
+        self.emg_targets = self.emg_arrays.et
+        """(k,) this tick's EMG activations of the driven muscles [-] (a view)."""
         self._compiled = compiled and self.engine.available
         # the closed form and the dual QP solve inside the compiled tick
         self._mode = self.engine.solve_mode
@@ -213,7 +241,8 @@ class ForceEstimator:
              point: ArrayLike = (0.0, 0.0, 0.0), moment: ArrayLike = (0.0, 0.0, 0.0),
              v: ArrayLike | None = None, a: ArrayLike | None = None, *,
              tau_full: ArrayLike | None = None, hill_forces: ArrayLike | None = None,
-             speeds: ArrayLike | None = None) -> StepResult:
+             speeds: ArrayLike | None = None, emg: ArrayLike | None = None,
+             emg_targets: ArrayLike | None = None) -> StepResult:
         """One control tick; see the module documentation. Pass float64 numpy arrays for the
         fastest path (tuples and lists are converted).
 
@@ -231,6 +260,10 @@ class ForceEstimator:
         speeds : (n,) the coordinates' velocities [rad/s] for the muscles' speeds alone (the
             objective's physiology, e.g. with ``tau_full``; with ``v`` and ``a``, ``v``
             serves).
+        emg : (channels,) this tick's normalised EMG envelopes (an ``emg_model``: through its
+            activation dynamics into :attr:`emg_targets`).
+        emg_targets : (k,) precomputed activations of the ``emg_model``'s muscles (instead of
+            ``emg``; :meth:`run` passes them).
 
         Returns
         -------
@@ -270,6 +303,18 @@ class ForceEstimator:
                                  f"{aa.shape}")
             if not (math.isfinite(va.sum()) and math.isfinite(aa.sum())):
                 return self._fail(FLAG_NONFINITE, t0)
+        eg = emg_given = False
+        if emg is not None and self.emg_model is not None:
+            ev = _f64(emg)
+            ein = self.emg_arrays.emg_in
+            if ev.shape != ein.shape:
+                raise InputError(f"emg must have shape {ein.shape} (channels "
+                                 f"{', '.join(self.emg_model.channels)}), got {ev.shape}")
+            ein[:] = ev
+            emg_given = True
+        if emg_targets is not None and self.emg_model is not None:
+            self.emg_targets[:] = _f64(emg_targets)
+            eg = True
         sp = None
         if speeds is not None and not dyn:
             sp = _f64(speeds)
@@ -292,15 +337,21 @@ class ForceEstimator:
             if sp is not None:
                 b.v_in[:] = sp
                 sc[self._vel_slot] = 1.0
+            if emg_given and self._in_tick:
+                sc[self._emg_slot] = 1.0
+            mode = self._mode
+            if eg and self._in_tick:
+                mode = SOLVE_NONE  # precomputed targets: solved below
             try:
-                fl = tick_packed(qa, Fe, Pe, Me, self._mode, self._addr, self._shape, sc)
+                fl = tick_packed(qa, Fe, Pe, Me, mode, self._addr, self._shape, sc)
             finally:
                 if slot >= 0:
                     sc[slot] = 0.0
                 sc[self._vel_slot] = 0.0
+                sc[self._emg_slot] = 0.0
             if fl & PRE_FAILED:
                 return self._fail(fl & ~PRE_FAILED, t0)
-            if not fl & NEED_DIRECT and self._in_tick:
+            if not fl & NEED_DIRECT and self._in_tick and mode != SOLVE_NONE:
                 r.flags = fl
                 r.time_us = (time.perf_counter() - t0) * 1e6
                 return r
@@ -316,6 +367,13 @@ class ForceEstimator:
             vv = va if va is not None else sp
             muscle_limits(b.C, b.L, b.v_in if vv is None else vv, vv is not None, ob.mp,
                           ob.kind, ob.physio, b.fo, self._P, b.wc)
+        if self.emg_model is not None and not self._closed_form:
+            e = self.emg_arrays
+            if emg_given and not eg:
+                emg_step(e.emg_in, e.em, e.ea, e.eh, e.es, e.et)
+            elif not eg:
+                e.et.fill(np.nan)
+            apply_targets(e.et, e.em, e.ea, self._P)
         if direct and self._closed_form:
             if not kernel.closed_form_rows(b.C, self.objective_arrays.E,
                                            b.wc if self._custom else self._w, b.tau, b.forces,
@@ -353,7 +411,8 @@ class ForceEstimator:
                 r.time_us = (time.perf_counter() - t0) * 1e6
                 return r
         ins = self.inputs
-        return self.step(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
+        return self.step(ins["q"], ins["Fe"], ins["Pe"], ins["Me"],
+                         emg=None if self.emg_model is None else self.emg_arrays.emg_in)
 
     def warmup(self, batch: bool = True) -> float:
         """Run every path a tick can take once, so that no later tick loads or compiles a
@@ -443,8 +502,8 @@ class ForceEstimator:
     def run(self, Q: ArrayLike, force: ArrayLike | None = None, point: ArrayLike | None = None,
             moment: ArrayLike | None = None, V: ArrayLike | None = None,
             A: ArrayLike | None = None, *, tau_full: ArrayLike | None = None,
-            hill_forces: ArrayLike | None = None, speeds: ArrayLike | None = None
-            ) -> BatchResult:
+            hill_forces: ArrayLike | None = None, speeds: ArrayLike | None = None,
+            targets: ArrayLike | None = None) -> BatchResult:
         """Every sample of a trial (one output row per input row).
 
         The closed form and the dual QP run compiled and in parallel
@@ -461,6 +520,8 @@ class ForceEstimator:
         hill_forces : (N, len(emg_muscles)) Hill forces [N] (``fusion``).
         speeds : (N, n) the coordinates' velocities [rad/s] for the muscles' speeds alone (the
             objective's physiology; see :meth:`step`).
+        targets : (N, k) the ``emg_model``'s muscle activations [-] (its
+            :meth:`~limb.emgmodel.EmgModel.activations` of the trial's envelopes).
 
         Returns
         -------
@@ -496,6 +557,12 @@ class ForceEstimator:
             SP = np.asarray(speeds, dtype=float)
             if SP.shape != (N, self.n):
                 raise InputError(f"speeds must have shape ({N}, {self.n}), got {SP.shape}")
+        TG = None
+        if targets is not None and self.emg_model is not None:
+            TG = np.asarray(targets, dtype=float)
+            k = len(self.emg_model.muscles)
+            if TG.shape != (N, k):
+                raise InputError(f"targets must have shape ({N}, {k}), got {TG.shape}")
         HF = None if hill_forces is None else np.asarray(hill_forces, dtype=float)
         if HF is not None and HF.shape != (N, self.emg_index.size):
             raise InputError(f"hill_forces must have shape ({N}, {self.emg_index.size}), got "
@@ -504,7 +571,7 @@ class ForceEstimator:
             return run_batch(self.engine, self.paths, self.names, Qa, Fa, Pa, Ma, TF=TF,
                              V=None if not dyn else np.asarray(V, dtype=float),
                              A=None if not dyn else np.asarray(A, dtype=float),
-                             speeds=SP)
+                             speeds=SP, targets=TG)
         Va = np.asarray(V, dtype=float) if dyn else None
         Aa = np.asarray(A, dtype=float) if dyn else None
         out = BatchResult.empty(N, self.m, self.n, self.names)
@@ -513,6 +580,7 @@ class ForceEstimator:
                             None if Va is None else Va[i], None if Aa is None else Aa[i],
                             tau_full=None if TF is None else TF[i],
                             hill_forces=None if HF is None else HF[i],
-                            speeds=None if SP is None else SP[i])
+                            speeds=None if SP is None else SP[i],
+                            emg_targets=None if TG is None else TG[i])
             out.store(i, res)
         return out

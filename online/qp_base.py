@@ -340,7 +340,7 @@ class BoundedQP:
 
     def _accept(self, a: FloatArray, out: FloatArray) -> int:
         """An exact solution ``a`` (activations, met to the solver's tolerance)."""
-        np.multiply(np.clip(a, self.P[3], 1.0), self.f_max, out=out)
+        np.multiply(np.clip(a, self.P[3], self.P[4]), self.f_max, out=out)
         self.reserve.fill(0.0)
         self.status = Status.SOLVED
         return Status.SOLVED

@@ -35,6 +35,9 @@ from limb.model import LimbModel
 from online.estimator import ForceEstimator
 from online.objective import Objective
 from online.results import BatchResult, StepResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from limb.emgmodel import EmgModel
 from online.tick import NEED_DIRECT, PRE_FAILED
 from online.tick_packed import tick_self
 
@@ -225,6 +228,8 @@ class SessionResult:
     alarms : the monitors' bit masks OR'ed (0 without monitors).
     time : the sample's time stamp [s].
     time_us : the whole chain's wall time [us].
+    emg_activations : (k,) the EMG model's muscle activations this tick [-] (EMG-informed
+        modes; a view, empty without).
     """
 
     step: StepResult
@@ -233,6 +238,7 @@ class SessionResult:
     alarms: int = 0
     time: float = 0.0
     time_us: float = 0.0
+    emg_activations: FloatArray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def flags(self) -> int:
@@ -256,6 +262,11 @@ class Session:
     fusion_weight : the Hill targets' weight ``w`` [-].
     free_coordinates : coordinates whose generalized force is not imposed (``fusion``).
     monitors, sinks : see :class:`Monitor`, :class:`Sink`.
+    emg_model, emg_mode, emg_weight, emg_band, rate_hz : the EMG-informed modes
+        (:class:`ForceEstimator`, :mod:`online.emg`): ``Sample.emg`` then holds the
+        channels' normalised envelopes at ``rate_hz`` [Hz] (the own samples' ``emg`` is the
+        compiled tick's buffer: fill it in place, one compiled call per tick); :meth:`run`
+        takes a trial's envelopes (``emg=``).
     patella, foot_body, compiled, objective, ligaments, **solver_options : as
         :class:`ForceEstimator`.
 
@@ -275,8 +286,11 @@ class Session:
                  free_coordinates: tuple[str, ...] = (), monitors: Sequence[Monitor] = (),
                  sinks: Sequence[Sink] = (), patella: bool = True, foot_body: str = "calcn_r",
                  compiled: bool = True, objective: Objective | None = None,
-                 ligaments: str = "cruciates", **solver_options: float):
-        kind = solver or ("fusion" if hill is not None else "closed-form")
+                 ligaments: str = "cruciates", emg_model: EmgModel | None = None,
+                 emg_mode: str = "hybrid", emg_weight: float = 1.0, emg_band: float = 0.25,
+                 rate_hz: float = 100.0, **solver_options: float):
+        kind = solver or ("fusion" if hill is not None else "dual" if emg_model is not None
+                          else "closed-form")
         if hill is not None and kind != "fusion":
             raise InputError(f"a Hill model's forces are targets of the 'fusion' solver; got "
                              f"solver {kind!r} (use solver='fusion', or drop hill=)")
@@ -290,7 +304,9 @@ class Session:
                                         free_coordinates=free_coordinates, patella=patella,
                                         foot_body=foot_body, compiled=compiled,
                                         objective=objective, ligaments=ligaments,
-                                        **solver_options)
+                                        emg_model=emg_model, emg_mode=emg_mode,
+                                        emg_weight=emg_weight, emg_band=emg_band,
+                                        rate_hz=rate_hz, **solver_options)
         self._hill_cols = (np.array([model.coordinate_index(c) for c in hill.coordinates],
                                     dtype=np.intp) if hill is not None else np.zeros(0, np.intp))
         self._q_hill = np.zeros(self._hill_cols.size)
@@ -299,21 +315,27 @@ class Session:
         self._no_emg = np.zeros(0)
         ins = self.estimator.inputs
         buf = self.estimator.buffers
-        self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"])
+        self.emg_model = emg_model
+        ein = self.estimator.emg_arrays.emg_in if emg_model is not None else None
+        self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], emg=ein)
         self._kinds = {
             "loads": self._own,
-            "tau_full": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], tau_full=buf.tf),
+            "tau_full": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], tau_full=buf.tf,
+                               emg=ein),
             "dynamic": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], v=buf.v_in,
-                              a=buf.a_in)}
+                              a=buf.a_in, emg=ein)}
         self._tf_own = self._kinds["tau_full"]
         self._dyn_own = self._kinds["dynamic"]
         pk = self.estimator.engine.pack
         self._sc = pk.scalars
         self._tf_slot, self._dyn_slot = pk.slot("tf_given"), pk.slot("dyn_given")
+        self._emg_slot = pk.slot("e_given")
         self._plain = hill is None and envelope is None
         self._fast = self.estimator.fast_tick
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
                                     self._no_emg)
+        if emg_model is not None:
+            self.result.emg_activations = self.estimator.emg_targets
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -371,6 +393,8 @@ class Session:
         if slot > -2 and self._plain:
             # the inputs are already in the tick's buffers: one compiled call
             if self._fast is not None:
+                if self.emg_model is not None:
+                    self._sc[self._emg_slot] = 1.0  # the own sample's emg is the tick's buffer
                 if slot >= 0:
                     sc = self._sc
                     sc[slot] = 1.0
@@ -404,7 +428,8 @@ class Session:
             r.hill_forces.fill(np.nan)
         r.envelope = env
         self.estimator.step(sample.q, sample.force, sample.point, sample.moment, sample.v,
-                            sample.a, tau_full=sample.tau_full, hill_forces=hill_forces)
+                            sample.a, tau_full=sample.tau_full, hill_forces=hill_forces,
+                            emg=sample.emg if self.emg_model is not None else None)
         return self._finish(r, sample, t0)
 
     def _finish(self, r: SessionResult, sample: Sample, t0: float) -> SessionResult:
@@ -463,12 +488,19 @@ class Session:
         InputError : ``emg`` without a Hill model; wrong shapes (:meth:`ForceEstimator.run`).
         """
         HF = None if hill_forces is None else np.asarray(hill_forces, dtype=float)
+        TG = None
+        if emg is not None and self.emg_model is not None:
+            TG = self.emg_model.activations(np.asarray(emg, dtype=float),
+                                            self.estimator.rate_hz)
+            emg = None
         if emg is not None:
             if self.hill is None:
-                raise InputError("run(emg=...) needs a Hill model (Session(hill=...))")
+                raise InputError("run(emg=...) needs a Hill model (Session(hill=...)) or an "
+                                 "EMG model (Session(emg_model=...))")
             HF = self.hill.predict(np.asarray(emg, dtype=float), trial.Q[:, self._hill_cols])
         est = self.estimator
         if trial.tau_full is not None:
-            return est.run(trial.Q, tau_full=trial.tau_full, hill_forces=HF, speeds=trial.V)
+            return est.run(trial.Q, tau_full=trial.tau_full, hill_forces=HF, speeds=trial.V,
+                           targets=TG)
         return est.run(trial.Q, trial.force, trial.point, trial.moment, trial.V, trial.A,
-                       hill_forces=HF)
+                       hill_forces=HF, targets=TG)

@@ -178,7 +178,7 @@ class ProxQP(BoundedQP):
         if self._changed():
             np.fill_diagonal(self._H, 2.0 * self.c)
             self.qp.update(H=self._H, g=-self.P[5], A=self._As, b=self._bs,
-                           l_box=self.lower, update_preconditioner=False)
+                           l_box=self.lower, u_box=self.P[4], update_preconditioner=False)
         else:
             self.qp.update(A=self._As, b=self._bs, update_preconditioner=False)
         t0 = time.perf_counter()
@@ -250,7 +250,7 @@ class QpsolversBackend(BoundedQP):
         self._last = (C, tau, out)
         A, b = self._rows(C, tau)
         x = self._qpsolvers.solve_qp(np.diag(2.0 * self.c), -self.P[5], A=A, b=b,
-                                     lb=self.lower, ub=self.ub, solver=self.solver)
+                                     lb=self.lower, ub=self.P[4], solver=self.solver)
         if x is not None:
             return self._accept(x, out)
         return self._fallback(A, b, out)
@@ -297,6 +297,7 @@ class DaqpQP(BoundedQP):
         self._bu[m:] = b
         self._bl[m:] = b
         self._bl[:m] = self.lower
+        self._bu[:m] = self.P[4]
         np.fill_diagonal(self._H, 2.0 * self.c)
         np.negative(self.P[5], out=self._f)
         x, _f, flag, info = self._daqp.solve(self._H, self._f, A, self._bu, self._bl,

@@ -34,6 +34,7 @@ from online import chain, kernel
 from online.chain import ChainArrays
 from online.dual_kernels import OUT_CAPPED, OUT_FAILED, OUT_INFEASIBLE, dual_full
 from online.dual_qp import DualArrays
+from online.emg import EmgArrays, apply_targets, emg_step
 from online.geometry import GeometryArrays, GeometryScratch, muscle_geometry
 from online.objective import ObjectiveArrays, muscle_limits
 from online.table import TableArrays, lookup_kernel
@@ -153,7 +154,7 @@ engine's input buffers, filled in place by the caller: :meth:`online.session.Ses
 TICK_GROUPS: tuple[tuple[str, type[Bundle]], ...] = (
     ("t_", TableArrays), ("", ModelIndex), ("", ChainArrays), ("", TickConstants),
     ("g_", GeometryArrays), ("g_", GeometryScratch), ("", TickBuffers), ("d_", DualArrays),
-    ("o_", ObjectiveArrays), ("", TickSwitches))
+    ("o_", ObjectiveArrays), ("", EmgArrays), ("", TickSwitches))
 """The bundles of :func:`tick`'s packed arguments, in order, with their name prefixes."""
 
 TICK_SPEC: tuple[tuple[str, Layout], ...] = tuple(
@@ -176,6 +177,7 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
          v_in, a_in, vf, af, ti, dW, fo, wc,
          d_Mb, d_Nb,
          o_mp, o_E, o_kind, o_physio, o_vel_given,
+         em, ea, eh, es, emg_in, et, e_given,
          has_table, has_geo, tf_given, dyn_given):
     """One streaming tick (see the module documentation). With ``tf_given``, ``tf`` already
     holds the caller's open-chain generalized forces (e.g. a floating-base inverse dynamics)
@@ -191,7 +193,9 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
     :mod:`online.objective`) the tick first writes the muscles' maxima ``fo`` and the weights
     (:func:`online.objective.muscle_limits`; the lengths come from the table or the geometry,
     the speeds from ``v_in`` with ``dyn_given`` or ``o_vel_given``); the closed form meets the
-    locked-joint rows ``o_E`` too."""
+    locked-joint rows ``o_E`` too. With an EMG mode (``ea``, :mod:`online.emg`) and the dual,
+    the envelopes ``emg_in`` (``e_given``) give this tick's activations ``et``, the EMG
+    muscles' targets or bounds."""
     n = q.shape[0]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
@@ -250,6 +254,13 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
         fl |= kernel.finish(C, T, forces, fo, tau, tf, iv_tx, iv_ty, q[knee_index], pose,
                             fb, act, res, knee, True, knee_index)
     elif solve == SOLVE_DUAL:
+        if ea[5] > 0.0:
+            if e_given:
+                emg_step(emg_in, em, ea, eh, es, et)
+            else:
+                for r in range(et.shape[0]):
+                    et[r] = np.nan
+            apply_targets(et, em, ea, d_Mb[0:6])
         outcome = dual_full(C, tau, forces, d_Mb, d_Nb)
         if outcome & OUT_CAPPED:
             fl |= kernel.CAPPED

@@ -119,22 +119,29 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         int(sc[12]),  # o_kind
         sc[13] != 0.0,  # o_physio
         sc[14] != 0.0,  # o_vel_given
-        sc[15] != 0.0,  # has_table
-        sc[16] != 0.0,  # has_geo
-        sc[17] != 0.0,  # tf_given
-        sc[18] != 0.0,  # dyn_given
+        view2(a, s, 87, np.float64),  # em
+        view1(a, s, 88, np.float64),  # ea
+        view2(a, s, 89, np.float64),  # eh
+        view2(a, s, 90, np.float64),  # es
+        view1(a, s, 91, np.float64),  # emg_in
+        view1(a, s, 92, np.float64),  # et
+        sc[15] != 0.0,  # e_given
+        sc[16] != 0.0,  # has_table
+        sc[17] != 0.0,  # has_geo
+        sc[18] != 0.0,  # tf_given
+        sc[19] != 0.0,  # dyn_given
     )
 
 
 @numba.njit(cache=True, nogil=True)
 def tick_self(solve, p):  # type: ignore[no-untyped-def]
     """:func:`online.tick.tick` with everything, its per-call inputs (q, Fe, Pe, Me) included, in one :attr:`online.packing.Pack.table`."""
-    sc = tview1(p, 87, np.float64)
+    sc = tview1(p, 93, np.float64)
     return tick(
-        tview1(p, 88, np.float64),  # q
-        tview1(p, 89, np.float64),  # Fe
-        tview1(p, 90, np.float64),  # Pe
-        tview1(p, 91, np.float64),  # Me
+        tview1(p, 94, np.float64),  # q
+        tview1(p, 95, np.float64),  # Fe
+        tview1(p, 96, np.float64),  # Pe
+        tview1(p, 97, np.float64),  # Me
         solve,
         int(sc[0]),  # t_kn
         sc[1],  # t_klo
@@ -238,8 +245,15 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         int(sc[12]),  # o_kind
         sc[13] != 0.0,  # o_physio
         sc[14] != 0.0,  # o_vel_given
-        sc[15] != 0.0,  # has_table
-        sc[16] != 0.0,  # has_geo
-        sc[17] != 0.0,  # tf_given
-        sc[18] != 0.0,  # dyn_given
+        tview2(p, 87, np.float64),  # em
+        tview1(p, 88, np.float64),  # ea
+        tview2(p, 89, np.float64),  # eh
+        tview2(p, 90, np.float64),  # es
+        tview1(p, 91, np.float64),  # emg_in
+        tview1(p, 92, np.float64),  # et
+        sc[15] != 0.0,  # e_given
+        sc[16] != 0.0,  # has_table
+        sc[17] != 0.0,  # has_geo
+        sc[18] != 0.0,  # tf_given
+        sc[19] != 0.0,  # dyn_given
     )

@@ -57,6 +57,7 @@ from online.results import BatchResult
 from online.session import Session
 
 if TYPE_CHECKING:  # pragma: no cover
+    from limb.emgmodel import EmgModel
     from online.table import CoefficientTable
 
 FloatArray = NDArray[np.float64]
@@ -105,6 +106,14 @@ class TrialResult:
     breakdown : the contact force's contributions (:class:`online.knee.ContactBreakdown`),
         when asked for.
     ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
+    emg, emg_model, emg_mode, emg_weight, emg_band : the EMG-informed modes
+        (:mod:`online.emg`): the envelopes (a storage with the model's channels, linearly
+        interpolated onto the kinematics' times) through the model's activation dynamics at
+        the kinematics' rate become the driven muscles' targets (``hybrid``) or bounds
+        (``assisted``); the solver must be bounded (``dual`` by default then).
+    emg_muscles, emg_activations : the EMG model's driven muscles and their activations
+        (N, k) [-] (EMG-informed modes; ``<muscle>_emg_activation`` columns), else empty.
+    emg_note : what the EMG-informed mode did (a header line).
     """
 
     time: FloatArray
@@ -124,6 +133,9 @@ class TrialResult:
     loads: KneeLoads | None = None
     breakdown: ContactBreakdown | None = None
     ligaments: str = "cruciates"
+    emg_muscles: tuple[str, ...] = ()
+    emg_activations: FloatArray | None = None
+    emg_note: str = ""
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
@@ -148,6 +160,9 @@ class TrialResult:
             bl, bd = self.breakdown.columns()
             labels += bl
             parts.append(bd)
+        if self.emg_activations is not None:
+            labels += [f"{n}_emg_activation" for n in self.emg_muscles]
+            parts.append(self.emg_activations)
         labels += [f"tau_{c}_Nm" for c in self.coordinates]
         labels += [f"residual_{c}_Nm" for c in self.coordinates]
         parts += [b.tau, b.residual]
@@ -205,6 +220,8 @@ class TrialResult:
                          f"{self.loads.mass:g} kg; knee_resultant_angle_deg: angle between "
                          "the resultant the tibia receives (contact + ligaments) and the plateau "
                          "normal (0: along it, compressive)")
+        if self.emg_note:
+            lines.append(self.emg_note)
         if self.breakdown is not None:
             lines.append("knee_contact_<muscle>_N + knee_contact_gravity_N (shank and foot "
                          "weight) + knee_contact_external_N (foot load) + "
@@ -222,7 +239,9 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    body: str = "calcn_r", patella: bool = True, table_text: str | None = None,
                    source: str = "", objective: Objective | None = None,
                    mass: float | None = None, contributions: bool = False,
-                   ligaments: str = "cruciates") -> TrialResult:
+                   ligaments: str = "cruciates", emg: Storage | None = None,
+                   emg_model: EmgModel | None = None, emg_mode: str = "hybrid",
+                   emg_weight: float = 1.0, emg_band: float = 0.25) -> TrialResult:
     """Estimate muscle and knee forces for every row of ``kinematics`` (see the module
     documentation): :func:`limb.trial.prepare_trial`, then a :class:`online.session.Session`.
 
@@ -252,6 +271,13 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     Returns
     -------
     :class:`TrialResult`.
+
+    Raises
+    ------
+    InputError : an EMG model without the trial's EMG; bad shapes or options (from
+        :func:`limb.trial.prepare_trial` and the session).
+    UnknownNameError : an EMG channel the EMG file lacks.
+    OptionError : an unknown mode or ligament option, an EMG mode with the closed form.
     """
     leg = LimbModel(model_dir, lock=lock)
     floating = idyn = None
@@ -260,12 +286,27 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         idyn = FloatingDynamicsKernel(floating, leg, body)  # compiled, parallel
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
                          body=body, floating=floating, inverse_dynamics=idyn)
+    E = None
+    rate = 100.0
+    if emg_model is not None:
+        if emg is None:
+            from limb.errors import InputError
+
+            raise InputError("an EMG model needs the trial's EMG (--emg emg.sto)")
+        cols = emg_model.channel_columns(emg.labels)
+        E = np.column_stack([np.interp(prep.time, emg.time, emg.data[:, c], left=np.nan,
+                                       right=np.nan) for c in cols])
+        dt = np.diff(prep.time)
+        rate = 1.0 / float(np.median(dt)) if dt.size else 100.0
     session = Session(leg, table, solver=solver, foot_body=body, patella=patella,
-                      objective=objective, ligaments=ligaments)
+                      objective=objective, ligaments=ligaments, emg_model=emg_model,
+                      emg_mode=emg_mode, emg_weight=emg_weight, emg_band=emg_band,
+                      rate_hz=rate)
     t0 = time.perf_counter()
-    session.run(prep.rows(np.arange(min(1, prep.time.size))))  # load the compiled kernels
+    first = np.arange(min(1, prep.time.size))
+    session.run(prep.rows(first), emg=None if E is None else E[first])  # load the kernels
     t1 = time.perf_counter()
-    out = session.run(prep)
+    out = session.run(prep, emg=E)
     t2 = time.perf_counter()
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
@@ -281,10 +322,22 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
             Rf = femur_rotations(leg, prep.Q)
         bd = contact_breakdown(leg, session.estimator.patella, prep.Q, out.forces, out.knee,
                                Rf, prep.force)
+    acts = None
+    note = ""
+    if emg_model is not None and E is not None:
+        acts = emg_model.activations(np.nan_to_num(E, nan=0.0), rate)
+        acts[~np.all(np.isfinite(E), axis=1)] = np.nan
+        what = (f"soft targets, weight {emg_weight:g}" if emg_mode == "hybrid"
+                else f"bounds within {emg_band:g} of the EMG's")
+        note = (f"EMG-informed ({emg_mode}): the activations of {', '.join(emg_model.muscles)} "
+                f"from channels {', '.join(emg_model.channels)} ({what}); the others solved "
+                "for; physiology on (the Hill model of every muscle); joint torques met, or "
+                "the least residual (flag 8, residual_<coordinate>_Nm)")
     return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
                        table_text, patella, source, t1 - t0, t2 - t1,
-                       (objective or Objective()).describe(), kl, bd, ligaments)
+                       session.estimator.objective.describe(), kl, bd, ligaments,
+                       tuple(emg_model.muscles) if emg_model is not None else (), acts, note)
 
 
 @dataclass(frozen=True, eq=False)

@@ -31,8 +31,8 @@ def test_time_mismatch_and_missing_column(tmp_path):
     write_storage(short, s.labels, s.time[:100], s.data[:100], name="emg")
     with pytest.raises(DataFileError, match="time bases differ"):
         load_trial(short, p["kinematics"], COORDS)
-    with pytest.raises(DataFileError, match="missing column 'vas_lat_r'"):
-        load_trial(p["emg"], p["kinematics"], COORDS, muscles=("vas_lat_r",))
+    with pytest.raises(DataFileError, match="missing column 'glut_max1_r'"):
+        load_trial(p["emg"], p["kinematics"], COORDS, muscles=("glut_max1_r",))
 
 
 def test_lowpass_and_scores():

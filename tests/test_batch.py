@@ -48,9 +48,9 @@ def test_tick_signature_is_the_spec() -> None:
     bcode = batch.trial_batch.py_func.__code__
     bparams = bcode.co_varnames[:bcode.co_argcount]
     names = tuple(nm for prefix, g in batch.BATCH_GROUPS for nm, _ in g.spec(prefix))
-    assert bparams[11:11 + len(names)] == names
-    assert bparams[:11] == ("Q", "Fe", "Pe", "Me", "TF", "V", "A", "fb_index", "Cfb", "Tfb",
-                            "Lfb")
+    assert bparams[12:12 + len(names)] == names
+    assert bparams[:12] == ("Q", "Fe", "Pe", "Me", "TF", "V", "A", "fb_index", "Cfb", "Tfb",
+                            "Lfb", "TG")
 
 
 def test_generated_packed_tick_is_current() -> None:

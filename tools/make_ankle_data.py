@@ -7,8 +7,9 @@ Usage::
 
 * ``CEINMS_SUBJ06_DIR``: the CEINMS-RT subject-06 folder (``walk36/`` inside). Writes
   ``limb/data/ceinmsrt_subj06/walk36/{emgFilt.sto, ik.sto, id.sto, XLD.mot}`` trimmed to the
-  columns the ankle model uses (every row, the time column kept, values as read, printed with
-  ``%.10g``).
+  columns the ankle model and the EMG-informed estimate use: the nine EMG channels, the pelvis
+  and right-leg coordinates, the right leg's moments, the right foot's ground reaction (every
+  row, the time column kept, values as read, printed with ``%.10g``).
 * ``OPENSIM_FIXTURE_DIR``: ``tests/fixtures/opensim`` (from ``tools/opensim_reference.py``).
   Writes ``limb/data/gait2392/ankle_muscle_lengths.csv`` (copied) and
   ``subtalar_sweep_lengths.csv`` (the four muscles' columns of
@@ -31,11 +32,17 @@ from limb.io.storage import read_storage, write_storage
 
 ROOT = Path(__file__).resolve().parents[1]
 MUSCLES = ("tib_ant_r", "soleus_r", "med_gas_r", "lat_gas_r")
+CHANNELS = (*MUSCLES, "semimem_r", "bifemlh_r", "vas_lat_r", "vas_med_r", "rect_fem_r")
+LEG = ("hip_flexion_r", "hip_adduction_r", "hip_rotation_r", "knee_angle_r", "ankle_angle_r",
+       "subtalar_angle_r")
 KEEP = {
-    "emgFilt.sto": MUSCLES,
-    "ik.sto": ("knee_angle_r", "ankle_angle_r", "subtalar_angle_r"),
-    "id.sto": ("ankle_angle_r_moment", "subtalar_angle_r_moment"),
-    "XLD.mot": ("ground_force_vx", "ground_force_vy", "ground_force_vz"),
+    "emgFilt.sto": CHANNELS,
+    "ik.sto": ("pelvis_tilt", "pelvis_list", "pelvis_rotation", "pelvis_tx", "pelvis_ty",
+               "pelvis_tz", *LEG),
+    "id.sto": tuple(f"{c}_moment" for c in LEG),
+    "XLD.mot": ("ground_force_vx", "ground_force_vy", "ground_force_vz", "ground_force_px",
+                "ground_force_py", "ground_force_pz", "ground_torque_x", "ground_torque_y",
+                "ground_torque_z"),
 }
 TECCHIO = ("Pas_-15", "Pas_25", "Pas_Sho2Long", "Ref_Long_01")
 

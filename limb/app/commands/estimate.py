@@ -5,7 +5,13 @@
         [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r]
         [--objective stress|activation] [--exponent 2] [--physiology] [--min-activation A]
         [--locked-joints] [--mass KG] [--contributions] [--knee-ligaments cruciates|none]
-        -o forces.sto
+        [--emg emg.sto --emg-model emg_model.json [--mode hybrid|assisted] [--emg-weight W]
+        [--emg-band B]] -o forces.sto
+
+EMG-informed (CEINMS's hybrid and EMG-assisted modes, :mod:`online.emg`): the calibrated model's
+muscles (``limb emg calibrate``) get their activations from the EMG, as soft targets
+(``hybrid``, weight ``W``) or bounds (``assisted``, within ``B`` of the EMG's); the others are
+solved for; joint torques met or the least residual reported.
 
 Knee loads for comparison with instrumented implants: ``knee_contact_normal_BW`` (with the
 subject's ``--mass``, default the model's body mass), ``knee_resultant_angle_deg``, and with
@@ -95,6 +101,15 @@ def register(subparsers: Any) -> None:
     p.add_argument("--knee-ligaments", choices=("cruciates", "none"), default="cruciates",
                    help="cruciates (default): the tensed cruciate takes the shear; none: a "
                         "knee replacement without cruciates, the insert carries the shear")
+    p.add_argument("--emg", metavar="EMG", help="normalised EMG envelopes (.sto/.csv), the "
+                                                 "--emg-model's channels")
+    p.add_argument("--emg-model", metavar="JSON", help="from 'limb emg calibrate'")
+    p.add_argument("--mode", choices=("hybrid", "assisted"), default="hybrid",
+                   help="EMG-informed mode (default hybrid)")
+    p.add_argument("--emg-weight", type=float, default=1.0, metavar="W",
+                   help="hybrid: the targets' weight relative to each muscle's own (default 1)")
+    p.add_argument("--emg-band", type=float, default=0.25, metavar="B",
+                   help="assisted: the activations kept within B of the EMG's (default 0.25)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -125,6 +140,18 @@ def _run(args: argparse.Namespace) -> int:
 
     objective = Objective(args.objective, args.exponent, args.physiology, args.min_activation,
                           args.locked_joints)
+    emg = emg_model = None
+    if (args.emg is None) != (args.emg_model is None):
+        raise InputError("give --emg and --emg-model together (the envelopes and the model "
+                         "from 'limb emg calibrate')")
+    if args.emg_model:
+        from limb.emgmodel import load_emg_model
+
+        emg_model = load_emg_model(args.emg_model)
+        emg = read_table(args.emg)
+        emg_model.channel_columns(emg.labels)
+        if args.solver == "closed-form":
+            args.solver = "dual"  # the default solver: the EMG modes need a bounded one
 
     if args.mass is not None and not (np.isfinite(args.mass) and args.mass > 0):
         raise InputError(f"--mass {args.mass} must be the subject's mass, a positive number "
@@ -147,7 +174,9 @@ def _run(args: argparse.Namespace) -> int:
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
                          body=args.body, patella=args.patella, table_text=table_text,
                          source=args.kinematics, objective=objective, mass=args.mass,
-                         contributions=args.contributions, ligaments=args.knee_ligaments)
+                         contributions=args.contributions, ligaments=args.knee_ligaments,
+                         emg=emg, emg_model=emg_model, emg_mode=args.mode,
+                         emg_weight=args.emg_weight, emg_band=args.emg_band)
     labels, data = res.columns()
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))

@@ -1,0 +1,97 @@
+"""``limb emg calibrate``: the EMG-driven Hill model of the muscles with an EMG channel,
+calibrated on a trial (:mod:`offline_tables.emg_calibration`).
+
+    limb emg calibrate --emg emg.sto --kinematics ik.mot --external-loads grf.mot
+        [--loads-xml grf.xml] [--window A:B] [--model DIR] [--channels C1,C2,...]
+        [--dof-weights NAME=W,...] [--evaluations 4000] [--seed 0] -o emg_model.json
+
+The EMG file holds normalised envelopes (0-1), one column per channel (CEINMS ``emgFilt.sto``:
+muscle names). Each channel drives the muscle lines of :data:`limb.emgmodel.DEFAULT_CHANNELS`
+(a channel of another name drives the muscle of that name). The result is used by ``limb
+estimate ... --emg emg.sto --emg-model emg_model.json [--mode hybrid|assisted]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from limb.app.commands.args import window_argument
+from limb.errors import OptionError
+
+
+def _weights(text: str) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for part in text.split(","):
+        name, sep, val = part.partition("=")
+        try:
+            w = float(val)
+        except ValueError:
+            w = -1.0
+        if not sep or not name or not (w >= 0):
+            raise OptionError(f"--dof-weights {text!r} must be NAME=WEIGHT,... with weights "
+                              ">= 0, e.g. ankle_dorsiflexion=1,knee_flexion=1,hip_flexion=0.25")
+        out[name.strip()] = w
+    return out
+
+
+def register(subparsers: Any) -> None:
+    emg = subparsers.add_parser("emg", help="EMG-driven Hill model of the muscles with EMG")
+    sub = emg.add_subparsers(dest="emg_command", metavar="COMMAND")
+    p = sub.add_parser("calibrate", help="calibrate the EMG-driven Hill model on a trial")
+    p.add_argument("--emg", required=True, help="normalised EMG envelopes (.sto/.mot/.csv)")
+    p.add_argument("--kinematics", required=True, help="coordinates (.mot/.sto/.csv)")
+    p.add_argument("--external-loads", help="foot loads (default: the --loads-xml datafile)")
+    p.add_argument("--loads-xml", help="OpenSim ExternalLoads file")
+    p.add_argument("--window", type=window_argument, help="calibration window START:STOP [s] "
+                                                  "(default: the whole trial)")
+    p.add_argument("--model", metavar="DIR", help="model folder (default: the shipped limb)")
+    p.add_argument("--channels", help="EMG columns to use, comma-separated (default: those "
+                                      "naming a channel of the default map or a muscle)")
+    p.add_argument("--dof-weights", type=_weights,
+                   help="fitted coordinates and weights (default ankle_dorsiflexion=1,"
+                        "knee_flexion=1,hip_flexion=0.25)")
+    p.add_argument("--evaluations", type=int, default=4000, help="CMA-ES evaluations")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--body", default="calcn_r", help="body the foot load acts on")
+    p.add_argument("-o", "--output", required=True, help="emg_model.json")
+    p.set_defaults(func=_calibrate)
+    emg.set_defaults(func=lambda a: (emg.print_help(), 1)[1])
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from limb.emgmodel import DEFAULT_CHANNELS, EmgModel
+    from limb.io.loads import select_foot_loads
+    from limb.io.storage import read_table
+    from limb.model import LimbModel
+    from offline_tables.emg_calibration import calibrate, trial_data
+
+    if args.evaluations < 10:
+        raise OptionError(f"--evaluations {args.evaluations} must be at least 10")
+    leg = LimbModel(args.model)
+    emg = read_table(args.emg)
+    kin = read_table(args.kinematics)
+    loads, notes = select_foot_loads(args.external_loads, args.loads_xml, args.body)
+    if args.channels:
+        channels = [c.strip() for c in args.channels.split(",") if c.strip()]
+    else:
+        channels = [c for c in emg.labels if c in DEFAULT_CHANNELS or c in leg.muscles.names]
+        if not channels:
+            raise OptionError(f"{args.emg}: no column names a channel of the default map or a "
+                              f"muscle ({', '.join(emg.labels[:6])}, ...); give --channels")
+    model = EmgModel.default(leg.muscles, channels)
+    model.channel_columns(emg.labels)  # every channel present
+    data = trial_data(model, leg, emg, kin, loads, window=args.window,
+                      dof_weights=args.dof_weights)
+    res = calibrate(model, data, max_evaluations=args.evaluations, seed=args.seed,
+                    info={"emg": str(args.emg), "kinematics": str(args.kinematics),
+                          "window_s": list(args.window) if args.window else None})
+    res.model.save(Path(args.output))
+    print(f"limb emg calibrate: {len(model.channels)} channels -> {len(model.muscles)} muscle "
+          f"lines, {data.time.size} samples, {res.evaluations} evaluations in "
+          f"{res.seconds:.1f} s")
+    for n in data.coordinates:
+        print(f"  {n}: RMSE {res.rmse[n]:.1f} N m (uncalibrated {res.rmse_start[n]:.1f})")
+    print(f"wrote {args.output}")
+    return 0

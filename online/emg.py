@@ -1,0 +1,185 @@
+"""EMG-informed estimation in the compiled tick: CEINMS's hybrid and EMG-assisted modes.
+
+The driven muscles' activations ``t_k`` (:class:`limb.emgmodel.EmgModel`: the channels'
+envelopes through the shared activation dynamics and the per-muscle gains) enter the dual QP
+(:mod:`online.dual_qp`) of activations ``a`` (physiology on: ``F_k = a_k F_max,k(L, v)``, the
+Hill model of every muscle, :mod:`online.objective`):
+
+``hybrid``
+    soft targets: ``min sum_i c_i a_i^2 + w sum_{k in EMG} c_k (a_k - t_k)^2`` (the weight
+    ``w`` [-] relative to each muscle's own weight), i.e. ``c_k -> (1 + w) c_k`` and the linear
+    term ``g_k = 2 w c_k t_k``; the joint torques are met exactly, or, when the targets and
+    bounds cannot, by the least-residual fallback with the residual reported (flag
+    ``infeasible``);
+``assisted``
+    bounds: ``max(lo, (1 - band) t_k) <= a_k <= min(1, (1 + band) t_k)`` for the EMG muscles;
+    the others are solved for.
+
+Per tick (:func:`emg_step`, inside :func:`online.tick.tick`): the envelope ``emg_in``
+(channels,) [0, 1] through the activation filter (a ring buffer of the delay, the two-pole
+recursion, the shape factor), then :func:`apply_targets` writes the dual's per-muscle rows
+after the force-length-velocity limits. Over a trial (:func:`online.batch.run_batch`) the
+targets are computed beforehand (:meth:`limb.emgmodel.EmgModel.activations`: the same
+recursion) and passed per sample.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from limb.errors import OptionError
+from limb.layout import Bundle, array_field, scalar_field
+
+__all__ = ["EA_LEN", "EmgArrays", "MODES", "apply_targets", "emg_step"]
+
+FloatArray = NDArray[np.float64]
+
+MODES = ("hybrid", "assisted")
+"""The EMG-informed modes (module documentation)."""
+
+EA_LEN = 10
+# ea: alpha, beta1, beta2, shape A, delay samples, mode (0 off, 1 hybrid, 2 assisted), weight,
+# band, base lower bound, started
+(_ALPHA, _B1, _B2, _SHAPE, _DELAY, _MODE, _W, _BAND, _LO, _STARTED) = range(EA_LEN)
+
+_jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+
+
+@dataclass(frozen=True, eq=False)
+class EmgArrays(Bundle):
+    """The compiled tick's EMG model and state: ``em`` (3, k) rows muscle index, channel
+    index, gain; ``ea`` (:data:`EA_LEN`,) the activation constants at the tick's rate and the
+    mode; ``eh`` (d + 1, channels) the delay's ring buffer; ``es`` (3, channels) the filter
+    state ``u[n-1]``, ``u[n-2]`` and the ring's write index (in ``es[2, 0]``); ``emg_in``
+    (channels,) this tick's normalised envelopes (an input, filled in place); ``et`` (k,)
+    this tick's activations ``t_k`` [-] (an output); ``e_given`` (set per call: the sample has
+    EMG)."""
+
+    name = "EMG model"
+    em: FloatArray = array_field("float64", 2)
+    ea: FloatArray = array_field("float64", 1)
+    eh: FloatArray = array_field("float64", 2)
+    es: FloatArray = array_field("float64", 2)
+    emg_in: FloatArray = array_field("float64", 1)
+    et: FloatArray = array_field("float64", 1)
+    e_given: bool = scalar_field("bool")
+
+    @classmethod
+    def build(cls, model: object, muscle_names: tuple[str, ...], rate_hz: float, mode: str,
+              weight: float, band: float, min_activation: float) -> EmgArrays:
+        """From a :class:`limb.emgmodel.EmgModel` at the tick rate ``rate_hz`` [Hz].
+
+        Raises
+        ------
+        OptionError : an unknown mode, a negative weight or a band outside [0, 1].
+        """
+        if mode not in MODES:
+            raise OptionError(f"EMG mode {mode!r}; choose {', '.join(MODES)}")
+        if not (weight >= 0 and math.isfinite(weight)):
+            raise OptionError(f"--emg-weight {weight!r} must be >= 0 (0: the targets do "
+                              "nothing)")
+        if not (0.0 <= band <= 1.0):
+            raise OptionError(f"EMG band {band!r} must lie in [0, 1] (a fraction of the EMG "
+                              "activation)")
+        ms = model.muscles  # type: ignore[attr-defined]
+        k = len(ms)
+        em = np.zeros((3, k))
+        em[0] = [muscle_names.index(n) for n in ms]
+        em[1] = model.channel_of  # type: ignore[attr-defined]
+        em[2] = model.gains  # type: ignore[attr-defined]
+        alpha, b1, b2, d = model.activation.at_rate(rate_hz)  # type: ignore[attr-defined]
+        ea = np.array([alpha, b1, b2, model.activation.shape_factor, d,  # type: ignore[attr-defined]
+                       1 + MODES.index(mode), weight, band, min_activation, 0.0])
+        nch = len(model.channels)  # type: ignore[attr-defined]
+        return cls(em, ea, np.zeros((d + 1, nch)), np.zeros((3, nch)), np.zeros(nch),
+                   np.zeros(k), False)
+
+    @classmethod
+    def placeholders(cls) -> EmgArrays:
+        """No EMG model (mode 0)."""
+        return cls(np.zeros((3, 0)), np.zeros(EA_LEN), np.zeros((1, 1)), np.zeros((3, 1)),
+                   np.zeros(1), np.zeros(0), False)
+
+    def reset(self) -> None:
+        """Forget the activation state (the next EMG sample starts at steady state)."""
+        self.eh.fill(0.0)
+        self.es.fill(0.0)
+        self.ea[_STARTED] = 0.0
+        self.et.fill(0.0)
+
+
+@_jit
+def emg_step(emg_in, em, ea, eh, es, et):  # type: ignore[no-untyped-def]
+    """One sample of the activation dynamics: the envelopes ``emg_in`` (channels,) [0, 1]
+    (NaN: the last value; clipped at 0) into the ring buffer, the delayed sample through
+    ``u = alpha e - beta1 u1 - beta2 u2`` and ``(exp(A u) - 1) / (exp(A) - 1)``, the gains:
+    writes ``et`` (k,). The first call starts at steady state (as the record's
+    :meth:`limb.emgmodel.EmgModel.activations`)."""
+    nch = emg_in.shape[0]
+    depth = eh.shape[0]
+    first = ea[_STARTED] == 0.0
+    idx = int(es[2, 0])
+    alpha, b1, b2, A = ea[_ALPHA], ea[_B1], ea[_B2], ea[_SHAPE]
+    gain0 = 1.0 + b1 + b2
+    for j in range(nch):
+        x = emg_in[j]
+        if not math.isfinite(x):
+            x = eh[(idx - 1) % depth, j] if not first else 0.0
+        if x < 0.0:
+            x = 0.0
+        if first:
+            for i in range(depth):
+                eh[i, j] = x
+        eh[idx, j] = x
+    delayed = (idx + 1) % depth
+    es[2, 0] = (idx + 1) % depth
+    ea[_STARTED] = 1.0
+    # per channel: neural activation, then the shape; the muscles read their channel
+    for j in range(nch):
+        xd = eh[delayed, j] if depth > 1 else eh[idx, j]
+        if first:
+            u0 = alpha * xd / gain0
+            es[0, j] = u0
+            es[1, j] = u0
+        u = alpha * xd - b1 * es[0, j] - b2 * es[1, j]
+        es[1, j] = es[0, j]
+        es[0, j] = u
+    for r in range(em.shape[1]):
+        j = int(em[1, r])
+        u = es[0, j]
+        a = u if abs(A) < 1e-9 else math.expm1(A * u) / math.expm1(A)
+        a = min(max(a, 0.0), 1.0) * em[2, r]
+        et[r] = a if a < 1.0 else 1.0
+
+
+@_jit
+def apply_targets(t, em, ea, Pd):  # type: ignore[no-untyped-def]
+    """Write the EMG muscles' rows of the dual's block ``Pd`` (6, m) for targets ``t`` (k,)
+    [-] (NaN: no target this sample): ``hybrid`` weights and linear term, ``assisted``
+    bounds (module documentation). Call after :func:`online.objective.muscle_limits` (it
+    rewrites ``F_max``, ``c``, ``1/(2c)``)."""
+    mode = int(ea[_MODE])
+    w, band, lo0 = ea[_W], ea[_BAND], ea[_LO]
+    for r in range(em.shape[1]):
+        k = int(em[0, r])
+        tr = t[r]
+        if not math.isfinite(tr):
+            Pd[3, k] = lo0
+            Pd[4, k] = 1.0
+            Pd[5, k] = 0.0
+            continue
+        if mode == 1:
+            c = Pd[1, k]
+            Pd[1, k] = c * (1.0 + w)
+            Pd[2, k] = 0.5 / Pd[1, k]
+            Pd[5, k] = 2.0 * w * c * tr
+        elif mode == 2:
+            lo = max(lo0, (1.0 - band) * tr)
+            hi = min(1.0, (1.0 + band) * tr)
+            Pd[3, k] = lo
+            Pd[4, k] = hi if hi > lo else lo

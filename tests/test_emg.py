@@ -1,0 +1,198 @@
+"""EMG-informed estimation: the EMG-driven Hill model of every muscle with a channel
+(:mod:`limb.emgmodel`), its calibration (:mod:`offline_tables.emg_calibration`), the hybrid and
+assisted modes in the compiled tick, the batch and the Session (:mod:`online.emg`)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import FIXTURES
+
+from limb.emgmodel import EmgModel, load_emg_model
+from limb.io.loads import select_foot_loads
+from limb.io.storage import read_storage, read_table
+from limb.model import LimbModel
+from limb.trial import prepare_trial
+from online.emg import EmgArrays, emg_step
+from online.objective import Objective
+from online.session import Session
+
+W36 = FIXTURES.parents[1] / "limb" / "data" / "ceinmsrt_subj06" / "walk36"
+OB = Objective("activation", 2.0, physiology=True, min_activation=0.01)
+
+
+@pytest.fixture(scope="module")
+def walk():  # type: ignore[no-untyped-def]
+    emg = read_table(W36 / "emgFilt.sto")
+    kin = read_table(W36 / "ik.sto").slice_time(19.0, 23.0)
+    loads, _ = select_foot_loads(W36 / "XLD.mot", None, "calcn_r")
+    leg = LimbModel()
+    prep = prepare_trial(kin, loads, leg, dynamic=True)
+    model = EmgModel.default(leg.muscles, emg.labels)
+    E = np.column_stack([np.interp(prep.time, emg.time, emg.column(c))
+                         for c in model.channels])
+    return leg, prep, model, E, emg, kin, loads
+
+
+def test_default_map_drives_twelve_lines_from_nine_channels(walk) -> None:  # type: ignore[no-untyped-def]
+    leg, _, model, E, *_ = walk
+    assert len(model.channels) == 9 and len(model.muscles) == 12
+    j = model.channels.index("vas_med_r")
+    assert {model.muscles[k] for k, c in enumerate(model.channel_of) if c == j} == {
+        "vas_med_r", "vas_int_r"}
+    a = model.activations(E, 100.0)
+    assert a.shape == (E.shape[0], 12) and a.min() >= 0.0 and a.max() <= 1.0
+
+
+def test_streaming_activation_equals_the_record(walk) -> None:  # type: ignore[no-untyped-def]
+    """The compiled per-tick recursion (ring buffer, two poles, shape, gains) gives the
+    record's activations (:meth:`EmgModel.activations`) sample by sample."""
+    leg, _, model, E, *_ = walk
+    model = model.with_parameters(np.linspace(0.5, 3.0, 12), model.activation.__class__(
+        delay=0.05, alpha=0.3, beta1=-0.9, beta2=0.2, shape_factor=-1.2),
+        model.optimal_fiber_length, model.tendon_slack_length)
+    ref = model.activations(E, 100.0)
+    ea = EmgArrays.build(model, leg.muscles.names, 100.0, "hybrid", 1.0, 0.25, 0.01)
+    got = np.empty_like(ref)
+    for i in range(E.shape[0]):
+        ea.emg_in[:] = E[i]
+        emg_step(ea.emg_in, ea.em, ea.ea, ea.eh, ea.es, ea.et)
+        got[i] = ea.et
+    assert np.abs(got - ref).max() < 1e-12
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "assisted"])
+def test_streaming_session_equals_the_trial_batch(walk, mode) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """Session.tick with the envelope per tick (one compiled call: activation dynamics,
+    targets, the dual QP) equals Session.run over the trial (targets computed beforehand)."""
+    from dataclasses import replace
+
+    leg, prep, model, E, *_ = walk
+    prep = replace(prep, V=None)  # the tau_full sample carries no speeds: force-length only
+    kw = {"emg_model": model, "emg_mode": mode, "emg_weight": 2.0, "rate_hz": 100.0}
+    batch = Session(leg, None, solver="dual", objective=OB, **kw).run(prep, emg=E)
+    s = Session(leg, None, solver="dual", objective=OB, **kw)
+    smp = s.sample("tau_full")
+    assert smp.emg is not None
+    worst = 0.0
+    for i in range(prep.time.size):
+        smp.q[:] = prep.Q[i]
+        smp.tau_full[:] = prep.tau_full[i]
+        smp.emg[:] = E[i]
+        r = s.tick(smp)
+        assert r.emg_activations.shape == (12,)
+        worst = max(worst, float(np.nanmax(np.abs(r.step.forces - batch.forces[i]))))
+    # the batch's chunks start their warm starts cold: equal to the dual's tolerance
+    assert worst < 1e-5 * np.nanmax(batch.forces)
+    s2 = Session(leg, None, solver="dual", objective=OB, **kw)
+    ref = s2.run(prep.rows(np.arange(prep.time.size)), emg=E)
+    assert np.allclose(ref.forces, batch.forces, equal_nan=True)
+
+
+def test_hybrid_weight_zero_is_the_plain_solve_and_a_large_weight_tracks_the_emg(walk):  # type: ignore[no-untyped-def]  # noqa: E501
+    leg, prep, model, E, *_ = walk
+    plain = Session(leg, None, solver="dual", objective=OB).run(prep)
+    w0 = Session(leg, None, solver="dual", objective=OB, emg_model=model,
+                 emg_weight=0.0).run(prep, emg=E)
+    ok = np.isfinite(plain.forces).all(axis=1)
+    assert np.allclose(plain.forces[ok], w0.forces[ok], atol=1e-6)
+    t = model.activations(E, 100.0)
+    idx = [leg.muscles.index(n) for n in model.muscles]
+    dist = []
+    for w in (0.1, 10.0, 1000.0):
+        r = Session(leg, None, solver="dual", objective=OB, emg_model=model,
+                    emg_weight=w).run(prep, emg=E)
+        assert not np.any(r.flags & 16)
+        dist.append(float(np.nanmean(np.abs(r.activations[:, idx] - t))))
+    assert dist[0] > dist[1] > dist[2]
+
+
+def test_dual_with_targets_equals_proxsuite_and_daqp(walk) -> None:  # type: ignore[no-untyped-def]
+    """The dual's shifted minimiser (weights, linear term, bounds) against the reference QP
+    solvers on the same EMG-informed problems."""
+    leg, prep, model, E, *_ = walk
+    rows = prep.rows(np.arange(0, prep.time.size, 20))
+    Er = E[::20]
+    for mode in ("hybrid", "assisted"):
+        d = Session(leg, None, solver="dual", objective=OB, emg_model=model,
+                    emg_mode=mode, emg_weight=3.0).run(rows, emg=Er)
+        for ref in ("qp", "daqp"):
+            r = Session(leg, None, solver=ref, objective=OB, emg_model=model,
+                        emg_mode=mode, emg_weight=3.0).run(rows, emg=Er)
+            good = (d.flags & 8) == 0
+            assert good.sum() > 5
+            assert np.abs(d.activations[good] - r.activations[good]).max() < 1e-5, (mode, ref)
+
+
+def test_assisted_bounds_hold_where_feasible(walk) -> None:  # type: ignore[no-untyped-def]
+    leg, prep, model, E, *_ = walk
+    band = 0.5
+    big = model.with_parameters(np.full(12, 4.0), model.activation,
+                                model.optimal_fiber_length, model.tendon_slack_length)
+    r = Session(leg, None, solver="dual", objective=OB, emg_model=big, emg_mode="assisted",
+                emg_band=band).run(prep, emg=E)
+    t = big.activations(E, 100.0)
+    idx = [leg.muscles.index(n) for n in big.muscles]
+    ok = (r.flags & 8) == 0
+    assert ok.sum() > 10
+    a = r.activations[ok][:, idx]
+    lo = np.maximum(0.01, (1 - band) * t[ok])
+    hi = np.minimum(1.0, (1 + band) * t[ok])
+    assert np.all(a >= lo - 1e-9) and np.all(a <= np.maximum(hi, lo) + 1e-9)
+
+
+def test_calibration_fits_the_window_and_round_trips(walk, tmp_path) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    from offline_tables.emg_calibration import calibrate, predict_torques, trial_data
+
+    leg, _, model, _, emg, kin, loads = walk
+    data = trial_data(model, leg, emg, kin, loads, window=(19.5, 22.5))
+    res = calibrate(model, data, max_evaluations=600)
+    for n in data.coordinates:
+        assert res.rmse[n] <= res.rmse_start[n] + 1e-9
+    assert res.rmse["ankle_dorsiflexion"] < 0.7 * res.rmse_start["ankle_dorsiflexion"]
+    m = res.model
+    g = np.asarray(m.gains)
+    assert np.all((g >= 0.1 - 1e-9) & (g <= 10 + 1e-9))
+    assert 0.01 <= m.activation.delay <= 0.1
+    r0 = np.asarray(m.optimal_fiber_length) / np.asarray(model.optimal_fiber_length)
+    rs = np.asarray(m.tendon_slack_length) / np.asarray(model.tendon_slack_length)
+    assert np.all((r0 > 0.85 - 1e-9) & (r0 < 1.15 + 1e-9))
+    assert np.all((rs > 0.95 - 1e-9) & (rs < 1.05 + 1e-9))
+    p = tmp_path / "emg_model.json"
+    m.save(p)
+    back = load_emg_model(p)
+    assert back == m or back.to_meta() == m.to_meta()
+    # the open-loop prediction with the saved model is the fit's
+    d2 = trial_data(back, leg, emg, kin, loads, window=(19.5, 22.5))
+    tau = predict_torques(back, d2)
+    j = d2.coordinates.index("ankle_dorsiflexion")
+    rm = float(np.sqrt(np.mean((tau[:, j] - d2.torques[:, j]) ** 2)))
+    assert rm == pytest.approx(res.rmse["ankle_dorsiflexion"], rel=1e-6)
+
+
+def test_cli_calibrate_then_estimate(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]
+    from limb.cli import main
+
+    out = tmp_path / "emg_model.json"
+    args = ["--emg", str(W36 / "emgFilt.sto"), "--kinematics", str(W36 / "ik.sto"),
+            "--external-loads", str(W36 / "XLD.mot")]
+    assert main(["emg", "calibrate", *args, "--window", "19:21", "--evaluations", "200",
+                 "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "ankle_dorsiflexion: RMSE" in text and "12 muscle lines" in text
+    kin = tmp_path / "k.sto"
+    from limb.io.storage import write_storage
+
+    full = read_table(W36 / "ik.sto").slice_time(19.0, 21.0)
+    write_storage(kin, full.labels, full.time, full.data, in_degrees=full.in_degrees)
+    res = tmp_path / "f.sto"
+    assert main(["estimate", "--kinematics", str(kin), "--external-loads",
+                 str(W36 / "XLD.mot"), "--emg", str(W36 / "emgFilt.sto"), "--emg-model",
+                 str(out), "--mode", "hybrid", "--emg-weight", "2", "--dynamic", "-o",
+                 str(res)]) == 0
+    st = read_storage(res)
+    assert st.has("soleus_r_emg_activation") and st.has("vas_int_r_emg_activation")
+    assert any("EMG-informed (hybrid)" in c for c in st.comments)
+    rc = main(["estimate", "--kinematics", str(kin), "--emg", str(W36 / "emgFilt.sto"),
+               "-o", str(res)])
+    assert rc == 2 and "--emg and --emg-model together" in capsys.readouterr().err
