@@ -30,6 +30,11 @@ and the dual QP):
 - ``batch_samples_per_s`` / ``batch_dual_samples_per_s``: :meth:`ForceEstimator.run`
   (compiled, parallel) over the trial repeated; ``*_all_*``: every sample, the out-of-band
   ones (coefficients by the compiled geometry) included;
+- ``emg_informed``: the EMG-informed tick (``--mode hybrid``, :mod:`online.emg`) on the bundled
+  walk with EMG (CEINMS-RT walk36 19-29 s, its nine channels; the leg's generalized forces of
+  the floating-base inverse dynamics, ``Session.sample("tau_full")`` with its ``emg`` filled
+  in place): the activation dynamics, the targets, physiology's force-length limits and the
+  dual QP in one compiled call per tick (every tick: ``emg_informed_p50_us``/``_p99_us``);
 - ``in_band_fraction``: the ticks the default table serves;
 - ``opensim_so_ms_per_frame``: OpenSim 4.6 static optimisation on subject01 (when the
   ``opensim`` package is installed; ``pip install opensim``), and its ratios to the ticks.
@@ -90,6 +95,27 @@ def walk(model, n: int) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-unt
     Q, TF = tr.Q[ok], tr.tau_full[ok]
     reps = int(np.ceil(n / Q.shape[0]))
     return np.tile(Q, (reps, 1))[:n], np.tile(TF, (reps, 1))[:n]
+
+
+def walk36_emg(model, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+    """CEINMS-RT walk36 19-29 s (``limb/data/ceinmsrt_subj06/walk36``): the leg coordinates,
+    the floating-base inverse dynamics' generalized forces and the nine EMG envelopes of its
+    loaded samples, repeated to ``n`` samples."""
+    from limb.io.loads import select_foot_loads
+    from limb.io.storage import read_table
+    from limb.trial import prepare_trial
+
+    d = ROOT / "limb" / "data" / "ceinmsrt_subj06" / "walk36"
+    loads, _ = select_foot_loads(d / "XLD.mot", None)
+    tr = prepare_trial(read_table(d / "ik.sto").slice_time(19.0, 29.0), loads, model)
+    emg = read_table(d / "emgFilt.sto")
+    E = np.column_stack([np.interp(tr.time, emg.time, emg.data[:, j])
+                         for j in range(len(emg.labels))])
+    assert tr.tau_full is not None
+    ok = np.all(np.isfinite(tr.tau_full), axis=1) & np.all(np.isfinite(tr.Q), axis=1)
+    reps = int(np.ceil(n / int(ok.sum())))
+    tile = (lambda x: np.tile(x[ok], (reps, 1))[:n])  # noqa: E731
+    return tile(tr.Q), tile(tr.tau_full), tile(E)
 
 
 def time_session(session, fill, N: int, repeat: int = 1) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -185,12 +211,37 @@ def main() -> int:
         return fill
 
     kind = "tau_full" if TF is not None else "loads"
+
+    # the EMG-informed tick on the bundled walk with EMG (hybrid mode)
+    from limb.emgmodel import EmgModel
+    from limb.io.storage import read_table
+    from online.objective import Objective
+
+    QE, TE, EE = walk36_emg(model, N)
+    emg_labels = read_table(ROOT / "limb" / "data" / "ceinmsrt_subj06" / "walk36"
+                            / "emgFilt.sto").labels
+    em = EmgModel.default(model.muscles, emg_labels)
+    se = Session(model, table, solver="dual", emg_model=em, emg_mode="hybrid",
+                 objective=Objective("activation", 2.0, True, 0.01), rate_hz=100.0)
+
+    def fill_emg(sample, i):  # type: ignore[no-untyped-def]
+        if sample is None:
+            return se.sample("tau_full")
+        sample.q[:] = QE[i]
+        sample.tau_full[:] = TE[i]
+        sample.emg[:] = EE[i]
+        return sample
+
+    ts = time_session(se, fill_emg, N, 2)
+    out["emg_informed_p50_us"], out["emg_informed_p99_us"] = p50_p99(ts)
+    out["emg_informed_max_us"] = float(ts.max())
     sessions: dict[str, Session] = {}
     for key, solver, rep in (("closed_form", "closed-form", 2), ("dual", "dual", 2),
                              ("qp", "qp", 1), ("daqp", "daqp", 1)):
         s = sessions[key] = Session(model, table, solver=solver)
         ts = time_session(s, filler(s, kind, Q, F, P, M, TF), N, rep).reshape(rep, -1)
-        out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
+        if inband.any():  # (else the keys are every tick's: below)
+            out[f"{key}_p50_us"], out[f"{key}_p99_us"] = p50_p99(ts[:, inband].ravel())
         out[f"{key}_all_p50_us"], out[f"{key}_all_p99_us"] = p50_p99(ts.ravel())
         out[f"{key}_max_us"] = float(ts.max())
 
@@ -291,7 +342,7 @@ def main() -> int:
             so = static_optimization_ms_per_frame(ROOT / "tests" / "fixtures" / "subject01",
                                                   use_muscle_physiology=False)
             out["opensim_so_ms_per_frame"] = so
-            for key in ("closed_form", "qp", "dual"):
+            for key in ("closed_form", "qp", "dual", "emg_informed"):
                 out[f"opensim_so_over_{key}"] = so * 1e3 / out[f"{key}_p50_us"]  # type: ignore[operator]
         else:
             out["opensim_so_ms_per_frame"] = None
