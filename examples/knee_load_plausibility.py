@@ -1,7 +1,7 @@
 """Knee loads of every bundled trial against in vivo measurements (Kutzner et al. 2010).
 
     python examples/knee_load_plausibility.py [--solvers closed-form,dual,qp]
-        [--ligaments cruciates,none] [--trials squat_0kg,...] [--emg]
+        [--ligaments cruciates,none] [--trials squat_0kg,...] [--emg [--emg-kappa 0,0.01,0.1,1]]
 
 For each bundled trial (the leg-press squats at 0, 6 and 12 kg, the force-plate squats, OpenSim's
 subject01 walk on its scaled model, CEINMS-RT's walk36 19-39 s on the generic limb), each solver
@@ -28,7 +28,9 @@ calibrate``'s defaults, :mod:`offline_tables.emg_calibration`), then it predicts
 inverse dynamics low-passed at 10 Hz (as :mod:`limb.ankle.trial` scores), beside the 2024
 paper's 16-parameter GA identified on the same window (``limb ankle identify``'s defaults); and
 the whole trial's knee load peaks with ``--mode hybrid`` and ``assisted`` against the dual QP
-without EMG.
+without EMG. ``--emg-kappa`` repeats the calibration for each weight of its physiological prior
+(0: none, as CEINMS; the default 0.01) and prints the window's and the held-out windows' ankle,
+knee and hip RMSE: what generalises.
 """
 
 from __future__ import annotations
@@ -127,6 +129,45 @@ WINDOWS = ((2, 7), (7, 12), (12, 17), (24, 29), (29, 34), (34, 39), (39, 44), (4
 """The prediction windows [s] (the calibration window 19-24 s left out)."""
 
 
+def kappa_sweep(kappas: list[float], evaluations: int = 4000) -> None:
+    """The calibration on 19-24 s for each prior weight, scored on the held-out windows."""
+    from limb.ankle.trial import lowpass
+    from limb.emgmodel import EmgModel
+    from offline_tables.emg_calibration import calibrate, predict_torques, trial_data
+
+    w = DATA / "ceinmsrt_subj06" / "walk36"
+    emg, kin = read_table(w / "emgFilt.sto"), read_table(w / "ik.sto")
+    loads, _ = select_foot_loads(w / "XLD.mot", None, "calcn_r")
+    leg = LimbModel()
+    m0 = EmgModel.default(leg.muscles, emg.labels)
+    data = trial_data(m0, leg, emg, kin, loads, window=(19.0, 24.0))
+    full = trial_data(m0, leg, emg, kin, loads)
+    ref = np.column_stack([lowpass(full.torques[:, j], full.rate_hz)
+                           for j in range(len(full.coordinates))])
+    t = full.time
+    cal = (t >= 19.0) & (t <= 24.0)
+    held = [(t >= a) & (t <= b) for a, b in WINDOWS]
+    anyh = np.any(held, axis=0)
+    names = [c.split("_")[0] for c in full.coordinates]
+    print(f"{'kappa':>6s} | window RMSE N m " + " ".join(f"{n:>6s}" for n in names)
+          + " | held-out RMSE " + " ".join(f"{n:>6s}" for n in names)
+          + " | ankle per window min-max | gains min-max")
+    for kappa in kappas:
+        res = calibrate(m0, data, max_evaluations=evaluations, kappa=kappa)
+        # each model on the whole trial (its own calibrated lengths)
+        tau = predict_torques(res.model, trial_data(res.model, leg, emg, kin, loads))
+
+        def rm(k: np.ndarray, j: int, tau: np.ndarray = tau) -> float:
+            return float(np.sqrt(np.mean((tau[k, j] - ref[k, j]) ** 2)))
+
+        ja = full.coordinates.index("ankle_dorsiflexion")
+        per = [rm(k, ja) for k in held]
+        g = np.asarray(res.model.gains)
+        print(f"{kappa:6g} | {'':16s}" + " ".join(f"{rm(cal, j):6.1f}" for j in range(len(names)))
+              + f" | {'':13s} " + " ".join(f"{rm(anyh, j):6.1f}" for j in range(len(names)))
+              + f" | {min(per):6.1f} - {max(per):5.1f}          | {g.min():.2f} - {g.max():.2f}")
+
+
 def emg_protocol(evaluations: int = 4000) -> None:
     """Calibrate on walk36 19-24 s, predict the other windows (module documentation)."""
     from limb.ankle import identify as ident
@@ -222,9 +263,13 @@ def main() -> None:
     ap.add_argument("--ligaments", default="cruciates,none")
     ap.add_argument("--trials", default=",".join(trials()))
     ap.add_argument("--emg", action="store_true", help="the EMG-informed modes on walk36")
+    ap.add_argument("--emg-kappa", default="",
+                    help="with --emg: the prior weights to compare, e.g. 0,0.01,0.1,1")
     args = ap.parse_args()
     if args.emg:
         emg_protocol()
+        if args.emg_kappa:
+            kappa_sweep([float(x) for x in args.emg_kappa.split(",")])
         return
     specs = trials()
     with tempfile.TemporaryDirectory() as tmp:

@@ -195,8 +195,8 @@ class _Problem:
     """The parameter vector: ``log g`` (k), delay, pole, shape, ``l_0`` scales (k), ``l_s``
     scales (k)."""
 
-    def __init__(self, model: EmgModel, data: CalibrationData):
-        self.model, self.data = model, data
+    def __init__(self, model: EmgModel, data: CalibrationData, kappa: float = KAPPA):
+        self.model, self.data, self.kappa = model, data, float(kappa)
         k = len(model.muscles)
         self.k = k
         self.lower = np.concatenate([np.full(k, math.log(0.1)), [0.01, -0.95, -3.0],
@@ -232,7 +232,7 @@ class _Problem:
         err = float(np.sum(self.data.weights * np.mean((tau - self.data.torques) ** 2, axis=0)
                            / self.var))
         prior = float(np.sum(((x - self.centre) / self.sigma) ** 2))
-        return err + KAPPA * prior, err
+        return err + self.kappa * prior, err
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,12 +254,17 @@ def _rmse(tau: FloatArray, ref: FloatArray, names: tuple[str, ...]) -> dict[str,
 
 
 def calibrate(model: EmgModel, data: CalibrationData, *, max_evaluations: int = 4000,
-              seed: int = 0, info: Mapping[str, object] | None = None) -> CalibrationResult:
+              seed: int = 0, info: Mapping[str, object] | None = None,
+              kappa: float = KAPPA) -> CalibrationResult:
     """Fit ``model``'s gains, shared activation constants and lengths to ``data`` (module
-    documentation) by CMA-ES (``cmaes``), started at the priors' centres."""
+    documentation) by CMA-ES (``cmaes``), started at the priors' centres; ``kappa`` [-] the
+    prior's weight (0: none, as CEINMS)."""
     from cmaes import CMA
 
-    pb = _Problem(model, data)
+    if not (math.isfinite(kappa) and kappa >= 0.0):
+        raise InputError(f"EMG calibration: kappa {kappa} must be >= 0; pass 0 for no prior "
+                         f"or the default {KAPPA}")
+    pb = _Problem(model, data, kappa)
     span = pb.upper - pb.lower
     x0 = np.clip(pb.centre, pb.lower, pb.upper)
     opt = CMA(mean=(x0 - pb.lower) / span, sigma=0.15, bounds=np.tile([0.0, 1.0], (x0.size, 1)),
@@ -286,7 +291,7 @@ def calibrate(model: EmgModel, data: CalibrationData, *, max_evaluations: int = 
     g, act, l0s, lss = pb.split(best_x)
     l0 = np.asarray(model.optimal_fiber_length) * l0s
     ls = np.asarray(model.tendon_slack_length) * lss
-    meta = {"method": "cmaes", "evaluations": evals, "seed": seed, "kappa": KAPPA,
+    meta = {"method": "cmaes", "evaluations": evals, "seed": seed, "kappa": pb.kappa,
             "dof_weights": dict(zip(data.coordinates, data.weights.tolist(), strict=True)),
             "rmse_Nm": fit, "rmse_uncalibrated_Nm": start, **dict(info or {})}
     return CalibrationResult(model.with_parameters(g, act, l0, ls, meta), fit, start, evals,

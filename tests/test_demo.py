@@ -41,7 +41,7 @@ def test_quick_demo_writes_the_report(quick_run, demo_cache):
     rc, out, stdout, stderr = quick_run
     assert rc == 0, stderr
     for name in ("squat_forces.sto", "squat_muscle_forces.png", "squat_knee_forces.png",
-                 "ankle_torque.png", "fusion_effect.png", "fusion_effect.csv",
+                 "ankle_torque.png", "fusion_effect.png", "fusion_effect.csv", "emg_model.json",
                  "limb_squat.html", "summary.json", "summary.txt"):
         p = out / name
         assert p.is_file() and p.stat().st_size > 0, name
@@ -93,6 +93,22 @@ def test_quick_demo_numbers_are_plausible(quick_run):
     assert rows[1]["emg_rms_distance_N"] < rows[0]["emg_rms_distance_N"]
     csv = (out / "fusion_effect.csv").read_text().splitlines()
     assert csv[0].split(",")[0] == "w" and len(csv) == 1 + len(rows)
+    # the EMG-informed modes on walk36's nine channels
+    e = S["emg_informed"]
+    assert len(e["channels"]) == 9 and len(e["muscles"]) == 12 and e["evaluations"] <= 800
+    ea = e["ankle"]
+    assert ea["calibrated"]["window_Nm"] < ea["uncalibrated"]["window_Nm"]
+    assert ea["calibrated"]["held_out_Nm"] < ea["uncalibrated"]["held_out_Nm"]
+    modes = {r["mode"]: r for r in e["rows"]}
+    assert set(modes) == {"dual (no EMG)", "hybrid", "assisted"}
+    assert modes["hybrid"]["max_abs_residual_Nm"] < 1e-3  # torques met
+    assert (modes["assisted"]["emg_rms_distance"] < modes["hybrid"]["emg_rms_distance"]
+            < modes["dual (no EMG)"]["emg_rms_distance"])
+    for r in e["rows"]:
+        assert 0.5 < r["knee_contact_peak_BW"] < 8.0
+    from limb.emgmodel import load_emg_model
+
+    assert load_emg_model(out / "emg_model.json").muscles == tuple(e["muscles"])
 
 
 def test_squat_forces_file_has_the_estimate_columns(quick_run):

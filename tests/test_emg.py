@@ -9,6 +9,7 @@ import pytest
 from conftest import FIXTURES
 
 from limb.emgmodel import EmgModel, load_emg_model
+from limb.errors import InputError
 from limb.io.loads import select_foot_loads
 from limb.io.storage import read_storage, read_table
 from limb.model import LimbModel
@@ -168,6 +169,12 @@ def test_calibration_fits_the_window_and_round_trips(walk, tmp_path) -> None:  #
     j = d2.coordinates.index("ankle_dorsiflexion")
     rm = float(np.sqrt(np.mean((tau[:, j] - d2.torques[:, j]) ** 2)))
     assert rm == pytest.approx(res.rmse["ankle_dorsiflexion"], rel=1e-6)
+    # the prior: without it the window fits at least as well (same seed), the weight is saved
+    free = calibrate(model, data, max_evaluations=600, kappa=0.0)
+    assert free.model.info["kappa"] == 0.0 and m.info["kappa"] == 0.01  # type: ignore[index]
+    assert sum(free.rmse.values()) <= sum(res.rmse.values()) + 0.5
+    with pytest.raises(InputError, match="kappa -1"):
+        calibrate(model, data, kappa=-1.0)
 
 
 def test_cli_calibrate_then_estimate(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]

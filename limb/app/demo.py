@@ -24,8 +24,19 @@ On the shipped generic limb (6 coordinates, 43 gait2392 muscles) it
 
    with the Hill forces of TA, soleus, GM and GL (step 2's predictor) as soft targets, for a
    few weights ``w``; the mean EMG-muscle forces and the knee forces are tabulated per ``w``;
-4. **report folder** (default ``./limb-demo/``): ``squat_forces.sto`` (the ``limb estimate``
-   columns), PNG plots, ``fusion_effect.csv``, ``limb_squat.html`` (Meshcat, muscles coloured
+4. **EMG-informed estimation** (:mod:`online.emg`, CEINMS's hybrid and assisted modes) on
+   walk36 with all nine EMG channels (soleus, gastrocnemii, tibialis anterior,
+   semimembranosus, biceps femoris, vastus lateralis and medialis, rectus femoris; twelve
+   muscle lines of :data:`limb.emgmodel.DEFAULT_CHANNELS`): the EMG-driven Hill model is
+   calibrated on 19-24 s against limb's inverse dynamics of hip, knee and ankle
+   (:func:`offline_tables.emg_calibration.calibrate`, as ``limb emg calibrate``), its open-loop
+   ankle moment is scored on the rest of the trial, and the fusion window is estimated with
+   ``dual`` (no EMG), ``--mode hybrid`` and ``--mode assisted`` (the activation objective
+   with physiology, as ``limb estimate --emg``): knee contact in body weights, the distance
+   of the driven muscles' activations to their EMG's, the joint residual;
+5. **report folder** (default ``./limb-demo/``): ``squat_forces.sto`` (the ``limb estimate``
+   columns), PNG plots, ``fusion_effect.csv``, ``emg_model.json`` (step 4's calibrated
+   model, for ``limb estimate --emg-model``), ``limb_squat.html`` (Meshcat, muscles coloured
    by activation F/F_max), ``limb_squat.png`` (headless Chromium, if found),
    ``summary.json`` and ``summary.txt``.
 
@@ -64,6 +75,8 @@ EMG_MUSCLES: tuple[str, ...] = ("tib_ant_r", "soleus_r", "med_gas_r", "lat_gas_r
 EMG_SHORT: dict[str, str] = {"tib_ant_r": "TA", "soleus_r": "SOL", "med_gas_r": "GM",
                              "lat_gas_r": "GL"}
 SQUAT_LOAD_KG = 0
+WALK36_MASS_KG = 58.0
+"""The walk36 subject's mass (``limb/data/ceinmsrt_subj06/PROVENANCE.md``)."""
 IDENTIFICATION_WINDOW_S = (19.0, 24.0)
 WARMUP_S = 0.5
 FREE_ANKLE_WEIGHT = 10.0
@@ -77,6 +90,7 @@ class DemoSettings:
     ankle_evaluations : CMA-ES budget (model evaluations) of the ankle identification.
     fusion_window_s : walk36 span of the fusion [s] (inside 19-29 s, the bundled window).
     fusion_weights : the weights ``w`` of the Hill targets [-].
+    emg_evaluations : CMA-ES budget of the EMG-driven Hill model's calibration (step 4).
     html_frames : at most this many animation frames in the Meshcat page.
     browser : try a headless-Chromium screenshot of the page.
     quick : coarse table and small budgets (tests, CI).
@@ -85,6 +99,7 @@ class DemoSettings:
     ankle_evaluations: int = 5000
     fusion_window_s: tuple[float, float] = (24.0, 29.0)
     fusion_weights: tuple[float, ...] = (0.0, 1.0, 10.0, 100.0)
+    emg_evaluations: int = 4000
     html_frames: int = 200
     browser: bool = True
     quick: bool = False
@@ -93,7 +108,8 @@ class DemoSettings:
     def make(cls, quick: bool = False, browser: bool = True) -> DemoSettings:
         if quick:
             return cls(ankle_evaluations=1500, fusion_window_s=(24.0, 25.5),
-                       fusion_weights=(0.0, 10.0), html_frames=30, browser=browser,
+                       fusion_weights=(0.0, 10.0), emg_evaluations=800, html_frames=30,
+                       browser=browser,
                        quick=True)
         return cls(browser=browser)
 
@@ -144,17 +160,27 @@ class _LineProgress:
 
     def __init__(self, total: int, desc: str, unit: str):
         self.total, self.desc, self.unit, self.n = max(int(total), 1), desc, unit, 0
+        self.postfix = ""
         self.t0 = time.perf_counter()
         self._next = 0.25
         print(f"limb demo: {desc}: 0/{self.total} {unit}s", file=sys.stderr, flush=True)
 
     def update(self, k: int = 1) -> None:
         self.n += k
+        self.total = max(int(self.total), 1)
         while self.n / self.total >= self._next and self._next <= 1.0:
+            post = f" ({self.postfix})" if self.postfix else ""
             print(f"limb demo: {self.desc}: {min(self.n, self.total)}/{self.total} "
-                  f"{self.unit}s, {time.perf_counter() - self.t0:.1f} s", file=sys.stderr,
-                  flush=True)
+                  f"{self.unit}s, {time.perf_counter() - self.t0:.1f} s{post}",
+                  file=sys.stderr, flush=True)
             self._next += 0.25
+
+    def set_postfix_str(self, text: str) -> None:
+        self.postfix = text
+
+    def refresh(self) -> None:
+        """Print a line when the count (set directly, as tqdm's ``n``) crossed a quarter."""
+        self.update(0)
 
     def close(self) -> None:
         pass
@@ -386,6 +412,78 @@ def fusion(model: Any, table: Any, ankle: dict[str, Any], settings: DemoSettings
             "id_check": id_check, "free_ankle": free_ankle,
             "tau": plain.tau, "window_s": [a, b],
             "files": [str(d / "ik.sto"), str(d / "XLD.mot")]}
+
+
+def emg_informed(model: Any, settings: DemoSettings) -> dict[str, Any]:
+    """Step 4: calibrate the EMG-driven Hill model of the nine walk36 channels on 19-24 s,
+    score its open-loop ankle moment outside that window, and estimate the fusion window
+    with the EMG-informed modes (module documentation)."""
+    from limb.ankle.trial import lowpass
+    from limb.emgmodel import EmgModel
+    from limb.io.loads import select_foot_loads
+    from limb.io.storage import read_table
+    from offline_tables.emg_calibration import calibrate, predict_torques, trial_data
+    from online.estimator import FLAGS
+    from online.objective import Objective
+    from online.trial import estimate_trial
+
+    d = _data_dir("ceinmsrt_subj06", "walk36")
+    emg, kin = read_table(d / "emgFilt.sto"), read_table(d / "ik.sto")
+    loads, _ = select_foot_loads(d / "XLD.mot", None, "calcn_r")
+    m0 = EmgModel.default(model.muscles, emg.labels)
+    res = calibrate(m0, trial_data(m0, model, emg, kin, loads, window=IDENTIFICATION_WINDOW_S),
+                    max_evaluations=settings.emg_evaluations)
+    em = res.model
+    full = trial_data(em, model, emg, kin, loads)
+    ja = full.coordinates.index("ankle_dorsiflexion")
+    ref = lowpass(full.torques[:, ja], full.rate_hz)
+    t = full.time
+    a0, b0 = IDENTIFICATION_WINDOW_S
+    inside = (t >= a0) & (t <= b0)
+    held = (t < a0 - WARMUP_S) | (t > b0 + WARMUP_S)
+
+    def rmse(tau: FloatArray, k: NDArray[np.bool_]) -> float:
+        return float(np.sqrt(np.mean((tau[k, ja] - ref[k]) ** 2)))
+
+    tau1 = predict_torques(em, full)
+    tau0 = predict_torques(m0, trial_data(m0, model, emg, kin, loads))
+    ankle = {"calibrated": {"window_Nm": rmse(tau1, inside), "held_out_Nm": rmse(tau1, held)},
+             "uncalibrated": {"window_Nm": rmse(tau0, inside), "held_out_Nm": rmse(tau0, held)}}
+    a, b = settings.fusion_window_s
+    win = kin.slice_time(a, b)
+    ob = Objective("activation", 2.0, True, 0.01)
+    rows: list[dict[str, Any]] = []
+    emg_act: FloatArray | None = None
+    idx = [model.muscles.index(m) for m in em.muscles]
+    for label, kw in (("dual (no EMG)", {}), ("hybrid", {"emg_mode": "hybrid"}),
+                      ("assisted", {"emg_mode": "assisted"})):
+        extra: dict[str, Any] = dict(kw)
+        if kw:
+            extra.update(emg=emg, emg_model=em)
+        # (coefficients by the compiled geometry: the quick table's band is the squat's)
+        r = estimate_trial(win, loads, table=None, solver="dual", dynamic=True,
+                           mass=WALK36_MASS_KG, objective=ob, **extra)
+        if kw:
+            emg_act = r.emg_activations
+        flags = r.batch.flags
+        ok = (flags & (FLAGS["nonfinite"] | FLAGS["solver"])) == 0
+        assert r.loads is not None
+        N = r.loads.normal_bw
+        rows.append({"mode": label, "samples": int(r.time.size),
+                     "knee_contact_peak_BW": float(np.nanmax(N[ok])),
+                     "knee_contact_mean_BW": float(np.nanmean(N[ok])),
+                     "max_abs_residual_Nm": float(np.nanmax(np.abs(r.batch.residual[ok]))),
+                     "infeasible_samples": int(np.count_nonzero(flags & FLAGS["infeasible"])),
+                     "median_us": float(np.median(r.batch.time_us[ok])),
+                     "_activations": r.batch.activations[:, idx], "_ok": ok})
+    assert emg_act is not None
+    for row in rows:
+        A, ok = row.pop("_activations"), row.pop("_ok")
+        row["emg_rms_distance"] = float(np.sqrt(np.mean((A[ok] - emg_act[ok]) ** 2)))
+    return {"model": em, "evaluations": int(res.evaluations), "seconds": float(res.seconds),
+            "fit_rmse_Nm": res.rmse, "uncalibrated_rmse_Nm": res.rmse_start,
+            "channels": list(em.channels), "muscles": list(em.muscles), "ankle": ankle,
+            "rows": rows, "window_s": [a, b], "objective": ob.describe()}
 
 
 def _id_check(model: Any, ids: Any, t: FloatArray, keep: NDArray[np.bool_],
@@ -679,9 +777,28 @@ def _summary_text(S: dict[str, Any]) -> str:
         L.append(f"   * ankle torque not measured (its row dropped, EMG alone sets it): "
                  f"predicted ankle torque vs the inverse dynamics r {fa['r']:.2f}, RMSE "
                  f"{fa['rmse_Nm']:.1f} N m (range {fa['measured_range_Nm']:.0f} N m)")
+    e = S["emg_informed"]
+    L.append(f"4. EMG-informed, walk36 ({len(e['channels'])} EMG channels -> "
+             f"{len(e['muscles'])} muscles): calibrated on {e['calibration_window_s'][0]:g}-"
+             f"{e['calibration_window_s'][1]:g} s, CMA-ES {e['evaluations']} evaluations in "
+             f"{e['seconds']:.1f} s; fit RMSE " + ", ".join(
+                 f"{k.split('_')[0]} {v:.1f}" for k, v in e["fit_rmse_Nm"].items()) + " N m")
+    ea = e["ankle"]
+    L.append(f"   open-loop ankle moment RMSE, window / held out: calibrated "
+             f"{ea['calibrated']['window_Nm']:.1f} / {ea['calibrated']['held_out_Nm']:.1f} "
+             f"N m, uncalibrated {ea['uncalibrated']['window_Nm']:.1f} / "
+             f"{ea['uncalibrated']['held_out_Nm']:.1f} N m")
+    L.append(f"   {e['window_s'][0]:g}-{e['window_s'][1]:g} s, {e['objective']}:")
+    L.append("   mode            contact peak  mean [BW]  |a-a_EMG|  max|res| N m  infeas")
+    for r in e["rows"]:
+        L.append(f"   {r['mode']:15s} {r['knee_contact_peak_BW']:12.2f} "
+                 f"{r['knee_contact_mean_BW']:10.2f} {r['emg_rms_distance']:10.3f} "
+                 f"{r['max_abs_residual_Nm']:13.1e} {r['infeasible_samples']:7d}")
+    L.append("   (|a-a_EMG|: RMS distance of the driven muscles' activations to their EMG's; "
+             "assisted: infeasible rows take the least residual)")
     for n in S["notes"]:
         L.append(f"   note: {n}")
-    L.append(f"4. report in {S['out_dir']}:")
+    L.append(f"5. report in {S['out_dir']}:")
     for p in S["files"]:
         L.append(f"   {p}")
     L.append(f"total {S['seconds']:.1f} s (steps: " + ", ".join(
@@ -701,35 +818,40 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
     notes: list[str] = []
     model = LimbModel()
     t0 = time.perf_counter()
-    report("limb demo: step 1/7: the compiled kernels (limb warmup; minutes the first time "
+    report("limb demo: step 1/8: the compiled kernels (limb warmup; minutes the first time "
            "after an install, about a second later)")
     from limb.app.warmup import warmup
 
     warm = warmup(model, report=report)
     step_s["warmup"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    report("limb demo: step 2/7: the coefficient table")
+    report("limb demo: step 2/8: the coefficient table")
     table, tinfo = demo_table(model, quick, report)
     step_s["table"] = time.perf_counter() - t0
     report(f"limb demo: table {tinfo['status']} in {step_s['table']:.1f} s")
-    report("limb demo: step 3/7: the online loop on the squat (qp, dual, closed form)")
+    report("limb demo: step 3/8: the online loop on the squat (qp, dual, closed form)")
     t0 = time.perf_counter()
     sq = squat_online(model, table)
     step_s["online loop"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    report("limb demo: step 4/7: FDM vs SGM (the 2022 paper's Table 3)")
+    report("limb demo: step 4/8: FDM vs SGM (the 2022 paper's Table 3)")
     agree = model_agreement()
     step_s["FDM vs SGM"] = time.perf_counter() - t0
     load1 = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
-    report("limb demo: step 5/7: the EMG-driven ankle identification (CMA-ES)")
+    report("limb demo: step 5/8: the EMG-driven ankle identification (CMA-ES)")
     ank = ankle_identification(settings)
     step_s["ankle"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    report("limb demo: step 6/7: the EMG-informed QP on walk36")
+    report("limb demo: step 6/8: the EMG-informed QP on walk36")
     fu = fusion(model, table, ank, settings)
     step_s["fusion"] = time.perf_counter() - t0
-    report("limb demo: step 7/7: files, plots, the Meshcat page")
+    t0 = time.perf_counter()
+    report("limb demo: step 7/8: EMG-informed estimation on walk36 (nine channels: calibrate, "
+           "hybrid, assisted)")
+    ei = emg_informed(model, settings)
+    step_s["EMG-informed"] = time.perf_counter() - t0
+    report("limb demo: step 8/8: files, plots, the Meshcat page")
     t0 = time.perf_counter()
     files: list[Path] = []
     p = out / "squat_forces.sto"
@@ -741,6 +863,9 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
         notes.append(f"no plots: {exc}")
     p = out / "fusion_effect.csv"
     _fusion_csv(p, fu["rows"])
+    files.append(p)
+    p = out / "emg_model.json"
+    ei["model"].save(p)
     files.append(p)
     step_s["files and plots"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -804,6 +929,10 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
                    "rows": fu["rows"], "dynamics": "floating base, full RNEA, 6 Hz low-pass",
                    "id_check": fu["id_check"], "free_ankle": fu["free_ankle"],
                    "emg_muscles": list(EMG_MUSCLES)},
+        "emg_informed": {k: v for k, v in ei.items() if k != "model"}
+        | {"calibration_window_s": list(IDENTIFICATION_WINDOW_S),
+           "score_filter": "ID moment low-passed at 10 Hz; held out: outside the window "
+                           f"+- {WARMUP_S:g} s", "mass_kg": WALK36_MASS_KG},
         "notes": notes,
         "out_dir": str(out),
         "files": [p.name for p in files] + ["summary.json", "summary.txt"],

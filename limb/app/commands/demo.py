@@ -16,7 +16,8 @@ def register(subparsers: Any) -> None:
         description="On the shipped limb: the online force loop on the bundled synthetic "
                     "squat (QP and closed form, per-sample timings), a fast EMG Hill ankle "
                     "identification on walk36, the EMG-informed QP on walk36 at several "
-                    "weights; writes forces (.sto), PNG plots, a Meshcat HTML page and a "
+                    "weights, the EMG-driven Hill model of walk36's nine channels calibrated "
+                    "and used in the hybrid and assisted modes; writes forces (.sto), PNG plots, a Meshcat HTML page and a "
                     "summary into --out. The default coefficient table is built on first use "
                     "(about 60 s) and cached in $LIMB_CACHE or ~/.cache/limb.")
     p.add_argument("--out", default="limb-demo", metavar="DIR",

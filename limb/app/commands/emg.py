@@ -3,7 +3,8 @@ calibrated on a trial (:mod:`offline_tables.emg_calibration`).
 
     limb emg calibrate --emg emg.sto --kinematics ik.mot --external-loads grf.mot
         [--loads-xml grf.xml] [--window A:B] [--model DIR] [--channels C1,C2,...]
-        [--dof-weights NAME=W,...] [--evaluations 4000] [--seed 0] -o emg_model.json
+        [--dof-weights NAME=W,...] [--evaluations 4000] [--seed 0] [--prior-weight 0.01]
+        -o emg_model.json
 
 The EMG file holds normalised envelopes (0-1), one column per channel (CEINMS ``emgFilt.sto``:
 muscle names). Each channel drives the muscle lines of :data:`limb.emgmodel.DEFAULT_CHANNELS`
@@ -54,6 +55,9 @@ def register(subparsers: Any) -> None:
                         "knee_flexion=1,hip_flexion=0.25)")
     p.add_argument("--evaluations", type=int, default=4000, help="CMA-ES evaluations")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--prior-weight", type=float, default=0.01, metavar="K",
+                   help="weight of the parameters' physiological prior (default 0.01; 0: none, "
+                        "as CEINMS)")
     p.add_argument("--body", default="calcn_r", help="body the foot load acts on")
     p.add_argument("-o", "--output", required=True, help="emg_model.json")
     p.set_defaults(func=_calibrate)
@@ -69,6 +73,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     if args.evaluations < 10:
         raise OptionError(f"--evaluations {args.evaluations} must be at least 10")
+    if not (args.prior_weight >= 0.0 and args.prior_weight < float("inf")):
+        raise OptionError(f"--prior-weight {args.prior_weight} must be a number >= 0; use 0 "
+                          "for no prior or 0.01 (the default)")
     leg = LimbModel(args.model)
     emg = read_table(args.emg)
     kin = read_table(args.kinematics)
@@ -85,6 +92,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     data = trial_data(model, leg, emg, kin, loads, window=args.window,
                       dof_weights=args.dof_weights)
     res = calibrate(model, data, max_evaluations=args.evaluations, seed=args.seed,
+                    kappa=args.prior_weight,
                     info={"emg": str(args.emg), "kinematics": str(args.kinematics),
                           "window_s": list(args.window) if args.window else None})
     res.model.save(Path(args.output))
