@@ -121,11 +121,21 @@ FLAG_EMG: Final[int] = 512
 saturated at 1, a NaN held, an angle outside its geometry's fitted range clamped: the Hill
 model's own flags): the forces stand, with those targets."""
 
+FLAG_TENSION: Final[int] = 1024
+"""The knee's contact normal force came out negative: the solution pulls the femur and tibia
+apart (the closed form's pushing antagonists can do that). A contact cannot pull: the contact
+columns of such rows are not a contact force (``FLAG_KNEE`` is set too)."""
+
+EMG_NEGATIVE_TOLERANCE: Final[float] = 0.01
+"""Normalised EMG envelopes in ``[-EMG_NEGATIVE_TOLERANCE, 0)`` [-] (a filter's undershoot)
+are clipped to 0 unflagged; below it, above 1 or NaN the substitution is flagged ``FLAG_EMG``
+(:meth:`limb.emgmodel.EmgModel.sanitise`, :func:`online.emg.emg_step`)."""
+
 FLAGS: Final[dict[str, int]] = {
     "nonfinite": FLAG_NONFINITE, "out_of_range": FLAG_OUT_OF_RANGE,
     "out_of_band": FLAG_OUT_OF_BAND, "infeasible": FLAG_INFEASIBLE, "solver": FLAG_SOLVER,
     "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED,
-    "implausible": FLAG_IMPLAUSIBLE, "emg": FLAG_EMG}
+    "implausible": FLAG_IMPLAUSIBLE, "emg": FLAG_EMG, "tension": FLAG_TENSION}
 """Flag names (as in summaries and file headers) and their bits."""
 
 FLAGS_INFORMATIONAL: Final[int] = FLAG_BOUNDS

@@ -397,7 +397,9 @@ class PreparedTrial:
     Q : (N, n) the leg's coordinates [rad] (filtered with ``dynamic``).
     force, point, moment : (N, 3) foot load on the kinematics times, world frame [N], [m],
         [N m] (NaN outside the loads' span: flagged rows).
-    V, A : (N, n) velocities and accelerations (fixed base with ``dynamic``), else ``None``.
+    V, A : (N, n) velocities and accelerations (fixed base with ``dynamic``; a floating-base
+        trial keeps ``V`` with ``dynamic``, for the muscles' speeds: its inertia is in
+        ``tau_full``), else ``None``.
     tau_full : (N, nv) the leg's open-chain generalized forces (floating base), else ``None``.
     pelvis_load : (N, 6) the rest of the body's load on the pelvis (floating base) [N m, N].
     coordinates : the names of ``Q``'s columns.
@@ -405,6 +407,8 @@ class PreparedTrial:
     mode : ``"quasi-static, fixed base"``, ``"full dynamic model, floating base"``, ...
     flags : (N,) flags found while preparing (``FLAG_IMPLAUSIBLE`` rows of a floating-base
         trial: their ``tau_full`` is NaN), or ``None``; the estimator's run ORs them in.
+    floating_Q : (N, 6 + n) the floating-base coordinates (pelvis first) the inverse dynamics
+        used (floating base only, else ``None``).
     """
 
     time: FloatArray
@@ -420,6 +424,7 @@ class PreparedTrial:
     notes: tuple[str, ...]
     mode: str
     flags: NDArray[np.int64] | None = None
+    floating_Q: FloatArray | None = None
 
     @property
     def floating(self) -> bool:
@@ -442,7 +447,8 @@ class PreparedTrial:
         return PreparedTrial(self.time[keep], self.Q[keep], self.force[keep], self.point[keep],
                              self.moment[keep], sub(self.V), sub(self.A), sub(self.tau_full),
                              sub(self.pelvis_load), self.coordinates, self.notes, self.mode,
-                             None if self.flags is None else self.flags[keep])
+                             None if self.flags is None else self.flags[keep],
+                             sub(self.floating_Q))
 
 
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,
@@ -513,8 +519,9 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                          f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the "
                          f"point more than {MAX_POINT_DISTANCE:g} m from {body}; flagged "
                          "implausible: check the units of the loads file)")
-        return PreparedTrial(t, Qf[:, cols], F, P, M, None, None, fd.tau_full, fd.pelvis_load,
-                             leg.coordinates, tuple(notes), f"{kind}, floating base", fd.flags)
+        return PreparedTrial(t, Qf[:, cols], F, P, M, Vf[:, cols] if dynamic else None, None,
+                             fd.tau_full, fd.pelvis_load, leg.coordinates, tuple(notes),
+                             f"{kind}, floating base", flags=fd.flags, floating_Q=Qf)
     Q = trial_coordinates(kinematics, leg.coordinates)
     V = A = None
     if dynamic:

@@ -44,11 +44,21 @@ from limb.trial import (
 )
 from online.dynamics import FloatingDynamicsKernel
 from online.estimator import ForceEstimator
-from online.knee import KNEE_COLUMNS
+from online.knee import (
+    KNEE_COLUMNS,
+    KNEE_LOAD_COLUMNS,
+    ContactBreakdown,
+    KneeLoads,
+    contact_breakdown,
+    femur_rotations,
+    knee_loads,
+)
+from online.objective import Objective
 from online.results import BatchResult
 from online.session import Session
 
 if TYPE_CHECKING:  # pragma: no cover
+    from limb.emgmodel import EmgModel
     from online.table import CoefficientTable
 
 FloatArray = NDArray[np.float64]
@@ -117,6 +127,20 @@ class TrialResult:
     source : the kinematics file.
     startup_s : wall time of the first sample [s] (loading or compiling the kernels).
     run_s : wall time of the whole trial after it [s].
+    objective : the objective's description (:meth:`online.objective.Objective.describe`).
+    loads : the implant-comparison loads (:class:`online.knee.KneeLoads`: body weights, the
+        resultant's angle), when a mass is known.
+    breakdown : the contact force's contributions (:class:`online.knee.ContactBreakdown`),
+        when asked for.
+    ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
+    emg, emg_model, emg_mode, emg_weight, emg_band : the EMG-informed modes
+        (:mod:`online.emg`): the envelopes (a storage with the model's channels, linearly
+        interpolated onto the kinematics' times) through the model's activation dynamics at
+        the kinematics' rate become the driven muscles' targets (``hybrid``) or bounds
+        (``assisted``); the solver must be bounded (``dual`` by default then).
+    emg_muscles, emg_activations : the EMG model's driven muscles and their activations
+        (N, k) [-] (EMG-informed modes; ``<muscle>_emg_activation`` columns), else empty.
+    emg_note : what the EMG-informed mode did (a header line).
     """
 
     time: FloatArray
@@ -132,21 +156,43 @@ class TrialResult:
     source: str = ""
     startup_s: float = 0.0
     run_s: float = 0.0
+    objective: str = "objective sum (F/A)^2 (stress)"
+    loads: KneeLoads | None = None
+    breakdown: ContactBreakdown | None = None
+    ligaments: str = "cruciates"
+    emg_muscles: tuple[str, ...] = ()
+    emg_activations: FloatArray | None = None
+    emg_note: str = ""
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
 
         Returns
         -------
-        (labels, data) : ``<muscle>_force_N``, the knee columns, ``tau_<coordinate>_Nm``,
+        (labels, data) : ``<muscle>_force_N``, the knee columns (with :attr:`loads`
+            ``knee_contact_normal_BW``, ``knee_resultant_angle_deg``; with :attr:`breakdown`
+            ``knee_contact_<muscle>_N`` and the gravity, external, inertial and ligament
+            terms), ``tau_<coordinate>_Nm``,
             ``residual_<coordinate>_Nm``, the pelvis loads ``pelvis_<...>_load_Nm`` /
             ``_load_N`` (floating base), ``flags``; data (N, len(labels)) [N, N m or N, -].
         """
         b = self.batch
         labels = [f"{n}_force_N" for n in b.names] + list(KNEE_COLUMNS)
+        parts = [b.forces, b.knee]
+        if self.loads is not None:
+            labels += list(KNEE_LOAD_COLUMNS)
+            parts.append(np.column_stack([self.loads.normal_bw,
+                                          self.loads.resultant_angle_deg]))
+        if self.breakdown is not None:
+            bl, bd = self.breakdown.columns()
+            labels += bl
+            parts.append(bd)
+        if self.emg_activations is not None:
+            labels += [f"{n}_emg_activation" for n in self.emg_muscles]
+            parts.append(self.emg_activations)
         labels += [f"tau_{c}_Nm" for c in self.coordinates]
         labels += [f"residual_{c}_Nm" for c in self.coordinates]
-        parts = [b.forces, b.knee, b.tau, b.residual]
+        parts += [b.tau, b.residual]
         if self.pelvis_load is not None:
             labels += [f"{c}_load_{'N' if c.endswith(('tx', 'ty', 'tz')) else 'Nm'}"
                        for c in FLOATING_COORDINATES]
@@ -178,11 +224,18 @@ class TrialResult:
             "knee_contact_tangential_N > 0 pushes the tibia anteriorly, acl_force_N and "
             "pcl_force_N > 0 tension in the cruciate link; the quadriceps "
             + ("pull the tibia along their patellar links (online.patella)" if self.patella
-               else "act on the tibia through their last path segments (--no-patella)"),
+               else "act on the tibia through their last path segments (--no-patella)")
+            + ("" if self.ligaments == "cruciates" else
+               "; no cruciates (--knee-ligaments none): the insert carries the shear, "
+               "knee_contact_normal_N is the reaction's axial component"),
+            "A contact cannot pull: rows whose knee_contact_normal_N < 0 (the solution pulls "
+            "femur and tibia apart, e.g. the closed form's pushing antagonists) carry flag "
+            "1024 tension; their contact columns are not a contact force",
             "flags bit mask: " + flag_legend(),
             f"mode: {self.mode}; solver: {self.solver}; model: {self.model}; "
             f"table: {self.table}",
             "flag counts: " + summarise_flags(self.batch.flags),
+            self.objective,
         ]
         if self.source:
             lines.append(f"kinematics: {self.source}")
@@ -190,6 +243,20 @@ class TrialResult:
         if self.pelvis_load is not None:
             lines.append("pelvis_<coordinate>_load: generalized force the rest of the body "
                          "(absent from the limb) applies on the pelvis [N m or N]")
+        if self.loads is not None:
+            lines.append(f"knee_contact_normal_BW = knee_contact_normal_N / (m g), m = "
+                         f"{self.loads.mass:g} kg; knee_resultant_angle_deg: angle between "
+                         "the resultant the tibia receives (contact + ligaments) and the plateau "
+                         "normal (0: along it, compressive)")
+        if self.emg_note:
+            lines.append(self.emg_note)
+        if self.breakdown is not None:
+            lines.append("knee_contact_<muscle>_N + knee_contact_gravity_N (shank and foot "
+                         "weight) + knee_contact_external_N (foot load) + "
+                         "knee_contact_inertial_N = knee_contact_normal_N (each source's share "
+                         "of the contact normal force, for the cruciate that carries the shear); "
+                         "knee_contact_ligament_axial_N: that cruciate's pull along the plateau "
+                         "normal, already inside the shares")
         return lines
 
 
@@ -198,7 +265,12 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    table: CoefficientTable | None = None, solver: str = "closed-form",
                    dynamic: bool = False, cutoff_hz: float | None = 6.0,
                    body: str = "calcn_r", patella: bool = True, table_text: str | None = None,
-                   source: str = "", unit_check: bool = True) -> TrialResult:
+                   source: str = "", unit_check: bool = True,
+                   objective: Objective | None = None,
+                   mass: float | None = None, contributions: bool = False,
+                   ligaments: str = "cruciates", emg: Storage | None = None,
+                   emg_model: EmgModel | None = None, emg_mode: str = "hybrid",
+                   emg_weight: float = 1.0, emg_band: float = 0.25) -> TrialResult:
     """Estimate muscle and knee forces for every row of ``kinematics`` (see the module
     documentation): :func:`limb.trial.prepare_trial`, then a :class:`online.session.Session`.
 
@@ -218,10 +290,25 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     table_text, source : how to name the table and the kinematics in :meth:`TrialResult.header`.
     unit_check : refuse kinematics whose angles look like the other unit than their header
         says (:func:`limb.io.coordinates.check_angle_units`).
+    objective : the objective and OpenSim's options (:class:`online.objective.Objective`);
+        with ``physiology`` the muscles' speeds come from the trial's velocities
+        (``dynamic``), else the force-length limit alone.
+    mass : the subject's mass [kg] for the loads in body weights (default: the model's
+        ``body_mass``; ``None`` there too: no body-weight columns).
+    contributions : split the contact force into its sources
+        (:func:`online.knee.contact_breakdown`; Python, ~0.1 ms per sample).
+    ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
 
     Returns
     -------
     :class:`TrialResult`.
+
+    Raises
+    ------
+    InputError : an EMG model without the trial's EMG; bad shapes or options (from
+        :func:`limb.trial.prepare_trial` and the session).
+    UnknownNameError : an EMG channel the EMG file lacks.
+    OptionError : an unknown mode or ligament option, an EMG mode with the closed form.
     """
     if unit_check:
         check_angle_units(kinematics)
@@ -232,18 +319,58 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         idyn = FloatingDynamicsKernel(floating, leg, body)  # compiled, parallel
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
                          body=body, floating=floating, inverse_dynamics=idyn)
-    session = Session(leg, table, solver=solver, foot_body=body, patella=patella)
+    E = None
+    rate = 100.0
+    if emg_model is not None:
+        if emg is None:
+            from limb.errors import InputError
+
+            raise InputError("an EMG model needs the trial's EMG (--emg emg.sto)")
+        cols = emg_model.channel_columns(emg.labels)
+        E = np.column_stack([np.interp(prep.time, emg.time, emg.data[:, c], left=np.nan,
+                                       right=np.nan) for c in cols])
+        dt = np.diff(prep.time)
+        rate = 1.0 / float(np.median(dt)) if dt.size else 100.0
+    session = Session(leg, table, solver=solver, foot_body=body, patella=patella,
+                      objective=objective, ligaments=ligaments, emg_model=emg_model,
+                      emg_mode=emg_mode, emg_weight=emg_weight, emg_band=emg_band,
+                      rate_hz=rate)
     t0 = time.perf_counter()
-    session.run(prep.rows(np.arange(min(1, prep.time.size))))  # load the compiled kernels
+    first = np.arange(min(1, prep.time.size))
+    session.run(prep.rows(first), emg=None if E is None else E[first])  # load the kernels
     t1 = time.perf_counter()
-    out = session.run(prep)
+    out = session.run(prep, emg=E)
     t2 = time.perf_counter()
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
                       else "given (CoefficientTable)")
+    mass = mass if mass is not None else leg.body_mass
+    kl = (knee_loads(leg.fourbar, prep.Q[:, leg.knee_index], out.knee, mass)
+          if mass is not None else None)
+    bd = None
+    if contributions:
+        if floating is not None and prep.floating_Q is not None:
+            Rf = femur_rotations(floating, prep.floating_Q)
+        else:
+            Rf = femur_rotations(leg, prep.Q)
+        bd = contact_breakdown(leg, session.estimator.patella, prep.Q, out.forces, out.knee,
+                               Rf, prep.force)
+    acts = None
+    note = ""
+    if emg_model is not None and E is not None:
+        # the targets the session used (NaN envelopes held, flagged emg: EmgModel.sanitise)
+        acts = emg_model.activations(E, rate)
+        what = (f"soft targets, weight {emg_weight:g}" if emg_mode == "hybrid"
+                else f"bounds within {emg_band:g} of the EMG's")
+        note = (f"EMG-informed ({emg_mode}): the activations of {', '.join(emg_model.muscles)} "
+                f"from channels {', '.join(emg_model.channels)} ({what}); the others solved "
+                "for; physiology on (the Hill model of every muscle); joint torques met, or "
+                "the least residual (flag 8, residual_<coordinate>_Nm)")
     return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
-                       table_text, patella, source, t1 - t0, t2 - t1)
+                       table_text, patella, source, t1 - t0, t2 - t1,
+                       session.estimator.objective.describe(), kl, bd, ligaments,
+                       tuple(emg_model.muscles) if emg_model is not None else (), acts, note)
 
 
 @dataclass(frozen=True, eq=False)

@@ -2,7 +2,25 @@
 
     limb estimate --kinematics ik.mot --external-loads grf.mot [--loads-xml grf.xml]
         [--table TABLE|default] [--solver closed-form|qp|daqp|dual|qp:<backend>] [--model DIR]
-        [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r] -o forces.sto
+        [--lock NAME=DEG] [--dynamic] [--cutoff-hz 6] [--body calcn_r]
+        [--objective stress|activation] [--exponent 2] [--physiology] [--min-activation A]
+        [--locked-joints] [--mass KG] [--contributions] [--knee-ligaments cruciates|none]
+        [--emg emg.sto --emg-model emg_model.json [--mode hybrid|assisted] [--emg-weight W]
+        [--emg-band B]] -o forces.sto
+
+EMG-informed (CEINMS's hybrid and EMG-assisted modes, :mod:`online.emg`): the calibrated model's
+muscles (``limb emg calibrate``) get their activations from the EMG, as soft targets
+(``hybrid``, weight ``W``) or bounds (``assisted``, within ``B`` of the EMG's); the others are
+solved for; joint torques met or the least residual reported.
+
+Knee loads for comparison with instrumented implants: ``knee_contact_normal_BW`` (with the
+subject's ``--mass``, default the model's body mass), ``knee_resultant_angle_deg``, and with
+``--contributions`` each muscle's, the gravity's, the foot load's and the inertial forces' share
+of the contact force (``knee_contact_<muscle>_N``, ...; they sum to it).
+
+OpenSim's static optimisation on the same inputs: ``--objective activation --physiology
+--min-activation 0.01 --locked-joints --dynamic`` on a model built with ``limb build-model
+--knee osim`` (:mod:`online.objective`).
 
 Inputs: ``.mot``/``.sto`` (OpenSim) or ``.csv`` tables. The kinematics hold the leg coordinates
 (OpenSim gait2392 names and signs, or limb names; degrees when the file says so) and, for a
@@ -32,6 +50,8 @@ from limb.conventions import (
     describe_flags,
 )
 from limb.errors import DataFileError, InputError
+
+OBJECTIVES = ("stress", "activation")
 
 
 def register(subparsers: Any) -> None:
@@ -72,6 +92,37 @@ def register(subparsers: Any) -> None:
     p.add_argument("--no-unit-check", dest="unit_check", action="store_false",
                    help="do not refuse kinematics whose angles look like the other unit than "
                         "their header's inDegrees says")
+    p.add_argument("--objective", choices=OBJECTIVES, default="stress",
+                   help="stress: sum (F/A)^2 (default, the 2022 paper); activation: sum a^p "
+                        "(OpenSim's static optimisation)")
+    p.add_argument("--exponent", type=float, default=2.0, metavar="P",
+                   help="the exponent p of sum a^p (2 only: a quadratic programme)")
+    p.add_argument("--physiology", action="store_true",
+                   help="maximum forces from the muscles' force-length-velocity curves "
+                        "(Thelen 2003; OpenSim's use_muscle_physiology; speeds need --dynamic)")
+    p.add_argument("--min-activation", type=float, default=0.0, metavar="A",
+                   help="lower activation bound of the bounded solvers (OpenSim: 0.01)")
+    p.add_argument("--locked-joints", action="store_true",
+                   help="balance the welded joints that muscles cross (the mtp) as OpenSim "
+                        "does with its mtp coordinate")
+    p.add_argument("--mass", type=float, metavar="KG",
+                   help="the subject's mass for knee_contact_normal_BW [kg] (default: the "
+                        "model's body mass)")
+    p.add_argument("--contributions", action="store_true",
+                   help="each muscle's, gravity's, the foot load's and the inertial forces' "
+                        "share of the knee contact force (knee_contact_<muscle>_N, ...)")
+    p.add_argument("--knee-ligaments", choices=("cruciates", "none"), default="cruciates",
+                   help="cruciates (default): the tensed cruciate takes the shear; none: a "
+                        "knee replacement without cruciates, the insert carries the shear")
+    p.add_argument("--emg", metavar="EMG", help="normalised EMG envelopes (.sto/.csv), the "
+                                                 "--emg-model's channels")
+    p.add_argument("--emg-model", metavar="JSON", help="from 'limb emg calibrate'")
+    p.add_argument("--mode", choices=("hybrid", "assisted"), default="hybrid",
+                   help="EMG-informed mode (default hybrid)")
+    p.add_argument("--emg-weight", type=float, default=1.0, metavar="W",
+                   help="hybrid: the targets' weight relative to each muscle's own (default 1)")
+    p.add_argument("--emg-band", type=float, default=0.25, metavar="B",
+                   help="assisted: the activations kept within B of the EMG's (default 0.25)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -104,8 +155,27 @@ def _run(args: argparse.Namespace) -> int:
 
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
+    from online.objective import Objective
     from online.trial import estimate_trial, summarise_flags
 
+    objective = Objective(args.objective, args.exponent, args.physiology, args.min_activation,
+                          args.locked_joints)
+    emg = emg_model = None
+    if (args.emg is None) != (args.emg_model is None):
+        raise InputError("give --emg and --emg-model together (the envelopes and the model "
+                         "from 'limb emg calibrate')")
+    if args.emg_model:
+        from limb.emgmodel import load_emg_model
+
+        emg_model = load_emg_model(args.emg_model)
+        emg = read_table(args.emg)
+        emg_model.channel_columns(emg.labels)
+        if args.solver == "closed-form":
+            args.solver = "dual"  # the default solver: the EMG modes need a bounded one
+
+    if args.mass is not None and not (np.isfinite(args.mass) and args.mass > 0):
+        raise InputError(f"--mass {args.mass} must be the subject's mass, a positive number "
+                         "[kg]")
     if not np.isfinite(args.cutoff_hz):
         raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
                          "no filter; default 6)")
@@ -123,7 +193,11 @@ def _run(args: argparse.Namespace) -> int:
                          table=table, solver=args.solver, dynamic=args.dynamic,
                          cutoff_hz=args.cutoff_hz if args.cutoff_hz > 0 else None,
                          body=args.body, patella=args.patella, table_text=table_text,
-                         source=args.kinematics, unit_check=args.unit_check)
+                         source=args.kinematics, unit_check=args.unit_check,
+                         objective=objective, mass=args.mass,
+                         contributions=args.contributions, ligaments=args.knee_ligaments,
+                         emg=emg, emg_model=emg_model, emg_mode=args.mode,
+                         emg_weight=args.emg_weight, emg_band=args.emg_band)
     if args.strict:
         bad = np.flatnonzero(res.batch.flags & ~FLAGS_INFORMATIONAL)
         if bad.size:
