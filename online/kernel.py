@@ -497,3 +497,29 @@ def fourbar_vector(fb: Any) -> np.ndarray:
         return head
     head[11] = FOURBAR_LEN
     return np.concatenate([head, _cubic_block(tx), _cubic_block(fb.ty)])
+
+
+@_jit
+def block_changed(seen, block):  # type: ignore[no-untyped-def]
+    """Whether the 2-D ``block`` differs from ``seen`` (then copied into it): a bounded
+    solver's test for changed weights, bounds or linear term, one pass, no allocation."""
+    changed = False
+    for i in range(block.shape[0]):
+        for j in range(block.shape[1]):
+            if seen[i, j] != block[i, j]:
+                changed = True
+                seen[i, j] = block[i, j]
+    return changed
+
+
+@_jit
+def accept_activations(a, P, out):  # type: ignore[no-untyped-def]
+    """``out = clip(a, P[3], P[4]) * P[0]``: exact activations ``a`` (met to a solver's
+    tolerance) clipped into their bounds, as forces [N]."""
+    for k in range(out.shape[0]):
+        x = a[k]
+        if x < P[3, k]:
+            x = P[3, k]
+        elif x > P[4, k]:
+            x = P[4, k]
+        out[k] = x * P[0, k]

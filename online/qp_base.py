@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb.errors import InputError
+from online.kernel import accept_activations, block_changed
 
 __all__ = ["BoundedQP", "SolveInfo", "Solver", "Status", "least_residual", "least_residual_bvls",
            "problem_block"]
@@ -292,10 +293,7 @@ class BoundedQP:
     def _changed(self) -> bool:
         """Whether the weights, bounds or linear term changed since the last call (a solver
         that keeps a factorised Hessian updates it then)."""
-        if np.array_equal(self._seen, self.P[1:6]):
-            return False
-        self._seen[:] = self.P[1:6]
-        return True
+        return bool(block_changed(self._seen, self.P[1:6]))
 
     @property
     def f_max(self) -> FloatArray:
@@ -340,7 +338,7 @@ class BoundedQP:
 
     def _accept(self, a: FloatArray, out: FloatArray) -> int:
         """An exact solution ``a`` (activations, met to the solver's tolerance)."""
-        np.multiply(np.clip(a, self.P[3], self.P[4]), self.f_max, out=out)
+        accept_activations(np.asarray(a, dtype=float), self.P, out)
         self.reserve.fill(0.0)
         self.status = Status.SOLVED
         return Status.SOLVED

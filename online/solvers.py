@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from limb.errors import DependencyError, InputError, SolverError
 from limb.optional import install_hint, require
 from online.dual_qp import DualQP
+from online.kernel import kkt_ok
 from online.qp_base import BoundedQP, SolveInfo, Solver, Status, least_residual
 
 __all__ = ["SOLVERS", "ClosedForm", "DaqpQP", "DualQP", "FusionQP", "ProxQP",
@@ -171,6 +172,8 @@ class ProxQP(BoundedQP):
         self._solved_status = proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         self._max_iter_status = proxsuite.proxqp.QPSolverOutput.PROXQP_MAX_ITER_REACHED
         self.qp = qp
+        # the KKT check's skip (a lower bound or a linear term), refreshed with the weights
+        self._kkt_skip = bool(np.any(self.P[3] != 0.0) or np.any(self.P[5] != 0.0))
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray,
               targets: FloatArray | None = None) -> int:
@@ -188,6 +191,7 @@ class ProxQP(BoundedQP):
             np.fill_diagonal(self._H, 2.0 * self.c)
             self.qp.update(H=self._H, g=-self.P[5], A=self._As, b=self._bs,
                            l_box=self.lower, u_box=self.P[4], update_preconditioner=False)
+            self._kkt_skip = bool(np.any(self.P[3] != 0.0) or np.any(self.P[5] != 0.0))
         else:
             self.qp.update(A=self._As, b=self._bs, update_preconditioner=False)
         t0 = time.perf_counter()
@@ -195,12 +199,12 @@ class ProxQP(BoundedQP):
         res = self.qp.results
         self.iterations = res.info.iter
         capped = False
-        if ((res.info.status == self._solved_status and not self._kkt_ok(res.x))
-                or res.info.status == self._max_iter_status) and (
-                time.perf_counter() - t0 > self.time_cap_s):
+        status = res.info.status
+        retry = status == self._max_iter_status or (
+            status == self._solved_status and not self._kkt_ok(res.x))
+        if retry and time.perf_counter() - t0 > self.time_cap_s:
             capped = True  # no time left for a cold restart
-        elif ((res.info.status == self._solved_status and not self._kkt_ok(res.x))
-                or res.info.status == self._max_iter_status):
+        elif retry:
             # a warm start can stop at a point that passes ProxSuite's residual and gap tests
             # but not the bounds' complementarity (seen once in 1000 squat ticks, 5e-4 off; and
             # a barely active muscle, 6e-6 at the optimum, left at 0: the check's threshold is
@@ -232,9 +236,7 @@ class ProxQP(BoundedQP):
     def _kkt_ok(self, a: FloatArray, tol: float = 1e-6) -> bool:
         """First-order optimality of activations ``a`` (:func:`online.kernel.kkt_ok`; with a
         lower bound or a linear term the check is skipped: ProxSuite's own tests stand)."""
-        from online.kernel import kkt_ok
-
-        if np.any(self.P[3] != 0.0) or np.any(self.P[5] != 0.0):
+        if self._kkt_skip:
             return True
         return bool(kkt_ok(self._As, a, self.c, tol, self._kkt_work))
 
@@ -306,6 +308,9 @@ class DaqpQP(BoundedQP):
         self._bl = np.concatenate([np.zeros(m), np.zeros(n)])
         # sense 5: an equality (immutable active constraint); 0: an inequality / bound
         self._sense = np.concatenate([np.zeros(m, dtype=np.int32), np.full(n, 5, np.int32)])
+        self._bl[:m] = self.lower
+        self._bu[:m] = self.P[4]
+        np.negative(self.P[5], out=self._f)
 
     def solve(self, C: FloatArray, tau: FloatArray, out: FloatArray,
               targets: FloatArray | None = None) -> int:
@@ -315,10 +320,11 @@ class DaqpQP(BoundedQP):
         A, b = self._rows(C, tau)
         self._bu[m:] = b
         self._bl[m:] = b
-        self._bl[:m] = self.lower
-        self._bu[:m] = self.P[4]
-        np.fill_diagonal(self._H, 2.0 * self.c)
-        np.negative(self.P[5], out=self._f)
+        if self._changed():  # the weights, bounds or linear term (else as last tick)
+            self._bl[:m] = self.lower
+            self._bu[:m] = self.P[4]
+            np.fill_diagonal(self._H, 2.0 * self.c)
+            np.negative(self.P[5], out=self._f)
         x, _f, flag, info = self._daqp.solve(self._H, self._f, A, self._bu, self._bl,
                                              self._sense, iter_limit=self.iter_limit,
                                              time_limit=self.time_limit_s)
