@@ -129,7 +129,7 @@ def register(subparsers: Any) -> None:
 
 def _table(args: argparse.Namespace) -> tuple[Any, str]:
     if not args.table:
-        return None, "none (coefficients computed directly with Pinocchio)"
+        return None, "none (coefficients computed directly each sample)"
     return table_for(args.table, args.model, dict(args.lock or []))
 
 
