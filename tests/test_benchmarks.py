@@ -87,3 +87,12 @@ def test_lsl_latency_benchmark_keys() -> None:
     assert d["lsl_200hz_answered"] == d["lsl_200hz_samples"] == 200
     assert d["lsl_200hz_in_order"] == 1.0
     assert 0 < d["lsl_200hz_latency_p50_ms"] <= d["lsl_200hz_latency_p99_ms"]
+
+
+def test_tick_kernel_benchmark_keys() -> None:
+    """The compiled tick alone and through Session.tick (both solvers)."""
+    d = _run("tick_kernel.py", "--samples", "200")
+    assert d["samples"] == 200
+    for key in ("closed_form", "dual"):
+        assert 0 < d[f"{key}_kernel_mean_us"] and 0 < d[f"{key}_session_p50_us"] \
+            <= d[f"{key}_session_p99_us"], key
