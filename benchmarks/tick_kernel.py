@@ -7,9 +7,11 @@ and calls the compiled tick (:func:`online.tick_packed.tick_self`) for every sam
 bundled squat, with no Python in between; beside it the same samples through
 :meth:`online.session.Session.tick` (the fast path: one compiled call per tick). The difference
 is the Python call's cost; the loop's time is the tick's own work (table lookup, chain, solve,
-knee split, checks). Reported per solver (closed form, dual): ``kernel_mean_us`` (best of five
-passes over the samples), ``session_p50_us``, ``session_p99_us``, ``python_call_us`` (session
-p50 minus the kernel's mean, an estimate).
+knee split, checks), of which ``lookup_mean_us`` is the table lookup alone (a numba loop of
+:func:`online.table.lookup_kernel`, in-band and out-of-band samples alike). Reported per solver
+(closed form, dual): ``kernel_mean_us`` (best of five passes over the samples),
+``session_p50_us``, ``session_p99_us``, ``python_call_us`` (session p50 minus the kernel's
+mean, an estimate).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -34,7 +37,7 @@ from benchmarks.online_step import squat  # noqa: E402
 from limb.model import LimbModel  # noqa: E402
 from offline_tables.cache import default_table  # noqa: E402
 from online.session import Session  # noqa: E402
-from online.table import CoefficientTable  # noqa: E402
+from online.table import CoefficientTable, lookup_kernel  # noqa: E402
 from online.tick_packed import tick_self  # noqa: E402
 
 
@@ -48,6 +51,35 @@ def _loop(Q, F, P, M, qv, fv, pv, mv, code, pack, out):  # type: ignore[no-untyp
         out[i] = tick_self(code, pack)
 
 
+@numba.njit(nogil=True)
+def _lookups(Q, t, C, T, L, wk, d, buf, lengths):  # type: ignore[no-untyped-def]
+    (kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs, node_grid, grid, cuts,
+     cut_value, cell_row, centres, Mg, gdest, grp, gmono, scale) = t
+    served = 0
+    for i in range(Q.shape[0]):
+        if lookup_kernel(Q[i], kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs,
+                         node_grid, grid, cuts, cut_value, cell_row, centres, Mg, gdest, grp,
+                         gmono, scale, C.shape[0] * C.shape[1], C.reshape(-1), T.reshape(-1),
+                         L, wk, d, buf, lengths):
+            served += 1
+    return served
+
+
+def lookup_us(table: CoefficientTable, Q: np.ndarray) -> float:
+    """The table lookup alone (coefficients, no lengths) [us per sample, best of five]."""
+    ta = table.arrays()
+    t = tuple(ta.args()[:22])
+    C, T, L = np.zeros((ta.n, ta.m)), np.zeros((2, ta.m)), np.zeros(ta.m)
+    wk, d, buf = np.empty(max(ta.K, 1)), np.empty(ta.n), np.empty(max(ta.P, 1))
+    _lookups(Q, t, C, T, L, wk, d, buf, False)
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        _lookups(Q, t, C, T, L, wk, d, buf, False)
+        best = min(best, time.perf_counter() - t0)
+    return best / Q.shape[0] * 1e6
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -56,7 +88,7 @@ def main() -> int:
     model = LimbModel()
     table = CoefficientTable.load(default_table(model), model)
     Q, F, P, M = squat(model, args.samples)
-    out: dict[str, float] = {"samples": float(len(Q))}
+    out: dict[str, float] = {"samples": float(len(Q)), "lookup_mean_us": lookup_us(table, Q)}
     for key, solver in (("closed_form", "closed-form"), ("dual", "dual")):
         s = Session(model, table, solver=solver)
         smp = s.sample()
@@ -90,8 +122,8 @@ def main() -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        for k, v in out.items():
-            print(f"{k:32s} {v:10.3f}")
+        for name, v in out.items():
+            print(f"{name:32s} {v:10.3f}")
     return 0
 
 
