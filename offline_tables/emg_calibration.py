@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb.ankle.params import ActivationParams
+from limb.conventions import EMG_NEGATIVE_TOLERANCE
 from limb.emgmodel import EmgModel
 from limb.errors import InputError
 from limb.model import LimbModel
@@ -87,6 +88,9 @@ class CalibrationData:
     torques : (T, J) the inverse-dynamics generalized muscle forces [N m].
     coordinates : the fitted coordinates (J); weights : (J,).
     mp : (MP_ROWS, k) the driven muscles' curve constants (:class:`ObjectiveArrays`).
+    dropped : samples of the window left out (a non-finite EMG, coordinate or torque).
+    substituted : samples whose envelope was saturated at 1 or clipped from below
+        ``-EMG_NEGATIVE_TOLERANCE`` (:meth:`limb.emgmodel.EmgModel.sanitise`).
     """
 
     time: FloatArray
@@ -99,6 +103,8 @@ class CalibrationData:
     coordinates: tuple[str, ...]
     weights: FloatArray
     mp: FloatArray
+    dropped: int = 0
+    substituted: int = 0
 
 
 def prepare_calibration(model: EmgModel, leg: LimbModel, time: FloatArray, envelope: FloatArray,
@@ -122,6 +128,12 @@ def prepare_calibration(model: EmgModel, leg: LimbModel, time: FloatArray, envel
                          f"{Q.shape[0]} coordinate, {tau.shape[0]} torque rows")
     ok = (np.all(np.isfinite(Q), axis=1) & np.all(np.isfinite(V), axis=1)
           & np.all(np.isfinite(tau[:, cols]), axis=1) & np.all(np.isfinite(envelope), axis=1))
+    # envelopes above 1 saturate, below -EMG_NEGATIVE_TOLERANCE clip (counted), as the tick
+    raw = envelope
+    envelope = np.clip(raw, 0.0, 1.0)
+    with np.errstate(invalid="ignore"):
+        substituted = int(np.count_nonzero(ok & np.any((raw > 1.0)
+                                                       | (raw < -EMG_NEGATIVE_TOLERANCE), axis=1)))
     if ok.sum() < 20:
         raise InputError(f"only {int(ok.sum())} finite samples in the calibration window; "
                          "give a window of at least 0.2 s with EMG, kinematics and loads")
@@ -150,7 +162,8 @@ def prepare_calibration(model: EmgModel, leg: LimbModel, time: FloatArray, envel
                                Objective(physiology=True)).mp
     return CalibrationData(time[ok], 1.0 / float(np.median(np.diff(time))), envelope[ok],
                            L[ok], S[ok], R[ok], tau[ok][:, cols], tuple(dw),
-                           np.array(list(dw.values()), dtype=float), mp)
+                           np.array(list(dw.values()), dtype=float), mp,
+                           int(T - ok.sum()), substituted)
 
 
 @numba.njit(cache=True, nogil=True)

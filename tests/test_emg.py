@@ -246,3 +246,25 @@ def test_substituted_envelopes_are_held_and_flagged_in_the_tick_and_the_trial(wa
             got.add(i)
         assert np.all(np.isfinite(r.step.forces))
     assert got == bad
+
+
+def test_calibration_drops_gaps_and_counts_saturated_envelopes(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """A NaN in the calibration window's EMG drops that sample; an envelope above 1 is
+    saturated (counted), as the tick does; the clean window reports nothing."""
+    from dataclasses import replace
+
+    from offline_tables.emg_calibration import trial_data
+
+    leg, _, model, _, emg, kin, loads = walk
+    clean = trial_data(model, leg, emg, kin, loads, window=(19.5, 21.5))
+    assert clean.dropped == 0 and clean.substituted == 0
+    data = emg.data.copy()
+    t = emg.time
+    i_nan = int(np.argmin(np.abs(t - 20.0)))
+    i_high = int(np.argmin(np.abs(t - 21.0)))
+    data[i_nan, 1] = np.nan
+    data[i_high, 1 + 2] = 1.5
+    bad = trial_data(model, leg, replace(emg, data=data), kin, loads, window=(19.5, 21.5))
+    assert bad.dropped >= 1 and bad.substituted >= 1
+    assert bad.time.size == clean.time.size - bad.dropped
+    assert np.all(np.isfinite(bad.envelope)) and bad.envelope.max() <= 1.0

@@ -99,6 +99,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     print(f"limb emg calibrate: {len(model.channels)} channels -> {len(model.muscles)} muscle "
           f"lines, {data.time.size} samples, {res.evaluations} evaluations in "
           f"{res.seconds:.1f} s")
+    print(f"  inputs: {data.time.size} samples used, {data.dropped} dropped (a non-finite "
+          f"EMG, coordinate or torque), {data.substituted} with an envelope saturated at 1 or "
+          "clipped at 0")
     for n in data.coordinates:
         print(f"  {n}: RMSE {res.rmse[n]:.1f} N m (uncalibrated {res.rmse_start[n]:.1f})")
     print(f"wrote {args.output}")
