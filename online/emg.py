@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb.conventions import EMG_NEGATIVE_TOLERANCE
-from limb.errors import OptionError
+from limb.errors import OptionError, UnknownNameError
 from limb.layout import Bundle, array_field, scalar_field
 
 __all__ = ["EA_LEN", "EmgArrays", "MODES", "apply_targets", "emg_step"]
@@ -78,6 +78,7 @@ class EmgArrays(Bundle):
         Raises
         ------
         OptionError : an unknown mode, a negative weight or a band outside [0, 1].
+        UnknownNameError : a muscle of the EMG model that the limb model lacks.
         """
         if mode not in MODES:
             raise OptionError(f"EMG mode {mode!r}; choose {', '.join(MODES)}")
@@ -88,6 +89,9 @@ class EmgArrays(Bundle):
             raise OptionError(f"EMG band {band!r} must lie in [0, 1] (a fraction of the EMG "
                               "activation)")
         ms = model.muscles  # type: ignore[attr-defined]
+        for n in ms:
+            if n not in muscle_names:  # an EMG model made for another limb model
+                raise UnknownNameError("muscle", n, muscle_names)
         k = len(ms)
         em = np.zeros((3, k))
         em[0] = [muscle_names.index(n) for n in ms]

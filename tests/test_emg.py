@@ -268,3 +268,12 @@ def test_calibration_drops_gaps_and_counts_saturated_envelopes(walk) -> None:  #
     assert bad.dropped >= 1 and bad.substituted >= 1
     assert bad.time.size == clean.time.size - bad.dropped
     assert np.all(np.isfinite(bad.envelope)) and bad.envelope.max() <= 1.0
+
+
+def test_an_emg_model_of_another_limb_model_is_refused_by_name(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    from limb.errors import UnknownNameError
+
+    leg, _, model, *_ = walk
+    names = tuple(n for n in leg.muscles.names if n != "soleus_r")
+    with pytest.raises(UnknownNameError, match="unknown muscle 'soleus_r'"):
+        EmgArrays.build(model, names, 100.0, "hybrid", 1.0, 0.25, 0.01)
