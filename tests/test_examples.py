@@ -25,3 +25,20 @@ def test_fdm_vs_sgm_example_prints_both_squats():
     sem = {(r[0], r[1]): float(r[6]) for r in rows}  # SEM % of the SGM
     assert all(sem[("closed", f"{L}kg")] < 0.1 for L in (0, 6, 12))
     assert all(sem[("press", f"{L}kg")] > sem[("closed", f"{L}kg")] for L in (0, 6, 12))
+
+
+def test_knee_load_plausibility_example_reports_the_breakdown():
+    """The validation report on one squat, dual, both ligament modes: the peak in body weights
+    and its breakdown; without cruciates the peak is lower (the PCL's axial pull is gone)."""
+    out = subprocess.run([sys.executable, str(ROOT / "examples" / "knee_load_plausibility.py"),
+                          "--trials", "squat_6kg", "--solvers", "dual"],
+                         capture_output=True, text=True, timeout=900, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    rows: dict[str, list[str]] = {}
+    for line in out.stdout.splitlines():
+        parts = line.split()
+        if parts and parts[0] == "squat_6kg":
+            rows[parts[2]] = parts
+    assert set(rows) == {"cruciates", "none"}
+    peak = {k: float(v[3]) for k, v in rows.items()}
+    assert 0.5 < peak["none"] < peak["cruciates"] < 10.0
