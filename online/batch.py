@@ -93,20 +93,9 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
     if dyn_given:
         if tf_given:
             chain.forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
-        for k in range(vf.shape[0]):
-            vf[k] = 0.0
-            af[k] = 0.0
-        for k in range(n):
-            vf[v_cols[k]] = V[i, k]
-            af[v_cols[k]] = A[i, k]
-        kv, ka = V[i, knee_index], A[i, knee_index]
-        ddx, ddy = kernel.fourbar_ddp(Q[i, knee_index], fb, pose)
-        vf[iv_tx], vf[iv_ty] = pose[2] * kv, pose[3] * kv
-        af[iv_tx] = pose[2] * ka + ddx * kv * kv
-        af[iv_ty] = pose[3] * ka + ddy * kv * kv
-        chain.inertial(vf, af, parent, axis, revolute, mass, com, inertia, Rw, ow, dW, ti)
-        for k in range(tf.shape[0]):
-            tf[k] -= ti[k]
+        chain.subtract_inertial(V[i], A[i], Q[i, knee_index], v_cols, knee_index, iv_tx,
+                                iv_ty, fb, pose, parent, axis, revolute, mass, com, inertia,
+                                Rw, ow, dW, vf, af, ti, tf)
     for k in range(n):
         tau[i, k] = -tf[v_cols[k]]
     tau[i, knee_index] -= pose[2] * tf[iv_tx] + pose[3] * tf[iv_ty]

@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 
 from limb.errors import ModelFileError
 from limb.layout import Bundle, array_field, scalar_field
+from online.kernel import fourbar_ddp
 
 _jit = numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 
@@ -297,3 +298,29 @@ def tau_full_py(chain: ChainArrays, q_full: NDArray[np.float64], F: NDArray[np.f
              chain.mass, chain.com, chain.supports, chain.foot, chain.gravity,
              np.zeros((nj, 3, 3)), np.zeros((nj, 3)), out)
     return out
+
+
+@_jit
+def subtract_inertial(v, a, q_knee, v_cols, knee_index, iv_tx, iv_ty, fb, pose, parent, axis,  # type: ignore[no-untyped-def]  # noqa: E501
+                      revolute, mass, com, inertia, Rw, ow, W, vf, af, ti, tf):
+    """``tf -= M(q) a_full + C v_full`` for the independent velocities ``v`` and
+    accelerations ``a`` (n,) [rad/s, rad/s^2]: the open chain's ``v_full = G v`` and
+    ``a_full = G a + dG/dq v v`` through the four-bar's tibia translation (``pose`` from
+    :func:`online.kernel.fourbar_pose` at ``q_knee``, its second derivative
+    :func:`online.kernel.fourbar_ddp`), then :func:`inertial` with the frames ``Rw``, ``ow``
+    already at ``q``. ``vf``, ``af`` (nv,) and ``ti`` (nv,) scratch, ``W`` as
+    :func:`inertial`'s."""
+    for k in range(vf.shape[0]):
+        vf[k] = 0.0
+        af[k] = 0.0
+    for k in range(v.shape[0]):
+        vf[v_cols[k]] = v[k]
+        af[v_cols[k]] = a[k]
+    kv, ka = v[knee_index], a[knee_index]
+    ddx, ddy = fourbar_ddp(q_knee, fb, pose)
+    vf[iv_tx], vf[iv_ty] = pose[2] * kv, pose[3] * kv
+    af[iv_tx] = pose[2] * ka + ddx * kv * kv
+    af[iv_ty] = pose[3] * ka + ddy * kv * kv
+    inertial(vf, af, parent, axis, revolute, mass, com, inertia, Rw, ow, W, ti)
+    for k in range(tf.shape[0]):
+        tf[k] -= ti[k]

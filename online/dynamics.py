@@ -78,20 +78,9 @@ def floating_batch(Q, V, A, F, P, M, q_cols, v_cols, q_locked, lo, hi, knee_inde
             if kernel.far_from_foot(F[i], P[i], ow[foot]):
                 flags[i] = kernel.IMPLAUSIBLE
                 continue
-            for k in range(nj):
-                vf[k] = 0.0
-                af[k] = 0.0
-            for k in range(n):
-                vf[v_cols[k]] = V[i, k]
-                af[v_cols[k]] = A[i, k]
-            kv, ka = V[i, knee_index], A[i, knee_index]
-            ddx, ddy = kernel.fourbar_ddp(Q[i, knee_index], fb, pose)
-            vf[iv_tx], vf[iv_ty] = pose[2] * kv, pose[3] * kv
-            af[iv_tx] = pose[2] * ka + ddx * kv * kv
-            af[iv_ty] = pose[3] * ka + ddy * kv * kv
-            chain.inertial(vf, af, parent, axis, revolute, mass, com, inertia, Rw, ow, dW, ti)
-            for k in range(nj):
-                tf[k] -= ti[k]
+            chain.subtract_inertial(V[i], A[i], Q[i, knee_index], v_cols, knee_index, iv_tx,
+                                    iv_ty, fb, pose, parent, axis, revolute, mass, com,
+                                    inertia, Rw, ow, dW, vf, af, ti, tf)
             for r in range(rows_f.shape[0]):
                 tau_full[i, rows_l[r]] = tf[rows_f[r]]
             for k in range(n):

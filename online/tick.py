@@ -212,20 +212,9 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
     if dyn_given:
         if tf_given:  # (the estimator refuses both; the frames would be missing)
             chain.forward(q_full, parent, R0, p0, axis, revolute, Rw, ow)
-        for k in range(vf.shape[0]):
-            vf[k] = 0.0
-            af[k] = 0.0
-        for k in range(n):
-            vf[v_cols[k]] = v_in[k]
-            af[v_cols[k]] = a_in[k]
-        kv, ka = v_in[knee_index], a_in[knee_index]
-        ddx, ddy = kernel.fourbar_ddp(q[knee_index], fb, pose)
-        vf[iv_tx], vf[iv_ty] = pose[2] * kv, pose[3] * kv
-        af[iv_tx] = pose[2] * ka + ddx * kv * kv
-        af[iv_ty] = pose[3] * ka + ddy * kv * kv
-        chain.inertial(vf, af, parent, axis, revolute, mass, com, inertia, Rw, ow, dW, ti)
-        for k in range(tf.shape[0]):
-            tf[k] -= ti[k]
+        chain.subtract_inertial(v_in, a_in, q[knee_index], v_cols, knee_index, iv_tx, iv_ty,
+                                fb, pose, parent, axis, revolute, mass, com, inertia, Rw, ow,
+                                dW, vf, af, ti, tf)
     for k in range(n):
         tau[k] = -tf[v_cols[k]]
     tau[knee_index] -= pose[2] * tf[iv_tx] + pose[3] * tf[iv_ty]
