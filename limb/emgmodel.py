@@ -177,12 +177,9 @@ class EmgModel:
         if e.ndim != 2 or e.shape[1] != len(self.channels):
             raise InputError(f"EMG envelope of shape {e.shape}; expected (T, "
                              f"{len(self.channels)}) for channels {', '.join(self.channels)}")
-        bad = ~np.isfinite(e)
-        rows = bad.any(axis=1)
-        for j in np.flatnonzero(bad.any(axis=0)):
-            good = np.flatnonzero(~bad[:, j])
-            prev = np.searchsorted(good, np.arange(e.shape[0]), side="right") - 1
-            e[:, j] = np.where(prev >= 0, e[good[np.maximum(prev, 0)], j], 0.0)
+        from limb.ankle.predictor import hold_last_valid
+
+        rows = hold_last_valid(e, np.zeros(e.shape[1]))
         rows |= np.any((e > 1.0) | (e < -EMG_NEGATIVE_TOLERANCE), axis=1)
         np.clip(e, 0.0, 1.0, out=e)
         return e, rows
@@ -191,14 +188,20 @@ class EmgModel:
         """The driven muscles' activations (T, k) [-] from the channels' normalised envelopes
         (T, channels) at ``rate_hz`` [Hz] (steady-state start; module documentation), after
         :meth:`sanitise`."""
+        return self.flagged_activations(envelope, rate_hz)[0]
+
+    def flagged_activations(self, envelope: ArrayLike, rate_hz: float
+                            ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """:meth:`activations` and the rows (T,) whose envelope :meth:`sanitise` substituted
+        (to be flagged ``FLAG_EMG``)."""
         from limb.ankle.hill import muscle_activation
         from limb.ankle.predictor import neural_activation
 
-        e, _ = self.sanitise(envelope)
+        e, rows = self.sanitise(envelope)
         u = neural_activation(e, rate_hz, self._as_ankle_params())
         A = np.clip(muscle_activation(u, self.activation.shape_factor), 0.0, 1.0)
         g = np.asarray(self.gains, dtype=float)
-        return np.minimum(A[:, list(self.channel_of)] * g, 1.0)
+        return np.minimum(A[:, list(self.channel_of)] * g, 1.0), rows
 
     def _as_ankle_params(self) -> Any:
         from limb.ankle.params import TABLE1

@@ -524,8 +524,7 @@ class Session:
         TG = None
         emg_bad = None
         if emg is not None and self.emg_model is not None:
-            e, emg_bad = self.emg_model.sanitise(emg)
-            TG = self.emg_model.activations(e, self.estimator.rate_hz)
+            TG, emg_bad = self.emg_model.flagged_activations(emg, self.estimator.rate_hz)
             emg = None
         if emg is not None:
             if self.hill is None:

@@ -265,6 +265,18 @@ def _stream_step(
     return flags
 
 
+def hold_last_valid(X: NDArray[np.float64], first: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Replace, in place, each non-finite value of ``X`` (T, C) by the last finite value of its
+    column (``first[c]`` before any); returns the rows (T,) that had one."""
+    bad = ~np.isfinite(X)
+    rows: NDArray[np.bool_] = np.asarray(bad.any(axis=1))
+    for j in np.flatnonzero(bad.any(axis=0)):
+        good = np.flatnonzero(~bad[:, j])
+        prev = np.searchsorted(good, np.arange(X.shape[0]), side="right") - 1
+        X[:, j] = np.where(prev >= 0, X[good[np.maximum(prev, 0)], j], first[j])
+    return rows
+
+
 class AnklePredictor:
     """EMG-driven Hill ankle torque predictor (Qiu et al. 2024), batch and streaming.
 
@@ -451,14 +463,7 @@ class AnklePredictor:
         flags = np.zeros(e.shape[0], dtype=np.int64)
         for X, bit, first in ((e, FLAG_EMG_NAN, np.zeros(nm)),
                               (qa, FLAG_ANGLE_NAN, 0.5 * (self._qlo + self._qhi))):
-            bad = ~np.isfinite(X)
-            if bad.any():
-                flags[bad.any(axis=1)] |= bit
-                for j in np.flatnonzero(bad.any(axis=0)):
-                    col = X[:, j]
-                    good = np.flatnonzero(~bad[:, j])
-                    prev = np.searchsorted(good, np.arange(col.size), side="right") - 1
-                    col[:] = np.where(prev >= 0, col[good[np.maximum(prev, 0)]], first[j])
+            flags[hold_last_valid(X, first)] |= bit
         em = self.emg_max[None, :]
         neg = e < -self.negative_tolerance * em
         flags[neg.any(axis=1)] |= FLAG_EMG_NEGATIVE
