@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -59,6 +60,7 @@ from online import kernel
 from online.batch import run_batch
 from online.emg import EmgArrays, apply_targets, emg_step
 from online.engine import TickEngine
+from online.jit import bound_entry
 from online.objective import Objective, ObjectiveArrays, muscle_limits
 from online.patella import no_links, patellar_links
 from online.qp_base import Solver, Status
@@ -254,6 +256,14 @@ class ForceEstimator:
         self._table = pk.table
         self._fast = self._compiled and self._in_tick
         self.fast_tick = (pk.table, self._mode) if self._fast else None
+        self._tick: Callable[[int, NDArray[np.int64]], int] = self._bind_tick
+
+    def _bind_tick(self, mode: int, table: NDArray[np.int64]) -> int:
+        """The first compiled tick: binds :attr:`_tick` to its entry point for this mode and
+        pack (:func:`online.jit.bound_entry`; compiled or loaded now, as on a first call),
+        then runs it."""
+        self._tick = bound_entry(tick_self, mode, table)
+        return int(self._tick(mode, table))
         """``(table, mode)`` when :meth:`step_inputs` runs in one compiled call: ``fl =
         online.tick_packed.tick_self(mode, table)`` is then the whole tick (results in
         :attr:`result`'s arrays; ``fl & (NEED_DIRECT | PRE_FAILED)``: call
@@ -432,7 +442,7 @@ class ForceEstimator:
         """
         t0 = time.perf_counter()
         if self._fast:
-            fl = tick_self(self._mode, self._table)
+            fl = self._tick(self._mode, self._table)
             if fl & PRE_FAILED:  # a non-finite input or an open four-bar: nothing computed
                 return self._fail(fl & ~PRE_FAILED, t0)
             if not fl & NEED_DIRECT:

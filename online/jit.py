@@ -27,7 +27,7 @@ from typing import Any
 
 import numba
 
-__all__ = ["FASTMATH", "kernel_jit"]
+__all__ = ["FASTMATH", "bound_entry", "kernel_jit"]
 
 FASTMATH = frozenset({"reassoc", "contract"})
 """The fast-math flags of the arithmetic kernels: reassociation and fused multiply-adds only
@@ -44,3 +44,28 @@ def kernel_jit(*, fastmath: bool = True, alloc: bool = False,
     if fastmath:
         opts["fastmath"] = set(FASTMATH)
     return numba.njit(**opts)  # type: ignore[no-any-return]
+
+
+def bound_entry(dispatcher: Any, *args: Any) -> Callable[..., Any]:
+    """The compiled entry point of ``dispatcher`` for the types of ``args``, to call with
+    those very objects only (a caller's fixed arguments, e.g. the tick's pack).
+
+    A numba dispatcher types every argument on every call before it picks the compiled
+    function (its ``typeof`` of the tick's int64 (k, 3) pack and its solve code: ~0.2 us of a
+    2.6 us tick on the development VM). The entry point of the signature skips that: it
+    unboxes the arguments as that signature's types without checking them, so it is only
+    safe for arguments of exactly these types, which is why this takes the arguments
+    themselves and the caller keeps passing the same objects. The signature is compiled (or
+    loaded from the cache) here if it is not yet. Where numba does not expose the entry point
+    (a version without ``overloads[...].entry_point``), the dispatcher itself is returned.
+    """
+    try:
+        sig = tuple(numba.typeof(a) for a in args)
+        cres = dispatcher.overloads.get(sig)
+        if cres is None:
+            dispatcher.compile(sig)
+            cres = dispatcher.overloads[sig]
+        entry = cres.entry_point
+    except (AttributeError, KeyError, TypeError):  # pragma: no cover - numba internals moved
+        return dispatcher  # type: ignore[no-any-return]
+    return entry  # type: ignore[no-any-return]

@@ -23,7 +23,7 @@ estimator (compiled and parallel for the closed form).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -34,6 +34,7 @@ from limb.conventions import FLAG_EMG, FLAG_NONFINITE
 from limb.errors import InputError, UnknownNameError
 from limb.model import LimbModel
 from online.estimator import ForceEstimator
+from online.jit import bound_entry
 from online.objective import Objective
 from online.results import BatchResult, StepResult
 
@@ -375,11 +376,19 @@ class Session:
         self._quick = (self._fast is not None and self._plain and emg_model is None)
         self._code: int = self._fast[1] if self._fast is not None else 0
         self._table: np.ndarray | None = self._fast[0] if self._fast is not None else None
+        # the compiled tick for exactly these two objects, bound at its first call
+        self._tick: Callable[[int, np.ndarray | None], int] = self._bind_tick
         state = getattr(monitor, "state", None) if monitor is not None else None
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
                                     self._no_emg, safety=state)
         if emg_model is not None:
             self.result.emg_activations = self.estimator.emg_targets
+
+    def _bind_tick(self, code: int, table: np.ndarray | None) -> int:
+        """The first compiled tick: binds :attr:`_tick` to its entry point for the session's
+        code and pack (:func:`online.jit.bound_entry`: no per-call typing), then runs it."""
+        self._tick = bound_entry(tick_self, code, table)
+        return int(self._tick(code, table))
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -436,10 +445,17 @@ class Session:
         fl = -1  # the compiled tick's flags, when one compiled call did the whole tick
         if sample is self._own and self._quick:
             # the common tick (the branch below with slot -1, fewer look-ups)
-            fl = tick_self(self._code, self._table)
+            fl = self._tick(self._code, self._table)
             if fl & _SLOW:
                 self.estimator.step_inputs()
                 return self._finish(r, sample, t0)
+            if not (self.monitors or self.sinks):
+                st = r.step
+                st.flags = fl
+                r.alarms = 0
+                r.time = sample.time
+                st.time_us = r.time_us = (_clock() - t0) * 1e6
+                return r
         else:
             slot = (-1 if sample is self._own else self._tf_slot if sample is self._tf_own
                     else self._dyn_slot if sample is self._dyn_own else -2)
@@ -451,10 +467,10 @@ class Session:
                     if slot >= 0:
                         sc = self._sc
                         sc[slot] = 1.0
-                        f = tick_self(self._code, self._table)
+                        f = self._tick(self._code, self._table)
                         sc[slot] = 0.0
                     else:
-                        f = tick_self(self._code, self._table)
+                        f = self._tick(self._code, self._table)
                     if not f & _SLOW:
                         fl = f
                 if fl < 0 and slot < 0:

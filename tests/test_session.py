@@ -237,3 +237,30 @@ def test_warmup_leaves_the_session_as_new(limb_model, squat) -> None:
             s.q[:], s.force[:], s.point[:] = trial.Q[i], trial.force[i], trial.point[i]
         ra, rb = a.tick(sa).step.copy(), b.tick(sb).step.copy()
         assert ra.flags == rb.flags and np.allclose(ra.forces, rb.forces, atol=1e-6)
+
+
+def test_bound_entry_is_the_compiled_function_of_those_arguments(limb_model, squat) -> None:
+    """online.jit.bound_entry: the signature's entry point (no dispatcher in between) gives
+    the dispatcher's result; the session binds its tick at the first call and every later
+    tick still equals the estimator's step."""
+    import numba
+
+    from online.jit import bound_entry
+
+    @numba.njit
+    def f(k, x):  # type: ignore[no-untyped-def]
+        return k * x[1, 0]
+
+    x = np.arange(6, dtype=np.int64).reshape(3, 2)
+    entry = bound_entry(f, 3, x)
+    assert entry is not f and entry(3, x) == f(3, x) == 6
+    _, _, trial = squat
+    session = Session(limb_model, solver="closed-form")
+    est = ForceEstimator(limb_model, solver="closed-form")
+    sample = session.sample()
+    for i in (0, 400, 800):  # the first tick binds, the others use the entry point
+        sample.q[:], sample.force[:] = trial.Q[i], trial.force[i]
+        sample.point[:], sample.moment[:] = trial.point[i], trial.moment[i]
+        got = session.tick(sample).step
+        ref = est.step(trial.Q[i], trial.force[i], trial.point[i], trial.moment[i])
+        assert got.flags == ref.flags and np.array_equal(got.forces, ref.forces)
