@@ -14,12 +14,21 @@ ticks no muscle forces can meet, the least-residual fallback) and a non-finite s
 5 s (the flagged path).
 
 By default the ticks run back to back (``--paced`` waits for each sample's due time, sleeping
-until 0.2 ms before it, as a controller's loop does; it takes the replayed wall-clock time).
+until 0.2 ms before it, as a controller's loop does; it takes the replayed wall-clock time;
+the environment variable ``LIMB_REPLAY_SPIN_S`` sets that spin margin [s]).
 Back to back, a SCHED_FIFO loop is busy 100 % of the time and Linux's real-time throttling
 (``sched_rt_runtime_us``: 95 % of each second) stops it for ~50 ms once a second: the paced
 run is the one that measures what a 1 kHz controller sees. Reported: ``ticks``,
 ``max_tick_us`` (the longest), ``p50``/``p99``/``p99_99`` [us], ``ticks_over_1ms``, the flag
 counts, and the wall time.
+
+Where a long tick's time went: around every tick the thread's own CPU time is read too
+(``time.thread_time``, outside the timed window). ``max_tick_cpu_us`` is the longest CPU time
+of a tick and ``ticks_over_1ms_cpu`` the ticks whose CPU time exceeded 1 ms: a tick whose
+wall time is long but whose CPU time is short was not running (the kernel gave the core to
+something else, or the hypervisor took the virtual CPU: the machine's ``steal`` time, read
+from ``/proc/stat`` before and after, ``steal_s``); ``slowest_ticks`` lists ``[tick, wall
+us, flags, cpu us]``.
 """
 
 from __future__ import annotations
@@ -56,6 +65,20 @@ def workload(model):  # type: ignore[no-untyped-def]
                            model)
         parts.append((tr.Q, tr.force, tr.point, tr.moment))
     return tuple(np.ascontiguousarray(np.vstack([p[k] for p in parts])) for k in range(4))
+
+
+SPIN_S = float(os.environ.get("LIMB_REPLAY_SPIN_S", "2e-4"))
+
+
+def steal_seconds() -> float:
+    """The machine's steal time so far [s] (``/proc/stat``'s ``cpu`` line, 8th value, in
+    ``USER_HZ`` ticks); -1 where it cannot be read."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = fh.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
+        return -1.0
 
 
 def main() -> int:
@@ -108,10 +131,14 @@ def main() -> int:
     gc.disable()
     hist = np.zeros(100_001, dtype=np.int64)  # 0.1 us bins up to 10 ms (and the last: more)
     worst = 0.0
-    slow: list[tuple[int, int, int]] = []
+    slow: list[tuple[int, int, int, int]] = []
     flag_count: dict[int, int] = {}
     period = 1.0 / args.rate_hz
     q_buf, f_buf, p_buf, m_buf = sample.q, sample.force, sample.point, sample.moment
+    cpu_clock = time.thread_time
+    worst_cpu = 0.0
+    over_cpu = 0
+    steal0 = steal_seconds()
     start = time.perf_counter()
     for k in range(n_ticks):
         i = k % N
@@ -126,22 +153,30 @@ def main() -> int:
             q_buf[0] = np.nan
         if args.paced:  # sleep until just before the sample is due, then spin
             due = start + k * period
-            rest = due - time.perf_counter() - 2e-4
+            rest = due - time.perf_counter() - SPIN_S
             if rest > 0:
                 time.sleep(rest)
             while time.perf_counter() < due:
                 pass
+        c0 = cpu_clock()
         t0 = time.perf_counter()
         r = session.tick(sample)
-        dt = (time.perf_counter() - t0) * 1e6
+        t1 = time.perf_counter()
+        dc = (cpu_clock() - c0) * 1e6
+        dt = (t1 - t0) * 1e6
         if dt > worst:
             worst = dt
+        if dc > worst_cpu:
+            worst_cpu = dc
+        if dc > 1000.0:
+            over_cpu += 1
         if dt > 1000.0 and len(slow) < 20:
-            slow.append((k, round(dt), int(r.step.flags)))
+            slow.append((k, round(dt), int(r.step.flags), round(dc)))
         hist[min(int(dt * 10.0), 100_000)] += 1
         fl = r.step.flags
         flag_count[fl] = flag_count.get(fl, 0) + 1
     wall = time.perf_counter() - start
+    steal1 = steal_seconds()
     if realtime:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     gc.enable()
@@ -156,6 +191,8 @@ def main() -> int:
            "paced": args.paced, "ticks": n_ticks, "wall_s": wall, "max_tick_us": worst,
            "p50_us": pct(50), "p99_us": pct(99), "p99_99_us": pct(99.99),
            "ticks_over_1ms": int(hist[10_000:].sum()),
+           "max_tick_cpu_us": worst_cpu, "ticks_over_1ms_cpu": over_cpu,
+           "steal_s": (steal1 - steal0) if steal0 >= 0 and steal1 >= 0 else None,
            "slowest_ticks": slow[:20],
            "flags": {str(k): v for k, v in sorted(flag_count.items())}}
     report(out, args.json)
