@@ -52,6 +52,7 @@ from limb.io.trc import MarkerData
 
 __all__ = [
     "LIMB_BODIES", "MARKER_SET_FILE", "MARKER_SET_FORMAT", "MARKER_SET_FORMAT_VERSION",
+    "MISSING_FIX",
     "SCALE_RANGE", "IKSetup", "Marker", "MarkerSet", "Measurement", "ScaleSetup",
     "check_marker_names", "check_marker_scale", "default_marker_set", "marker_distance_ratio",
     "limb_coordinate_tasks", "load_marker_set", "marker_set_from_osim", "model_marker_set",
@@ -332,9 +333,16 @@ def read_opensim_marker_set(path: str | Path, bodies: Iterable[str] = LIMB_BODIE
     return _limb_only(ms_node.get("name", p.stem), p.name, out, bodies)
 
 
+MISSING_FIX = ("fix: solve without them, flagged (allow_missing; limb ik --allow-missing), or "
+               "use a marker set that names this file's markers (limb markers template; "
+               "docs/markers.md)")
+"""The fix that :func:`check_marker_names`' message ends with."""
+
+
 def check_marker_names(expected: Iterable[str], present: Iterable[str], where: str) -> None:
     """Raise :class:`DataFileError` if any ``expected`` marker is absent from ``present``;
-    the message lists the missing, the expected and the present names."""
+    the message lists the missing, the expected and the present names and ends with
+    :data:`MISSING_FIX`."""
     exp = list(expected)
     pres = list(present)
     s = set(pres)
@@ -342,7 +350,7 @@ def check_marker_names(expected: Iterable[str], present: Iterable[str], where: s
     if lacking:
         raise DataFileError(
             f"{where}: missing markers: {', '.join(lacking)}; the marker set expects: "
-            f"{', '.join(exp)}; the file has: {', '.join(pres) or 'no markers'}")
+            f"{', '.join(exp)}; the file has: {', '.join(pres) or 'no markers'}; {MISSING_FIX}")
 
 
 # ----------------------------------------------------------------------------- IK setup

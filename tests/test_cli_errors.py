@@ -171,6 +171,18 @@ def test_the_console_script_prints_no_traceback() -> None:
                         "give start:stop:step, e.g. 0:120:5\n")
 
 
+def test_python_dash_m_limb_is_the_command() -> None:
+    """``python -m limb`` runs the same command as the console script (and its errors)."""
+    r = subprocess.run([sys.executable, "-m", "limb", "moment-arms", "--coordinate",
+                        "knee_flexion", "--range=nan:10:1", "-o", "-"],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.startswith("limb: error: --range 'nan:10:1': start nan must be finite")
+    r = subprocess.run([sys.executable, "-m", "limb", "info"], capture_output=True, text=True,
+                       timeout=120, cwd=ROOT)
+    assert r.returncode == 0 and "knee_flexion" in r.stdout
+
+
 @pytest.mark.parametrize("argv", [["info"], ["moment-arms", "--coordinate", "knee_flexion",
                                            "-o", "-"]])
 def test_a_closed_stdout_is_no_traceback(argv: list[str]) -> None:

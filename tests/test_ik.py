@@ -123,7 +123,9 @@ def test_missing_and_renamed_markers(floating):
         ik.solve(data)
     assert str(e.value) == (
         "walk.trc: missing markers: R.Heel; the marker set expects: "
-        + ", ".join(ik.marker_names) + "; the file has: " + ", ".join(names))
+        + ", ".join(ik.marker_names) + "; the file has: " + ", ".join(names)
+        + "; fix: solve without them, flagged (allow_missing; limb ik --allow-missing), or use a "
+        "marker set that names this file's markers (limb markers template; docs/markers.md)")
     res = ik.solve(data, allow_missing=True)
     assert res.flags[0] == IKFlags.MISSING_MARKERS
     with pytest.raises(InputError, match=r"must have shape \(19, 3\)"):

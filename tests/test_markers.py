@@ -107,7 +107,9 @@ def test_missing_markers_message():
     with pytest.raises(DataFileError) as e:
         check_marker_names(["A", "B", "C"], ["A", "C2", "B"], "walk.trc")
     assert str(e.value) == ("walk.trc: missing markers: C; the marker set expects: A, B, C; the "
-                            "file has: A, C2, B")
+                            "file has: A, C2, B; fix: solve without them, flagged (allow_missing;"
+                            " limb ik --allow-missing), or use a marker set that names this "
+                            "file's markers (limb markers template; docs/markers.md)")
 
 
 def _data(scale: float, units: str) -> MarkerData:
