@@ -1044,10 +1044,11 @@ def _cell(q, g, grid, cuts, cut_value, cell_row):  # type: ignore[no-untyped-def
 
 
 @_jit_inline
-def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono):  # type: ignore[no-untyped-def]
-    """``buf[group positions] += w[monomials] @ M_g[row]`` for the groups ``ga:gb``, four
-    monomials per pass over the positions (``(w_a M_a + w_b M_b) + (w_c M_c + w_d M_d)``:
-    a quarter of the loads and stores of ``buf``; the sum's order changes its last bit only)."""
+def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono, fresh):  # type: ignore[no-untyped-def]
+    """``buf[group positions] += w[monomials] @ M_g[row]`` for the groups ``ga:gb`` (with
+    ``fresh``: ``=``, the first side of a block, so ``buf`` needs no zeroing), four monomials
+    per pass over the positions (``(w_a M_a + w_b M_b) + (w_c M_c + w_d M_d)``: a quarter of
+    the loads and stores of ``buf``; the sum's order changes its last bit only)."""
     for g in range(ga, gb):
         c0 = grp[g, 0]
         Pg = grp[g + 1, 0] - c0
@@ -1055,6 +1056,23 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono):  # type: ignore[no-untyp
         base = grp[g, 2] + (r - rb) * Kg * Pg
         bg = buf[c0:c0 + Pg]
         kk = 0
+        if fresh:  # the first pass writes (every group keeps its constant term: Kg >= 1)
+            if Kg >= 4:
+                wa, wb = w[gmono[g, 0]], w[gmono[g, 1]]
+                wc, wd = w[gmono[g, 2]], w[gmono[g, 3]]
+                Ma = Mg[base:base + Pg]
+                Mb = Mg[base + Pg:base + 2 * Pg]
+                Mc = Mg[base + 2 * Pg:base + 3 * Pg]
+                Md = Mg[base + 3 * Pg:base + 4 * Pg]
+                for c in range(Pg):
+                    bg[c] = (wa * Ma[c] + wb * Mb[c]) + (wc * Mc[c] + wd * Md[c])
+                kk = 4
+            else:
+                wk = w[gmono[g, 0]]
+                Mk = Mg[base:base + Pg]
+                for c in range(Pg):
+                    bg[c] = wk * Mk[c]
+                kk = 1
         while kk + 3 < Kg:
             wa, wb = w[gmono[g, kk]], w[gmono[g, kk + 1]]
             wc, wd = w[gmono[g, kk + 2]], w[gmono[g, kk + 3]]
@@ -1114,12 +1132,8 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pai
             return False
         c0, s, p0, npr, rb = blk[b, 0], blk[b, 1], blk[b, 2], blk[b, 3], blk[b, 4]
         ca, cb, la, lb = blk[b, 5], blk[b, 6], blk[b, 7], blk[b, 8]
-        for c in range(grp[ca, 0], grp[cb, 0]):
-            buf[c] = 0.0
-        if lengths:
-            for c in range(grp[la, 0], grp[lb, 0]):
-                buf[c] = 0.0
         same = r0 == r1
+        fresh = True  # no side summed yet (a side of weight 0 is skipped)
         for side in range(1 if same else 2):
             if same:
                 r, wt = r0, 1.0
@@ -1137,9 +1151,10 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pai
                 w[1 + k] = wt * d[k]
             for p in range(npr):
                 w[1 + s + p] = wt * d[b_pairs[p0 + p, 0]] * d[b_pairs[p0 + p, 1]]
-            _accumulate(ca, cb, r, rb, w, buf, Mg, grp, gmono)
+            _accumulate(ca, cb, r, rb, w, buf, Mg, grp, gmono, fresh)
             if lengths:
-                _accumulate(la, lb, r, rb, w, buf, Mg, grp, gmono)
+                _accumulate(la, lb, r, rb, w, buf, Mg, grp, gmono, fresh)
+            fresh = False
     for c in range(outC.shape[0]):
         outC[c] = 0.0
     for c in range(outT.shape[0]):
