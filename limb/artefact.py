@@ -433,22 +433,24 @@ _ABSENT = object()
 
 def load_artefact(
     path: str | os.PathLike[str],
-    kind: str,
+    kind: str | None,
     *,
     expect: Mapping[str, object] | None = None,
     rebuild_hint: str = "",
 ) -> Artefact:
-    """Load and verify an artefact of ``kind``.
+    """Load and verify an artefact of ``kind`` (``None``: of any kind; the caller reads
+    :attr:`Artefact.kind`, e.g. to accept one of several kinds from one read of the file).
 
     ``expect`` maps ``meta`` keys to the values the caller needs (compared after a JSON round
     trip, so tuples equal lists; floats compare exactly). Raises
     :class:`~limb.errors.ArtefactError` with ``reason`` in ``missing``, ``truncated``,
     ``corrupted``, ``version``, ``mismatch``, ``stale``; each message starts with
-    ``"<kind> artefact '<path>' "`` and ends with ``rebuild_hint`` (after ``"; "``).
+    ``"<kind> artefact '<path>' "`` (``kind=None``: ``"artefact '<path>' "``) and ends with
+    ``rebuild_hint`` (after ``"; "``).
     """
     p = Path(path)
     ext = _container(p)
-    where = f"{kind} artefact '{p}'"
+    where = f"{kind} artefact '{p}'" if kind is not None else f"artefact '{p}'"
     hint = _suffix(rebuild_hint)
     try:
         raw = p.read_bytes()
@@ -523,7 +525,7 @@ def load_artefact(
             raise ArtefactError(f"{where} {f.detail}{hint}", "version") from None
         raise ArtefactError(f"{where} is {f.reason} ({f.detail}){hint}", f.reason) from None
 
-    if header["kind"] != kind:
+    if kind is not None and header["kind"] != kind:
         raise ArtefactError(
             f"{where} holds a {_fmt_value(header['kind'])} artefact, not {_fmt_value(kind)}{hint}",
             "mismatch",

@@ -96,8 +96,10 @@ from limb.muscleset import MuscleSet
 
 if TYPE_CHECKING:  # pragma: no cover
     from limb.ankle.params import AnkleParams
+    from limb.artefact import Artefact
 
-__all__ = ["DEFAULT_CHANNELS", "EmgModel", "HILL_MODELS", "KIND", "load_emg_model"]
+__all__ = ["DEFAULT_CHANNELS", "EmgModel", "HILL_MODELS", "KIND", "emg_model_from_artefact",
+           "load_emg_model"]
 
 FloatArray = NDArray[np.float64]
 
@@ -512,6 +514,10 @@ class EmgModel:
                    emg_max=tuple(float(v) for v in meta.get("emg_max", ())))
 
 
+REBUILD = "write it with 'limb emg calibrate ... -o emg_model.json'"
+"""How to write an ``emg_model.json`` (the end of :func:`load_emg_model`'s errors)."""
+
+
 def load_emg_model(path: str | Path) -> EmgModel:
     """Read an ``emg_model.json`` (:meth:`EmgModel.save`; schema 1 or 2).
 
@@ -521,10 +527,25 @@ def load_emg_model(path: str | Path) -> EmgModel:
         message names the fix).
     """
     from limb.artefact import load_artefact
+
+    return emg_model_from_artefact(load_artefact(path, KIND, rebuild_hint=REBUILD), path)
+
+
+def emg_model_from_artefact(art: Artefact, path: str | Path) -> EmgModel:
+    """The :class:`EmgModel` of an artefact of kind :data:`KIND` already loaded from ``path``
+    (:func:`limb.artefact.load_artefact`; e.g. with ``kind=None``, by a caller that accepts
+    several kinds from one read of the file).
+
+    Raises
+    ------
+    ArtefactError : another kind, a newer schema, malformed contents (the message names the
+        fix).
+    """
     from limb.errors import ArtefactError
 
-    art = load_artefact(path, KIND, rebuild_hint="write it with 'limb emg calibrate ... -o "
-                                                  "emg_model.json'")
+    if art.kind != KIND:
+        raise ArtefactError(f"artefact '{path}' holds a {art.kind!r} artefact, not {KIND!r}; "
+                            f"{REBUILD}", "mismatch")
     schema = art.meta.get("schema", 1)
     if not (isinstance(schema, int) and 1 <= schema <= SCHEMA):
         raise ArtefactError(f"{KIND} artefact '{path}' has schema {schema!r}; this limb reads "

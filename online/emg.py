@@ -51,12 +51,37 @@ from limb.layout import Bundle, array_field, scalar_field
 from limb.thelen import thelen_max_force
 from online.jit import kernel_jit
 
-__all__ = ["EA_LEN", "EmgArrays", "MODES", "apply_targets", "emg_step", "force_activations"]
+__all__ = ["EA_LEN", "EmgArrays", "MODES", "NOT_PER_TICK", "apply_targets", "check_options",
+           "emg_step", "force_activations"]
 
 FloatArray = NDArray[np.float64]
 
 MODES = ("hybrid", "assisted")
 """The EMG-informed modes (module documentation)."""
+
+NOT_PER_TICK = ("a {} EMG model integrates its fibre states over whole trials: run them "
+                "(Session.run, estimate_trial, limb estimate --emg-model), or per tick use "
+                "online.session.AnkleHill with solver='fusion'")
+"""The one-line refusal of a model's per-tick envelopes (``.format(model.hill)``; a
+``qiu2024`` model: :meth:`online.estimator.ForceEstimator.step`, ``limb stream``)."""
+
+
+def check_options(mode: str, weight: float, band: float = 0.25) -> None:
+    """Refuse an EMG-informed mode's options (what :meth:`EmgArrays.build` checks, for a
+    caller that wants the refusal before any other work).
+
+    Raises
+    ------
+    OptionError : an unknown mode, a negative or non-finite weight, a band outside [0, 1].
+    """
+    if mode not in MODES:
+        raise OptionError(f"EMG mode {mode!r}; choose {', '.join(MODES)}")
+    if not (weight >= 0 and math.isfinite(weight)):
+        raise OptionError(f"--emg-weight {weight!r} must be >= 0 (0: the targets do "
+                          "nothing)")
+    if not (0.0 <= band <= 1.0):
+        raise OptionError(f"EMG band {band!r} must lie in [0, 1] (a fraction of the EMG "
+                          "activation)")
 
 EA_LEN = 10
 # ea: alpha, beta1, beta2, shape A, delay samples, mode (0 off, 1 hybrid, 2 assisted), weight,
@@ -96,14 +121,7 @@ class EmgArrays(Bundle):
         OptionError : an unknown mode, a negative weight or a band outside [0, 1].
         UnknownNameError : a muscle of the EMG model that the limb model lacks.
         """
-        if mode not in MODES:
-            raise OptionError(f"EMG mode {mode!r}; choose {', '.join(MODES)}")
-        if not (weight >= 0 and math.isfinite(weight)):
-            raise OptionError(f"--emg-weight {weight!r} must be >= 0 (0: the targets do "
-                              "nothing)")
-        if not (0.0 <= band <= 1.0):
-            raise OptionError(f"EMG band {band!r} must lie in [0, 1] (a fraction of the EMG "
-                              "activation)")
+        check_options(mode, weight, band)
         ms = model.muscles  # type: ignore[attr-defined]
         for n in ms:
             if n not in muscle_names:  # an EMG model made for another limb model

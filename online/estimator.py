@@ -57,7 +57,7 @@ from limb.model import LimbModel
 from limb.paths import MusclePaths
 from online import kernel
 from online.batch import run_batch
-from online.emg import EmgArrays, apply_targets, emg_step
+from online.emg import NOT_PER_TICK, EmgArrays, apply_targets, emg_step
 from online.engine import TickEngine
 from online.objective import Objective, ObjectiveArrays, muscle_limits
 from online.patella import no_links, patellar_links
@@ -81,11 +81,6 @@ FloatArray = NDArray[np.float64]
 
 _STATUS_FLAGS: dict[int, int] = {Status.SOLVED: 0, Status.INFEASIBLE: FLAG_INFEASIBLE,
                                   Status.FAILED: FLAG_SOLVER, Status.CAPPED: FLAG_CAPPED}
-
-
-_NOT_PER_TICK = ("a {} EMG model integrates its fibre states over whole trials: run them "
-                 "(Session.run, estimate_trial, limb estimate --emg-model), or per tick use "
-                 "online.session.AnkleHill with solver='fusion'")
 
 
 def _f64(x: ArrayLike) -> FloatArray:
@@ -332,7 +327,7 @@ class ForceEstimator:
         eg = emg_given = False
         if emg is not None and self.emg_model is not None:
             if not self.emg_model.per_tick:
-                raise OptionError(_NOT_PER_TICK.format(self.emg_model.hill))
+                raise OptionError(NOT_PER_TICK.format(self.emg_model.hill))
             ev = _f64(emg)
             ein = self.emg_arrays.emg_in
             if ev.shape != ein.shape:

@@ -64,7 +64,16 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["TrialResult", "estimate_trial", "fdm_vs_sgm", "flag_counts", "summarise_flags"]
+__all__ = ["TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm", "flag_counts",
+           "summarise_flags"]
+
+
+def emg_solver(solver: str) -> str:
+    """The solver an EMG-informed trial runs (``limb estimate --emg-model``, the cohort's
+    ``emg_model.json`` rows): the default closed form becomes ``dual`` (the EMG modes need a
+    bounded solver); any other name as given (an unbounded one is refused by the estimator).
+    """
+    return "dual" if solver == "closed-form" else solver
 
 
 def flag_counts(flags: NDArray[np.int64]) -> dict[str, int]:

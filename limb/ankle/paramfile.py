@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from limb.ankle.geometry import AnkleGeometry
 from limb.ankle.params import ActivationParams, AnkleParams, HillConstants, MuscleParams
-from limb.artefact import load_artefact, save_artefact
+from limb.artefact import Artefact, load_artefact, save_artefact
 from limb.errors import ArtefactError
 
 KIND = "ankle-params"
@@ -70,7 +70,18 @@ def save_params(path: str | Path, params: AnkleParams, geometry: AnkleGeometry,
 
 def load_params(path: str | Path) -> tuple[AnkleParams, AnkleGeometry, dict[str, Any]]:
     """``(params, geometry, info)`` from a parameter artefact; raises :class:`ArtefactError`."""
-    art = load_artefact(path, KIND, rebuild_hint=REBUILD)
+    return params_from_artefact(load_artefact(path, KIND, rebuild_hint=REBUILD), path)
+
+
+def params_from_artefact(art: Artefact, path: str | Path
+                         ) -> tuple[AnkleParams, AnkleGeometry, dict[str, Any]]:
+    """:func:`load_params` of an artefact of kind :data:`KIND` already loaded from ``path``
+    (:func:`limb.artefact.load_artefact`; e.g. with ``kind=None``, by a caller that accepts
+    several kinds from one read of the file); raises :class:`ArtefactError` (another kind,
+    schema, malformed meta)."""
+    if art.kind != KIND:
+        raise ArtefactError(f"artefact '{path}' holds a {art.kind!r} artefact, not {KIND!r}; "
+                            f"{REBUILD}", "mismatch")
     meta = art.meta
     if meta.get("schema") != SCHEMA:
         raise ArtefactError(f"{KIND} artefact '{path}' has schema {meta.get('schema')!r}; this "

@@ -3,7 +3,8 @@
 A manifest (CSV, one row per trial) lists subjects and trials; each subject's model and table
 are built once, through the artefact cache and its file lock (:mod:`offline_tables.cache`), and
 its trials fan out as Dask tasks. A trial runs exactly what ``limb estimate`` runs
-(:func:`online.trial.estimate_trial`), so its rows equal that command's on the same files.
+(:func:`online.trial.estimate_trial`), so its rows equal that command's on the same files
+(with an ``emg_model.json``: ``limb estimate --emg --emg-model [--mode] [--emg-weight]``).
 
 Manifest columns (header row; paths relative to the manifest's folder)
 
@@ -15,7 +16,15 @@ column         meaning
 ``kinematics`` the coordinates (``.mot``/``.sto``/``.csv``), as ``limb estimate``
 ``loads``      the foot loads (optional)
 ``emg``        EMG envelopes on any time base (optional; needs ``emg_model``)
-``emg_model``  an ankle parameter file (``limb ankle identify``): the fusion solver's targets
+``emg_model``  the EMG model file, either kind, told apart by the file's own artefact kind
+               (:mod:`limb.app.emgfile`): an ankle parameter file (``limb ankle identify``:
+               its Hill forces the fusion solver's targets) or an ``emg_model.json``
+               (``limb emg calibrate``, ``limb emg from-ankle``: the EMG-informed modes,
+               the trial run as ``limb estimate --emg --emg-model``; the solver ``dual``
+               when ``--solver`` is the default closed form)
+``mode``       ``hybrid`` (empty: the default) or ``assisted``: an ``emg_model.json``'s
+               EMG-informed mode (as ``limb estimate --mode``; optional)
+``emg_weight`` the hybrid targets' weight (empty: 1; as ``limb estimate --emg-weight``)
 ``model``      the subject's model folder, or empty / ``default`` (the shipped limb)
 ``static``     a static marker trial (``.trc``/``.c3d``) to scale gait2392 to the subject
                (instead of ``model``; the scaled model is cached, built once)
@@ -27,7 +36,10 @@ Results (``-o results/``)
 - ``forces/<subject>__<trial>.parquet``: one Parquet dataset (read it with
   ``pyarrow.dataset.dataset("results/forces")``): per sample ``subject``, ``trial``, ``time``
   and the columns of ``limb estimate`` (``<muscle>_force_N``, the knee columns,
-  ``tau_*``, ``residual_*``, the pelvis loads (NaN for a fixed base), ``flags``);
+  ``tau_*``, ``residual_*``, the pelvis loads (NaN for a fixed base), ``flags``); a trial with
+  an ``emg_model.json`` adds that command's ``<muscle>_emg_activation`` (and, ``qiu2024``,
+  ``<muscle>_emg_force_N``) columns, which a dataset read takes from its first file's schema
+  (give ``schema=`` to see them in a mixed cohort);
 - ``status/<subject>__<trial>.json``: per trial ``ok`` or ``failed`` with the error line, the
   inputs' hash, the time; a re-run skips trials whose status is ``ok`` with the same inputs;
 - ``summary.csv``: per trial the status, samples, peaks and means of every force, flag counts;
@@ -63,7 +75,8 @@ __all__ = ["COLUMNS", "CohortOptions", "CohortReport", "SubjectSpec", "TrialSpec
            "read_manifest", "run_cohort", "run_subject", "run_trial", "trial_key"]
 
 COLUMNS: Final[tuple[str, ...]] = ("subject", "trial", "kinematics", "loads", "emg",
-                                   "emg_model", "model", "static", "mass_kg")
+                                   "emg_model", "mode", "emg_weight", "model", "static",
+                                   "mass_kg")
 _ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 SUBJECT_MODEL_REVISION: Final[int] = 1
 """Bumped when the scaling of a static trial changes (cached subject models are rebuilt)."""
@@ -83,7 +96,9 @@ class SubjectSpec:
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One trial of the manifest (absolute paths; ``None`` where absent)."""
+    """One trial of the manifest (absolute paths; ``None`` where absent). ``mode``,
+    ``emg_weight``: an ``emg_model.json``'s EMG-informed mode and weight as given (``None``:
+    the defaults, ``hybrid`` and 1)."""
 
     subject: str
     trial: str
@@ -91,6 +106,8 @@ class TrialSpec:
     loads: str | None = None
     emg: str | None = None
     emg_model: str | None = None
+    mode: str | None = None
+    emg_weight: float | None = None
 
     @property
     def stem(self) -> str:
@@ -126,7 +143,7 @@ def read_manifest(path: str | Path) -> tuple[list[SubjectSpec], list[TrialSpec]]
         if need not in head:
             raise DataFileError(f"{p}: no {need!r} column; the manifest needs subject, "
                                 "trial, kinematics (and optionally loads, emg, emg_model, "
-                                "model, static, mass_kg)")
+                                "mode, emg_weight, model, static, mass_kg)")
     base = p.resolve().parent
 
     def path_of(v: str | None) -> str | None:
@@ -169,10 +186,42 @@ def read_manifest(path: str | Path) -> tuple[list[SubjectSpec], list[TrialSpec]]
         emg, emg_model = path_of(r.get("emg")), path_of(r.get("emg_model"))
         if bool(emg) != bool(emg_model):
             raise DataFileError(f"{where}: emg and emg_model go together (EMG envelopes and "
-                                "the ankle parameter file that reads them)")
+                                "the EMG model file that reads them: an ankle parameter file "
+                                "or an emg_model.json)")
+        mode, weight = _emg_options(r, where, emg_model)
         trials.append(TrialSpec(sid, tid, path_of(r["kinematics"]) or "",
-                                path_of(r.get("loads")), emg, emg_model))
+                                path_of(r.get("loads")), emg, emg_model, mode, weight))
     return list(subjects.values()), trials
+
+
+def _emg_options(r: Mapping[str, str], where: str, emg_model: str | None
+                 ) -> tuple[str | None, float | None]:
+    """A row's ``mode`` and ``emg_weight`` (``None`` where empty), checked."""
+    from limb.app.commands.args import EMG_MODES
+
+    mode = r.get("mode", "") or None
+    text = r.get("emg_weight", "")
+    weight = None
+    if text:
+        try:
+            weight = float(text)
+        except ValueError:
+            weight = math.nan
+        if not (math.isfinite(weight) and weight >= 0):
+            raise DataFileError(f"{where}: emg_weight {text!r} must be a number >= 0 (the "
+                                "hybrid targets' weight, as limb estimate --emg-weight; empty: "
+                                "1)")
+    if mode is not None and mode not in EMG_MODES:
+        raise DataFileError(f"{where}: mode {mode!r} must be {' or '.join(EMG_MODES)} (an "
+                            "emg_model.json's EMG-informed mode, as limb estimate --mode; "
+                            "empty: hybrid)")
+    if (mode is not None or weight is not None) and emg_model is None:
+        given = " and ".join(k for k, v in (("mode", mode), ("emg_weight", weight))
+                             if v is not None)
+        raise DataFileError(f"{where}: {given} without emg_model; the EMG-informed modes need "
+                            "emg and an emg_model.json (limb emg calibrate or limb emg "
+                            f"from-ankle): give them, or leave {given} empty")
+    return mode, weight
 
 
 # ----------------------------------------------------------------------------- options
@@ -312,10 +361,14 @@ def trial_key(trial: TrialSpec, subject: SubjectSpec, options: CohortOptions) ->
     from limb.artefact import canonical_hash
 
     files = {k: _sha(getattr(trial, k)) for k in ("kinematics", "loads", "emg", "emg_model")}
-    return hashlib.sha256(canonical_hash({
+    what: dict[str, Any] = {
         "files": files, "model": subject.model, "model_files": _model_hash(subject.model),
         "static": _sha(subject.static), "mass_kg": subject.mass_kg,
-        "options": asdict(options), "limb": __version__}).encode()).hexdigest()
+        "options": asdict(options), "limb": __version__}
+    if trial.mode is not None or trial.emg_weight is not None:
+        # (only when given: the keys of rows without them stay what they were)
+        what["emg_options"] = {"mode": trial.mode, "emg_weight": trial.emg_weight}
+    return hashlib.sha256(canonical_hash(what).encode()).hexdigest()
 
 
 def _model_hash(folder: str | None) -> str:
@@ -344,9 +397,34 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
                               solver=options.solver, dynamic=options.dynamic,
                               cutoff_hz=cutoff, table_text=subject.table_path,
                               source=trial.kinematics)
-    # EMG: the ankle model's Hill forces (its envelopes resampled onto the kinematics) as the
-    # fusion solver's targets
-    from limb.ankle.paramfile import load_params
+    from limb.app.emgfile import load_emg_file
+
+    f = load_emg_file(trial.emg_model, "manifest column emg_model")  # type: ignore[arg-type]
+    if f.emg_model is not None:
+        # an emg_model.json: what 'limb estimate --emg --emg-model [--mode] [--emg-weight]'
+        # runs, through the same function
+        from limb.app.commands.args import EMG_MODE_DEFAULT, EMG_WEIGHT_DEFAULT
+        from online.trial import emg_solver
+
+        return estimate_trial(kin, loads, model_dir=subject.model_dir, table=table,
+                              solver=emg_solver(options.solver), dynamic=options.dynamic,
+                              cutoff_hz=cutoff, table_text=subject.table_path,
+                              source=trial.kinematics, emg=read_table(trial.emg),
+                              emg_model=f.emg_model,
+                              emg_mode=trial.mode if trial.mode is not None
+                              else EMG_MODE_DEFAULT,
+                              emg_weight=trial.emg_weight if trial.emg_weight is not None
+                              else EMG_WEIGHT_DEFAULT)
+    if trial.mode is not None or trial.emg_weight is not None:
+        given = " and ".join(k for k, v in (("mode", trial.mode),
+                                            ("emg_weight", trial.emg_weight)) if v is not None)
+        raise DataFileError(f"{given} of trial {trial.trial!r}: its emg_model "
+                            f"'{trial.emg_model}' is an ankle parameter file ({f.kind!r}), "
+                            "whose Hill forces are the fusion solver's targets (no "
+                            "EMG-informed mode); leave them empty, or give an emg_model.json "
+                            "(limb emg calibrate or limb emg from-ankle)")
+    # an ankle parameter file: the ankle model's Hill forces (its envelopes resampled onto the
+    # kinematics) as the fusion solver's targets
     from limb.ankle.predictor import AnklePredictor
     from limb.model import LimbModel
     from limb.trial import prepare_trial
@@ -355,9 +433,8 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
 
     leg = LimbModel(subject.model_dir)
     prep = prepare_trial(kin, loads, leg, dynamic=options.dynamic, cutoff_hz=cutoff)
-    params, geometry, _ = load_params(trial.emg_model)  # type: ignore[arg-type]
     rate = 1.0 / float(np.median(np.diff(prep.time)))
-    hill = AnkleHill(AnklePredictor(params, geometry, rate))
+    hill = AnkleHill(AnklePredictor(f.params, f.geometry, rate))  # type: ignore[arg-type]
     e = read_table(trial.emg)
     missing = [mu for mu in hill.muscles if not e.has(mu)]
     if missing:

@@ -2,7 +2,8 @@
 
 Two roles, each an LSL program:
 
-- :func:`run_stream` (``limb stream --in NAME --out NAME``): an inlet of joint angles (or
+- :func:`run_stream` (``limb stream --in NAME --out NAME [--emg-model M [--mode hybrid|assisted]
+  [--emg-weight W]]``): an inlet of joint angles (or
   markers, solved per sample by :class:`online.ik.MarkerIK`), the foot load and EMG, one
   :class:`online.session.Session` tick per input sample, and an outlet of muscle forces, knee
   forces, flags and alarms at the input's rate. Every input sample is answered once, in order.
@@ -21,9 +22,29 @@ OpenSim name (``knee_angle_r``)
                                            ``m``); used when no coordinate channel is present
 ``force_vx/vy/vz``, ``force_px/py/pz``,    the foot load in the world (pelvis) frame [N], [m],
 ``torque_x/y/z``                           [N m]; absent: zero
-type ``EMG``, label = a muscle of the      the EMG envelope of that muscle (``--emg-model``:
-EMG model                                  an ankle parameter file of ``limb ankle identify``)
+type ``EMG``, label = a channel of the     the EMG envelope of that channel (or label
+EMG model (``emg_<name>`` too)             ``emg_<name>``); the names the ``--emg-model``
+                                           reads: an ankle parameter file's muscles
+                                           (``tib_ant_r``, ``soleus_r``, ``med_gas_r``,
+                                           ``lat_gas_r``), an ``emg_model.json``'s channels
+                                           (``EmgModel.channels``, e.g. walk36's nine)
 ========================================  ====================================================
+
+The EMG model (``--emg-model``), one of two kinds told apart by the file's own artefact kind
+(:mod:`limb.app.emgfile`, read once):
+
+- an ankle parameter file (``limb ankle identify``): the 2024 paper's ankle model
+  (:class:`online.session.AnkleHill`) gives its four muscles' Hill forces each tick, the soft
+  targets of the ``fusion`` solver;
+- an ``emg_model.json`` (``limb emg calibrate``, ``limb emg from-ankle``): the EMG-informed
+  modes of ``limb estimate --emg --emg-model`` per tick (``--mode hybrid|assisted``,
+  ``--emg-weight W``; a bounded solver, ``dual`` by default): each sample's envelopes fill the
+  :class:`online.session.Session`'s EMG buffer, its activation dynamics, targets and the dual
+  QP run in the one compiled tick at the input's nominal rate (the envelopes normalised, or
+  divided by the model's ``emg_max``; NaN held, saturated or clipped envelopes flagged
+  ``emg``, 512). A ``qiu2024`` model (``limb emg from-ankle``) integrates its fibre states
+  over whole trials and is refused at start-up, before any stream is opened (per tick, give
+  its ankle parameter file: the fusion solver).
 
 Output channels (``cf_double64``): ``<muscle>_force_N``, the knee columns
 (:data:`online.knee.KNEE_COLUMNS`), ``flags``, ``alarm_level``, ``alarm_reasons``,
@@ -45,18 +66,21 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from limb.errors import DataFileError, InputError
 
+if TYPE_CHECKING:  # pragma: no cover
+    from limb.app.emgfile import EmgFile
+
 FloatArray = NDArray[np.float64]
 
 __all__ = ["LOAD_CHANNELS", "LOCAL_CONFIG", "InputLayout", "ReplayTrial", "StreamReport",
            "input_layout", "lsl", "output_channels", "read_replay", "run_replay",
-           "run_stream", "stream_info"]
+           "run_stream", "stream_emg", "stream_info"]
 
 LOAD_CHANNELS: Final[tuple[str, ...]] = (
     "force_vx", "force_vy", "force_vz", "force_px", "force_py", "force_pz",
@@ -127,12 +151,17 @@ def _channels(info: Any) -> list[tuple[str, str, str]]:
 
 def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence[str],
                  markers: Sequence[str] = (), emg_muscles: Sequence[str] = (),
-                 where: str = "input stream") -> InputLayout:
+                 where: str = "input stream", *, emg_what: str = "the EMG model"
+                 ) -> InputLayout:
     """The :class:`InputLayout` of an input stream's ``(label, unit, type)`` channels.
+
+    ``emg_muscles``: the EMG channels the EMG model reads (an ankle parameter file's muscles,
+    an ``emg_model.json``'s channels), each a channel labelled with its name or
+    ``emg_<name>``; ``emg_what`` names that model in a refusal.
 
     Raises
     ------
-    DataFileError : a coordinate, the markers or an EMG muscle missing; an unknown unit.
+    DataFileError : a coordinate, the markers or an EMG channel missing; an unknown unit.
     """
     from limb.conventions import OPENSIM_COORDINATES
 
@@ -177,8 +206,10 @@ def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence
     for m in emg_muscles:
         i = index.get(m, index.get(f"emg_{m}", -1))
         if i < 0:
-            raise DataFileError(f"{where}: no EMG channel for muscle {m!r} of the EMG model "
-                                f"(label {m!r}); its channels are: {', '.join(labels)}")
+            raise DataFileError(f"{where}: no EMG channel {m!r} of {emg_what} (label {m!r} or "
+                                f"'emg_{m}'; it reads {', '.join(emg_muscles)}); the stream's "
+                                f"channels are: {', '.join(labels)}; label its EMG channels "
+                                "with those names, or give an EMG model of its channels")
         emg_cols.append(i)
     return InputLayout(np.array(q_cols, dtype=np.intp), np.array(q_scale, dtype=float),
                        np.array(mcols, dtype=np.intp).reshape(-1, 3), mscale,
@@ -225,6 +256,59 @@ def _resolve(pylsl: Any, name: str, timeout: float) -> Any:
 
 
 # ----------------------------------------------------------------------------- the stream
+def stream_emg(path: str | EmgFile | None, mode: str | None = None,
+               weight: float | None = None) -> tuple[EmgFile | None, str, float]:
+    """The EMG model file of ``limb stream --emg-model`` (:func:`limb.app.emgfile.
+    load_emg_file`: an ankle parameter file or an ``emg_model.json``, by its own kind; a
+    path, read once, or the file as read), checked before any LSL work, with the
+    EMG-informed mode and weight it runs (``None``: ``hybrid``, 1).
+
+    Returns
+    -------
+    ``(file or None, mode, weight)``.
+
+    Raises
+    ------
+    OptionError : ``mode``/``weight`` without an ``emg_model.json`` (no file, or an ankle
+        parameter file: the fusion solver has neither); a bad mode or weight; a ``qiu2024``
+        model (its fibre states are integrated over whole trials, not per tick).
+    ArtefactError : a file of another kind, or damaged.
+    """
+    from limb.app.commands.args import EMG_MODE_DEFAULT, EMG_WEIGHT_DEFAULT
+    from limb.errors import OptionError
+
+    given = ([f"--mode {mode}"] if mode is not None else []) + \
+        ([f"--emg-weight {weight:g}"] if weight is not None else [])
+    fix = ("give --emg-model an emg_model.json ('limb emg calibrate' or 'limb emg "
+           f"from-ankle'), or drop {' and '.join(given)}")
+    if path is None:
+        if given:
+            raise OptionError(f"{' and '.join(given)}: the EMG-informed modes need an "
+                              f"emg_model.json; {fix}")
+        return None, EMG_MODE_DEFAULT, EMG_WEIGHT_DEFAULT
+    from limb.app.emgfile import EmgFile, load_emg_file
+
+    f = path if isinstance(path, EmgFile) else load_emg_file(path, "--emg-model")
+    path = f.path
+    if f.emg_model is None:
+        if given:
+            raise OptionError(f"{' and '.join(given)}: --emg-model '{path}' is an ankle "
+                              f"parameter file ({f.kind!r}), whose Hill forces are the "
+                              f"fusion solver's targets (no EMG-informed mode); {fix}")
+        return f, EMG_MODE_DEFAULT, EMG_WEIGHT_DEFAULT
+    from online.emg import NOT_PER_TICK, check_options
+
+    if not f.emg_model.per_tick:
+        raise OptionError(f"--emg-model '{path}': {NOT_PER_TICK.format(f.emg_model.hill)}; "
+                          "limb stream runs per tick: give it the ankle parameter file of "
+                          "'limb ankle identify' (the fusion solver) or an emg_model.json of "
+                          "'limb emg calibrate'")
+    m = EMG_MODE_DEFAULT if mode is None else mode
+    w = EMG_WEIGHT_DEFAULT if weight is None else float(weight)
+    check_options(m, w)
+    return f, m, w
+
+
 @dataclass
 class StreamReport:
     """What :func:`run_stream` / :func:`run_replay` did.
@@ -252,7 +336,8 @@ class StreamReport:
 
 def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
                table: Any = None, table_text: str = "none", solver: str | None = None,
-               emg_model: str | None = None, profile: str | None = None,
+               emg_model: str | EmgFile | None = None, emg_mode: str | None = None,
+               emg_weight: float | None = None, profile: str | None = None,
                local: bool = False, wait_s: float = 30.0, idle_s: float = 30.0,
                samples: int = 0, duration_s: float = 0.0,
                say: Callable[[str], None] = print) -> StreamReport:
@@ -263,9 +348,17 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     ----------
     model_dir : the model folder (default: the shipped limb); table : a loaded
         :class:`online.table.CoefficientTable` or ``None``; solver : a solver name
-        (default closed form, ``fusion`` with an EMG model).
-    emg_model : an ankle parameter file (``limb ankle identify``): its muscles' forces from
-        the EMG channels become the ``fusion`` solver's targets.
+        (default closed form; ``fusion`` with an ankle parameter file, ``dual`` with an
+        ``emg_model.json``).
+    emg_model : an EMG model file (its path, or as :func:`stream_emg` read it), told apart
+        by its own kind (:func:`limb.app.emgfile.load_emg_file`): an ankle parameter file
+        (``limb ankle identify``: its muscles' forces from the EMG channels become the
+        ``fusion`` solver's targets) or an
+        ``emg_model.json`` (``limb emg calibrate``, ``limb emg from-ankle``: the EMG-informed
+        modes per tick, the channels' envelopes into the :class:`online.session.Session`).
+    emg_mode, emg_weight : the EMG-informed mode (``hybrid``, ``assisted``) and the hybrid
+        targets' weight of an ``emg_model.json`` (``None``: ``hybrid``, 1, as ``limb
+        estimate``); refused with an ankle parameter file or without ``emg_model``.
     profile : a patient profile (:mod:`online.monitor`): alarms in the output.
     local : LSL on this machine only.
     wait_s : how long to wait for the input stream, and for a consumer of the output [s].
@@ -274,22 +367,29 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
 
     Raises
     ------
-    DependencyError : pylsl missing. InputError : no such input stream in ``wait_s``.
-    DataFileError : input channels that do not give the coordinates (or markers).
+    DependencyError : pylsl missing. InputError : no such input stream in ``wait_s``; an
+        ``emg_model.json`` with an input stream of no nominal rate.
+    OptionError : ``emg_mode``/``emg_weight`` without an ``emg_model.json``, or bad; a
+        ``qiu2024`` EMG model (whole trials only: refused before any stream is opened).
+    ArtefactError : an EMG model file of another kind (or damaged).
+    DataFileError : input channels that do not give the coordinates (or markers), or lack
+        one of the EMG model's channels.
     """
     import limb
     from limb.model import LimbModel
     from online.monitor import Monitor, load_profile
     from online.session import AnkleHill, Session
 
+    # the EMG model file first: its refusals come before any LSL work
+    emg_file, mode, weight = stream_emg(emg_model, emg_mode, emg_weight)
     pylsl = lsl(local)
     model = LimbModel(model_dir)
     hill = None
     params = geometry = None
-    if emg_model:
-        from limb.ankle.paramfile import load_params
-
-        params, geometry, _ = load_params(emg_model)
+    if emg_file is not None and emg_file.fusion:
+        params, geometry = emg_file.params, emg_file.geometry
+    emg_m = emg_file.emg_model if emg_file is not None else None
+    emg_path = emg_file.path if emg_file is not None else None
     monitor = Monitor(load_profile(profile)) if profile else None
 
     info = _resolve(pylsl, in_name, wait_s)
@@ -298,7 +398,15 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
         from limb.ankle.predictor import AnklePredictor
 
         hill = AnkleHill(AnklePredictor(params, geometry, rate if rate > 0 else 100.0))
-    session = Session(model, table, solver=solver, hill=hill, monitor=monitor)
+    if emg_m is not None:
+        if not rate > 0:
+            raise InputError(f"input stream {in_name!r} has no nominal rate (irregular, "
+                             f"{rate:g} Hz); the EMG model's activation dynamics need the "
+                             "envelopes' rate: give the stream its nominal rate")
+        session = Session(model, table, solver=solver, monitor=monitor, emg_model=emg_m,
+                          emg_mode=mode, emg_weight=weight, rate_hz=rate)
+    else:
+        session = Session(model, table, solver=solver, hill=hill, monitor=monitor)
     inlet = pylsl.StreamInlet(info, max_buflen=360, recover=True,
                               processing_flags=pylsl.proc_clocksync, as_numpy=True)
     full = inlet.info(timeout=wait_s)
@@ -313,8 +421,16 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
         ms_names = tuple(mk.name for mk in marker_set.markers)
     except LimbError:  # a model folder without a marker set: coordinate channels only
         marker_set, ms_names = None, ()
-    layout = input_layout(_channels(full), model.coordinates, ms_names,
-                          hill.muscles if hill is not None else (), f"input stream {in_name!r}")
+    emg_names: tuple[str, ...] = ()
+    emg_what = "the EMG model"
+    if hill is not None:
+        emg_names = hill.muscles
+        emg_what = f"the ankle parameter file '{emg_path}'"
+    elif emg_m is not None:
+        emg_names = emg_m.channels
+        emg_what = f"the EMG model '{emg_path}'"
+    layout = input_layout(_channels(full), model.coordinates, ms_names, emg_names,
+                          f"input stream {in_name!r}", emg_what=emg_what)
     ik = None
     marker_cols = layout.marker_cols
     if marker_cols.size and marker_set is not None:
@@ -327,7 +443,9 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     chans = output_channels(names)
     meta = {"version": limb.__version__, "input": in_name, "model": model_dir or "default limb",
             "table": table_text, "solver": session.estimator.solver_name,
-            "profile": profile or "none", "emg_model": emg_model or "none",
+            "profile": profile or "none", "emg_model": emg_path or "none",
+            **({"emg_mode": f"{mode} (emg-weight {weight:g}), channels "
+                            f"{', '.join(emg_m.channels)}"} if emg_m is not None else {}),
             "clock": "timestamp = local clock at push; input_timestamp_s = the input's, "
                      "clock-corrected (LSL proc_clocksync)"}
     out_info = stream_info(pylsl, out_name, "MuscleForces", chans, rate,
@@ -337,6 +455,8 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     buf = np.zeros(len(chans))
     s = session.sample()
     session.tick(s)  # warm up: the first tick loads the compiled code
+    if emg_m is not None:
+        session.estimator.emg_arrays.reset()  # the first real envelope starts at steady state
     if monitor is not None:
         monitor.reset()
     say(f"limb stream: {in_name} ({full.channel_count()} channels, {rate:g} Hz) -> {out_name} "
@@ -353,6 +473,9 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     lc = np.where(has_load, load_cols, 0)
     load = np.zeros(9)
     emg = np.zeros(layout.emg_cols.size) if layout.emg_cols.size else None
+    emg_cols = layout.emg_cols
+    # an emg_model.json: the own sample's emg *is* the compiled tick's buffer (filled in place)
+    tick_emg = s.emg if emg_m is not None else None
     t_start = time.monotonic()
     last_input = t_start
     local_clock = pylsl.local_clock
@@ -380,8 +503,10 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
             s.force[:] = load[0:3]
             s.point[:] = load[3:6]
             s.moment[:] = load[6:9]
-            if emg is not None:
-                np.take(x, layout.emg_cols, out=emg)
+            if tick_emg is not None:
+                np.take(x, emg_cols, out=tick_emg)
+            elif emg is not None:
+                np.take(x, emg_cols, out=emg)
                 s.emg = emg
             s.time = float(ts)
             r = session.tick(s)

@@ -3,12 +3,31 @@
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Final
 
 from limb.errors import OptionError
 
 if TYPE_CHECKING:
     from limb.markers import Measurement
+
+EMG_MODES: Final[tuple[str, ...]] = ("hybrid", "assisted")
+"""The EMG-informed modes (:data:`online.emg.MODES`, spelled here so that building the parser
+imports no kernels; a test checks they agree)."""
+EMG_MODE_DEFAULT: Final[str] = "hybrid"
+EMG_WEIGHT_DEFAULT: Final[float] = 1.0
+
+
+def emg_mode_arguments(parser: Any, *, unset: bool = False) -> None:
+    """``--mode hybrid|assisted`` and ``--emg-weight W``, as ``limb estimate`` has them (the
+    same names, help and defaults: :data:`EMG_MODE_DEFAULT`, :data:`EMG_WEIGHT_DEFAULT`).
+    ``unset``: the parsed value is ``None`` when the option is not given (a command that
+    refuses them where they do not apply resolves ``None`` to the defaults itself)."""
+    parser.add_argument("--mode", choices=EMG_MODES, default=None if unset else EMG_MODE_DEFAULT,
+                        help=f"EMG-informed mode (default {EMG_MODE_DEFAULT})")
+    parser.add_argument("--emg-weight", type=float,
+                        default=None if unset else EMG_WEIGHT_DEFAULT, metavar="W",
+                        help="hybrid: the targets' weight relative to each muscle's own "
+                             f"(default {EMG_WEIGHT_DEFAULT:g})")
 
 
 def lock_argument(text: str) -> tuple[str, float]:

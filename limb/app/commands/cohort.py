@@ -3,7 +3,10 @@
     limb cohort run manifest.csv -o results/ [--scheduler local|processes|tcp://HOST:PORT]
         [--workers N] [--table default|quick|none|FILE] [--solver S] [--dynamic]
 
-The manifest and the results are described in :mod:`limb.app.cohort`.
+The manifest and the results are described in :mod:`limb.app.cohort`; its ``emg_model`` column
+takes an ankle parameter file (``limb ankle identify``: the fusion solver) or an
+``emg_model.json`` (``limb emg calibrate``, ``limb emg from-ankle``: the EMG-informed modes of
+``limb estimate --emg --emg-model``, with the optional ``mode`` and ``emg_weight`` columns).
 """
 
 from __future__ import annotations
@@ -21,7 +24,10 @@ def register(subparsers: Any) -> None:
     sub = p.add_subparsers(dest="cohort_command", metavar="COMMAND")
     r = sub.add_parser("run", help="run every trial of a manifest",
                        description="Run every trial of a manifest (subject, trial, kinematics, "
-                                   "loads, emg, emg_model, model, static, mass_kg); write one "
+                                   "loads, emg, emg_model, mode, emg_weight, model, static, "
+                                   "mass_kg; emg_model: an ankle parameter file, the fusion "
+                                   "solver, or an emg_model.json, the EMG-informed modes as "
+                                   "limb estimate --emg-model); write one "
                                    "Parquet dataset of per-sample forces, a summary table and "
                                    "a plot per subject. A re-run skips finished trials.")
     r.add_argument("manifest", help="the manifest (.csv)")
@@ -36,7 +42,9 @@ def register(subparsers: Any) -> None:
                    help="default (each subject's cached default table, built once: minutes "
                         "per new model), quick (a coarse table, seconds), none (coefficients "
                         "computed directly) or a table file")
-    r.add_argument("--solver", default="closed-form", help="as limb estimate")
+    r.add_argument("--solver", default="closed-form",
+                   help="as limb estimate (an emg_model.json's trials: dual for the default "
+                        "closed-form)")
     r.add_argument("--dynamic", action="store_true", help="as limb estimate")
     r.add_argument("--cutoff-hz", type=float, default=6.0, help="as limb estimate")
     r.add_argument("--no-plots", action="store_true", help="no plot per subject")

@@ -45,7 +45,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from limb.app.commands.args import lock_argument
+from limb.app.commands.args import emg_mode_arguments, lock_argument
 from limb.conventions import (
     FLAGS,
     FLAGS_INFORMATIONAL,
@@ -131,10 +131,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--emg-model", metavar="JSON",
                    help="from 'limb emg calibrate', or a qiu2024 model "
                         "(EmgModel.from_ankle(...).save)")
-    p.add_argument("--mode", choices=("hybrid", "assisted"), default="hybrid",
-                   help="EMG-informed mode (default hybrid)")
-    p.add_argument("--emg-weight", type=float, default=1.0, metavar="W",
-                   help="hybrid: the targets' weight relative to each muscle's own (default 1)")
+    emg_mode_arguments(p)
     p.add_argument("--emg-band", type=float, default=0.25, metavar="B",
                    help="assisted: the activations kept within B of the EMG's (default 0.25)")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
@@ -170,7 +167,7 @@ def _run(args: argparse.Namespace) -> int:
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
     from online.objective import Objective
-    from online.trial import estimate_trial, summarise_flags
+    from online.trial import emg_solver, estimate_trial, summarise_flags
 
     objective = Objective(args.objective, args.exponent, args.physiology, args.min_activation,
                           args.locked_joints)
@@ -184,8 +181,7 @@ def _run(args: argparse.Namespace) -> int:
         emg_model = load_emg_model(args.emg_model)
         emg = read_table(args.emg)
         emg_model.channel_columns(emg.labels)
-        if args.solver == "closed-form":
-            args.solver = "dual"  # the default solver: the EMG modes need a bounded one
+        args.solver = emg_solver(args.solver)  # the EMG modes need a bounded solver
 
     if args.mass is not None and not (np.isfinite(args.mass) and args.mass > 0):
         raise InputError(f"--mass {args.mass} must be the subject's mass, a positive number "

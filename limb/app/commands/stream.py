@@ -1,7 +1,8 @@
 """``limb stream``: live forces over Lab Streaming Layer (``pip install "limb[stream]"``).
 
     limb stream --in NAME --out NAME [--model DIR] [--table T] [--solver S]
-        [--emg-model M] [--profile P] [--samples N] [--duration S] [--idle-timeout S]
+        [--emg-model M [--mode hybrid|assisted] [--emg-weight W]] [--profile P]
+        [--samples N] [--duration S] [--idle-timeout S]
     limb stream --replay trial.mot [--external-loads loads.mot] [--emg emg.sto]
         --out NAME [--rate HZ] [--samples N] [--repeat]
 
@@ -9,6 +10,12 @@ The first answers every sample of the LSL stream ``--in`` (joint angles or marke
 load, EMG) on the outlet ``--out`` (muscle forces, knee forces, flags, alarms, the input's
 time stamp) at the input's rate; the second plays a recorded trial into an outlet at its own
 rate (``--rate``: resampled), for testing without a lab. Channels: :mod:`limb.app.stream`.
+
+``--emg-model M`` takes either kind of EMG model file, told apart by the file's own kind: an
+ankle parameter file (``limb ankle identify``: the ``fusion`` solver, its Hill forces as
+targets) or an ``emg_model.json`` (``limb emg calibrate``, ``limb emg from-ankle``: the
+EMG-informed modes of ``limb estimate --emg --emg-model``, ``--mode`` and ``--emg-weight`` as
+there; a ``qiu2024`` model is refused before any stream opens: it runs over whole trials).
 ``--local`` keeps LSL on this machine (discovery on 127.0.0.1 only).
 """
 
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from limb.app.commands.args import emg_mode_arguments
 from limb.errors import InputError
 
 
@@ -34,10 +42,14 @@ def register(subparsers: Any) -> None:
                    help="coefficient table (.npz) or 'default' (cached); omitted: "
                         "coefficients computed directly (compiled)")
     p.add_argument("--solver", default=None,
-                   help="solver (default closed-form; fusion with --emg-model)")
+                   help="solver (default closed-form; fusion with an ankle parameter file, "
+                        "dual with an emg_model.json)")
     p.add_argument("--emg-model", metavar="M",
                    help="ankle parameter file (limb ankle identify): EMG-driven Hill forces as "
-                        "the fusion solver's targets")
+                        "the fusion solver's targets; or emg_model.json (limb emg calibrate, "
+                        "limb emg from-ankle): the EMG-informed modes as limb estimate "
+                        "--emg-model (told apart by the file's own kind)")
+    emg_mode_arguments(p, unset=True)
     p.add_argument("--profile", metavar="P", help="patient profile (.json): alarms")
     p.add_argument("--replay", metavar="TRIAL",
                    help="play this kinematics file (.mot/.sto/.csv) into --out instead")
@@ -99,6 +111,8 @@ def _run(args: argparse.Namespace) -> int:
             atomic_write(args.timestamps, "timestamp_s\n" + "".join(
                 f"{t:.9f}\n" for t in rep.timestamps))
         return 0
+    # the EMG model file read once, its refusals before any table is loaded or stream opened
+    emg_file, _, _ = stream.stream_emg(args.emg_model, args.mode, args.emg_weight)
     table, table_text = None, "none (coefficients computed directly)"
     if args.table:
         from limb.app.commands.estimate import table_for
@@ -106,7 +120,8 @@ def _run(args: argparse.Namespace) -> int:
         table, table_text = table_for(args.table, args.model)
     rep = stream.run_stream(args.input, args.out, model_dir=args.model, table=table,
                             table_text=table_text, solver=args.solver,
-                            emg_model=args.emg_model, profile=args.profile, local=args.local,
+                            emg_model=emg_file, emg_mode=args.mode,
+                            emg_weight=args.emg_weight, profile=args.profile, local=args.local,
                             wait_s=args.wait, idle_s=args.idle_timeout, samples=args.samples,
                             duration_s=args.duration,
                             say=lambda line: print(line, flush=True))
