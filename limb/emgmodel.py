@@ -536,6 +536,15 @@ def emg_model_from_artefact(art: Artefact, path: str | Path) -> EmgModel:
     (:func:`limb.artefact.load_artefact`; e.g. with ``kind=None``, by a caller that accepts
     several kinds from one read of the file).
 
+    Parameters
+    ----------
+    art : the loaded artefact.
+    path : the file it came from (for the messages).
+
+    Returns
+    -------
+    :class:`EmgModel`.
+
     Raises
     ------
     ArtefactError : another kind, a newer schema, malformed contents (the message names the

@@ -70,6 +70,12 @@ def check_options(mode: str, weight: float, band: float = 0.25) -> None:
     """Refuse an EMG-informed mode's options (what :meth:`EmgArrays.build` checks, for a
     caller that wants the refusal before any other work).
 
+    Parameters
+    ----------
+    mode : one of :data:`MODES`.
+    weight : the hybrid targets' weight [-], >= 0.
+    band : the assisted band [-], in [0, 1].
+
     Raises
     ------
     OptionError : an unknown mode, a negative or non-finite weight, a band outside [0, 1].

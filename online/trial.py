@@ -72,6 +72,14 @@ def emg_solver(solver: str) -> str:
     """The solver an EMG-informed trial runs (``limb estimate --emg-model``, the cohort's
     ``emg_model.json`` rows): the default closed form becomes ``dual`` (the EMG modes need a
     bounded solver); any other name as given (an unbounded one is refused by the estimator).
+
+    Parameters
+    ----------
+    solver : the solver name asked for.
+
+    Returns
+    -------
+    The solver name to run.
     """
     return "dual" if solver == "closed-form" else solver
 

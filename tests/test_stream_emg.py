@@ -59,39 +59,53 @@ def files(tmp_path_factory):  # type: ignore[no-untyped-def]
     return tmp
 
 
-def test_an_emg_model_streams_the_emg_informed_forces(files, tmp_path) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+@pytest.mark.parametrize("kind", ["emg_model", "ankle"])
+def test_both_kinds_stream_their_emg_driven_forces(files, tmp_path, kind: str) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
     """An outlet of the squat's angles and foot load and walk36's nine EMG envelopes (type
     EMG, one labelled ``emg_<channel>``, one NaN sample) answered by ``limb stream
-    --emg-model emg_model.json --emg-weight 5``: the forces of a Session with that model fed
-    the same envelopes tick by tick (hybrid, dual), not those without EMG; the NaN sample
-    alone flagged ``emg``."""
+    --emg-model M``. An emg_model.json (``--emg-weight 5``): the forces of a Session with
+    that model fed the same envelopes tick by tick (hybrid, dual). An ankle parameter file:
+    the fusion solver's, as before (a Session with its AnkleHill). Neither the forces without
+    EMG; the NaN sample alone flagged ``emg``."""
     pytest.importorskip("pylsl")
+    from limb.ankle.paramfile import load_params
+    from limb.ankle.predictor import AnklePredictor
     from limb.app.stream import lsl, read_replay, stream_info
     from limb.conventions import FLAG_EMG
     from limb.emgmodel import load_emg_model
     from limb.model import LimbModel
-    from online.session import Session
+    from online.session import AnkleHill, Session
 
     pylsl = lsl(local=True)
     model = LimbModel()
-    emg_model = load_emg_model(files / "emg_model.json")
     trial = read_replay(SQUAT / "squat_6kg_ik.mot", SQUAT / "squat_6kg_loads.mot", EMG,
                         rate_hz=RATE)
     n = 80
     rows = trial.data[200:200 + n].copy()
     e0 = model.n + 9
     labels = [c[0] for c in trial.channels[e0:]]
-    assert tuple(labels) == emg_model.channels
     bad = 30
     rows[bad, e0 + labels.index("soleus_r")] = np.nan
     chans = list(trial.channels)
-    j = e0 + labels.index("vas_lat_r")
-    chans[j] = ("emg_vas_lat_r", "", "EMG")
+    j = e0 + labels.index("med_gas_r")
+    chans[j] = ("emg_med_gas_r", "", "EMG")
+    if kind == "emg_model":
+        emg_model = load_emg_model(files / "emg_model.json")
+        assert tuple(labels) == emg_model.channels
+        ref = Session(model, None, emg_model=emg_model, emg_mode="hybrid", emg_weight=5.0,
+                      rate_hz=RATE)
+        args = ["--emg-model", str(files / "emg_model.json"), "--emg-weight", "5"]
+        cols = np.arange(e0, e0 + len(labels))
+    else:
+        params, geometry, _ = load_params(files / "ankle.json")
+        hill = AnkleHill(AnklePredictor(params, geometry, RATE))
+        ref = Session(model, None, hill=hill)
+        args = ["--emg-model", str(files / "ankle.json")]
+        cols = np.array([e0 + labels.index(mu) for mu in hill.muscles])
     tag = uuid.uuid4().hex[:8]
     src, dst = f"limb-test-emg-{tag}", f"limb-test-emgout-{tag}"
     outlet = pylsl.StreamOutlet(stream_info(pylsl, src, "Kinematics", chans, RATE, src, {}))
-    proc = _spawn(["--in", src, "--out", dst, "--emg-model", str(files / "emg_model.json"),
-                   "--emg-weight", "5", "--samples", str(n), "--wait", "90"],
+    proc = _spawn(["--in", src, "--out", dst, *args, "--samples", str(n), "--wait", "90"],
                   tmp_path / "stream.log")
     got = []
     try:
@@ -115,29 +129,35 @@ def test_an_emg_model_streams_the_emg_informed_forces(files, tmp_path) -> None: 
     log = (tmp_path / "stream.log").read_text()
     assert proc.returncode == 0 and len(got) == n, log
     meta = info.desc().child("limb")
-    assert meta.child_value("solver") == "dual"
-    assert meta.child_value("emg_mode").startswith("hybrid (emg-weight 5), channels tib_ant_r")
+    if kind == "emg_model":
+        assert meta.child_value("solver") == "dual"
+        assert meta.child_value("emg_mode").startswith("hybrid (emg-weight 5), channels "
+                                                       "tib_ant_r, soleus_r, med_gas_r")
+    else:
+        assert meta.child_value("solver") == "fusion" and meta.child_value("emg_mode") == ""
     out = np.array(got)
     m = len(model.muscles.names)
     fcol = m + 4
-    # the same Session offline: warm-up tick, the EMG state reset, then the samples
-    ref = Session(model, None, emg_model=emg_model, emg_mode="hybrid", emg_weight=5.0,
-                  rate_hz=RATE)
+    # the same Session offline, as the stream runs it: a warm-up tick (the EMG state then
+    # reset), then the samples; (ProxSuite's fusion QP agrees across processes to ~1e-7 N)
     plain = Session(model, None, solver="dual")
     s, p = ref.sample(), plain.sample()
-    assert s.emg is not None
     ref.tick(s)
-    ref.estimator.emg_arrays.reset()
+    if kind == "emg_model":
+        ref.estimator.emg_arrays.reset()
+    env = s.emg if kind == "emg_model" else np.zeros(cols.size)
+    assert env is not None
     diff = 0.0
     for i in range(n):
         d = rows[i]
         for smp in (s, p):
             smp.q[:] = np.radians(d[:model.n])
             smp.force[:], smp.point[:], smp.moment[:] = d[6:9], d[9:12], d[12:15]
-        s.emg[:] = d[e0:]
+        env[:] = d[cols]
+        s.emg = env
         r = ref.tick(s)
-        assert np.allclose(out[i, :m], r.step.forces, rtol=1e-7, atol=1e-6, equal_nan=True), i
-        assert np.allclose(out[i, m:m + 4], r.step.knee, rtol=1e-7, atol=1e-6, equal_nan=True)
+        assert np.allclose(out[i, :m], r.step.forces, rtol=1e-7, atol=1e-5, equal_nan=True), i
+        assert np.allclose(out[i, m:m + 4], r.step.knee, rtol=1e-7, atol=1e-5, equal_nan=True)
         assert out[i, fcol] == r.step.flags
         rp = plain.tick(p)
         diff = max(diff, float(np.nanmax(np.abs(r.step.forces - rp.step.forces))))

@@ -77,8 +77,21 @@ def params_from_artefact(art: Artefact, path: str | Path
                          ) -> tuple[AnkleParams, AnkleGeometry, dict[str, Any]]:
     """:func:`load_params` of an artefact of kind :data:`KIND` already loaded from ``path``
     (:func:`limb.artefact.load_artefact`; e.g. with ``kind=None``, by a caller that accepts
-    several kinds from one read of the file); raises :class:`ArtefactError` (another kind,
-    schema, malformed meta)."""
+    several kinds from one read of the file).
+
+    Parameters
+    ----------
+    art : the loaded artefact.
+    path : the file it came from (for the messages).
+
+    Returns
+    -------
+    ``(params, geometry, info)``.
+
+    Raises
+    ------
+    ArtefactError : another kind, another schema, malformed meta (the message names the fix).
+    """
     if art.kind != KIND:
         raise ArtefactError(f"artefact '{path}' holds a {art.kind!r} artefact, not {KIND!r}; "
                             f"{REBUILD}", "mismatch")

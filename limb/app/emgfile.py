@@ -81,6 +81,10 @@ def load_emg_file(path: str | Path, what: str = "--emg-model") -> EmgFile:
     what : how the caller names it in a refusal (``--emg-model``, ``manifest column
         emg_model``).
 
+    Returns
+    -------
+    :class:`EmgFile` : the kind and its contents.
+
     Raises
     ------
     ArtefactError : a missing, damaged or foreign file (another kind: one line naming the

@@ -263,6 +263,11 @@ def stream_emg(path: str | EmgFile | None, mode: str | None = None,
     path, read once, or the file as read), checked before any LSL work, with the
     EMG-informed mode and weight it runs (``None``: ``hybrid``, 1).
 
+    Parameters
+    ----------
+    path : the ``--emg-model`` file (or the file as read), ``None`` without one.
+    mode, weight : ``--mode``, ``--emg-weight`` as given (``None``: not given).
+
     Returns
     -------
     ``(file or None, mode, weight)``.
