@@ -286,7 +286,7 @@ def stream_emg(path: str | EmgFile | None, mode: str | None = None,
         ([f"--emg-weight {weight:g}"] if weight is not None else [])
     fix = ("give --emg-model an emg_model.json ('limb emg calibrate' or 'limb emg "
            f"from-ankle'), or drop {' and '.join(given)}")
-    if path is None:
+    if path is None or path == "":
         if given:
             raise OptionError(f"{' and '.join(given)}: the EMG-informed modes need an "
                               f"emg_model.json; {fix}")
