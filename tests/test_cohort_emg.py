@@ -195,3 +195,44 @@ def test_the_emg_options_enter_the_trial_key_only_when_given(tmp_path) -> None:
         "model": None, "model_files": "", "static": "", "mass_kg": None,
         "options": asdict(opts), "limb": __version__}).encode()).hexdigest()
     assert keys[0] == before
+
+
+def test_read_forces_keeps_the_columns_only_some_trials_have(cohort) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """A mixed cohort: the EMG-informed trials' activation columns are in read_forces'
+    table (null in the other trials' rows), where the first file's schema would drop them."""
+    import pyarrow.dataset as ds
+
+    from limb.app.cohort import read_forces
+    from limb.errors import DataFileError
+
+    tmp, rep = cohort
+    ok = sorted(s["trial"] for s in rep.statuses if s["status"] == "ok")
+    t = read_forces(tmp / "out")
+    col = "soleus_r_emg_activation"
+    assert col in t.column_names
+    rows = {tr: n for tr, n in zip(*np.unique(np.asarray(t.column("trial")), return_counts=True),
+                                   strict=True)}
+    assert sorted(rows) == ok
+    act = t.column(col).to_pylist()
+    trial = np.asarray(t.column("trial"))
+    emg_trials = {"hybrid", "assisted", "heavy", "qiu"}
+    for tr in ok:
+        v = [a for a, x in zip(act, trial, strict=True) if x == tr]
+        if tr in emg_trials:
+            assert all(a is not None and np.isfinite(a) for a in v), tr
+        else:
+            assert all(a is None for a in v), tr
+    # what a plain dataset read loses: its first file (p1__ankle, a fusion trial) has no
+    # activation columns, so the dataset has none
+    import pyarrow.parquet as pq
+
+    forces = tmp / "out" / "forces"
+    assert sorted(forces.glob("*.parquet"))[0].name == "p1__ankle.parquet"
+    assert col not in pq.read_schema(forces / "p1__ankle.parquet").names
+    assert col not in ds.dataset(str(forces)).schema.names
+    sub = read_forces(tmp / "out" / "forces", columns=["trial", col])
+    assert sub.column_names == ["trial", col] and sub.num_rows == t.num_rows
+    with pytest.raises(DataFileError, match="no file has the column"):
+        read_forces(tmp / "out", columns=["nope"])
+    with pytest.raises(DataFileError, match="no Parquet files"):
+        read_forces(tmp)

@@ -34,12 +34,14 @@ column         meaning
 Results (``-o results/``)
 
 - ``forces/<subject>__<trial>.parquet``: one Parquet dataset (read it with
-  ``pyarrow.dataset.dataset("results/forces")``): per sample ``subject``, ``trial``, ``time``
+  :func:`read_forces`): per sample ``subject``, ``trial``, ``time``
   and the columns of ``limb estimate`` (``<muscle>_force_N``, the knee columns,
   ``tau_*``, ``residual_*``, the pelvis loads (NaN for a fixed base), ``flags``); a trial with
   an ``emg_model.json`` adds that command's ``<muscle>_emg_activation`` (and, ``qiu2024``,
-  ``<muscle>_emg_force_N``) columns, which a dataset read takes from its first file's schema
-  (give ``schema=`` to see them in a mixed cohort);
+  ``<muscle>_emg_force_N``) columns. :func:`read_forces` reads every file's columns (the
+  union of their schemas; a column a file lacks is null in its rows), where a plain
+  ``pyarrow.dataset.dataset("results/forces")`` takes the columns of its first file only and
+  drops the others' extra columns;
 - ``status/<subject>__<trial>.json``: per trial ``ok`` or ``failed`` with the error line, the
   inputs' hash, the time; a re-run skips trials whose status is ``ok`` with the same inputs;
 - ``summary.csv``: per trial the status, samples, peaks and means of every force, flag counts;
@@ -72,7 +74,8 @@ import numpy as np
 from limb.errors import ArtefactError, DataFileError, InputError, LimbError
 
 __all__ = ["COLUMNS", "CohortOptions", "CohortReport", "SubjectSpec", "TrialSpec",
-           "read_manifest", "run_cohort", "run_subject", "run_trial", "trial_key"]
+           "read_forces", "read_manifest", "run_cohort", "run_subject", "run_trial",
+           "trial_key"]
 
 COLUMNS: Final[tuple[str, ...]] = ("subject", "trial", "kinematics", "loads", "emg",
                                    "emg_model", "mode", "emg_weight", "model", "static",
@@ -468,6 +471,50 @@ def _frame(trial: TrialSpec, res: Any) -> Any:
     if "flags" in cols:
         cols["flags"] = pa.array(data[:, labels.index("flags")].astype(np.int64))
     return pa.table(cols)
+
+
+def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None) -> Any:
+    """A cohort's per-sample forces, every trial's file, as one ``pyarrow.Table``.
+
+    The files' schemas are unified first (``pyarrow.unify_schemas``): a column that only some
+    trials have (the EMG-informed trials' ``<muscle>_emg_activation``, a subject model's own
+    muscles) is kept, null in the rows of the trials without it. Nothing is dropped, as a
+    dataset read with the first file's schema would.
+
+    Parameters
+    ----------
+    out_dir : the cohort's results folder (``limb cohort run -o``) or its ``forces/``.
+    columns : the columns to read (default all).
+
+    Returns
+    -------
+    ``pyarrow.Table`` : the rows of every finished trial.
+
+    Raises
+    ------
+    DataFileError : no ``forces/`` Parquet files in ``out_dir``; a column of ``columns`` that
+        no file has.
+    """
+    from limb.optional import require
+
+    pa = require("pyarrow", "cohort", "limb cohort")
+    import pyarrow.dataset as ds
+    import pyarrow.parquet as pq
+
+    root = Path(out_dir)
+    folder = root / "forces" if (root / "forces").is_dir() else root
+    files = sorted(str(f) for f in folder.glob("*.parquet"))
+    if not files:
+        raise DataFileError(f"{folder}: no Parquet files of a cohort's forces; give the "
+                            "folder that 'limb cohort run -o' wrote (or its forces/)")
+    schema = pa.unify_schemas([pq.read_schema(f) for f in files])
+    if columns is not None:
+        lacking = [c for c in columns if c not in schema.names]
+        if lacking:
+            raise DataFileError(f"{folder}: no file has the column(s) {', '.join(lacking)}; "
+                                f"the columns are: {', '.join(schema.names)}")
+    return ds.dataset(files, schema=schema, format="parquet").to_table(
+        columns=list(columns) if columns is not None else None)
 
 
 def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
