@@ -498,8 +498,8 @@ def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None) -> An
     from limb.optional import require
 
     pa = require("pyarrow", "cohort", "limb cohort")
-    import pyarrow.dataset as ds
-    import pyarrow.parquet as pq
+    ds = require("pyarrow.dataset", "cohort", "limb cohort")
+    pq = require("pyarrow.parquet", "cohort", "limb cohort")
 
     root = Path(out_dir)
     folder = root / "forces" if (root / "forces").is_dir() else root
