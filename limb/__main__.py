@@ -5,4 +5,5 @@ import sys
 
 from limb.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":
+    sys.exit(main())
