@@ -51,8 +51,8 @@ from limb.layout import Bundle, array_field, scalar_field
 from limb.thelen import thelen_max_force
 from online.jit import kernel_jit
 
-__all__ = ["EA_LEN", "EmgArrays", "MODES", "NOT_PER_TICK", "apply_targets", "check_options",
-           "emg_step", "force_activations"]
+__all__ = ["BOUNDED_SOLVERS", "EA_LEN", "EmgArrays", "MODES", "NOT_PER_TICK", "apply_targets",
+           "check_options", "check_solver", "emg_step", "force_activations"]
 
 FloatArray = NDArray[np.float64]
 
@@ -64,6 +64,26 @@ NOT_PER_TICK = ("a {} EMG model integrates its fibre states over whole trials: r
                 "online.session.AnkleHill with solver='fusion'")
 """The one-line refusal of a model's per-tick envelopes (``.format(model.hill)``; a
 ``qiu2024`` model: :meth:`online.estimator.ForceEstimator.step`, ``limb stream``)."""
+
+
+BOUNDED_SOLVERS = ("dual", "qp", "daqp")
+"""The solvers that run the EMG-informed modes (``qp:<backend>`` too): the bounded QPs."""
+
+
+def check_solver(solver: str) -> None:
+    """Refuse a solver that cannot run the EMG-informed modes (not a bounded QP).
+
+    Parameters
+    ----------
+    solver : the solver name (:data:`BOUNDED_SOLVERS`, or ``qp:<backend>``).
+
+    Raises
+    ------
+    OptionError : any other solver, in one line naming it and the bounded ones.
+    """
+    if solver not in BOUNDED_SOLVERS and not solver.startswith("qp:"):
+        raise OptionError(f"EMG-informed modes need a bounded solver (dual, qp, daqp); got "
+                          f"solver {solver!r}")
 
 
 def check_options(mode: str, weight: float, band: float = 0.25) -> None:

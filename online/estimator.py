@@ -58,7 +58,7 @@ from limb.model import LimbModel
 from limb.paths import MusclePaths
 from online import kernel
 from online.batch import run_batch
-from online.emg import NOT_PER_TICK, EmgArrays, apply_targets, emg_step
+from online.emg import NOT_PER_TICK, EmgArrays, apply_targets, check_solver, emg_step
 from online.engine import TickEngine
 from online.jit import bound_entry
 from online.objective import Objective, ObjectiveArrays, muscle_limits
@@ -165,11 +165,7 @@ class ForceEstimator:
         self.emg_model = emg_model
         self.rate_hz = float(rate_hz)
         if emg_model is not None:
-            if solver not in ("dual", "qp", "daqp") and not solver.startswith("qp:"):
-                from limb.errors import OptionError
-
-                raise OptionError(f"EMG-informed modes need a bounded solver (dual, qp, daqp); "
-                                  f"got solver {solver!r}")
+            check_solver(solver)
             ob = replace(ob, physiology=True)
             ms = emg_model.muscle_set(ms)
         self.objective = ob

@@ -193,6 +193,31 @@ def test_a_qiu2024_model_is_refused_before_the_stream_opens(files, monkeypatch,
         stream.run_stream("in", "out", emg_model=str(qiu), local=True)
 
 
+def test_an_unbounded_solver_with_an_emg_model_is_refused_before_the_stream_opens(
+        files, monkeypatch, capsys) -> None:  # type: ignore[no-untyped-def]
+    """--solver closed-form with an emg_model.json: the estimator's one-line refusal, at
+    start-up (it came only once the input stream was found)."""
+    pytest.importorskip("pylsl")
+    from limb.app import stream
+    from limb.cli import main
+
+    t0 = time.monotonic()
+    rc = main(["stream", "--local", "--in", f"limb-test-none-{uuid.uuid4().hex[:8]}", "--out",
+               "limb-test-none-out", "--emg-model", str(files / "emg_model.json"), "--solver",
+               "closed-form", "--wait", "60"])
+    assert rc == 2 and time.monotonic() - t0 < 20.0
+    assert capsys.readouterr().err == ("limb: error: EMG-informed modes need a bounded solver "
+                                       "(dual, qp, daqp); got solver 'closed-form'\n")
+
+    def no_lsl(*args: object, **kw: object) -> None:
+        raise AssertionError("LSL was asked for a stream")
+
+    monkeypatch.setattr(stream, "lsl", no_lsl)
+    with pytest.raises(OptionError, match="need a bounded solver"):
+        stream.run_stream("in", "out", emg_model=str(files / "emg_model.json"),
+                          solver="closed-form", local=True)
+
+
 def test_a_foreign_kind_and_misplaced_options_are_one_line(files, capsys) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
     pytest.importorskip("pylsl")
     from limb.cli import main

@@ -387,6 +387,10 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
 
     # the EMG model file first: its refusals come before any LSL work
     emg_file, mode, weight = stream_emg(emg_model, emg_mode, emg_weight)
+    if emg_file is not None and emg_file.emg_model is not None and solver:
+        from online.emg import check_solver
+
+        check_solver(solver)  # (the Session would refuse it only once the stream is found)
     pylsl = lsl(local)
     model = LimbModel(model_dir)
     hill = None
