@@ -27,8 +27,10 @@ Where a long tick's time went: around every tick the thread's own CPU time is re
 of a tick and ``ticks_over_1ms_cpu`` the ticks whose CPU time exceeded 1 ms: a tick whose
 wall time is long but whose CPU time is short was not running (the kernel gave the core to
 something else, or the hypervisor took the virtual CPU: the machine's ``steal`` time, read
-from ``/proc/stat`` before and after, ``steal_s``); ``slowest_ticks`` lists ``[tick, wall
-us, flags, cpu us]``.
+from ``/proc/stat`` before and after, ``steal_s``). A kernel without
+``CONFIG_IRQ_TIME_ACCOUNTING`` charges interrupt handling to the interrupted thread, so there
+a long CPU time does not rule out interrupts. ``slowest_ticks`` lists ``[tick, wall us, flags,
+cpu us]`` of the first 20 ticks over 1 ms.
 """
 
 from __future__ import annotations

@@ -247,6 +247,10 @@ class ForceEstimator:
         self._table = pk.table
         self._fast = self._compiled and self._in_tick
         self.fast_tick = (pk.table, self._mode) if self._fast else None
+        """``(table, mode)`` when :meth:`step_inputs` runs in one compiled call: ``fl =
+        online.tick_packed.tick_self(mode, table)`` is then the whole tick (results in
+        :attr:`result`'s arrays; ``fl & (NEED_DIRECT | PRE_FAILED)``: call
+        :meth:`step_inputs` instead). ``None`` otherwise."""
         self._tick: Callable[[int, NDArray[np.int64]], int] = self._bind_tick
 
     def _bind_tick(self, mode: int, table: NDArray[np.int64]) -> int:
@@ -255,10 +259,6 @@ class ForceEstimator:
         then runs it."""
         self._tick = bound_entry(tick_self, mode, table)
         return int(self._tick(mode, table))
-        """``(table, mode)`` when :meth:`step_inputs` runs in one compiled call: ``fl =
-        online.tick_packed.tick_self(mode, table)`` is then the whole tick (results in
-        :attr:`result`'s arrays; ``fl & (NEED_DIRECT | PRE_FAILED)``: call
-        :meth:`step_inputs` instead). ``None`` otherwise."""
 
     # ------------------------------------------------------------------ streaming
     def step(self, q: ArrayLike, force: ArrayLike = (0.0, 0.0, 0.0),

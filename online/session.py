@@ -449,13 +449,6 @@ class Session:
             if fl & _SLOW:
                 self.estimator.step_inputs()
                 return self._finish(r, sample, t0)
-            if not (self.monitors or self.sinks):
-                st = r.step
-                st.flags = fl
-                r.alarms = 0
-                r.time = sample.time
-                st.time_us = r.time_us = (_clock() - t0) * 1e6
-                return r
         else:
             slot = (-1 if sample is self._own else self._tf_slot if sample is self._tf_own
                     else self._dyn_slot if sample is self._dyn_own else -2)
