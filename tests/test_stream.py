@@ -146,6 +146,25 @@ def test_limb_stream_without_pylsl_is_one_line(monkeypatch, capsys) -> None:
                    '"limb[stream]"\n')
 
 
+def test_options_of_the_other_side_are_refused_not_ignored(capsys) -> None:
+    """``--emg-model`` (or ``--table``, ``--solver``...) with ``--replay`` did nothing, and so
+    did ``--emg``/``--external-loads`` with ``--in``: both are one line now, before pylsl is
+    asked for."""
+    from limb.cli import main
+
+    assert main(["stream", "--replay", "t.mot", "--out", "src", "--emg-model", "m.json",
+                 "--mode", "assisted", "--duration", "5"]) == 2
+    assert capsys.readouterr().err == (
+        "limb: error: --emg-model, --mode, --duration with --replay: a replay only plays the "
+        "trial into --out; give --emg-model and --mode and --duration to the answering "
+        "'limb stream --in src ...', or drop them here\n")
+    assert main(["stream", "--in", "a", "--out", "b", "--emg", "e.sto", "--repeat"]) == 2
+    assert capsys.readouterr().err == (
+        "limb: error: --emg, --repeat with --in: the live input stream brings its own foot "
+        "loads and EMG; give --emg and --repeat to 'limb stream --replay TRIAL ...', which "
+        "plays them into the input stream, or drop them here\n")
+
+
 def test_marker_input_is_solved_by_the_marker_ik(tmp_path) -> None:
     """An outlet of marker positions (this process; the pelvis frame of the fixed-base limb,
     in mm) answered by ``limb stream``: the forces of the coordinates the markers came from."""

@@ -75,6 +75,38 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_run)
 
 
+ANSWER_ONLY = ("table", "solver", "emg_model", "mode", "emg_weight", "profile", "duration",
+               "idle_timeout")
+"""Options of the answering side (``--in``): a replay only plays a file into an outlet."""
+REPLAY_ONLY = ("external_loads", "loads_xml", "emg", "rate", "repeat")
+"""Options of the replay side (``--replay``): a live input brings its own loads and EMG."""
+_UNSET = {"duration": 0.0, "idle_timeout": 30.0, "repeat": False}
+
+
+def _option(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def check_side(args: argparse.Namespace) -> None:
+    """Refuse, in one line, the options that do nothing on the chosen side (``--in`` answers
+    a stream, ``--replay`` plays a file into one): an option given there would be silently
+    ignored, e.g. ``--emg-model`` with ``--replay``, or ``--emg`` with ``--in``."""
+    replay = bool(args.replay)
+    names = REPLAY_ONLY if not replay else ANSWER_ONLY
+    given = [_option(d) for d in names if getattr(args, d) != _UNSET.get(d)]
+    if not given:
+        return
+    if replay:
+        raise InputError(
+            f"{', '.join(given)} with --replay: a replay only plays the trial into --out; "
+            f"give {' and '.join(given)} to the answering 'limb stream --in {args.out} ...', "
+            "or drop them here")
+    raise InputError(
+        f"{', '.join(given)} with --in: the live input stream brings its own foot loads and "
+        f"EMG; give {' and '.join(given)} to 'limb stream --replay TRIAL ...', which plays "
+        "them into the input stream, or drop them here")
+
+
 def _positive(value: float, option: str) -> None:
     import math
 
@@ -92,6 +124,7 @@ def _run(args: argparse.Namespace) -> int:
     if bool(args.replay) == bool(args.input):
         raise InputError("limb stream needs either --in NAME (answer a live stream) or "
                          "--replay TRIAL (play a trial), not both and not neither")
+    check_side(args)
     for opt in ("duration", "idle_timeout", "wait"):
         _positive(getattr(args, opt), "--" + opt.replace("_", "-"))
     if args.samples < 0:
