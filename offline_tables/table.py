@@ -35,8 +35,9 @@ Cells
     member box's middle at its edges along ``j`` (the error of a second-order expansion grows
     with the cube of the distance), turned into a cell width and divided into the grid's
     width. Then every tabled cell is checked against direct computation at one random corner
-    (with the knee half a knee step away: the largest offset of the two-node blend's error) and
-    at ``probes`` random points; while the worst error exceeds ``node_tolerance``, the
+    (every corner in a block of at most ``corner_dims`` coordinates; with the knee half a knee
+    step away: the largest offset of the two-node blend's error) and at ``probes`` random
+    points; while the worst error exceeds ``node_tolerance``, the
     coordinate whose offset contributes most to it gets more slices (``refinements`` times).
 
 Derivatives
@@ -142,6 +143,10 @@ class BuildSettings:
         contributes most gets more slices (at most ``refinements`` times).
     probes : random probe points per grid, besides one corner of every tabled cell, >= 0
         (with ``refinements`` also 0 nothing is probed).
+    corner_dims : in a block of at most this many band coordinates every corner of every
+        tabled cell is probed (``2^s`` of them), in larger ones one random corner, >= 0
+        (default 2: the ankle-only block's worst corner was missed by one random corner,
+        0.103 mm at 100,000 random in-band configurations against the 0.08 mm tolerance).
     refinements : how many times a grid's slices may be increased after its probes, >= 0.
     dtype : storage type of the expansion coefficients, ``"float32"`` (default: half the size
         and memory traffic; its rounding, ~1e-8 m, is far below the interpolation error) or
@@ -163,6 +168,7 @@ class BuildSettings:
     max_subdivisions: int = 96
     node_tolerance: float = 8e-5
     probes: int = 24
+    corner_dims: int = 2
     refinements: int = 3
     dtype: str = "float32"
     blocks: bool = True
@@ -185,6 +191,8 @@ class BuildSettings:
             raise InputError(f"dtype '{self.dtype}' is not allowed; valid: float32, float64")
         if self.check_points < 0:
             raise InputError(f"check_points = {self.check_points} must be >= 0")
+        if self.corner_dims < 0:
+            raise InputError(f"corner_dims = {self.corner_dims} must be >= 0")
         if self.probes < 0 or self.refinements < 0:
             raise InputError(f"probes = {self.probes} and refinements = {self.refinements} "
                              "must be >= 0")
@@ -584,17 +592,26 @@ def _run_grid(job: _GridJob, ctx: _Context, f: Direct) -> dict[str, Any]:
             break
         probes: list[tuple[FloatArray, int]] = []
         a_, b_ = job.knee_piece
-        for k, idx in enumerate(tabled + [tabled[int(rng.integers(len(tabled)))]
-                                          for _ in range(st.probes)]):
+        # every corner of every cell in a small block (2^s of them), else one random corner
+        nb_ = len(blk.band)
+        every = 0 < nb_ <= st.corner_dims
+        ncorner = (1 << nb_) if every else 1
+        visits = [(idx, c) for idx in tabled for c in range(ncorner)]
+        for k, (idx, cbits) in enumerate(visits + [(tabled[int(rng.integers(len(tabled)))], 0)
+                                                   for _ in range(st.probes)]):
             u = _cell_of(idx, blk, strides, cuts)
             xb = cells[idx][0]
             q = xb.copy()
-            corner = k < len(tabled)
-            for uj, j in zip(u, blk.band, strict=True):
+            corner = k < len(visits)
+            for bit, (uj, j) in enumerate(zip(u, blk.band, strict=True)):
                 e0, e1 = edges[j][uj], edges[j][uj + 1]
                 # a switch coordinate stays on the cell's side
                 lo_, hi_ = e0 + _CELL_EPS * (e0 in brk.get(j, ())), e1 - _CELL_EPS
-                q[j] = (hi_ if rng.random() < 0.5 else lo_) if corner else rng.uniform(lo_, hi_)
+                if corner and every:
+                    q[j] = hi_ if cbits >> bit & 1 else lo_
+                else:
+                    q[j] = (hi_ if rng.random() < 0.5 else lo_) if corner \
+                        else rng.uniform(lo_, hi_)
             if blk.knee and job.dk > 0:
                 dk = job.dk if corner else rng.uniform(0.0, job.dk)
                 dk = dk if rng.random() < 0.5 else -dk

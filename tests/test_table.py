@@ -248,6 +248,8 @@ def test_bad_settings():
         BuildSettings(knee_step_fraction=0.9)
     with pytest.raises(InputError, match="dtype 'float16' is not allowed"):
         BuildSettings(dtype="float16")
+    with pytest.raises(InputError, match=r"^corner_dims = -1 must be >= 0$"):
+        BuildSettings(corner_dims=-1)
 
 
 def test_knee_translation_rows_and_estimator_with_table(table, limb_model):
