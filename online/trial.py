@@ -152,17 +152,13 @@ class TrialResult:
         when asked for.
     ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
     tibial_slope : the plateau's posterior slope [rad] of the knee split.
-    emg, emg_model, emg_mode, emg_weight, emg_band : the EMG-informed modes
-        (:mod:`online.emg`): the envelopes (a storage with the model's channels, linearly
-        interpolated onto the kinematics' times) through the model's activation dynamics at
-        the kinematics' rate become the driven muscles' targets (``hybrid``) or bounds
-        (``assisted``); the solver must be bounded (``dual`` by default then).
     emg_muscles, emg_activations : the EMG model's driven muscles and their target
         activations (N, k) [-] (EMG-informed modes; ``<muscle>_emg_activation`` columns),
         else empty.
     emg_note : what the EMG-informed mode did (a header line).
     emg_forces : (N, k) the EMG model's own Hill forces [N] when they are not the solver's
         (a ``qiu2024`` model: ``<muscle>_emg_force_N`` columns), else ``None``.
+    emg_mode : the EMG-informed mode that ran (``hybrid``, ``assisted``), ``""`` without.
     """
 
     time: FloatArray
@@ -187,6 +183,7 @@ class TrialResult:
     emg_note: str = ""
     tibial_slope: float = 0.0
     emg_forces: FloatArray | None = None
+    emg_mode: str = ""
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
@@ -336,6 +333,11 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
     tibial_slope : the plateau's posterior slope [rad] (:class:`online.estimator.
         ForceEstimator`); the loads and the breakdown are the sloped plateau's.
+    emg, emg_model, emg_mode, emg_weight, emg_band : the EMG-informed modes
+        (:mod:`online.emg`): the envelopes (a storage with the model's channels, linearly
+        interpolated onto the kinematics' times) through the model's activation dynamics at
+        the kinematics' rate become the driven muscles' targets (``hybrid``, ``emg_weight``)
+        or bounds (``assisted``, within ``emg_band`` of them); the solver must be bounded.
 
     Returns
     -------
@@ -415,7 +417,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                        table_text, patella, source, t1 - t0, t2 - t1,
                        session.estimator.objective.describe(), kl, bd, ligaments,
                        tuple(emg_model.muscles) if emg_model is not None else (), acts, note,
-                       tibial_slope, emg_forces)
+                       tibial_slope, emg_forces, emg_mode if emg_model is not None else "")
 
 
 @dataclass(frozen=True, eq=False)

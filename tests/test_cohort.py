@@ -80,7 +80,8 @@ def test_cohort_on_a_local_cluster_equals_limb_estimate(cohort, capsys) -> None:
                           np.nanmax(np.abs(ref.column("knee_contact_normal_N"))), rtol=1e-8)
     capsys.readouterr()
     summary = (out / "summary.csv").read_text().splitlines()
-    assert summary[0].startswith("subject,trial,status,error,seconds,samples,mode,peak_")
+    assert summary[0].startswith(
+        "subject,trial,status,error,seconds,samples,mode,solver,emg_mode,peak_")
     assert len(summary) == 8 and "flags_ok" in summary[0]
     assert sorted(p.name for p in (out / "plots").iterdir()) == ["s001.png", "s002.png",
                                                                  "s003.png"]

@@ -99,6 +99,18 @@ def test_both_kinds_run_and_a_foreign_kind_is_refused_in_one_line(cohort) -> Non
     for a, b in ((hyb, plain), (hyb, ank), (hyb, _parquet(tmp, "heavy")),
                  (hyb, _parquet(tmp, "assisted"))):
         assert np.nanmax(np.abs(a["soleus_r_force_N"] - b["soleus_r_force_N"])) > 1.0
+    # summary.csv says what ran: the solver (an emg_model.json row runs dual where the
+    # cohort's default is the closed form) and the EMG-informed mode; "mode" stays the
+    # dynamic model and base
+    import csv
+
+    with open(tmp / "out" / "summary.csv", newline="") as fh:
+        rows = {r["trial"]: r for r in csv.DictReader(fh)}
+    assert [(rows[t]["solver"], rows[t]["emg_mode"]) for t in
+            ("plain", "ankle", "hybrid", "assisted", "heavy", "qiu")] == [
+        ("closed-form", ""), ("fusion", ""), ("dual", "hybrid"), ("dual", "assisted"),
+        ("dual", "hybrid"), ("dual", "hybrid")]
+    assert {rows[t]["mode"] for t in ("plain", "hybrid")} == {"quasi-static, fixed base"}
 
 
 def test_an_ankle_parameter_file_runs_the_fusion_solver_as_before(cohort) -> None:  # type: ignore[no-untyped-def]  # noqa: E501

@@ -44,7 +44,9 @@ Results (``-o results/``)
   drops the others' extra columns;
 - ``status/<subject>__<trial>.json``: per trial ``ok`` or ``failed`` with the error line, the
   inputs' hash, the time; a re-run skips trials whose status is ``ok`` with the same inputs;
-- ``summary.csv``: per trial the status, samples, peaks and means of every force, flag counts;
+- ``summary.csv``: per trial the status, samples, ``mode`` (the dynamic model and base), the
+  ``solver`` and ``emg_mode`` (the EMG-informed mode, empty without) that ran, peaks and
+  means of every force, flag counts;
 - ``plots/<subject>.png``: knee contact and cruciate forces of the subject's trials.
 
 Schedulers: ``local`` (a :class:`distributed.LocalCluster` of ``workers`` processes on this
@@ -522,7 +524,12 @@ def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
     from online.trial import flag_counts
 
     b = res.batch
-    out: dict[str, Any] = {"samples": int(b.flags.size), "mode": res.mode}
+    # "mode" is the dynamic model and base ("quasi-static, fixed base"); the manifest's own
+    # "mode" column (the EMG-informed mode) is reported as "emg_mode", and the solver that
+    # ran beside it (an emg_model.json row runs dual where the cohort's default is the closed
+    # form)
+    out: dict[str, Any] = {"samples": int(b.flags.size), "mode": res.mode,
+                           "solver": res.solver, "emg_mode": res.emg_mode}
     for name, col in zip(KNEE_COLUMNS, b.knee.T, strict=True):
         out[f"peak_{name}"], out[f"mean_{name}"] = _peak_mean(col)
     for name, col in zip(b.names, b.forces.T, strict=True):
