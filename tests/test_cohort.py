@@ -83,6 +83,23 @@ def test_cohort_on_a_local_cluster_equals_limb_estimate(cohort, capsys) -> None:
     assert summary[0].startswith(
         "subject,trial,status,error,seconds,samples,mode,solver,emg_mode,peak_")
     assert len(summary) == 8 and "flags_ok" in summary[0]
+    # and it parses as CSV: "mode" ("quasi-static, fixed base") and the error lines hold
+    # commas, which used to split their rows into one column too many
+    import csv
+
+    with open(out / "summary.csv", newline="") as fh:
+        parsed = list(csv.reader(fh))
+    assert {len(r) for r in parsed} == {len(parsed[0])}
+    by = {(r["subject"], r["trial"]): r for r in (dict(zip(parsed[0], r, strict=True))
+                                                  for r in parsed[1:])}
+    for st in rep.statuses:
+        row = by[(st["subject"], st["trial"])]
+        assert row["status"] == st["status"] and row["error"] == st.get("error", "")
+        if st["status"] == "ok":
+            assert row["mode"] == "quasi-static, fixed base" and row["solver"] == "closed-form"
+            assert int(row["samples"]) == st["summary"]["samples"]
+            assert float(row["peak_knee_contact_normal_N"]) == pytest.approx(
+                st["summary"]["peak_knee_contact_normal_N"], rel=1e-5)
     assert sorted(p.name for p in (out / "plots").iterdir()) == ["s001.png", "s002.png",
                                                                  "s003.png"]
     # each subject's model and table built once, in the cache

@@ -757,18 +757,23 @@ def _write_summary(path: Path, statuses: Sequence[Mapping[str, Any]],
         for k in s.get("summary", {}):
             if k not in keys:
                 keys.append(k)
+    import io
+
     head = ["subject", "trial", "status", "error", "seconds", *keys]
-    lines = [",".join(head)]
+    text = io.StringIO()
+    # the csv module quotes what needs it: "mode" is e.g. "quasi-static, fixed base", and an
+    # error line may hold commas and quotes (written by hand, the comma split the row)
+    w = csv.writer(text, lineterminator="\n")
+    w.writerow(head)
     for s in rows:
         summ = s.get("summary", {})
-        vals = [s["subject"], s["trial"], s.get("status", ""),
-                '"' + str(s.get("error", "")).replace('"', "'") + '"',
+        vals = [s["subject"], s["trial"], s.get("status", ""), str(s.get("error", "")),
                 f"{s.get('seconds', math.nan):.4g}"]
         for k in keys:
             v = summ.get(k, "")
             vals.append(f"{v:.6g}" if isinstance(v, float) else str(v))
-        lines.append(",".join(vals))
-    atomic_write(path, "\n".join(lines) + "\n")
+        w.writerow(vals)
+    atomic_write(path, text.getvalue())
 
 
 def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mapping[str, Any]],
