@@ -31,6 +31,14 @@ from ``/proc/stat`` before and after, ``steal_s``). A kernel without
 ``CONFIG_IRQ_TIME_ACCOUNTING`` charges interrupt handling to the interrupted thread, so there
 a long CPU time does not rule out interrupts. ``slowest_ticks`` lists ``[tick, wall us, flags,
 cpu us]`` of the first 20 ticks over 1 ms.
+
+And per window of ``WINDOW_TICKS`` (100) ticks, the loop's core's own ``/proc/stat`` line
+(``cpuN``: its ``irq``, ``softirq`` and ``steal`` jiffies, ``USER_HZ``; read between ticks,
+once a window, outside the timed window): ``windows`` and, of them, ``windows_with_irq`` (any
+``irq`` or ``softirq`` jiffy) and ``windows_with_steal``; of the ticks over 1 ms,
+``slow_ticks_with_irq`` and ``slow_ticks_with_steal`` (their window had such a jiffy). A
+jiffy is 10 ms, so a window shows the time only when it spans a timer tick charged to it:
+the base rates (the windows' fractions) say how often that happens by chance.
 """
 
 from __future__ import annotations
@@ -83,6 +91,24 @@ def steal_seconds() -> float:
         return -1.0
 
 
+WINDOW_TICKS = 100
+
+
+def core_jiffies(cpu: int) -> tuple[int, int]:
+    """``(irq + softirq, steal)`` jiffies of core ``cpu`` so far (``/proc/stat``'s ``cpuN``
+    line); ``(-1, -1)`` where it cannot be read."""
+    name = f"cpu{cpu}"
+    try:
+        with open("/proc/stat") as fh:
+            for line in fh:
+                f = line.split()
+                if f and f[0] == name:
+                    return int(f[6]) + int(f[7]), int(f[8])
+    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
+        pass
+    return -1, -1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -117,8 +143,9 @@ def main() -> int:
         sample.point[:] = P[i % N]
         sample.moment[:] = M[i % N]
         session.tick(sample)
+    core = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
     try:
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        os.sched_setaffinity(0, {core})
     except (AttributeError, OSError):  # pragma: no cover - not Linux
         pass
     realtime = False
@@ -141,8 +168,22 @@ def main() -> int:
     worst_cpu = 0.0
     over_cpu = 0
     steal0 = steal_seconds()
+    j_irq, j_steal = core_jiffies(core)
+    windows = win_irq = win_steal = slow_irq = slow_steal = 0
+    slow_in_window = 0
     start = time.perf_counter()
     for k in range(n_ticks):
+        if k % WINDOW_TICKS == 0 and k and j_irq >= 0:
+            # the window just ended: did its core handle interrupts, or lose time to the host?
+            n_irq, n_steal = core_jiffies(core)
+            windows += 1
+            had_irq, had_steal = n_irq > j_irq, n_steal > j_steal
+            win_irq += had_irq
+            win_steal += had_steal
+            slow_irq += slow_in_window * had_irq
+            slow_steal += slow_in_window * had_steal
+            slow_in_window = 0
+            j_irq, j_steal = n_irq, n_steal
         i = k % N
         q_buf[:] = Q[i]
         scale = 25.0 if (k % heavy_every) < heavy_len else 1.0
@@ -172,8 +213,10 @@ def main() -> int:
             worst_cpu = dc
         if dc > 1000.0:
             over_cpu += 1
-        if dt > 1000.0 and len(slow) < 20:
-            slow.append((k, round(dt), int(r.step.flags), round(dc)))
+        if dt > 1000.0:
+            slow_in_window += 1
+            if len(slow) < 20:
+                slow.append((k, round(dt), int(r.step.flags), round(dc)))
         hist[min(int(dt * 10.0), 100_000)] += 1
         fl = r.step.flags
         flag_count[fl] = flag_count.get(fl, 0) + 1
@@ -195,6 +238,9 @@ def main() -> int:
            "ticks_over_1ms": int(hist[10_000:].sum()),
            "max_tick_cpu_us": worst_cpu, "ticks_over_1ms_cpu": over_cpu,
            "steal_s": (steal1 - steal0) if steal0 >= 0 and steal1 >= 0 else None,
+           "core": core, "windows": windows, "windows_with_irq": win_irq,
+           "windows_with_steal": win_steal, "slow_ticks_with_irq": slow_irq,
+           "slow_ticks_with_steal": slow_steal,
            "slowest_ticks": slow[:20],
            "flags": {str(k): v for k, v in sorted(flag_count.items())}}
     report(out, args.json)

@@ -69,6 +69,11 @@ def test_replay_benchmark_runs() -> None:
     flags = {int(k): v for k, v in d["flags"].items()}
     assert sum(flags.values()) == d["ticks"]
     assert any(k & 8 for k in flags) and any(k & 1 for k in flags)  # the heavy and NaN ticks
+    # the per-window accounting of the loop's core: 7200 ticks are 71 whole windows of 100
+    assert d["windows"] == 71 and 0 <= d["windows_with_irq"] <= d["windows"]
+    assert 0 <= d["windows_with_steal"] <= d["windows"]
+    assert 0 <= d["slow_ticks_with_irq"] <= d["ticks_over_1ms"]
+    assert 0 <= d["slow_ticks_with_steal"] <= d["ticks_over_1ms"]
 
 
 def test_inverse_dynamics_benchmark_runs() -> None:
