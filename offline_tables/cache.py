@@ -82,8 +82,8 @@ Report = Callable[[str], None]
 
 DEFAULT_TABLE_REVISION: Final[int] = 6
 """Bumped when the default table's build changes, so that cached default tables are rebuilt
-(5: format 3, blocks, the squat and gait band; 6: every corner of the small blocks' cells
-probed, ``BuildSettings.corner_dims``; the band and the settings are hashed too)."""
+(5: format 3, blocks, the squat and gait band; 6: every corner of every cell probed,
+``BuildSettings.corner_dims``; the band and the settings are hashed too)."""
 QUICK_TABLE_REVISION: Final[int] = 1
 """Bumped when the quick demo table's band or settings change (see :func:`quick_spec`)."""
 DEFAULT_TABLE_WHAT: Final[str] = "default coefficient table"

@@ -145,8 +145,9 @@ class BuildSettings:
         (with ``refinements`` also 0 nothing is probed).
     corner_dims : in a block of at most this many band coordinates every corner of every
         tabled cell is probed (``2^s`` of them), in larger ones one random corner, >= 0
-        (default 2: the ankle-only block's worst corner was missed by one random corner,
-        0.103 mm at 100,000 random in-band configurations against the 0.08 mm tolerance).
+        (default 4: every block of gait2392's limb. With one random corner per cell the
+        ankle-only block's worst corner went unprobed: 0.103 mm at 100,000 random in-band
+        configurations against the 0.08 mm tolerance; with every corner, at most 0.074 mm).
     refinements : how many times a grid's slices may be increased after its probes, >= 0.
     dtype : storage type of the expansion coefficients, ``"float32"`` (default: half the size
         and memory traffic; its rounding, ~1e-8 m, is far below the interpolation error) or
@@ -168,7 +169,7 @@ class BuildSettings:
     max_subdivisions: int = 96
     node_tolerance: float = 8e-5
     probes: int = 24
-    corner_dims: int = 2
+    corner_dims: int = 4
     refinements: int = 3
     dtype: str = "float32"
     blocks: bool = True

@@ -277,12 +277,12 @@ def test_the_default_table_is_within_0_1_mm_at_40000_configurations(limb_model):
     """#11 item 1's bound over many more configurations than the build's own check: at most
     0.1 mm in every moment arm and length at 40,000 random in-band configurations (seed 1).
     With one random corner probed per cell, the ankle-only block's worst corner (ankle at its
-    40 deg limit, ext_dig_r) was missed there: 0.102 mm; every corner of the small blocks'
-    cells is probed now (``BuildSettings.corner_dims``)."""
+    40 deg limit, ext_dig_r) was missed there: 0.102 mm; every corner of every cell is probed
+    now (``BuildSettings.corner_dims``): 0.073 mm."""
     from offline_tables.cache import default_table
     from offline_tables.table import measure_error
 
-    assert BuildSettings().corner_dims == 2
+    assert BuildSettings().corner_dims == 4
     t = CoefficientTable.load(default_table(limb_model), limb_model)
     err = measure_error(t, MusclePaths(limb_model), 40000, 1)
     assert err["C_max_mm"] <= TOL_MM and err["L_max_mm"] <= TOL_MM, err
