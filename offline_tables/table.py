@@ -141,8 +141,8 @@ class BuildSettings:
         even bound is reached as the next odd number (97 for the default 96).
     node_tolerance : the largest error [m] a grid's probes may show before the coordinate that
         contributes most gets more slices (at most ``refinements`` times).
-    probes : random probe points per grid, besides one corner of every tabled cell, >= 0
-        (with ``refinements`` also 0 nothing is probed).
+    probes : random probe points per grid, besides the corners of every tabled cell (all of
+        them or one, ``corner_dims``), >= 0 (with ``refinements`` also 0 nothing is probed).
     corner_dims : in a block of at most this many band coordinates every corner of every
         tabled cell is probed (``2^s`` of them), in larger ones one random corner, >= 0
         (default 4: every block of gait2392's limb. With one random corner per cell the
@@ -593,7 +593,8 @@ def _run_grid(job: _GridJob, ctx: _Context, f: Direct) -> dict[str, Any]:
             break
         probes: list[tuple[FloatArray, int]] = []
         a_, b_ = job.knee_piece
-        # every corner of every cell in a small block (2^s of them), else one random corner
+        # every corner of every cell (2^s of them) up to corner_dims coordinates, else one
+        # random corner
         nb_ = len(blk.band)
         every = 0 < nb_ <= st.corner_dims
         ncorner = (1 << nb_) if every else 1
