@@ -91,8 +91,12 @@ def test_quick_demo_numbers_are_plausible(quick_run):
         assert all(math.isfinite(v) for v in r.values() if not isinstance(v, str))
     # the Hill targets pull the EMG muscles towards them
     assert rows[1]["emg_rms_distance_N"] < rows[0]["emg_rms_distance_N"]
-    csv = (out / "fusion_effect.csv").read_text().splitlines()
-    assert csv[0].split(",")[0] == "w" and len(csv) == 1 + len(rows)
+    import csv as csv_
+
+    with open(out / "fusion_effect.csv", newline="") as fh:
+        table = list(csv_.reader(fh))
+    assert table[0][0] == "w" and len(table) == 1 + len(rows)
+    assert {len(r) for r in table} == {len(table[0])}  # every row parses to the header's width
     # the EMG-informed modes on walk36's nine channels
     e = S["emg_informed"]
     assert len(e["channels"]) == 9 and len(e["muscles"]) == 12 and e["evaluations"] <= 800

@@ -659,12 +659,16 @@ def _plots(out: Path, model: Any, sq: dict[str, Any], ank: dict[str, Any],
 
 
 def _fusion_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    import csv
+    import io
+
     keys = list(rows[0])
-    lines = [",".join(keys)]
+    text = io.StringIO()
+    w = csv.writer(text, lineterminator="\n")  # quotes a value holding a comma
+    w.writerow(keys)
     for r in rows:
-        lines.append(",".join(f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k])
-                              for k in keys))
-    atomic_write(path, "\n".join(lines) + "\n")
+        w.writerow([f"{r[k]:.6g}" if isinstance(r[k], float) else str(r[k]) for k in keys])
+    atomic_write(path, text.getvalue())
 
 
 def _html(out: Path, model: Any, sq: dict[str, Any], settings: DemoSettings,
