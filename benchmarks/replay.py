@@ -80,15 +80,26 @@ def workload(model):  # type: ignore[no-untyped-def]
 SPIN_S = float(os.environ.get("LIMB_REPLAY_SPIN_S", "2e-4"))
 
 
+def _stat_line(name: str) -> list[int] | None:
+    """The jiffies of ``/proc/stat``'s line ``name`` (``cpu``: the machine, ``cpuN``: one
+    core): user, nice, system, idle, iowait, irq, softirq, steal, ...; ``None`` where it
+    cannot be read."""
+    try:
+        with open("/proc/stat") as fh:
+            for line in fh:
+                f = line.split()
+                if f and f[0] == name:
+                    return [int(x) for x in f[1:]]
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        pass
+    return None
+
+
 def steal_seconds() -> float:
     """The machine's steal time so far [s] (``/proc/stat``'s ``cpu`` line, 8th value, in
     ``USER_HZ`` ticks); -1 where it cannot be read."""
-    try:
-        with open("/proc/stat") as fh:
-            fields = fh.readline().split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
-        return -1.0
+    f = _stat_line("cpu")
+    return f[7] / os.sysconf("SC_CLK_TCK") if f is not None and len(f) > 7 else -1.0
 
 
 WINDOW_TICKS = 100
@@ -97,16 +108,8 @@ WINDOW_TICKS = 100
 def core_jiffies(cpu: int) -> tuple[int, int]:
     """``(irq + softirq, steal)`` jiffies of core ``cpu`` so far (``/proc/stat``'s ``cpuN``
     line); ``(-1, -1)`` where it cannot be read."""
-    name = f"cpu{cpu}"
-    try:
-        with open("/proc/stat") as fh:
-            for line in fh:
-                f = line.split()
-                if f and f[0] == name:
-                    return int(f[6]) + int(f[7]), int(f[8])
-    except (OSError, IndexError, ValueError):  # pragma: no cover - not Linux
-        pass
-    return -1, -1
+    f = _stat_line(f"cpu{cpu}")
+    return (f[5] + f[6], f[7]) if f is not None and len(f) > 7 else (-1, -1)
 
 
 def main() -> int:

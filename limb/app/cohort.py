@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import os
@@ -757,8 +758,6 @@ def _write_summary(path: Path, statuses: Sequence[Mapping[str, Any]],
         for k in s.get("summary", {}):
             if k not in keys:
                 keys.append(k)
-    import io
-
     head = ["subject", "trial", "status", "error", "seconds", *keys]
     text = io.StringIO()
     # the csv module quotes what needs it: "mode" is e.g. "quasi-static, fixed base", and an
@@ -790,7 +789,6 @@ def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mappin
     except DependencyError as exc:
         say(f"limb: note: no plots ({exc})")
         return
-    import io
 
     from limb.io.atomic import atomic_write
 

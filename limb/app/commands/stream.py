@@ -72,7 +72,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--timestamps", metavar="CSV",
                    help="write the time stamps of every sample pushed (replay) or the input "
                         "time stamp, latency and tick time of every answer (stream)")
-    p.set_defaults(func=_run)
+    # (each side's options with their parser defaults: given = not at its default)
+    p.set_defaults(func=_run, side_defaults={d: p.get_default(d)
+                                             for d in ANSWER_ONLY + REPLAY_ONLY})
 
 
 ANSWER_ONLY = ("table", "solver", "emg_model", "mode", "emg_weight", "profile", "duration",
@@ -80,7 +82,6 @@ ANSWER_ONLY = ("table", "solver", "emg_model", "mode", "emg_weight", "profile", 
 """Options of the answering side (``--in``): a replay only plays a file into an outlet."""
 REPLAY_ONLY = ("external_loads", "loads_xml", "emg", "rate", "repeat")
 """Options of the replay side (``--replay``): a live input brings its own loads and EMG."""
-_UNSET = {"duration": 0.0, "idle_timeout": 30.0, "repeat": False}
 
 
 def _option(dest: str) -> str:
@@ -93,7 +94,7 @@ def check_side(args: argparse.Namespace) -> None:
     ignored, e.g. ``--emg-model`` with ``--replay``, or ``--emg`` with ``--in``."""
     replay = bool(args.replay)
     names = REPLAY_ONLY if not replay else ANSWER_ONLY
-    given = [_option(d) for d in names if getattr(args, d) != _UNSET.get(d)]
+    given = [_option(d) for d in names if getattr(args, d) != args.side_defaults[d]]
     if not given:
         return
     if replay:
@@ -126,7 +127,7 @@ def _run(args: argparse.Namespace) -> int:
                          "--replay TRIAL (play a trial), not both and not neither")
     check_side(args)
     for opt in ("duration", "idle_timeout", "wait"):
-        _positive(getattr(args, opt), "--" + opt.replace("_", "-"))
+        _positive(getattr(args, opt), _option(opt))
     if args.samples < 0:
         raise InputError(f"--samples {args.samples} must be >= 0 (0: no limit)")
     stream.lsl(args.local)  # the one-line error naming limb[stream] before any work
