@@ -164,9 +164,49 @@ below ~300 N m, a plate's free moment below ~50 N m)."""
 MAX_POINT_DISTANCE: Final[float] = 0.5
 """Largest plausible distance [m] from the foot body's origin (the calcaneus, at the heel) to
 the point of application of a foot load (a foot is ~0.25 m long)."""
+MAX_FOOT_LOAD_BW: Final[float] = 10.0
+"""Largest plausible foot force in body weights (the subject's mass, or the model's): a sample
+above it is flagged ``FLAG_IMPLAUSIBLE`` in a trial (:func:`limb.trial.check_load_scale`)."""
+TRIAL_LOAD_SCALE_BW: Final[float] = 4.0
+"""A trial whose foot force exceeds this many body weights in a tenth of its samples (the 90th
+percentile: walking ~1.1, running ~2.5, landings peak briefly) has loads of the wrong scale (a
+unit: kN read as N, N x 1000, or another subject's mass): every sample is flagged
+``FLAG_IMPLAUSIBLE`` and skipped."""
+MIN_GROUND_LOAD_BW: Final[float] = 0.1
+"""A floating-base (gait lab) trial whose foot force never reaches this many body weights but
+is not zero either gets a warning note: forces in kN, or a foot never on a plate."""
 LOADED_FOOT_FORCE: Final[float] = 10.0
 """Below this foot force [N] the point of application is not checked (an unloaded plate's
 centre of pressure is undefined)."""
+
+
+BODY_MASS_RANGE: Final[tuple[float, float]] = (10.0, 500.0)
+"""Plausible body masses of a subject [kg]: a mass outside (grams, tonnes, a typo) is refused
+by :func:`check_body_mass` wherever one is given (``limb estimate --mass``, ``limb scale
+--mass`` and a scale setup's ``<mass>``, a cohort manifest's ``mass_kg``, the trial API)."""
+
+
+def check_body_mass(mass: float, what: str = "mass") -> float:
+    """``mass`` [kg] if it lies in :data:`BODY_MASS_RANGE`, else :class:`InputError` naming
+    ``what``, the value, the range and the fix.
+
+    Parameters
+    ----------
+    mass : the subject's body mass [kg].
+    what : how the caller names it in the message (an option, a column).
+
+    Returns
+    -------
+    float : ``mass``.
+    """
+    from limb.errors import InputError
+
+    lo, hi = BODY_MASS_RANGE
+    m = float(mass)
+    if not (math.isfinite(m) and lo <= m <= hi):
+        raise InputError(f"{what} {mass:g} is not a body mass in {lo:g}-{hi:g} kg: give the "
+                         "subject's mass in kilograms (not grams, pounds or tonnes)")
+    return m
 
 
 def describe_flags(flags: int) -> list[str]:

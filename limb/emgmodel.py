@@ -353,7 +353,14 @@ class EmgModel:
         out = []
         for ch in self.channels:
             if ch not in labels:
-                raise UnknownNameError("EMG channel", ch, tuple(labels))
+                err = UnknownNameError("EMG channel", ch, tuple(labels))
+                missing = [c for c in self.channels if c not in labels]
+                err.args = (f"the EMG file has no channel {', '.join(map(repr, missing))} of "
+                            f"the EMG model (its channels: {', '.join(self.channels)}; the "
+                            f"file's: {', '.join(labels) or 'none'}); label the file's columns "
+                            "with the model's channel names, or calibrate a model on the "
+                            "file's channels (limb emg calibrate)",)
+                raise err
             out.append(list(labels).index(ch))
         return out
 

@@ -64,10 +64,14 @@ from numpy.typing import ArrayLike, NDArray
 from limb.conventions import (
     COORDINATES,
     FLAG_IMPLAUSIBLE,
+    GRAVITY,
     LOADED_FOOT_FORCE,
     MAX_FOOT_FORCE,
+    MAX_FOOT_LOAD_BW,
     MAX_FOOT_TORQUE,
     MAX_POINT_DISTANCE,
+    MIN_GROUND_LOAD_BW,
+    TRIAL_LOAD_SCALE_BW,
 )
 from limb.errors import DataFileError, InputError
 from limb.io.coordinates import coordinates_from_storage
@@ -405,8 +409,10 @@ class PreparedTrial:
     coordinates : the names of ``Q``'s columns.
     notes : what was done (loads, filter, samples outside the loads' span).
     mode : ``"quasi-static, fixed base"``, ``"full dynamic model, floating base"``, ...
-    flags : (N,) flags found while preparing (``FLAG_IMPLAUSIBLE`` rows of a floating-base
-        trial: their ``tau_full`` is NaN), or ``None``; the estimator's run ORs them in.
+    flags : (N,) flags found while preparing (``FLAG_IMPLAUSIBLE`` rows: a floating-base
+        trial's implausible foot loads, whose ``tau_full`` is NaN, and the rows
+        :func:`check_load_scale` refuses, whose loads are NaN), or ``None``; the estimator's
+        run ORs them in.
     floating_Q : (N, 6 + n) the floating-base coordinates (pelvis first) the inverse dynamics
         used (floating base only, else ``None``).
     """
@@ -451,11 +457,60 @@ class PreparedTrial:
                              sub(self.floating_Q))
 
 
+def check_load_scale(F: FloatArray, mass: float | None, *, ground: bool
+                     ) -> tuple[NDArray[np.bool_], list[str]]:
+    """The trial's foot forces ``F`` (N, 3) [N] against the body weight ``mass`` [kg] times
+    standard gravity (:data:`~limb.conventions.GRAVITY`, whatever the model's gravity): the
+    samples to refuse (``FLAG_IMPLAUSIBLE``) and the notes that say why.
+
+    - a sample above :data:`~limb.conventions.MAX_FOOT_LOAD_BW` body weights;
+    - every sample when the 90th percentile of ``|F|`` exceeds
+      :data:`~limb.conventions.TRIAL_LOAD_SCALE_BW` body weights (the file's scale is wrong:
+      a foot at that load most of the time is no human's);
+    - with ``ground`` (a floating-base trial: ground reactions), a note only when ``|F|``
+      never reaches :data:`~limb.conventions.MIN_GROUND_LOAD_BW` body weights but is not
+      zero (forces in kN, or a foot never on a plate: which, the loads cannot tell).
+
+    A scale error within human loads (e.g. x2 on a walk) cannot be told from the loads alone.
+    Without a mass nothing is checked."""
+    N = F.shape[0]
+    bad = np.zeros(N, dtype=bool)
+    notes: list[str] = []
+    if mass is None or N == 0:
+        return bad, notes
+    bw = mass * GRAVITY
+    f = np.linalg.norm(F, axis=1)
+    ok = np.isfinite(f)
+    if not ok.any():
+        return bad, notes
+    fo = f[ok]
+    p90 = float(np.percentile(fo, 90))
+    peak = float(fo.max())
+    if p90 > TRIAL_LOAD_SCALE_BW * bw:
+        bad[ok] = True
+        notes.append(f"the foot force exceeds {p90:.6g} N = {p90 / bw:.3g} body weights (of "
+                     f"{mass:g} kg) in a tenth of the samples (a human foot: below "
+                     f"{TRIAL_LOAD_SCALE_BW:g} there): every sample flagged implausible; check "
+                     "the loads' units (N, not kN or N x 1000) and the subject's mass (--mass)")
+        return bad, notes
+    over = ok & (f > MAX_FOOT_LOAD_BW * bw)
+    if over.any():
+        bad |= over
+        notes.append(f"{int(over.sum())} samples have a foot force above {MAX_FOOT_LOAD_BW:g} "
+                     f"body weights ({MAX_FOOT_LOAD_BW * bw:.6g} N at {mass:g} kg; peak "
+                     f"{peak:.6g} N): flagged implausible; check the loads' channels")
+    if ground and 0.0 < peak < MIN_GROUND_LOAD_BW * bw:
+        notes.append(f"warning: the foot force never exceeds {peak:.3g} N = {peak / bw:.2g} "
+                     f"body weights (of {mass:g} kg): a foot on the ground carries more; the "
+                     "loads may be in kN (give N), or the foot was never on a plate")
+    return bad, notes
+
+
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,
                   dynamic: bool = False, cutoff_hz: float | None = 6.0,
                   body: str = "calcn_r", floating: LimbModel | None = None,
-                  inverse_dynamics: Callable[..., FloatingDynamics] | None = None
-                  ) -> PreparedTrial:
+                  inverse_dynamics: Callable[..., FloatingDynamics] | None = None,
+                  mass: float | None = None) -> PreparedTrial:
     """The one place a trial is prepared for the estimator: coordinates from the file,
     loads resampled onto the kinematics times, derivatives, and for a floating-base trial the
     inverse dynamics (see the module documentation).
@@ -474,6 +529,9 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     inverse_dynamics : the floating-base inverse dynamics, with the signature of
         :func:`floating_inverse_dynamics` (the default, Pinocchio; the online room passes its
         compiled one, :class:`online.dynamics.FloatingDynamicsKernel`).
+    mass : the subject's mass [kg] for the loads' scale check (:func:`check_load_scale`;
+        default the model's ``body_mass``): the samples it refuses are flagged implausible
+        and skipped.
 
     Returns
     -------
@@ -498,8 +556,14 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         if outside:
             notes.append(f"{outside} kinematics samples lie outside the loads' time span "
                          f"[{loads.time[0]:.6g}, {loads.time[-1]:.6g}] s (flagged nonfinite)")
+    floating_trial = has_pelvis(kinematics)
+    scale_bad, scale_notes = check_load_scale(
+        F, mass if mass is not None else leg.body_mass, ground=floating_trial)
+    notes += scale_notes
+    if scale_bad.any():  # refused: nothing is computed from these loads
+        F, P, M = (np.where(scale_bad[:, None], np.nan, x) for x in (F, P, M))
     kind = "full dynamic model" if dynamic else "quasi-static"
-    if has_pelvis(kinematics):
+    if floating_trial:
         fl = floating if floating is not None else LimbModel(
             leg.description.folder, lock=leg.locked, floating_base=True, gravity=leg.gravity,
             muscle_set=leg.muscles)
@@ -519,9 +583,13 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                          f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the "
                          f"point more than {MAX_POINT_DISTANCE:g} m from {body}; flagged "
                          "implausible: check the units of the loads file)")
+        flags = fd.flags
+        if scale_bad.any():
+            flags = np.zeros(N, dtype=np.int64) if flags is None else flags.copy()
+            flags[scale_bad] = FLAG_IMPLAUSIBLE
         return PreparedTrial(t, Qf[:, cols], F, P, M, Vf[:, cols] if dynamic else None, None,
                              fd.tau_full, fd.pelvis_load, leg.coordinates, tuple(notes),
-                             f"{kind}, floating base", flags=fd.flags, floating_Q=Qf)
+                             f"{kind}, floating base", flags=flags, floating_Q=Qf)
     Q = trial_coordinates(kinematics, leg.coordinates)
     V = A = None
     if dynamic:
@@ -529,4 +597,6 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         notes.append(f"velocities and accelerations: {d.description}")
         Q, V, A = d.q, d.v, d.a
     return PreparedTrial(t, Q, F, P, M, V, A, None, None, leg.coordinates, tuple(notes),
-                         f"{kind}, fixed base")
+                         f"{kind}, fixed base",
+                         flags=np.where(scale_bad, FLAG_IMPLAUSIBLE, 0).astype(np.int64)
+                         if scale_bad.any() else None)

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from limb.conventions import FLAGS, FLAGS_INFORMATIONAL, flag_legend
+from limb.conventions import FLAGS, FLAGS_INFORMATIONAL, check_body_mass, flag_legend
 from limb.io.coordinates import check_angle_units
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
@@ -326,8 +326,9 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     objective : the objective and OpenSim's options (:class:`online.objective.Objective`);
         with ``physiology`` the muscles' speeds come from the trial's velocities
         (``dynamic``), else the force-length limit alone.
-    mass : the subject's mass [kg] for the loads in body weights (default: the model's
-        ``body_mass``; ``None`` there too: no body-weight columns).
+    mass : the subject's mass [kg] for the loads in body weights and the loads' scale check
+        (:func:`limb.trial.check_load_scale`; default: the model's ``body_mass``; ``None``
+        there too: no body-weight columns, no check).
     contributions : split the contact force into its sources
         (:func:`online.knee.contact_breakdown`; Python, ~0.1 ms per sample).
     ligaments : the knee split's ligament mode (:data:`online.kernel.LIGAMENTS`).
@@ -345,11 +346,14 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
 
     Raises
     ------
-    InputError : an EMG model without the trial's EMG; bad shapes or options (from
+    InputError : an EMG model without the trial's EMG; a ``mass`` outside
+        :data:`limb.conventions.BODY_MASS_RANGE`; bad shapes or options (from
         :func:`limb.trial.prepare_trial` and the session).
     UnknownNameError : an EMG channel the EMG file lacks.
     OptionError : an unknown mode or ligament option, an EMG mode with the closed form.
     """
+    if mass is not None:
+        check_body_mass(mass, "mass")
     if unit_check:
         check_angle_units(kinematics)
     leg = LimbModel(model_dir, lock=lock)
@@ -358,7 +362,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         floating = LimbModel(model_dir, lock=lock, floating_base=True)
         idyn = FloatingDynamicsKernel(floating, leg, body)  # compiled, parallel
     prep = prepare_trial(kinematics, loads, leg, dynamic=dynamic, cutoff_hz=cutoff_hz,
-                         body=body, floating=floating, inverse_dynamics=idyn)
+                         body=body, floating=floating, inverse_dynamics=idyn, mass=mass)
     E = None
     rate = 100.0
     if emg_model is not None:

@@ -143,7 +143,8 @@ def test_a_rerun_skips_the_finished_trials(cohort) -> None:
     ("subject,trial,kinematics\ns1,t,a.mot\ns1,t,b.mot\n", "listed twice"),
     ("subject,trial,kinematics,model\ns1,t,a.mot,\ns1,u,b.mot,folder\n", "one subject, one "
      "model"),
-    ("subject,trial,kinematics,mass_kg,static\ns1,t,a.mot,-3,s.trc\n", "mass_kg '-3'"),
+    ("subject,trial,kinematics,mass_kg,static\ns1,t,a.mot,-3,s.trc\n",
+     "mass_kg -3 is not a body mass in 10-500 kg"),
     ("subject,trial,kinematics,emg\ns1,t,a.mot,e.sto\n", "emg and emg_model go together"),
 ])
 def test_manifest_errors_are_one_line(tmp_path, text: str, words: str) -> None:

@@ -248,6 +248,26 @@ def test_substituted_envelopes_are_held_and_flagged_in_the_tick_and_the_trial(wa
     assert got == bad
 
 
+def test_emg_that_starts_after_the_kinematics_is_held_at_zero_and_flagged(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """A trial whose EMG record starts 0.5 s after its kinematics (the first sample, run on
+    its own to load the kernels, has no envelope at all): those samples get zero envelopes,
+    flagged ``emg`` and counted, the rest as with the whole record (it was an IndexError)."""
+    from limb.conventions import FLAG_EMG
+    from online.trial import estimate_trial
+
+    _, _, model, _, emg, kin, loads = walk
+    late = emg.slice_time(19.5, 23.5)
+    kw = {"solver": "dual", "emg_model": model, "emg_mode": "hybrid", "emg_weight": 2.0}
+    res = estimate_trial(kin, loads, emg=late, **kw)
+    flags = res.batch.flags
+    early = res.time < late.time[0]
+    assert early.sum() >= 40
+    assert np.array_equal(flags[early] & FLAG_EMG, np.full(early.sum(), FLAG_EMG))
+    assert not np.any(flags[~early] & FLAG_EMG)
+    assert np.all(np.isfinite(res.batch.forces[flags & ~FLAG_EMG == 0]))
+    assert res.emg_activations is not None and np.all(res.emg_activations[early] == 0.0)
+
+
 def test_calibration_drops_gaps_and_counts_saturated_envelopes(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
     """A NaN in the calibration window's EMG drops that sample; an envelope above 1 is
     saturated (counted), as the tick does; the clean window reports nothing."""

@@ -297,3 +297,77 @@ def test_limb_estimate_strict_refuses_a_flagged_trial(tmp_path, capsys):
     assert main(["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"),
                  "--external-loads", str(SQUAT / "squat_6kg_loads.mot"), "--strict", "-o",
                  str(tmp_path / "ok.sto")]) == 0  # bounds alone is not a flag for --strict
+
+
+def _scaled_walk(walk_mm, factor: float):  # type: ignore[no-untyped-def]
+    kin, loads, _ = walk_mm
+    from dataclasses import replace
+
+    return kin, replace(loads, force=loads.force * factor, moment=loads.moment * factor)
+
+
+@pytest.mark.parametrize("factor", [10.0, 1000.0])
+def test_a_walk_whose_loads_are_scaled_beyond_a_human_is_refused_whole(walk_mm, factor):
+    """subject01's walk with its ground reaction x10 or x1000 (a unit read wrong): its 90th
+    percentile is far above 4 body weights, so every sample is flagged implausible and
+    skipped, said in one note; the heel-strike samples below the absolute 15 kN limit
+    (x1000: 43 kN of knee contact before) are refused too; in N (x1) none is."""
+    from limb.trial import check_load_scale
+
+    kin, loads = _scaled_walk(walk_mm, factor)
+    leg, fl = LimbModel(), LimbModel(floating_base=True)
+    idyn = FloatingDynamicsKernel(fl, leg)
+    prep = prepare_trial(kin, loads, leg, floating=fl, inverse_dynamics=idyn)
+    ok = prepare_trial(kin, walk_mm[1], leg, floating=fl, inverse_dynamics=idyn)
+    assert ok.flags is not None and not ok.flags.any()
+    span = np.isfinite(ok.force).all(axis=1)  # the kinematics outlast the loads: NaN there
+    assert span.sum() >= 120
+    assert prep.flags is not None and np.all(prep.flags[span] == FLAG_IMPLAUSIBLE)
+    assert sum("every sample flagged implausible" in n for n in prep.notes) == 1
+    res = Session(leg).run(prep)
+    assert np.all(res.flags[span] == FLAG_IMPLAUSIBLE)
+    assert np.all(res.flags[~span] == FLAG_NONFINITE)
+    assert np.all(np.isnan(res.forces))
+    bad, notes = check_load_scale(ok.force, leg.body_mass, ground=True)
+    assert not bad.any() and notes == []
+
+
+def test_single_samples_above_ten_body_weights_are_flagged_and_kn_loads_warned(walk_mm):
+    """A glitch above 10 body weights (but under 15 kN) flags that sample only; the same walk
+    in kN (the foot force never above 1 N) is computed but warned about in a note: the loads
+    alone cannot tell it from a foot never on a plate. Without a mass nothing is checked."""
+    from limb.trial import check_load_scale
+
+    _, loads, _ = walk_mm
+    F = loads.force.copy()
+    m = 60.0
+    F[5] = [0.0, 11.0 * m * 9.80665, 0.0]
+    bad, notes = check_load_scale(F, m, ground=False)
+    assert np.flatnonzero(bad).tolist() == [5]
+    assert len(notes) == 1 and notes[0].startswith("1 samples have a foot force above 10 body")
+    bad, notes = check_load_scale(loads.force / 1000.0, 72.6, ground=True)
+    assert not bad.any() and len(notes) == 1 and notes[0].startswith("warning: the foot force")
+    assert check_load_scale(loads.force / 1000.0, 72.6, ground=False)[1] == []
+    assert check_load_scale(F * 1000.0, None, ground=True)[1] == []
+
+
+@pytest.mark.parametrize("mass", ["72600", "0.0726", "nan"])
+def test_a_mass_outside_human_masses_is_refused_in_one_line(tmp_path, capsys, mass):
+    rc = main(["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",
+               str(SQUAT / "squat_6kg_loads.mot"), "--mass", mass, "-o",
+               str(tmp_path / "o.sto")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err
+    assert err == (f"limb: error: --mass {float(mass):g} is not a body mass in 10-500 kg: give "
+                   "the subject's mass in kilograms (not grams, pounds or tonnes)")
+    assert not (tmp_path / "o.sto").exists()
+
+
+def test_emg_mode_options_without_an_emg_model_are_refused(tmp_path, capsys):
+    rc = main(["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",
+               str(SQUAT / "squat_6kg_loads.mot"), "--mode", "assisted", "--emg-weight", "2",
+               "-o", str(tmp_path / "o.sto")])
+    assert rc == 2
+    assert capsys.readouterr().err.strip() == (
+        "limb: error: --mode, --emg-weight without --emg-model: they set the EMG-informed "
+        "mode, which needs --emg emg.sto --emg-model emg_model.json; give those, or drop them")

@@ -284,6 +284,9 @@ def test_the_stream_has_limb_estimates_mode_options() -> None:
         a, b = opt(est, name), opt(st, name)
         assert (a.help, a.choices, a.type, a.metavar, a.dest) == (b.help, b.choices, b.type,
                                                                   b.metavar, b.dest)
-    assert opt(est, "--mode").default == "hybrid" and opt(est, "--emg-weight").default == 1.0
-    # the stream's: unset (None), then the same defaults (refused where they do not apply)
-    assert opt(st, "--mode").default is None and opt(st, "--emg-weight").default is None
+    # both unset (None), then the same defaults (refused where they do not apply: the
+    # stream's other side, an estimate without --emg-model)
+    for p in (est, st):
+        assert opt(p, "--mode").default is None and opt(p, "--emg-weight").default is None
+    assert "(default hybrid)" in opt(est, "--mode").help
+    assert "(default 1)" in opt(est, "--emg-weight").help

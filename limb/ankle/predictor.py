@@ -267,11 +267,15 @@ def _stream_step(
 
 def hold_last_valid(X: NDArray[np.float64], first: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Replace, in place, each non-finite value of ``X`` (T, C) by the last finite value of its
-    column (``first[c]`` before any); returns the rows (T,) that had one."""
+    column (``first[c]`` before any, and throughout a column that has none: e.g. the first
+    sample of a trial whose EMG starts later); returns the rows (T,) that had one."""
     bad = ~np.isfinite(X)
     rows: NDArray[np.bool_] = np.asarray(bad.any(axis=1))
     for j in np.flatnonzero(bad.any(axis=0)):
         good = np.flatnonzero(~bad[:, j])
+        if good.size == 0:
+            X[:, j] = first[j]
+            continue
         prev = np.searchsorted(good, np.arange(X.shape[0]), side="right") - 1
         X[:, j] = np.where(prev >= 0, X[good[np.maximum(prev, 0)], j], first[j])
     return rows

@@ -74,6 +74,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from limb.conventions import check_body_mass
 from limb.errors import ArtefactError, DataFileError, InputError, LimbError
 
 __all__ = ["COLUMNS", "CohortOptions", "CohortReport", "SubjectSpec", "TrialSpec",
@@ -178,8 +179,11 @@ def read_manifest(path: str | Path) -> tuple[list[SubjectSpec], list[TrialSpec]]
             mass_kg = float(mass) if mass else None
         except ValueError:
             mass_kg = math.nan
-        if mass_kg is not None and not (0 < mass_kg < 1000):
-            raise DataFileError(f"{where}: mass_kg {mass!r} must be a mass in (0, 1000) kg")
+        if mass_kg is not None:
+            try:
+                check_body_mass(mass_kg, "mass_kg")
+            except InputError as e:
+                raise DataFileError(f"{where}: {e}") from None
         if model not in ("", "default") and r.get("static"):
             raise DataFileError(f"{where}: give either model or static for subject {sid!r}, "
                                 "not both")

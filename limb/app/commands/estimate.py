@@ -45,17 +45,27 @@ import math
 from pathlib import Path
 from typing import Any
 
-from limb.app.commands.args import emg_mode_arguments, lock_argument
+from limb.app.commands.args import (
+    EMG_MODE_DEFAULT,
+    EMG_WEIGHT_DEFAULT,
+    emg_mode_arguments,
+    lock_argument,
+)
 from limb.conventions import (
     FLAGS,
     FLAGS_INFORMATIONAL,
     MAX_FOOT_FORCE,
+    MAX_FOOT_LOAD_BW,
     MAX_FOOT_TORQUE,
     MAX_POINT_DISTANCE,
+    TRIAL_LOAD_SCALE_BW,
+    check_body_mass,
     describe_flags,
 )
 from limb.errors import DataFileError, InputError
 
+EMG_BAND_DEFAULT = 0.25
+"""``--emg-band``'s default (the assisted mode's band around the EMG's activations) [-]."""
 OBJECTIVES = ("stress", "activation")
 
 
@@ -131,9 +141,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--emg-model", metavar="JSON",
                    help="from 'limb emg calibrate', or a qiu2024 model "
                         "(EmgModel.from_ankle(...).save)")
-    emg_mode_arguments(p)
-    p.add_argument("--emg-band", type=float, default=0.25, metavar="B",
-                   help="assisted: the activations kept within B of the EMG's (default 0.25)")
+    emg_mode_arguments(p, unset=True)  # None when not given: refused without --emg-model
+    p.add_argument("--emg-band", type=float, default=None, metavar="B",
+                   help=f"assisted: the activations kept within B of the EMG's (default "
+                        f"{EMG_BAND_DEFAULT:g})")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="output .sto or .csv")
     p.set_defaults(func=_run)
 
@@ -175,6 +186,15 @@ def _run(args: argparse.Namespace) -> int:
     if (args.emg is None) != (args.emg_model is None):
         raise InputError("give --emg and --emg-model together (the envelopes and the model "
                          "from 'limb emg calibrate')")
+    given = [o for o, v in (("--mode", args.mode), ("--emg-weight", args.emg_weight),
+                            ("--emg-band", args.emg_band)) if v is not None]
+    if given and args.emg_model is None:
+        raise InputError(f"{', '.join(given)} without --emg-model: they set the EMG-informed "
+                         "mode, which needs --emg emg.sto --emg-model emg_model.json; give "
+                         "those, or drop them")
+    args.mode = EMG_MODE_DEFAULT if args.mode is None else args.mode
+    args.emg_weight = EMG_WEIGHT_DEFAULT if args.emg_weight is None else args.emg_weight
+    args.emg_band = EMG_BAND_DEFAULT if args.emg_band is None else args.emg_band
     if args.emg_model:
         from limb.emgmodel import load_emg_model
 
@@ -183,9 +203,8 @@ def _run(args: argparse.Namespace) -> int:
         emg_model.channel_columns(emg.labels)
         args.solver = emg_solver(args.solver)  # the EMG modes need a bounded solver
 
-    if args.mass is not None and not (np.isfinite(args.mass) and args.mass > 0):
-        raise InputError(f"--mass {args.mass} must be the subject's mass, a positive number "
-                         "[kg]")
+    if args.mass is not None:
+        check_body_mass(args.mass, "--mass")
     if not np.isfinite(args.cutoff_hz):
         raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
                          "no filter; default 6)")
@@ -227,14 +246,19 @@ def _run(args: argparse.Namespace) -> int:
     print(f"limb estimate: {res.time.shape[0]} samples, {res.mode}, solver {args.solver}, "
           f"table {table_text}")
     for n in (*res.notes, *load_notes):
-        print(f"  note: {n}")
+        print(f"  {n}" if n.startswith("warning: ") else f"  note: {n}")
     print("  flags: " + summarise_flags(res.batch.flags))
     n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
     if n_bad:
         print(f"  warning: {n_bad} samples have an implausible foot load (force above "
-              f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the point more "
-              f"than {MAX_POINT_DISTANCE:g} m from {args.body}): skipped; check the loads' "
-              "units (points in m, forces in N) and columns")
+              f"{MAX_FOOT_FORCE:g} N or {MAX_FOOT_LOAD_BW:g} body weights, torque above "
+              f"{MAX_FOOT_TORQUE:g} N m, the point more than {MAX_POINT_DISTANCE:g} m from "
+              f"{args.body}, or a trial of loads above {TRIAL_LOAD_SCALE_BW:g} body weights): "
+              "skipped; check the loads' units (points in m, forces in N), columns and "
+              "--mass" + ("" if "fixed base" not in res.mode else
+                          "; the kinematics have no pelvis coordinates (pelvis_tx, ...), so "
+                          "the pelvis is fixed at the origin: loads in a lab's ground frame "
+                          "need the trial's pelvis columns"))
     if tu.size:
         n_done = int(computed.sum())
         print(f"  time: {1e3 * res.run_s:.1f} ms for {res.time.shape[0]} samples "

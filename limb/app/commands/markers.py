@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from limb.app.commands.args import hold_argument, measurement_argument
+from limb.conventions import check_body_mass
 from limb.errors import DataFileError, InputError
 
 
@@ -119,6 +120,9 @@ def _scale(args: argparse.Namespace) -> int:
     manual: dict[str, Any] = dict(setup.manual_scales) if setup is not None else {}
     manual.update(_manual(args.manual_scale or []))
     mass = args.mass if args.mass is not None else (setup.mass if setup is not None else None)
+    if mass is not None:
+        check_body_mass(mass, "--mass" if args.mass is not None else
+                        f"{args.scale_setup}: <mass>")
     time_range = _time_range(args.time_range) or (setup.time_range if setup else None)
     weights = setup.placement_weights if setup is not None and setup.placement_weights \
         else None
