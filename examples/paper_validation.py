@@ -194,7 +194,10 @@ def main() -> None:
         cells = []
         for delay in (0.0, 0.05, 0.1, 0.15):
             w = walk_trial(ik, grf, emg, solver=solver, emg_delay_s=delay)
+            # flagged samples (e.g. swing-phase loads far from the foot) have NaN forces
             ok = np.isfinite(w.emg["vas_lat_r"]) & np.isfinite(w.emg["vas_med_r"])
+            for m in VASTI:
+                ok &= np.isfinite(w.forces[m])
             rho = [spearman_rho(w.emg[m][ok], w.forces[m][ok]) for m in VASTI]
             cells.append(f"+{delay:g} s: VL {rho[0]:.2f} VM {rho[1]:.2f}")
         zero = float(np.mean(w.forces["vas_lat_r"] <= 1e-6))

@@ -122,12 +122,16 @@ FLAG_IMPLAUSIBLE: Final[int] = 256
 """An implausible input: a foot force above :data:`MAX_FOOT_FORCE`, a foot torque above
 :data:`MAX_FOOT_TORQUE`, or (under a load of at least :data:`LOADED_FOOT_FORCE`) the point of
 application farther than :data:`MAX_POINT_DISTANCE` from the foot (points in mm, a plate's
-origin instead of the centre of pressure): the sample is skipped, its outputs are NaN."""
+origin instead of the centre of pressure); a dynamic sample's speed above
+:data:`MAX_JOINT_SPEED` or acceleration above :data:`MAX_JOINT_ACCELERATION`; in a trial, a
+foot force above :data:`MAX_FOOT_LOAD_BW` body weights or loads of the wrong scale
+(:data:`TRIAL_LOAD_SCALE_BW`): the sample is skipped, its outputs are NaN."""
 
 FLAG_EMG: Final[int] = 512
 """An input of the EMG-driven Hill model was substituted (an envelope above its maximum
 saturated at 1, a NaN held, an angle outside its geometry's fitted range clamped: the Hill
-model's own flags): the forces stand, with those targets."""
+model's own flags), or missing (a tick of an EMG-informed session without its envelopes: no
+targets, NaN EMG activations): the forces stand, with those targets or without."""
 
 FLAG_TENSION: Final[int] = 1024
 """The knee's contact normal force came out negative: the solution pulls the femur and tibia
@@ -164,6 +168,14 @@ below ~300 N m, a plate's free moment below ~50 N m)."""
 MAX_POINT_DISTANCE: Final[float] = 0.5
 """Largest plausible distance [m] from the foot body's origin (the calcaneus, at the heel) to
 the point of application of a foot load (a foot is ~0.25 m long)."""
+MAX_JOINT_SPEED: Final[float] = 50.0
+"""Largest plausible speed of a leg coordinate [rad/s] (~2900 deg/s; a kick's knee extension
+peaks near 35 rad/s): a dynamic sample above it (velocities in deg/s, a bad derivative) is
+flagged ``FLAG_IMPLAUSIBLE`` and skipped."""
+MAX_JOINT_ACCELERATION: Final[float] = 10000.0
+"""Largest plausible acceleration of a leg coordinate [rad/s^2] (a kick's knee peaks at
+1000-2000 rad/s^2; unfiltered derivatives of noisy angles reach 1e4-1e5): above it the
+sample is flagged ``FLAG_IMPLAUSIBLE`` and skipped."""
 MAX_FOOT_LOAD_BW: Final[float] = 10.0
 """Largest plausible foot force in body weights (the subject's mass, or the model's): a sample
 above it is flagged ``FLAG_IMPLAUSIBLE`` in a trial (:func:`limb.trial.check_load_scale`)."""
@@ -180,6 +192,11 @@ LOADED_FOOT_FORCE: Final[float] = 10.0
 centre of pressure is undefined)."""
 
 
+EMG_MIN_PEAK: Final[float] = 0.01
+"""A normalised EMG envelope channel whose peak over a trial stays below this [-] carries no
+signal (a detached electrode, or envelopes not normalised: volts instead of a fraction of the
+maximum): named in a warning; every channel so gives ``FLAG_EMG`` on every sample of an
+estimate and refuses a calibration (:func:`limb.emgmodel.silent_channels`)."""
 BODY_MASS_RANGE: Final[tuple[float, float]] = (10.0, 500.0)
 """Plausible body masses of a subject [kg]: a mass outside (grams, tonnes, a typo) is refused
 by :func:`check_body_mass` wherever one is given (``limb estimate --mass``, ``limb scale

@@ -129,6 +129,21 @@ def _floats(v: ArrayLike) -> tuple[float, ...]:
     return tuple(float(x) for x in np.asarray(v, dtype=float).reshape(-1))
 
 
+def silent_channels(envelopes: ArrayLike, channels: Sequence[str]) -> tuple[list[str], float]:
+    """The channels of ``envelopes`` (T, channels) [-] whose finite peak stays below
+    :data:`limb.conventions.EMG_MIN_PEAK` (no signal: a detached electrode, or envelopes not
+    normalised, e.g. in volts), and the largest peak of all channels (NaN: none finite)."""
+    from limb.conventions import EMG_MIN_PEAK
+
+    E = np.asarray(envelopes, dtype=float)
+    fin = np.where(np.isfinite(E), np.abs(E), -np.inf)
+    peaks = fin.max(axis=0) if E.shape[0] else np.full(E.shape[1], -np.inf)
+    silent = [c for c, pk in zip(channels, peaks, strict=True) if np.isfinite(pk)
+              and pk < EMG_MIN_PEAK]
+    top = float(peaks.max()) if peaks.size and np.isfinite(peaks.max()) else math.nan
+    return silent, top
+
+
 @dataclass(frozen=True)
 class EmgModel:
     """An EMG-driven Hill model of some muscles, in one of two musculotendon configurations
@@ -353,14 +368,16 @@ class EmgModel:
         out = []
         for ch in self.channels:
             if ch not in labels:
-                err = UnknownNameError("EMG channel", ch, tuple(labels))
                 missing = [c for c in self.channels if c not in labels]
-                err.args = (f"the EMG file has no channel {', '.join(map(repr, missing))} of "
-                            f"the EMG model (its channels: {', '.join(self.channels)}; the "
-                            f"file's: {', '.join(labels) or 'none'}); label the file's columns "
-                            "with the model's channel names, or calibrate a model on the "
-                            "file's channels (limb emg calibrate)",)
-                raise err
+                has = ", ".join(labels[:12]) + (f", ... ({len(labels)} columns)"
+                                                 if len(labels) > 12 else "")
+                raise UnknownNameError(
+                    "EMG channel", ch, tuple(labels),
+                    f"the EMG file has no channel {', '.join(map(repr, missing))} of the EMG "
+                    f"model (its channels: {', '.join(self.channels)}; the file's: "
+                    f"{has or 'none'}); label the file's columns with the "
+                    "model's channel names, or calibrate a model on the file's channels "
+                    "(limb emg calibrate)")
             out.append(list(labels).index(ch))
         return out
 

@@ -48,11 +48,13 @@ class CoordinateRangeError(InputError):
 class UnknownNameError(LimbError, KeyError):
     """A muscle, coordinate, marker or column name is not known; the message lists valid names."""
 
-    def __init__(self, kind: str, name: str, valid: list[str] | tuple[str, ...]):
+    def __init__(self, kind: str, name: str, valid: list[str] | tuple[str, ...],
+                 message: str | None = None):
         self.kind = kind
         self.name = name
         self.valid = tuple(valid)
-        super().__init__(f"unknown {kind} '{name}'; valid {kind}s are: {', '.join(self.valid)}")
+        super().__init__(message or f"unknown {kind} '{name}'; valid {kind}s are: "
+                         f"{', '.join(self.valid)}")
 
     def __str__(self) -> str:  # KeyError would otherwise quote the message
         return str(self.args[0])

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numba
@@ -360,5 +360,27 @@ def trial_data(model: EmgModel, leg: LimbModel, emg: object, kinematics: object,
             raise InputError(f"--window {a:g}:{b:g} holds {int(keep.sum())} samples of the "
                              f"kinematics ({prep.time[0]:g}-{prep.time[-1]:g} s); give a "
                              "window of at least 0.2 s inside it")
+    check_calibration_emg(E[keep], model.channels)
     return prepare_calibration(model, leg, prep.time[keep], E[keep], prep.Q[keep], V[keep],
                                tau[keep], dof_weights)
+
+
+def check_calibration_emg(E: FloatArray, channels: Sequence[str]) -> None:
+    """Refuse a calibration window whose envelopes ``E`` (T, channels) carry no signal (every
+    channel below :data:`limb.conventions.EMG_MIN_PEAK`: volts, or not normalised) or are
+    mostly negative (a sign flipped): a model fitted to them would be useless."""
+    from limb.conventions import EMG_MIN_PEAK, EMG_NEGATIVE_TOLERANCE
+    from limb.emgmodel import silent_channels
+
+    silent, top = silent_channels(E, channels)
+    if silent and len(silent) == len(channels):
+        raise InputError(f"the EMG envelopes peak at {top:.3g} in the calibration window "
+                         f"(every channel below {EMG_MIN_PEAK:g}): no signal, or not "
+                         "normalised (volts?); normalise each channel by its maximum (e.g. "
+                         "an MVC) to [0, 1]")
+    fin = np.isfinite(E)
+    neg = float(np.mean(E[fin] < -EMG_NEGATIVE_TOLERANCE)) if fin.any() else 0.0
+    if neg > 0.5:
+        raise InputError(f"{100 * neg:.0f} % of the EMG envelope values in the calibration "
+                         "window are negative: envelopes are rectified and low-passed "
+                         "(>= 0); check the file's sign")

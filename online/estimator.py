@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from limb.conventions import (
     FLAG_BOUNDS,
     FLAG_CAPPED,
+    FLAG_EMG,
     FLAG_IMPLAUSIBLE,
     FLAG_INFEASIBLE,
     FLAG_KNEE,
@@ -328,8 +329,9 @@ class ForceEstimator:
             if va.shape != (self.n,) or aa.shape != (self.n,):
                 raise InputError(f"v and a must have shape ({self.n},), got {va.shape}, "
                                  f"{aa.shape}")
-            if not (math.isfinite(va.sum()) and math.isfinite(aa.sum())):
-                return self._fail(FLAG_NONFINITE, t0)
+            mf = kernel.motion_check(va, aa)  # non-finite or implausible: nothing computed
+            if mf:
+                return self._fail(mf, t0)
         eg = emg_given = False
         if emg is not None and self.emg_model is not None:
             if not self.emg_model.per_tick:
@@ -366,8 +368,8 @@ class ForceEstimator:
             if sp is not None:
                 b.v_in[:] = sp
                 sc[self._vel_slot] = 1.0
-            if emg_given and self._in_tick:
-                sc[self._emg_slot] = 1.0
+            # this call's EMG only (a Session's own tick leaves the slot set: its buffer)
+            sc[self._emg_slot] = 1.0 if emg_given and self._in_tick else 0.0
             mode = self._mode
             if eg and self._in_tick:
                 mode = SOLVE_NONE  # precomputed targets: solved below
@@ -400,8 +402,9 @@ class ForceEstimator:
             e = self.emg_arrays
             if emg_given and not eg:
                 emg_step(e.emg_in, e.em, e.ea, e.eh, e.es, e.et)
-            elif not eg:
+            elif not eg:  # no envelopes this tick: no targets, flagged (as the tick)
                 e.et.fill(np.nan)
+                fl |= FLAG_EMG
             apply_targets(e.et, e.em, e.ea, self._P)
         if direct and self._closed_form:
             if not kernel.closed_form_rows(b.C, self.objective_arrays.E,

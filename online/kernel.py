@@ -35,6 +35,8 @@ from limb.conventions import (
     LOADED_FOOT_FORCE,
     MAX_FOOT_FORCE,
     MAX_FOOT_TORQUE,
+    MAX_JOINT_ACCELERATION,
+    MAX_JOINT_SPEED,
     MAX_POINT_DISTANCE,
 )
 from online.jit import kernel_jit
@@ -190,6 +192,31 @@ def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):
         q_full[q_cols[k]] = q[k]
     q_full[iq_tx] = pose[0]
     q_full[iq_ty] = pose[1]
+    return flags
+
+
+@_jit_inline
+def finite_all(x):  # type: ignore[no-untyped-def]
+    """Whether every entry of the 1-D ``x`` is finite."""
+    for k in range(x.shape[0]):
+        if not math.isfinite(x[k]):
+            return False
+    return True
+
+
+@_jit_inline
+def motion_check(v, a):  # type: ignore[no-untyped-def]
+    """The flags of a dynamic sample's velocities ``v`` [rad/s] and accelerations ``a``
+    [rad/s^2] (n,): ``NONFINITE``, ``IMPLAUSIBLE`` (a speed above
+    :data:`~limb.conventions.MAX_JOINT_SPEED` or an acceleration above
+    :data:`~limb.conventions.MAX_JOINT_ACCELERATION`: deg/s, a bad derivative) or 0."""
+    flags = 0
+    for k in range(v.shape[0]):
+        vk, ak = v[k], a[k]
+        if not (math.isfinite(vk) and math.isfinite(ak)):
+            return NONFINITE
+        if abs(vk) > MAX_JOINT_SPEED or abs(ak) > MAX_JOINT_ACCELERATION:
+            flags = IMPLAUSIBLE
     return flags
 
 

@@ -369,6 +369,14 @@ def load_profile(path: str | Path) -> PatientProfile:
                     {"quantity": "torque", "coordinate": "knee_flexion", "unit": "N m",
                      "stop": 120}, ...]}
 
+    Parameters
+    ----------
+    path : the profile file (``.json``; ``limb monitor --example-profile FILE`` writes one).
+
+    Returns
+    -------
+    :class:`PatientProfile` : the limits, checked.
+
     Raises
     ------
     DataFileError : unreadable file, bad JSON, or a value outside its range (one line naming
@@ -410,7 +418,8 @@ def example_profile() -> PatientProfile:
          Limit("torque", "N m", "knee_flexion", warning=90.0, stop=120.0, rate_stop=2000.0)),
         patient="example", body_mass_kg=70.0, hysteresis=0.05, hold_s=0.05,
         sample_period_s=0.001, tick_budget_us=1000.0, on_overrun="warning",
-        on_flag={"out_of_band": "ignore", "bounds": "warning"})
+        # bounds is informational (the closed form's unbounded forces): not an alarm
+        on_flag={"out_of_band": "ignore", "bounds": "ignore"})
 
 
 # ----------------------------------------------------------------------------- the kernel
@@ -640,6 +649,11 @@ class Monitor:
         """Resolve the limits on a model's names and allocate the monitor's arrays (resets its
         state).
 
+        Parameters
+        ----------
+        muscles : the model's muscle names, in the force columns' order.
+        coordinates : the model's coordinate names, in the torque columns' order.
+
         Raises
         ------
         UnknownNameError : a muscle or coordinate the model does not have.
@@ -748,8 +762,17 @@ class Monitor:
 
     # -------------------------------------------------------------- per tick
     def check(self, result: SessionResult) -> int:
-        """Judge one result (bounded time, never raises); returns the alarm reason bits. The
-        level and margins are in :attr:`state`."""
+        """Judge one result (bounded time, never raises). The level and margins are in
+        :attr:`state`.
+
+        Parameters
+        ----------
+        result : the tick's :class:`~online.session.SessionResult`.
+
+        Returns
+        -------
+        int : the alarm reason bits (:data:`limb.conventions.ALARMS`).
+        """
         step = result.step
         if step is not self._bound:
             self._bind(step)
@@ -757,7 +780,17 @@ class Monitor:
                             step.time_us)
 
     def check_step(self, step: StepResult, t: float) -> int:
-        """:meth:`check` for an estimator result alone, at time ``t`` [s]."""
+        """:meth:`check` for an estimator result alone.
+
+        Parameters
+        ----------
+        step : the estimator's :class:`~online.results.StepResult`.
+        t : its time [s].
+
+        Returns
+        -------
+        int : the alarm reason bits.
+        """
         if step is not self._bound:
             self._bind(step)
         return self._kernel(self._addr, t, step.flags,  # type: ignore[no-any-return]
@@ -774,8 +807,13 @@ class Monitor:
         return self.state.names
 
     def levels(self) -> FloatArray:
-        """(channels, 4) each channel's ``[warning, stop, rate_warning, rate_stop]`` in its
-        unit (``inf``: none; a copy)."""
+        """Each channel's levels.
+
+        Returns
+        -------
+        (channels, 4) : ``[warning, stop, rate_warning, rate_stop]`` in the channel's unit
+            (``inf``: none; a copy).
+        """
         return self._cfg[:, [_C_WARN, _C_STOP, _C_RWARN, _C_RSTOP]].copy()
 
 

@@ -204,7 +204,8 @@ class AnkleHill:
 
 @dataclass
 class Sample:
-    """One tick's inputs (fill the arrays in place and pass the same object every tick).
+    """One tick's inputs (fill the arrays in place and pass the same object every tick; a
+    session's own sample copies an array assigned to a field into its buffer).
 
     Attributes
     ----------
@@ -225,6 +226,31 @@ class Sample:
     tau_full: FloatArray | None = None
     emg: FloatArray | None = None
     time: float = 0.0
+
+    def __setattr__(self, name: str, value: object) -> None:
+        """A session's own sample (:meth:`Session.sample`) keeps its buffers: assigning an
+        array to one of them (``smp.q = q``) copies it in, as ``smp.q[:] = q`` does (a new
+        array there would never reach the compiled tick, which reads the buffers); ``v``,
+        ``a`` or ``tau_full`` on a kind without them is refused; ``emg`` without a buffer
+        (a Hill model's session) is set as given."""
+        own = self.__dict__.get("_session_buffers")
+        if own is not None and name in _BUFFERS:
+            if name in own:
+                cur = self.__dict__[name]
+                val = np.asarray(value, dtype=float)
+                if val.shape != cur.shape:
+                    raise InputError(f"Sample.{name} must have shape {cur.shape}, got "
+                                     f"{val.shape}")
+                cur[...] = val
+                return
+            if name != "emg":  # (a Hill model's envelope is given per tick, as set)
+                raise InputError(f"this session sample has no {name} buffer: take the sample "
+                                 "of its kind (Session.sample('dynamic') for v and a, "
+                                 "'tau_full' for tau_full)")
+        object.__setattr__(self, name, value)
+
+
+_BUFFERS = frozenset({"q", "force", "point", "moment", "v", "a", "tau_full", "emg"})
 
 
 @dataclass
@@ -364,6 +390,9 @@ class Session:
                                emg=ein),
             "dynamic": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], v=buf.v_in,
                               a=buf.a_in, emg=ein)}
+        for own in self._kinds.values():  # assigning to their buffers copies in
+            object.__setattr__(own, "_session_buffers", frozenset(
+                nm for nm in _BUFFERS if getattr(own, nm) is not None))
         self._tf_own = self._kinds["tau_full"]
         self._dyn_own = self._kinds["dynamic"]
         pk = self.estimator.engine.pack

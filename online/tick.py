@@ -202,6 +202,10 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
     for k in range(q_locked.shape[0]):
         q_full[k] = q_locked[k]
     fl = kernel.pre(q, Fe, Pe, Me, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose)
+    if tf_given and not kernel.finite_all(tf):
+        fl |= kernel.NONFINITE
+    if dyn_given:
+        fl |= kernel.motion_check(v_in, a_in)
     if fl & kernel.SKIP:
         return fl | PRE_FAILED
     if not tf_given:
@@ -253,7 +257,8 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
             if e_given:
                 if emg_step(emg_in, em, ea, eh, es, et):
                     fl |= FLAG_EMG  # an envelope substituted: the targets stand, flagged
-            else:
+            else:  # an EMG-informed tick without its envelopes: no targets, flagged
+                fl |= FLAG_EMG
                 for r in range(et.shape[0]):
                     et[r] = np.nan
             apply_targets(et, em, ea, d_Mb[0:6])

@@ -30,7 +30,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from limb.conventions import FLAGS, FLAGS_INFORMATIONAL, check_body_mass, flag_legend
+from limb.conventions import (
+    EMG_MIN_PEAK,
+    FLAG_EMG,
+    FLAGS,
+    FLAGS_INFORMATIONAL,
+    check_body_mass,
+    flag_legend,
+)
 from limb.io.coordinates import check_angle_units
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
@@ -365,6 +372,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                          body=body, floating=floating, inverse_dynamics=idyn, mass=mass)
     E = None
     rate = 100.0
+    emg_notes: list[str] = []
+    emg_silent = False
     if emg_model is not None:
         if emg is None:
             from limb.errors import InputError
@@ -373,6 +382,21 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         cols = emg_model.channel_columns(emg.labels)
         E = np.column_stack([np.interp(prep.time, emg.time, emg.data[:, c], left=np.nan,
                                        right=np.nan) for c in cols])
+        from limb.emgmodel import silent_channels
+
+        silent, top = silent_channels(E, emg_model.channels)
+        if silent and len(silent) == len(emg_model.channels):
+            emg_notes.append(f"warning: the EMG envelopes peak at {top:.3g} (every channel "
+                             f"below {EMG_MIN_PEAK:g} of its maximum): no signal, or not "
+                             "normalised (volts?); every sample flagged emg; normalise each "
+                             "channel by its maximum (e.g. an MVC)")
+            emg_silent = True
+        elif silent:
+            emg_notes.append(f"warning: EMG channel{'s' if len(silent) > 1 else ''} "
+                             f"{', '.join(silent)} peak{'' if len(silent) > 1 else 's'} below "
+                             f"{EMG_MIN_PEAK:g} of the maximum over the trial (a detached "
+                             f"electrode?): {'their' if len(silent) > 1 else 'its'} "
+                             "muscles' targets are near zero")
         dt = np.diff(prep.time)
         rate = 1.0 / float(np.median(dt)) if dt.size else 100.0
     session = Session(leg, table, solver=solver, foot_body=body, patella=patella,
@@ -386,6 +410,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     # the EMG model's targets once: the solve's and the report's
     tg = session.emg_targets(prep, E) if emg_model is not None and E is not None else None
     out = session.run(prep, targets=tg)
+    if emg_silent:
+        out.flags |= FLAG_EMG
     t2 = time.perf_counter()
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
@@ -416,7 +442,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                 f"from channels {', '.join(emg_model.channels)} ({what}){how}; the others "
                 "solved for; physiology on (the Hill model of every muscle); joint torques "
                 "met, or the least residual (flag 8, residual_<coordinate>_Nm)")
-    return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load, prep.notes,
+    return TrialResult(prep.time, out, leg.coordinates, prep.pelvis_load,
+                       (*prep.notes, *emg_notes),
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
                        table_text, patella, source, t1 - t0, t2 - t1,
                        session.estimator.objective.describe(), kl, bd, ligaments,

@@ -206,6 +206,12 @@ def test_cli_calibrate_then_estimate(tmp_path, capsys) -> None:  # type: ignore[
     rc = main(["estimate", "--kinematics", str(kin), "--emg", str(W36 / "emgFilt.sto"),
                "-o", str(res)])
     assert rc == 2 and "--emg and --emg-model together" in capsys.readouterr().err
+    rc = main(["estimate", "--kinematics", str(kin), "--external-loads", str(W36 / "XLD.mot"),
+               "--emg", str(W36 / "emgFilt.sto"), "--emg-model", str(out), "--solver",
+               "closed-form", "-o", str(res)])  # asked for: refused, not silently dual
+    assert rc == 2 and capsys.readouterr().err.strip() == (
+        "limb: error: --solver closed-form with --emg-model: the EMG-informed modes need a "
+        "bounded solver; give --solver dual (the default with --emg-model), qp or daqp")
 
 
 def test_substituted_envelopes_are_held_and_flagged_in_the_tick_and_the_trial(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
@@ -266,6 +272,58 @@ def test_emg_that_starts_after_the_kinematics_is_held_at_zero_and_flagged(walk) 
     assert not np.any(flags[~early] & FLAG_EMG)
     assert np.all(np.isfinite(res.batch.forces[flags & ~FLAG_EMG == 0]))
     assert res.emg_activations is not None and np.all(res.emg_activations[early] == 0.0)
+
+
+def test_an_emg_informed_tick_without_envelopes_is_flagged(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """A tick of an EMG-informed session given no EMG: no targets (NaN EMG activations, the
+    plain solve), flagged ``emg`` on the compiled tick and the estimator's step alike (it
+    was unflagged: a NaN output without a flag)."""
+    from limb.conventions import FLAG_EMG
+    from online.session import Sample
+
+    leg, prep, model, E, *_ = walk
+    kw = {"emg_model": model, "emg_mode": "hybrid", "emg_weight": 2.0, "rate_hz": 100.0}
+    s = Session(leg, None, solver="dual", objective=OB, **kw)
+    r = s.tick(Sample(prep.Q[5].copy(), tau_full=prep.tau_full[5].copy()))
+    assert r.flags & FLAG_EMG and np.all(np.isnan(r.emg_activations))
+    assert np.all(np.isfinite(r.step.forces))
+    plain = Session(leg, None, solver="dual", objective=OB).tick(
+        Sample(prep.Q[5].copy(), tau_full=prep.tau_full[5].copy()))
+    assert np.allclose(r.step.forces, plain.step.forces, atol=1e-6)
+    own = s.sample("tau_full")
+    own.q[:], own.tau_full[:] = prep.Q[5], prep.tau_full[5]
+    own.emg[:] = E[5]
+    assert not s.tick(own).flags & FLAG_EMG  # with its envelopes: unflagged
+    assert s.estimator.step(prep.Q[5], tau_full=prep.tau_full[5]).flags & FLAG_EMG
+
+
+def test_envelopes_in_volts_are_flagged_and_refused_by_the_calibration(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """walk36's envelopes x1e-3 (volts, not normalised): every estimate sample flagged
+    ``emg`` with one warning (they moved the knee contact by up to 447 N, unflagged); one
+    silent channel is named; a calibration on them, or on negated envelopes, is refused."""
+    from dataclasses import replace
+
+    from limb.conventions import FLAG_EMG
+    from offline_tables.emg_calibration import check_calibration_emg
+    from online.trial import estimate_trial
+
+    _, _, model, E, emg, kin, loads = walk
+    volts = replace(emg, data=emg.data * 1e-3)
+    kw = {"solver": "dual", "emg_model": model, "emg_mode": "hybrid"}
+    res = estimate_trial(kin.slice_time(19.0, 20.0), loads, emg=volts, **kw)
+    assert np.all(res.batch.flags & FLAG_EMG)
+    assert sum(n.startswith("warning: the EMG envelopes peak at") for n in res.notes) == 1
+    one = emg.data.copy()
+    one[:, emg.labels.index("tib_ant_r")] *= 1e-3
+    res = estimate_trial(kin.slice_time(19.0, 20.0), loads, emg=replace(emg, data=one), **kw)
+    assert [n for n in res.notes if "tib_ant_r" in n] == [
+        "warning: EMG channel tib_ant_r peaks below 0.01 of the maximum over the trial (a "
+        "detached electrode?): its muscles' targets are near zero"]
+    check_calibration_emg(E, model.channels)  # the real envelopes pass
+    with pytest.raises(InputError, match="not normalised"):
+        check_calibration_emg(E * 1e-3, model.channels)
+    with pytest.raises(InputError, match="are negative"):
+        check_calibration_emg(-E, model.channels)
 
 
 def test_calibration_drops_gaps_and_counts_saturated_envelopes(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501

@@ -225,6 +225,86 @@ def test_sample_kinds_run_the_fast_tick(limb_model, squat, solver: str) -> None:
         session.sample("markers")
 
 
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_bad_dynamic_and_tau_full_inputs_are_flagged_alike_on_every_path(limb_model, squat,
+                                                                         solver: str) -> None:
+    """A NaN in tau_full, v or a gives ``nonfinite`` and an acceleration or speed beyond a
+    leg's (1e7 rad/s^2, 100 rad/s) ``implausible``, nothing computed, on the session's own
+    samples (the compiled tick: NaN tau_full was ``solver`` there), on a user's Sample and in
+    ForceEstimator.step and run; the limits themselves pass."""
+    from limb.conventions import (
+        FLAG_IMPLAUSIBLE,
+        FLAG_NONFINITE,
+        MAX_JOINT_ACCELERATION,
+        MAX_JOINT_SPEED,
+    )
+    from online.session import Sample
+
+    _, _, trial = squat
+    session = Session(limb_model, solver=solver)
+    est = ForceEstimator(limb_model, solver=solver)
+    q, F, P = trial.Q[300], trial.force[300], trial.point[300]
+    tf = session.sample("tau_full")
+    tf.q[:] = q
+    tf.tau_full[:] = 1.0
+    tf.tau_full[1] = np.nan
+    assert session.tick(tf).flags == FLAG_NONFINITE
+    assert np.all(np.isnan(session.result.step.forces))
+    bad_tf = np.ones(limb_model.nv)
+    bad_tf[1] = np.nan
+    assert est.step(q, tau_full=bad_tf).flags == FLAG_NONFINITE
+    dy = session.sample("dynamic")
+    dy.q[:], dy.force[:], dy.point[:] = q, F, P
+    cases = {"nan v": (np.nan, 0.0, FLAG_NONFINITE), "nan a": (0.0, np.nan, FLAG_NONFINITE),
+             "huge a": (0.0, 1e7, FLAG_IMPLAUSIBLE), "fast v": (100.0, 0.0, FLAG_IMPLAUSIBLE),
+             "limits": (MAX_JOINT_SPEED, MAX_JOINT_ACCELERATION, 0)}
+    V, A = [], []
+    for name, (v3, a3, flag) in cases.items():
+        v, a = np.zeros(6), np.zeros(6)
+        v[3], a[3] = v3, a3
+        V.append(v)
+        A.append(a)
+        dy.v[:], dy.a[:] = v, a
+        got = session.tick(dy).flags
+        own = Sample(q.copy(), F.copy(), P.copy(), v=v.copy(), a=a.copy())
+        for fl in (got, session.tick(own).flags, est.step(q, F, P, (0, 0, 0), v, a).flags):
+            assert fl & (FLAG_NONFINITE | FLAG_IMPLAUSIBLE) == flag, (name, fl)
+        if flag:
+            assert np.all(np.isnan(session.result.step.forces)), name
+    out = est.run(np.tile(q, (5, 1)), np.tile(F, (5, 1)), np.tile(P, (5, 1)),
+                  np.zeros((5, 3)), np.array(V), np.array(A))
+    assert [int(f) & (FLAG_NONFINITE | FLAG_IMPLAUSIBLE) for f in out.flags] == \
+        [c[2] for c in cases.values()]
+
+
+def test_assigning_to_a_session_samples_field_fills_its_buffer(limb_model, squat) -> None:
+    """``smp.q = q`` on a session's own sample copies into the tick's buffer (it was ignored:
+    the next tick read the old values); a wrong shape, or a buffer the kind has not, is one
+    line; a user's own Sample keeps plain attributes."""
+    from online.session import Sample
+
+    _, _, trial = squat
+    session = Session(limb_model)
+    smp = session.sample()
+    buf = smp.q
+    smp.q[:] = trial.Q[100]
+    smp.force, smp.point = trial.force[100], trial.point[100]
+    a = session.tick(smp).step.forces.copy()
+    smp.q = trial.Q[500]  # rebinding: copied in
+    assert smp.q is buf and np.array_equal(buf, trial.Q[500])
+    smp.force, smp.point = trial.force[500], trial.point[500]
+    b = session.tick(smp).step.forces.copy()
+    ref = ForceEstimator(limb_model).step(trial.Q[500], trial.force[500], trial.point[500])
+    assert np.array_equal(b, ref.forces) and not np.array_equal(a, b)
+    with pytest.raises(InputError, match=r"^Sample.q must have shape \(6,\), got \(5,\)$"):
+        smp.q = np.zeros(5)
+    with pytest.raises(InputError, match="this session sample has no v buffer"):
+        smp.v = np.zeros(6)
+    mine = Sample(np.zeros(6))
+    mine.q = np.ones(6)
+    assert np.array_equal(mine.q, np.ones(6))
+
+
 def test_warmup_leaves_the_session_as_new(limb_model, squat) -> None:
     """warmup() runs every path once and leaves the results as a fresh session gives them."""
     _, _, trial = squat
@@ -264,3 +344,16 @@ def test_bound_entry_is_the_compiled_function_of_those_arguments(limb_model, squ
         got = session.tick(sample).step
         ref = est.step(trial.Q[i], trial.force[i], trial.point[i], trial.moment[i])
         assert got.flags == ref.flags and np.array_equal(got.forces, ref.forces)
+
+
+def test_online_monitor_is_the_safety_monitor() -> None:
+    """``from online import Monitor`` is the safety monitor of a patient profile (it was the
+    protocol, which cannot be instantiated); the protocol is ``TickMonitor``; the example
+    profile does not alarm on the closed form's informational ``bounds`` flag."""
+    import online
+    from online.monitor import example_profile
+
+    mon = online.Monitor(example_profile())
+    assert type(mon).__module__ == "online.monitor"
+    assert isinstance(mon, online.TickMonitor) and online.load_profile is not None
+    assert example_profile().flag_action("bounds") == "ignore"

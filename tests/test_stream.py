@@ -128,6 +128,16 @@ def test_input_layout_reads_labels_and_units() -> None:
         input_layout(chans[1:], COORDINATES)
     with pytest.raises(DataFileError, match="neither coordinate channels"):
         input_layout([("x", "", "")], COORDINATES)
+    # a coordinate channel without a unit: refused, unless the caller says it (--angle-unit)
+    bare = [(c, "", "Angle") for c in COORDINATES]
+    with pytest.raises(DataFileError) as err:
+        input_layout(bare, COORDINATES, where="input stream 'robot'")
+    assert str(err.value) == ("input stream 'robot': coordinate channel 'hip_flexion' states no "
+                              "unit; set its desc/channels/channel/unit to deg or rad, or give "
+                              "--angle-unit deg|rad")
+    assert np.allclose(input_layout(bare, COORDINATES, angle_unit="rad").q_scale, 1.0)
+    assert np.allclose(input_layout(bare, COORDINATES, angle_unit="deg").q_scale[0],
+                       np.pi / 180)
     mk = [("RASI_x", "mm", ""), ("RASI_y", "mm", ""), ("RASI_z", "mm", "")]
     lay = input_layout(mk, COORDINATES, markers=("RASI", "RKNE"))
     assert lay.marker_scale == 1e-3 and lay.marker_cols.tolist() == [[0, 1, 2], [-1, -1, -1]]

@@ -15,7 +15,8 @@ Input channels, by the labels (and units) in the stream's ``desc/channels/channe
 ========================================  ====================================================
 label                                      meaning
 ========================================  ====================================================
-limb coordinate (``knee_flexion``) or      the angle; unit ``deg`` (default) or ``rad``
+limb coordinate (``knee_flexion``) or      the angle; unit ``deg`` or ``rad`` (none: refused,
+                                           unless ``angle_unit``/``--angle-unit`` says it)
 OpenSim name (``knee_angle_r``)
 ``<marker>_x``, ``_y``, ``_z``             a marker of the model's marker set (pelvis frame of
                                            the fixed-base limb); unit ``m`` or ``mm`` (default
@@ -151,17 +152,21 @@ def _channels(info: Any) -> list[tuple[str, str, str]]:
 
 def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence[str],
                  markers: Sequence[str] = (), emg_muscles: Sequence[str] = (),
-                 where: str = "input stream", *, emg_what: str = "the EMG model"
-                 ) -> InputLayout:
+                 where: str = "input stream", *, emg_what: str = "the EMG model",
+                 angle_unit: str | None = None) -> InputLayout:
     """The :class:`InputLayout` of an input stream's ``(label, unit, type)`` channels.
 
     ``emg_muscles``: the EMG channels the EMG model reads (an ankle parameter file's muscles,
     an ``emg_model.json``'s channels), each a channel labelled with its name or
-    ``emg_<name>``; ``emg_what`` names that model in a refusal.
+    ``emg_<name>``; ``emg_what`` names that model in a refusal. ``angle_unit`` (``deg`` or
+    ``rad``, ``limb stream --angle-unit``): the unit of coordinate channels that state none;
+    without it such a channel is refused (radians read as degrees, or the reverse, would give
+    wrong forces that no check catches).
 
     Raises
     ------
-    DataFileError : a coordinate, the markers or an EMG channel missing; an unknown unit.
+    DataFileError : a coordinate, the markers or an EMG channel missing; an unknown unit; a
+        coordinate channel without a unit and no ``angle_unit``.
     """
     from limb.conventions import OPENSIM_COORDINATES
 
@@ -180,7 +185,11 @@ def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence
             else:
                 raise DataFileError(f"{where}: no channel for coordinate {c!r} (label {c!r} or "
                                     f"{os_name!r}); its channels are: {', '.join(labels)}")
-            unit = channels[i][1] or "deg"
+            unit = channels[i][1] or angle_unit or ""
+            if not unit:
+                raise DataFileError(f"{where}: coordinate channel {labels[i]!r} states no "
+                                    "unit; set its desc/channels/channel/unit to deg or rad, "
+                                    "or give --angle-unit deg|rad")
             if unit not in ("deg", "degrees", "rad", "radians"):
                 raise DataFileError(f"{where}: channel {labels[i]!r} has unit {unit!r}; angles "
                                     "must be in deg or rad")
@@ -344,7 +353,7 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
                emg_model: str | EmgFile | None = None, emg_mode: str | None = None,
                emg_weight: float | None = None, profile: str | None = None,
                local: bool = False, wait_s: float = 30.0, idle_s: float = 30.0,
-               samples: int = 0, duration_s: float = 0.0,
+               samples: int = 0, duration_s: float = 0.0, angle_unit: str | None = None,
                say: Callable[[str], None] = print) -> StreamReport:
     """Answer every sample of the LSL stream ``in_name`` on a new outlet ``out_name`` (see the
     module documentation).
@@ -369,6 +378,8 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     wait_s : how long to wait for the input stream, and for a consumer of the output [s].
     idle_s : stop when no input arrived for this long [s] (0: never).
     samples, duration_s : stop after this many answers / seconds (0: no limit).
+    angle_unit : the unit (``deg``, ``rad``) of coordinate channels whose metadata state none
+        (:func:`input_layout`; ``None``: such channels are refused).
 
     Raises
     ------
@@ -439,7 +450,8 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
         emg_names = emg_m.channels
         emg_what = f"the EMG model '{emg_path}'"
     layout = input_layout(_channels(full), model.coordinates, ms_names, emg_names,
-                          f"input stream {in_name!r}", emg_what=emg_what)
+                          f"input stream {in_name!r}", emg_what=emg_what,
+                          angle_unit=angle_unit)
     ik = None
     marker_cols = layout.marker_cols
     if marker_cols.size and marker_set is not None:

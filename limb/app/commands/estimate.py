@@ -84,10 +84,10 @@ def register(subparsers: Any) -> None:
                    help="coefficient table (.npz from 'limb tables build'), or 'default' for "
                         "the cached default table (built on first use: 10-20 s); omitted: "
                         "coefficients computed directly")
-    p.add_argument("--solver", default="closed-form",
-                   help="closed-form (default), qp (ProxSuite), daqp (exact, faster), dual "
-                   "(exact, compiled dual Newton: fastest bounded solver) or qp:<backend> "
-                   "(qpsolvers)")
+    p.add_argument("--solver", default=None,
+                   help="closed-form (default; dual with --emg-model), qp (ProxSuite), daqp "
+                   "(exact, faster), dual (exact, compiled dual Newton: fastest bounded "
+                   "solver) or qp:<backend> (qpsolvers)")
     p.add_argument("--model", metavar="DIR", help="model folder (default: the shipped limb)")
     p.add_argument("--lock", metavar="NAME=DEG", type=lock_argument, action="append",
                    help="lock a coordinate at a value [deg] (repeatable)")
@@ -201,7 +201,12 @@ def _run(args: argparse.Namespace) -> int:
         emg_model = load_emg_model(args.emg_model)
         emg = read_table(args.emg)
         emg_model.channel_columns(emg.labels)
-        args.solver = emg_solver(args.solver)  # the EMG modes need a bounded solver
+        if args.solver == "closed-form":  # asked for: the EMG modes need a bounded solver
+            raise InputError("--solver closed-form with --emg-model: the EMG-informed modes "
+                             "need a bounded solver; give --solver dual (the default with "
+                             "--emg-model), qp or daqp")
+        args.solver = emg_solver(args.solver or "closed-form")
+    args.solver = args.solver or "closed-form"
 
     if args.mass is not None:
         check_body_mass(args.mass, "--mass")

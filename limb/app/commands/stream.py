@@ -51,6 +51,9 @@ def register(subparsers: Any) -> None:
                         "--emg-model (told apart by the file's own kind)")
     emg_mode_arguments(p, unset=True)
     p.add_argument("--profile", metavar="P", help="patient profile (.json): alarms")
+    p.add_argument("--angle-unit", choices=("deg", "rad"), default=None,
+                   help="--in: the unit of coordinate channels whose stream metadata state "
+                        "none (default: such a channel is refused)")
     p.add_argument("--replay", metavar="TRIAL",
                    help="play this kinematics file (.mot/.sto/.csv) into --out instead")
     p.add_argument("--external-loads", metavar="LOADS", help="--replay: foot loads file")
@@ -78,7 +81,7 @@ def register(subparsers: Any) -> None:
 
 
 ANSWER_ONLY = ("table", "solver", "emg_model", "mode", "emg_weight", "profile", "duration",
-               "idle_timeout")
+               "idle_timeout", "angle_unit")
 """Options of the answering side (``--in``): a replay only plays a file into an outlet."""
 REPLAY_ONLY = ("external_loads", "loads_xml", "emg", "rate", "repeat")
 """Options of the replay side (``--replay``): a live input brings its own loads and EMG."""
@@ -157,7 +160,7 @@ def _run(args: argparse.Namespace) -> int:
                             emg_model=emg_file, emg_mode=args.mode,
                             emg_weight=args.emg_weight, profile=args.profile, local=args.local,
                             wait_s=args.wait, idle_s=args.idle_timeout, samples=args.samples,
-                            duration_s=args.duration,
+                            duration_s=args.duration, angle_unit=args.angle_unit,
                             say=lambda line: print(line, flush=True))
     print(f"limb stream: answered {rep.samples} samples ({rep.stopped}); alarm levels ok "
           f"{rep.levels[0]}, warning {rep.levels[1]}, stop {rep.levels[2]}; flagged "
