@@ -44,7 +44,7 @@ __all__ = ["BATCH_GROUPS", "run_batch", "run_closed_form", "trial_batch"]
 FloatArray = NDArray[np.float64]
 
 
-@kernel_jit(fastmath=False)
+@kernel_jit(fastmath=False, inline=True)
 def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index, fb,  # type: ignore[no-untyped-def]  # noqa: E501
                q_cols, v_cols, q_locked, iv_tx, iv_ty, parent, R0, p0, axis, revolute, mass,
                com, inertia, supports, foot, gravity, forces, act, tau, res, knee, flags,
@@ -72,9 +72,7 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
         fl = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb, q_cols, iv_tx,
                         iv_ty, q_full, pose)
     if dyn_given:
-        for k in range(n):
-            if not (math.isfinite(V[i, k]) and math.isfinite(A[i, k])):
-                fl |= kernel.NONFINITE
+        fl |= kernel.motion_check(V[i], A[i])
     if not fl & kernel.SKIP and not tf_given:
         chain.tau_full(q_full, Fe[i], Pe[i], Me[i], parent, R0, p0, axis, revolute, mass, com,
                        supports, foot, gravity, Rw, ow, tf)
