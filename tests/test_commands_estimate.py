@@ -187,3 +187,27 @@ def test_tibial_slope_changes_only_the_knee_split(tmp_path, capsys):
     tot = sb.data[:, parts].sum(axis=1)
     ok = np.isfinite(tot)
     assert np.allclose(tot[ok], sb.data[ok, col["knee_contact_normal_N"]], atol=1e-6)
+
+
+def test_kinematics_solved_on_another_model_are_warned_about(tmp_path, capsys):
+    """``limb ik`` writes the model folder it solved on into the header; an estimate on
+    another model (the default limb here) says so and names the --model to give; on the
+    same model, or kinematics without that line, nothing is said."""
+    from dataclasses import replace
+
+    from limb.app.commands.estimate import _model_mismatch
+    from limb.model import LimbModel
+
+    kin = read_storage(IK)
+    other = replace(kin, comments=(*kin.comments, "markers: walk.trc; model: /data/s01"))
+    mine = replace(kin, comments=(f"markers: walk.trc; model: {LimbModel().description.folder}",))
+    assert _model_mismatch(kin, None) == [] and _model_mismatch(mine, None) == []
+    assert _model_mismatch(other, None) == [
+        "warning: the kinematics were solved by 'limb ik' on the model /data/s01 (their "
+        "header), this estimate runs the default limb: give --model /data/s01 for its geometry"]
+    write_storage(tmp_path / "k.mot", kin.labels, kin.time, kin.data, in_degrees=True,
+                  comments=other.comments)
+    rc, out, _ = _run(capsys, "--kinematics", tmp_path / "k.mot", "--external-loads", LOADS,
+                      "-o", tmp_path / "o.sto")
+    assert rc == 0 and "  warning: the kinematics were solved by 'limb ik' on the model " \
+        "/data/s01" in out

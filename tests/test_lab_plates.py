@@ -119,3 +119,18 @@ def test_options_are_checked() -> None:
         ground_loads([], LabAxes(np.eye(3)), MarkerData((), [], np.zeros((0, 0, 3)), "m", 1.0),
                      sign="up")
     assert str(e.value) == "plate sign 'up'; valid are: auto, reaction, load"
+
+
+def test_a_plate_sign_the_data_contradict_is_refused(files) -> None:
+    """The channels hold the reaction: forcing 'load' would turn every contact into a pull
+    (zero loads, exit 0 before); refused in one line naming the plate and the fix. The sign
+    the data agree with is taken as given."""
+    from limb.errors import DataFileError
+
+    with pytest.raises(DataFileError) as err:
+        _loads(files["zup"], Z_UP, sign="load")
+    msg = str(err.value)
+    assert msg.startswith("force plate 1: plate sign 'load' makes its loaded force point down (")
+    assert msg.endswith("drop the plate sign (auto) or give 'reaction'") and "\n" not in msg
+    a = _loads(files["zup"], Z_UP, sign="reaction")
+    assert a.loaded["right"].any() and a.loaded["left"].any()

@@ -207,6 +207,11 @@ def _hold(points: FloatArray, loaded: BoolArray) -> FloatArray:
     return out
 
 
+MAX_PLATE_TILT_DEG = 30.0
+"""Largest angle [deg] between a floor plate's normal and the vertical (+y) after the lab axes:
+beyond it the axes are wrong (a z-up lab read with y up), refused."""
+
+
 def ground_loads(plates: Sequence[ForcePlate], axes: LabAxes, markers: MarkerData, *,
                  body_map: BodyMap | None = None, threshold: float = THRESHOLD_N,
                  sign: str = "auto", zero: str = "auto") -> GroundLoads:
@@ -252,6 +257,15 @@ def ground_loads(plates: Sequence[ForcePlate], axes: LabAxes, markers: MarkerDat
         nrm /= np.linalg.norm(nrm)
         if nrm[1] < 0:
             nrm = -nrm
+        tilt = math.degrees(math.acos(min(1.0, abs(float(nrm[1])))))
+        if tilt > MAX_PLATE_TILT_DEG:
+            # a floor plate lies flat: its normal is the lab's vertical, which the axes map
+            # to +y; 90 deg off is a z-up lab read with y up (--lab-axes)
+            raise DataFileError(
+                f"force plate {k}: its normal is {tilt:.0f} deg from the vertical (+y) in the "
+                "axes given: the lab's vertical axis is not the one mapped to y; give the "
+                "lab's axes (--lab-axes, e.g. X=x,Y=z,Z=-y for a z-up lab), or drop it to "
+                "detect them")
         # 1. zero offset
         half = 0.5 * float(np.linalg.norm(corners[2] - corners[0]))
         off_f, off_m = np.zeros(3), np.zeros(3)
@@ -293,9 +307,16 @@ def ground_loads(plates: Sequence[ForcePlate], axes: LabAxes, markers: MarkerDat
                    "its force points down while loaded: ezc3d's values are the load on the "
                    "plate (negated to the reaction on the foot)")
         s_val = {"auto": s_auto, "reaction": 1.0, "load": -1.0}[sign]
+        if sign != "auto" and s_val != s_auto and vmax >= threshold:
+            # the ground pushes a foot up: with the sign given this plate's reaction would
+            # pull its foot down while loaded, i.e. never a contact (zero loads, no error)
+            other = "reaction" if sign == "load" else "load"
+            raise DataFileError(
+                f"force plate {k}: plate sign '{sign}' makes its loaded force point down "
+                f"({vmax:.0f} N at most), which no ground reaction on a foot does (the foot "
+                f"would never be on the plate); drop the plate sign (auto) or give '{other}'")
         if sign != "auto":
-            why = (f"sign given: '{sign}'" + (" (the data suggest otherwise)"
-                                              if s_val != s_auto and vmax >= threshold else ""))
+            why = f"sign given: '{sign}'"
         F, M = s_val * F, s_val * M
         v = F @ nrm
         loaded = v > threshold

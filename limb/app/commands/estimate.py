@@ -57,6 +57,8 @@ from limb.conventions import (
     MAX_FOOT_FORCE,
     MAX_FOOT_LOAD_BW,
     MAX_FOOT_TORQUE,
+    MAX_JOINT_ACCELERATION,
+    MAX_JOINT_SPEED,
     MAX_POINT_DISTANCE,
     TRIAL_LOAD_SCALE_BW,
     check_body_mass,
@@ -172,6 +174,30 @@ def table_for(table: str, model_dir: str | None = None,
     return CoefficientTable.load(path, model), str(path)
 
 
+def _model_mismatch(kin: Any, model: str | None) -> list[str]:
+    """A warning when ``limb ik`` solved the kinematics on another model folder than this
+    estimate's (its header's ``model:``): the coordinates of one model on another's geometry
+    give other forces (walking2's knee peak 2433 N on the default limb, 2696 N on its own)."""
+    from limb.model import LimbModel
+
+    for c in kin.comments:
+        head, sep, folder = c.rpartition("model: ")
+        if not sep or not head.startswith("markers: "):
+            continue
+        folder = folder.strip()
+        try:
+            mine = str(Path(model).resolve()) if model else str(
+                LimbModel().description.folder.resolve())
+            theirs = str(Path(folder).resolve())
+        except OSError:
+            return []
+        if mine != theirs:
+            return [f"warning: the kinematics were solved by 'limb ik' on the model {folder} "
+                    f"(their header), this estimate runs {model or 'the default limb'}: give "
+                    f"--model {folder} for its geometry"]
+    return []
+
+
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -222,6 +248,7 @@ def _run(args: argparse.Namespace) -> int:
     if kin.n_rows == 0:
         raise DataFileError(f"{args.kinematics}: no data rows")
     loads, load_notes = select_foot_loads(args.external_loads, args.loads_xml, args.body)
+    load_notes = (*load_notes, *_model_mismatch(kin, args.model))
     table, table_text = _table(args)
     res = estimate_trial(kin, loads, model_dir=args.model, lock=dict(args.lock or []),
                          table=table, solver=args.solver, dynamic=args.dynamic,
@@ -255,10 +282,14 @@ def _run(args: argparse.Namespace) -> int:
     print("  flags: " + summarise_flags(res.batch.flags))
     n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
     if n_bad:
-        print(f"  warning: {n_bad} samples have an implausible foot load (force above "
-              f"{MAX_FOOT_FORCE:g} N or {MAX_FOOT_LOAD_BW:g} body weights, torque above "
-              f"{MAX_FOOT_TORQUE:g} N m, the point more than {MAX_POINT_DISTANCE:g} m from "
-              f"{args.body}, or a trial of loads above {TRIAL_LOAD_SCALE_BW:g} body weights): "
+        why = (f"a foot force above {MAX_FOOT_FORCE:g} N or {MAX_FOOT_LOAD_BW:g} body weights, "
+               f"a torque above {MAX_FOOT_TORQUE:g} N m, the point more than "
+               f"{MAX_POINT_DISTANCE:g} m from {args.body}, a trial of loads above "
+               f"{TRIAL_LOAD_SCALE_BW:g} body weights"
+               + ("" if not args.dynamic else
+                  f", a speed above {MAX_JOINT_SPEED:g} rad/s or an acceleration above "
+                  f"{MAX_JOINT_ACCELERATION:g} rad/s^2"))
+        print(f"  warning: {n_bad} samples have an implausible foot load or motion ({why}): "
               "skipped; check the loads' units (points in m, forces in N), columns and "
               "--mass" + ("" if "fixed base" not in res.mode else
                           "; the kinematics have no pelvis coordinates (pelvis_tx, ...), so "
@@ -266,8 +297,12 @@ def _run(args: argparse.Namespace) -> int:
                           "need the trial's pelvis columns"))
     if tu.size:
         n_done = int(computed.sum())
+        med, slow = float(np.median(tu)), float(np.max(tu))
         print(f"  time: {1e3 * res.run_s:.1f} ms for {res.time.shape[0]} samples "
               f"({1e6 * res.run_s / max(res.time.shape[0], 1):.1f} us per sample, "
-              f"{n_done} computed), after {res.startup_s:.2f} s to load the compiled kernels")
+              f"{n_done} computed), after {res.startup_s:.2f} s to load the compiled kernels"
+              + ("" if not (slow > 1e5 and slow > 50.0 * med) else
+                 f"; the median sample took {med:.1f} us, the slowest {1e-3 * slow:.0f} ms "
+                 "(code compiled on its first use: 'limb warmup' compiles it ahead)"))
     print(f"wrote {out_path}")
     return 0
