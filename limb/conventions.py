@@ -131,7 +131,9 @@ FLAG_EMG: Final[int] = 512
 """An input of the EMG-driven Hill model was substituted (an envelope above its maximum
 saturated at 1, a NaN held, an angle outside its geometry's fitted range clamped: the Hill
 model's own flags), or missing (a tick of an EMG-informed session without its envelopes: no
-targets, NaN EMG activations): the forces stand, with those targets or without."""
+targets, NaN EMG activations), or paced wrong (an EMG-informed session's samples arriving at
+another rate than its ``rate_hz``), or without signal (envelopes not normalised): the forces
+stand, with those targets or without."""
 
 FLAG_TENSION: Final[int] = 1024
 """The knee's contact normal force came out negative: the solution pulls the femur and tibia

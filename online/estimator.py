@@ -86,8 +86,25 @@ _STATUS_FLAGS: dict[int, int] = {Status.SOLVED: 0, Status.INFEASIBLE: FLAG_INFEA
                                   Status.FAILED: FLAG_SOLVER, Status.CAPPED: FLAG_CAPPED}
 
 
-def _f64(x: ArrayLike) -> FloatArray:
-    return x if type(x) is np.ndarray and x.dtype == np.float64 else np.asarray(x, float)
+def _f64(x: ArrayLike, what: str = "input") -> FloatArray:
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        return x
+    return _as_float(x, what)
+
+
+def _as_float(x: ArrayLike, what: str) -> FloatArray:
+    """``x`` as float64, or one line naming ``what``: a string or a complex number is no
+    coordinate or force (numpy would raise a bare ValueError, or drop the imaginary part)."""
+    a = np.asarray(x)
+    if a.dtype.kind not in "biuf":
+        if a.dtype.kind == "O":
+            try:
+                return np.asarray(a, float)
+            except (TypeError, ValueError):
+                pass
+        raise InputError(f"{what} must be real numbers, got {np.asarray(x).dtype} "
+                         f"({str(x)[:40]!r}); pass a float array (SI units, radians)")
+    return np.asarray(a, float)
 
 
 class ForceEstimator:
@@ -305,11 +322,13 @@ class ForceEstimator:
         r = self.result
         # inline (no function call per argument): the tick's Python part is ~1 us
         f8 = np.float64
-        qa = q if type(q) is np.ndarray and q.dtype == f8 else np.asarray(q, f8)
-        Fe = force if type(force) is np.ndarray and force.dtype == f8 else np.asarray(force, f8)
-        Pe = point if type(point) is np.ndarray and point.dtype == f8 else np.asarray(point, f8)
+        qa = q if type(q) is np.ndarray and q.dtype == f8 else _as_float(q, "q")
+        Fe = force if type(force) is np.ndarray and force.dtype == f8 else _as_float(force,
+                                                                                    "force")
+        Pe = point if type(point) is np.ndarray and point.dtype == f8 else _as_float(point,
+                                                                                    "point")
         Me = (moment if type(moment) is np.ndarray and moment.dtype == f8
-              else np.asarray(moment, f8))
+              else _as_float(moment, "moment"))
         if qa.shape != (self.n,) or Fe.shape != (3,) or Pe.shape != (3,) or Me.shape != (3,):
             raise InputError(f"step needs q ({self.n},) and force, point, moment (3,), got "
                              f"{qa.shape}, {Fe.shape}, {Pe.shape}, {Me.shape}")

@@ -22,6 +22,7 @@ estimator (compiled and parallel for the closed form).
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -316,7 +317,9 @@ class Session:
     emg_model, emg_mode, emg_weight, emg_band, rate_hz : the EMG-informed modes
         (:class:`ForceEstimator`, :mod:`online.emg`): ``Sample.emg`` then holds the
         channels' normalised envelopes at ``rate_hz`` [Hz] (the own samples' ``emg`` is the
-        compiled tick's buffer: fill it in place, one compiled call per tick); :meth:`run`
+        compiled tick's buffer: fill it in place, one compiled call per tick; ticks whose
+        ``Sample.time`` steps leave half to twice ``1 / rate_hz`` three times in a row are
+        flagged ``emg``: the activation dynamics assume the rate); :meth:`run`
         takes a trial's envelopes (``emg=``). A ``qiu2024`` model (the 2024 paper's
         musculotendon unit, :meth:`limb.emgmodel.EmgModel.from_ankle`) runs over whole
         trials only (:meth:`emg_targets`: its fibre states are integrated along the record):
@@ -381,6 +384,7 @@ class Session:
         buf = self.estimator.buffers
         self.emg_model = emg_model
         self._tick_emg = emg_model is not None and emg_model.per_tick
+        self._emg_hz, self._emg_t, self._emg_off = float(rate_hz), math.nan, 0
         # (a qiu2024 model runs over whole trials: its own samples carry no envelope)
         ein = self.estimator.emg_arrays.emg_in if self._tick_emg else None
         self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], emg=ein)
@@ -501,7 +505,7 @@ class Session:
         if fl >= 0:
             st = r.step
             st.flags = fl
-            if self.monitors or self.sinks:
+            if self.monitors or self.sinks or self._tick_emg:
                 return self._finish(r, sample, t0)
             r.alarms = 0
             r.time = sample.time
@@ -529,6 +533,8 @@ class Session:
         return self._finish(r, sample, t0)
 
     def _finish(self, r: SessionResult, sample: Sample, t0: float) -> SessionResult:
+        if self._tick_emg:
+            r.step.flags |= self._emg_rate(sample.time)
         r.time = sample.time  # (the monitors' rates and hold times read it)
         alarms = 0
         for mon in self.monitors:
@@ -538,6 +544,22 @@ class Session:
         for sink in self.sinks:
             sink.write(r)
         return r
+
+    def _emg_rate(self, t: float) -> int:
+        """``FLAG_EMG`` when the samples' times have run at another rate than the EMG
+        model's activation dynamics assume (``rate_hz``: its time constants are in samples)
+        for three ticks in a row (an interval outside half to twice ``1 / rate_hz``; a
+        session whose samples carry no time, all 0, is not checked)."""
+        dt = t - self._emg_t
+        self._emg_t = t
+        if not dt > 0.0:
+            return 0
+        x = dt * self._emg_hz
+        if 0.5 <= x <= 2.0:
+            self._emg_off = 0
+            return 0
+        self._emg_off += 1
+        return FLAG_EMG if self._emg_off >= 3 else 0
 
     def warmup(self, batch: bool = True) -> float:
         """:meth:`ForceEstimator.warmup` (every kernel path once, so the first real tick is as
@@ -561,6 +583,7 @@ class Session:
             smp.point.fill(0.0)
             smp.moment.fill(0.0)
         self.estimator.solver.reset()
+        self._emg_t, self._emg_off = math.nan, 0
         return time.perf_counter() - t0
 
     def emg_targets(self, trial: PreparedTrial, emg: ArrayLike

@@ -81,5 +81,9 @@ def test_two_calibrations_build_the_union(tmp_path, capsys):
         for trial in (a, b):
             Q = coordinates_from_storage(read_table(trial))[:, :5]
             assert table.in_band_batch(Q).mean() >= 0.97, (extra, trial)
+            # the build says how much of each trial its table serves (no hint above 90 %)
+            n_in = int(table.in_band_batch(Q).sum())
+            assert (f"calibration trial {trial}: {n_in} of {len(Q)} samples "
+                    f"({100 * n_in / len(Q):.1f} %) in the table's band\n") in text
     assert main(["tables", "build", "--jobs", "0", "-o", str(tmp_path / "x.npz")]) == 2
     assert "--jobs 0 must be >= 1" in capsys.readouterr().err

@@ -355,3 +355,24 @@ def test_an_emg_model_of_another_limb_model_is_refused_by_name(walk) -> None:  #
     names = tuple(n for n in leg.muscles.names if n != "soleus_r")
     with pytest.raises(UnknownNameError, match="unknown muscle 'soleus_r'"):
         EmgArrays.build(model, names, 100.0, "hybrid", 1.0, 0.25, 0.01)
+
+
+def test_an_emg_session_ticked_at_another_rate_than_its_own_is_flagged(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """A Session built for 100 Hz EMG (its activation dynamics in samples) ticked with
+    sample times 1 ms apart: flagged ``emg`` from the third such interval on; at 100 Hz, 20 %
+    jitter, or no times (all 0): never."""
+    from limb.conventions import FLAG_EMG
+
+    leg, prep, model, E, *_ = walk
+    kw = {"emg_model": model, "emg_mode": "hybrid", "emg_weight": 2.0, "rate_hz": 100.0}
+    s = Session(leg, None, solver="dual", objective=OB, **kw)
+    own = s.sample("tau_full")
+    rng = np.random.default_rng(0)
+    for dt, expect in ((0.001, [0, 0, 0, 1, 1, 1]), (0.01, [0] * 6), (None, [0] * 6)):
+        got = []
+        for i in range(6):
+            own.q[:], own.tau_full[:], own.emg[:] = prep.Q[i], prep.tau_full[i], E[i]
+            own.time = 0.0 if dt is None else 100.0 + i * dt * (1 + 0.2 * rng.uniform(-1, 1))
+            got.append(int(bool(s.tick(own).flags & FLAG_EMG)))
+        assert got == expect, (dt, got)
+        s.warmup(batch=False)  # (resets the session, its clock included)

@@ -371,3 +371,16 @@ def test_emg_mode_options_without_an_emg_model_are_refused(tmp_path, capsys):
     assert capsys.readouterr().err.strip() == (
         "limb: error: --mode, --emg-weight without --emg-model: they set the EMG-informed "
         "mode, which needs --emg emg.sto --emg-model emg_model.json; give those, or drop them")
+
+
+@pytest.mark.parametrize("q", ["abc", np.full(6, 0.1 + 1j), [0.1, 0.2, "x", 0.4, 0.5, 0.6]])
+def test_a_coordinate_that_is_no_real_number_is_one_typed_line(limb_model, q):
+    """A string or a complex number as q: an InputError naming q (was a bare ValueError, or
+    a ComplexWarning and the imaginary part dropped)."""
+    from limb.errors import InputError
+
+    est = ForceEstimator(limb_model)
+    with pytest.raises(InputError) as err:
+        est.step(q, (0.0, 300.0, 0.0), (0.1, -0.8, 0.1))
+    assert str(err.value).startswith("q must be real numbers, got ")
+    assert str(err.value).endswith("pass a float array (SI units, radians)")

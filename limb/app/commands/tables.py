@@ -21,6 +21,8 @@ import math
 import time
 from typing import Any
 
+import numpy as np
+
 from limb.app.commands.args import lock_argument
 from limb.errors import InputError
 
@@ -140,7 +142,33 @@ def _build(args: argparse.Namespace) -> int:
               f"{e['seed']}): moment arm max {e['C_max_mm']:.4f} mm, RMS {e['C_rms_mm']:.5f} mm, "
               f"p99 {e['C_p99_mm']:.4f} mm; length max {e['L_max_mm']:.4f} mm, RMS "
               f"{e['L_rms_mm']:.5f} mm")
+    for line in _coverage(args, model, rep.path):
+        print(line)
     return 0
+
+
+def _coverage(args: argparse.Namespace, model: Any, path: Any) -> list[str]:
+    """How many samples of each calibration trial the built table serves (in its band), and,
+    when a fDOF band leaves more than a tenth out, the option that covers them."""
+    if not args.calibration:
+        return []
+    from limb.io.storage import read_table
+    from limb.trial import trial_coordinates
+    from online.table import CoefficientTable
+
+    table = CoefficientTable.load(path, model)
+    out = []
+    for trial in args.calibration:
+        Q = trial_coordinates(read_table(trial), model.coordinates)
+        fin = np.all(np.isfinite(Q), axis=1)
+        n_in = int(table.in_band_batch(Q[fin]).sum()) if fin.any() else 0
+        frac = n_in / max(int(fin.sum()), 1)
+        hint = ("" if args.envelope or frac >= 0.9 else
+                "; a fDOF band holds the samples near its fitted coupling: --envelope bands "
+                "the trial's own samples")
+        out.append(f"calibration trial {trial}: {n_in} of {int(fin.sum())} samples "
+                   f"({100 * frac:.1f} %) in the table's band{hint}")
+    return out
 
 
 def _info(args: argparse.Namespace) -> int:
