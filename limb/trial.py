@@ -582,7 +582,8 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
             notes.append(f"{bad} samples have an implausible foot load (force above "
                          f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the "
                          f"point more than {MAX_POINT_DISTANCE:g} m from {body}; flagged "
-                         "implausible: check the units of the loads file)")
+                         "implausible: check the units of the loads file, or whether the load "
+                         "is this foot's: another foot's, or a plate's crosstalk in swing)")
         flags = fd.flags
         if scale_bad.any():
             flags = np.zeros(N, dtype=np.int64) if flags is None else flags.copy()

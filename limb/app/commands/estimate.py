@@ -290,7 +290,8 @@ def _run(args: argparse.Namespace) -> int:
                   f", a speed above {MAX_JOINT_SPEED:g} rad/s or an acceleration above "
                   f"{MAX_JOINT_ACCELERATION:g} rad/s^2"))
         print(f"  warning: {n_bad} samples have an implausible foot load or motion ({why}): "
-              "skipped; check the loads' units (points in m, forces in N), columns and "
+              "skipped; check the loads' units (points in m, forces in N), columns (a load "
+              "on the other foot's columns, a plate's crosstalk while the foot swings) and "
               "--mass" + ("" if "fixed base" not in res.mode else
                           "; the kinematics have no pelvis coordinates (pelvis_tx, ...), so "
                           "the pelvis is fixed at the origin: loads in a lab's ground frame "
