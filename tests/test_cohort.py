@@ -78,6 +78,13 @@ def test_cohort_on_a_local_cluster_equals_limb_estimate(cohort, capsys) -> None:
         assert st["summary"]["samples"] == ref.n_rows
         assert np.isclose(st["summary"]["peak_knee_contact_normal_N"],
                           np.nanmax(np.abs(ref.column("knee_contact_normal_N"))), rtol=1e-8)
+        # the peak in body weights, of the mass the trial ran with (its own forces' column)
+        bw = np.asarray(rows["knee_contact_normal_BW"], dtype=float)
+        assert np.isclose(st["summary"]["peak_knee_contact_normal_BW"],
+                          np.nanmax(np.abs(bw)), rtol=1e-8)
+        assert np.isclose(st["summary"]["peak_knee_contact_normal_BW"]
+                          * st["summary"]["mass_kg"] * 9.80665,
+                          st["summary"]["peak_knee_contact_normal_N"], rtol=1e-6)
     capsys.readouterr()
     summary = (out / "summary.csv").read_text().splitlines()
     assert summary[0].startswith(

@@ -46,7 +46,8 @@ Results (``-o results/``)
   inputs' hash, the time; a re-run skips trials whose status is ``ok`` with the same inputs;
 - ``summary.csv``: per trial the status, samples, ``mode`` (the dynamic model and base), the
   ``solver`` and ``emg_mode`` (the EMG-informed mode, empty without) that ran, peaks and
-  means of every force, flag counts;
+  means of every force, the knee contact's also in body weights (``mass_kg``,
+  ``peak_knee_contact_normal_BW``, ``mean_knee_contact_normal_BW``), flag counts;
 - ``plots/<subject>.png``: knee contact and cruciate forces of the subject's trials.
 
 Schedulers: ``local`` (a :class:`distributed.LocalCluster` of ``workers`` processes on this
@@ -537,6 +538,10 @@ def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
                            "solver": res.solver, "emg_mode": res.emg_mode}
     for name, col in zip(KNEE_COLUMNS, b.knee.T, strict=True):
         out[f"peak_{name}"], out[f"mean_{name}"] = _peak_mean(col)
+    kl = res.loads  # in body weights of the subject's mass (the manifest's, or the model's)
+    out["mass_kg"] = kl.mass if kl is not None else math.nan
+    out["peak_knee_contact_normal_BW"], out["mean_knee_contact_normal_BW"] = (
+        _peak_mean(kl.normal_bw) if kl is not None else (math.nan, math.nan))
     for name, col in zip(b.names, b.forces.T, strict=True):
         out[f"peak_{name}_force_N"], out[f"mean_{name}_force_N"] = _peak_mean(col)
     for name, n in flag_counts(b.flags).items():
