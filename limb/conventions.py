@@ -41,6 +41,8 @@ from __future__ import annotations
 import math
 from typing import Final
 
+from limb.errors import InputError
+
 GRAVITY: Final[float] = 9.80665
 """Standard gravity [m/s^2]; applied along -y of the ground frame."""
 
@@ -218,8 +220,6 @@ def check_body_mass(mass: float, what: str = "mass") -> float:
     -------
     float : ``mass``.
     """
-    from limb.errors import InputError
-
     lo, hi = BODY_MASS_RANGE
     m = float(mass)
     if not (math.isfinite(m) and lo <= m <= hi):

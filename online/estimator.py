@@ -102,7 +102,7 @@ def _as_float(x: ArrayLike, what: str) -> FloatArray:
                 return np.asarray(a, float)
             except (TypeError, ValueError):
                 pass
-        raise InputError(f"{what} must be real numbers, got {np.asarray(x).dtype} "
+        raise InputError(f"{what} must be real numbers, got {a.dtype} "
                          f"({str(x)[:40]!r}); pass a float array (SI units, radians)")
     return np.asarray(a, float)
 

@@ -503,10 +503,12 @@ class Session:
                     self.estimator.step_inputs()
                     return self._finish(r, sample, t0)
         if fl >= 0:
+            if self._tick_emg:
+                fl |= self._emg_rate(sample.time)
             st = r.step
             st.flags = fl
-            if self.monitors or self.sinks or self._tick_emg:
-                return self._finish(r, sample, t0)
+            if self.monitors or self.sinks:
+                return self._finish(r, sample, t0, False)
             r.alarms = 0
             r.time = sample.time
             st.time_us = r.time_us = (_clock() - t0) * 1e6
@@ -532,8 +534,9 @@ class Session:
             res.flags |= FLAG_EMG
         return self._finish(r, sample, t0)
 
-    def _finish(self, r: SessionResult, sample: Sample, t0: float) -> SessionResult:
-        if self._tick_emg:
+    def _finish(self, r: SessionResult, sample: Sample, t0: float,
+                rate: bool = True) -> SessionResult:
+        if rate and self._tick_emg:  # (the one-call path checked it already: rate False)
             r.step.flags |= self._emg_rate(sample.time)
         r.time = sample.time  # (the monitors' rates and hold times read it)
         alarms = 0

@@ -177,8 +177,9 @@ def table_for(table: str, model_dir: str | None = None,
 def _model_mismatch(kin: Any, model: str | None) -> list[str]:
     """A warning when ``limb ik`` solved the kinematics on another model folder than this
     estimate's (its header's ``model:``): the coordinates of one model on another's geometry
-    give other forces (walking2's knee peak 2433 N on the default limb, 2696 N on its own)."""
-    from limb.model import LimbModel
+    give other forces (walking2's knee peak with dual: 2433 N on the default limb, 2696 N on
+    its own model)."""
+    from limb.model import default_model_dir
 
     for c in kin.comments:
         head, sep, folder = c.rpartition("model: ")
@@ -186,8 +187,7 @@ def _model_mismatch(kin: Any, model: str | None) -> list[str]:
             continue
         folder = folder.strip()
         try:
-            mine = str(Path(model).resolve()) if model else str(
-                LimbModel().description.folder.resolve())
+            mine = str(Path(model).resolve() if model else default_model_dir().resolve())
             theirs = str(Path(folder).resolve())
         except OSError:
             return []
