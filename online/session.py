@@ -421,7 +421,37 @@ class Session:
         """The first compiled tick: binds :attr:`_tick` to its entry point for the session's
         code and pack (:func:`online.jit.bound_entry`: no per-call typing), then runs it."""
         self._tick = bound_entry(tick_self, code, table)
+        if self._quick and not self.monitors and not self.sinks:
+            self.tick = self._quick_tick()  # type: ignore[method-assign]
         return int(self._tick(code, table))
+
+    def _quick_tick(self) -> Callable[[Sample], SessionResult]:
+        """:meth:`tick` for a session with neither monitors nor sinks, bound as the
+        instance's ``tick`` at its first compiled tick: its common case (the own loads sample,
+        one compiled call) reads its objects from the closure instead of the session's
+        attributes (measured 2.57 against 2.71 us a closed-form squat tick on the development
+        VM); any other sample, or a tick the compiled call cannot finish, takes the method."""
+        entry, code, table, own, r = self._tick, self._code, self._table, self._own, self.result
+        st = r.step
+        general = Session.tick.__get__(self)
+        clock, slow = _clock, _SLOW
+
+        def tick(sample: Sample) -> SessionResult:
+            t0 = clock()
+            if sample is own:
+                fl = entry(code, table)
+                if not fl & slow:
+                    st.flags = fl
+                    r.alarms = 0
+                    r.time = sample.time
+                    st.time_us = r.time_us = (clock() - t0) * 1e6
+                    return r
+                self.estimator.step_inputs()
+                return self._finish(r, sample, t0)
+            return general(sample)
+
+        tick.__doc__ = Session.tick.__doc__
+        return tick
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -346,6 +346,63 @@ def test_bound_entry_is_the_compiled_function_of_those_arguments(limb_model, squ
         assert got.flags == ref.flags and np.array_equal(got.forces, ref.forces)
 
 
+@pytest.mark.parametrize("solver", ["closed-form", "dual"])
+def test_the_bound_quick_tick_takes_every_other_case_to_the_method(limb_model, squat,
+                                                                   solver: str) -> None:
+    """After its first compiled tick a session without monitors or sinks ticks through the
+    closure :meth:`Session._quick_tick` binds; a sample of the user's own, a sample the
+    compiled call stops at (non-finite ``q``) and a later own sample still give what the
+    estimator's step gives, with the time stamp and wall time set; a session with a sink keeps
+    the method."""
+    from online.session import Sample
+
+    _, _, trial = squat
+    session = Session(limb_model, solver=solver)
+    est = ForceEstimator(limb_model, solver=solver)
+    own = session.sample()
+    assert "tick" not in vars(session)
+    i = 300
+    own.q[:], own.force[:], own.point[:], own.moment[:] = (
+        trial.Q[i], trial.force[i], trial.point[i], trial.moment[i])
+    session.tick(own)
+    est.step(trial.Q[i], trial.force[i], trial.point[i], trial.moment[i])  # (dual: warm start)
+    assert callable(vars(session)["tick"])  # bound at the first compiled tick
+    cases = []
+    for i in (100, 500):
+        cases.append(("own", i, trial.Q[i]))
+        cases.append(("user", i, trial.Q[i]))
+        bad = trial.Q[i].copy()
+        bad[2] = np.nan
+        cases.append(("own", i, bad))
+    for who, i, q in cases:
+        if who == "own":
+            own.q[:], own.force[:], own.point[:], own.moment[:] = (
+                q, trial.force[i], trial.point[i], trial.moment[i])
+            own.time = float(i)
+            smp = own
+        else:
+            smp = Sample(q.copy(), trial.force[i].copy(), trial.point[i].copy(),
+                         trial.moment[i].copy(), time=float(i))
+        got = session.tick(smp)
+        ref = est.step(q, trial.force[i], trial.point[i], trial.moment[i])
+        assert got.flags == ref.flags, (who, i)
+        assert np.array_equal(got.step.forces, ref.forces, equal_nan=True), (who, i)
+        assert got.time == float(i) and got.time_us > 0.0
+    seen: list[int] = []
+
+    class Count:
+        def write(self, r) -> None:  # type: ignore[no-untyped-def]
+            seen.append(r.flags)
+
+    sunk = Session(limb_model, solver=solver, sinks=[Count()])
+    smp = sunk.sample()
+    for i in (100, 200):
+        smp.q[:], smp.force[:] = trial.Q[i], trial.force[i]
+        smp.point[:], smp.moment[:] = trial.point[i], trial.moment[i]
+        sunk.tick(smp)
+    assert "tick" not in vars(sunk) and len(seen) == 2
+
+
 def test_online_monitor_is_the_safety_monitor() -> None:
     """``from online import Monitor`` is the safety monitor of a patient profile (it was the
     protocol, which cannot be instantiated); the protocol is ``TickMonitor``; the example
