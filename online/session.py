@@ -422,7 +422,7 @@ class Session:
         code and pack (:func:`online.jit.bound_entry`: no per-call typing), then runs it."""
         self._tick = bound_entry(tick_self, code, table)
         if self._quick and not self.monitors and not self.sinks:
-            self.tick = self._quick_tick()  # type: ignore[method-assign]
+            self.tick = self._quick_tick()  # type: ignore[method-assign,assignment]
         return int(self._tick(code, table))
 
     def _quick_tick(self) -> Callable[[Sample], SessionResult]:
