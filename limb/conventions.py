@@ -172,6 +172,11 @@ below ~300 N m, a plate's free moment below ~50 N m)."""
 MAX_POINT_DISTANCE: Final[float] = 0.5
 """Largest plausible distance [m] from the foot body's origin (the calcaneus, at the heel) to
 the point of application of a foot load (a foot is ~0.25 m long)."""
+MAX_MODEL_OFFSET: Final[float] = 1.5
+"""Largest plausible distance [m] of a leg model's geometry from its body's origin: path
+points, joint offsets, mass centres, wrap surfaces (gait2392's reach 0.43 m), and the largest
+optimal fibre or tendon slack length [m] (0.52 m, 0.43 m). An ``.osim`` beyond it is in
+millimetres or centimetres: ``limb build-model`` refuses it."""
 MAX_JOINT_SPEED: Final[float] = 50.0
 """Largest plausible speed of a leg coordinate [rad/s] (~2900 deg/s; a kick's knee extension
 peaks near 35 rad/s): a dynamic sample above it (velocities in deg/s, a bad derivative) is

@@ -164,6 +164,10 @@ def from_dict(d: dict[str, object], where: str = "muscle set") -> MuscleSet:
             bool(w["active"])) for w in d.get("wrap_objects", []))  # type: ignore[attr-defined]
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{where}: malformed muscle entry: {exc!r}") from None
+    if not muscles:
+        raise ModelFileError(f"{where}: the muscle set has no muscle; rebuild the model folder "
+                             "from an .osim whose right leg's muscles are named '*_r' "
+                             "(limb build-model)")
     sigma = d.get("specific_tension", SPECIFIC_TENSION)
     return MuscleSet(tuple(muscles), wraps_o, float(sigma),  # type: ignore[arg-type]
                      str(d.get("source", "")))

@@ -21,12 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
+from limb.conventions import MAX_MODEL_OFFSET
 from limb.errors import ModelFileError
 from limb.fourbar import FourBar, SplineKnee
 from limb.io.atomic import atomic_write
 from limb.markers import MARKER_SET_FILE, MarkerSet, marker_set_from_osim
 from limb.model import DEFAULT_MODEL_FILE, MODEL_FORMAT, MODEL_FORMAT_VERSION
-from limb.muscleset import from_osim
+from limb.muscleset import LIMB_BODY_SET, MuscleSet, from_osim
 from limb.osim import OsimModel, load_osim
 from limb.urdfgen import DEFAULT_RANGES, limb_urdf
 from offline_tables.knee_fit import KneeFit, fit_fourbar
@@ -102,6 +103,58 @@ def locked_joint(osim: OsimModel, child: str) -> dict[str, object]:
             "orientation": list(o), "axis": list(axis / np.linalg.norm(axis))}
 
 
+
+def check_osim_geometry(osim: OsimModel, muscles: MuscleSet) -> None:
+    """Refuse a leg that limb cannot take, before anything is written: no right-leg muscle
+    (:func:`limb.muscleset.from_osim` takes muscles named ``*_r`` whose whole path lies on the
+    limb's bodies), or geometry in other units than metres (a path point, joint offset, mass
+    centre or wrap surface of the limb's bodies farther than
+    :data:`~limb.conventions.MAX_MODEL_OFFSET` from its body's origin, or an optimal fibre or
+    tendon slack length above it: millimetres give lengths of hundreds of metres, with the
+    moment arms' signs flipped, and no later check sees it).
+
+    Raises
+    ------
+    ModelFileError : one line naming the element, its value, the bound and the fix.
+    """
+    src = osim.path
+    if not muscles.muscles:
+        named = sorted(osim.muscles)
+        shown = ", ".join(named[:6]) + (", ..." if len(named) > 6 else "")
+        raise ModelFileError(
+            f"{src}: no muscle of the right leg: limb takes muscles named '*_r' whose whole "
+            f"path lies on {', '.join(sorted(LIMB_BODY_SET))} (the model has {len(named)} "
+            f"muscle{'s' if len(named) != 1 else ''}{': ' + shown if named else ''}); rename "
+            "the right leg's muscles and bodies to gait2392's names")
+    lim = MAX_MODEL_OFFSET
+    fix = (f"limb takes metres (a leg's geometry lies within {lim:g} m of each body's "
+           "origin): is the .osim in millimetres? Rescale it to metres")
+
+    def far(what: str, xyz: tuple[float, float, float]) -> None:
+        d = math.sqrt(sum(x * x for x in xyz))
+        if not d <= lim:
+            raise ModelFileError(f"{src}: {what} is {d:.4g} m from its body's origin; {fix}")
+
+    for name, b in osim.bodies.items():
+        if name in LIMB_BODY_SET:
+            far(f"the mass centre of body {name!r}", b.mass_center)
+            for w in b.wrap_objects:
+                far(f"wrap surface {w.name!r} on {name!r}", w.translation)
+    for j in osim.joints.values():
+        if j.child.body in LIMB_BODY_SET:
+            far(f"the frame of joint {j.name!r} in its parent {j.parent.body!r}",
+                j.parent.translation)
+            far(f"the frame of joint {j.name!r} in its child {j.child.body!r}", j.child.translation)
+    for m in muscles.muscles:
+        for pt in m.points:
+            far(f"path point {pt.name!r} of muscle {m.name!r} (on {pt.body!r})", pt.location)
+        for what, v in (("optimal fibre length", m.optimal_fiber_length),
+                        ("tendon slack length", m.tendon_slack_length)):
+            if not 0.0 <= v <= lim:
+                raise ModelFileError(f"{src}: muscle {m.name!r}'s {what} is {v:.4g} m, outside "
+                                     f"[0, {lim:g}] m; {fix}")
+
+
 def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
                 fourbar: FourBar | None = None, knee_fit: KneeFit | None = None,
                 marker_set: MarkerSet | None = None, knee: str = "fourbar"
@@ -142,7 +195,8 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     osim = osim_path if isinstance(osim_path, OsimModel) else load_osim(osim_path)
     src = Path(osim.path)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    ms = from_osim(osim)
+    check_osim_geometry(osim, ms)  # (before anything is fitted or written)
     if fourbar is None:
         knee_fit = fit_knee_to_osim(osim)
         fourbar = knee_fit.fourbar
@@ -152,11 +206,11 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
         knee_reference(osim, np.zeros(1))  # checks the translation axes
         fourbar = SplineKnee.from_functions(fourbar, ax["translation1"].function,
                                             ax["translation2"].function)
+    out.mkdir(parents=True, exist_ok=True)
     urdf = limb_urdf(osim)
     urdf_f = limb_urdf(osim, floating=True)
     atomic_write(out / "limb_right.urdf", urdf)
     atomic_write(out / "limb_right_floating.urdf", urdf_f)
-    ms = from_osim(osim)
     ms.save(out / "muscles.json")
     if marker_set is None and osim.markers:
         marker_set = marker_set_from_osim(osim)

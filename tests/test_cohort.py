@@ -77,18 +77,18 @@ def test_cohort_on_a_local_cluster_equals_limb_estimate(cohort, capsys) -> None:
             assert np.allclose(a, b, rtol=1e-8, atol=1e-7, equal_nan=True), (sub, tri, lab)
         assert st["summary"]["samples"] == ref.n_rows
         assert np.isclose(st["summary"]["peak_knee_contact_normal_N"],
-                          np.nanmax(np.abs(ref.column("knee_contact_normal_N"))), rtol=1e-8)
+                          np.nanmax(ref.column("knee_contact_normal_N")), rtol=1e-8)
         # the peak in body weights, of the mass the trial ran with (its own forces' column)
         bw = np.asarray(rows["knee_contact_normal_BW"], dtype=float)
         assert np.isclose(st["summary"]["peak_knee_contact_normal_BW"],
-                          np.nanmax(np.abs(bw)), rtol=1e-8)
+                          np.nanmax(bw), rtol=1e-8)
         assert np.isclose(st["summary"]["peak_knee_contact_normal_BW"]
                           * st["summary"]["mass_kg"] * 9.80665,
                           st["summary"]["peak_knee_contact_normal_N"], rtol=1e-6)
     capsys.readouterr()
     summary = (out / "summary.csv").read_text().splitlines()
     assert summary[0].startswith(
-        "subject,trial,status,error,seconds,samples,mode,solver,emg_mode,peak_")
+        "subject,trial,status,error,warnings,seconds,samples,mode,solver,emg_mode,peak_")
     assert len(summary) == 8 and "flags_ok" in summary[0]
     # and it parses as CSV: "mode" ("quasi-static, fixed base") and the error lines hold
     # commas, which used to split their rows into one column too many
@@ -205,3 +205,61 @@ def test_a_trial_with_emg_runs_the_fusion_solver(tmp_path) -> None:
     plain = pq.read_table(tmp_path / "out" / "forces" / "p1__plain.parquet").to_pydict()
     sol_e, sol_p = np.array(with_emg["soleus_r_force_N"]), np.array(plain["soleus_r_force_N"])
     assert np.isfinite(sol_e).all() and not np.allclose(sol_e, sol_p)
+
+
+def test_the_manifest_mass_unit_warnings_and_signed_peaks_reach_the_summary(tmp_path) -> None:
+    """A subject with a model (the shipped limb) and ``mass_kg`` 58: the body weights are of
+    58 kg, not the model's 75.2 kg (they were); a trial whose loads are in kN carries
+    ``limb estimate``'s warning in its status, the summary and the console (it was "ok" with
+    nothing said); a peak is the largest value, signed (it was the largest |value|: a
+    pushing closed-form muscle's or a contact's tension)."""
+    pytest.importorskip("pyarrow")
+    import csv
+
+    import pyarrow.parquet as pq
+
+    from limb.app.cohort import CohortOptions, run_cohort
+    from limb.io.storage import read_storage, write_storage
+
+    w36 = ROOT / "limb" / "data" / "ceinmsrt_subj06" / "walk36"
+    loads = read_storage(w36 / "XLD.mot")
+    kn = loads.data.copy()
+    for j, lab in enumerate(loads.labels):
+        if "_force_v" in lab:
+            kn[:, j] /= 1000.0
+    write_storage(tmp_path / "XLD_kN.mot", loads.labels, loads.time, kn, name="kN")
+    (tmp_path / "m.csv").write_text(
+        "subject,trial,kinematics,loads,model,mass_kg\n"
+        f"w36,walk,{w36 / 'ik.sto'},{w36 / 'XLD.mot'},default,58\n"
+        f"w36,walk_kN,{w36 / 'ik.sto'},{tmp_path / 'XLD_kN.mot'},default,58\n")
+    said: list[str] = []
+    rep = run_cohort(tmp_path / "m.csv", tmp_path / "out", scheduler="processes", workers=1,
+                     options=CohortOptions(table="none"), plots=False, say=said.append)
+    assert rep.failed == []
+    st = {s["trial"]: s for s in rep.statuses}
+    walk, kn_st = st["walk"]["summary"], st["walk_kN"]
+    assert walk["mass_kg"] == 58.0
+    assert walk["peak_knee_contact_normal_BW"] == pytest.approx(
+        walk["peak_knee_contact_normal_N"] / (58.0 * 9.80665), rel=1e-9)
+    # walk36's 38 swing samples under a plate's crosstalk, as limb estimate warns
+    assert [w[:60] for w in st["walk"]["warnings"]] == [
+        "warning: 38 samples have an implausible foot load or motion: "[:60]]
+    assert len(kn_st["warnings"]) == 1 and kn_st["warnings"][0].startswith(
+        "warning: the foot force never exceeds")
+    assert "kN" in kn_st["warnings"][0]
+    assert any(ln.startswith("  w36/walk_kN: warning: the foot force never exceeds")
+               for ln in said)
+    with open(tmp_path / "out" / "summary.csv", newline="") as fh:
+        rows = {r["trial"]: r for r in csv.DictReader(fh)}
+    assert rows["walk"]["warnings"].startswith("38 samples have an implausible")
+    assert rows["walk_kN"]["warnings"].startswith("the foot force never exceeds")
+    # the peaks: the largest signed value of the trial's own columns
+    t = pq.read_table(tmp_path / "out" / "forces" / "w36__walk.parquet").to_pydict()
+    pushed = 0
+    for name in ("knee_contact_normal_N", "add_long_r_force_N", "glut_med1_r_force_N",
+                 "tib_ant_r_force_N", "soleus_r_force_N"):
+        col = np.asarray(t[name], dtype=float)
+        key = f"peak_{name}" if name.startswith("knee") else f"peak_{name.removesuffix('_N')}_N"
+        assert walk[key] == pytest.approx(np.nanmax(col), rel=1e-12), name
+        pushed += bool(np.nanmax(-col) > np.nanmax(col))
+    assert pushed >= 1  # (the closed form pushes: a |value| peak would differ there)

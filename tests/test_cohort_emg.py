@@ -205,7 +205,8 @@ def test_the_emg_options_enter_the_trial_key_only_when_given(tmp_path) -> None:
         "files": {"kinematics": file_sha256(KIN), "loads": "", "emg": file_sha256(EMG),
                   "emg_model": "missing"},
         "model": None, "model_files": "", "static": "", "mass_kg": None,
-        "options": asdict(opts), "limb": __version__}).encode()).hexdigest()
+        "options": asdict(opts), "limb": __version__,
+        "results": 2}).encode()).hexdigest()  # (revision 2: the mass, signed peaks)
     assert keys[0] == before
 
 

@@ -53,3 +53,66 @@ def test_bad_element_names_element_and_line(tmp_path):
 def test_missing_file():
     with pytest.raises(ModelFileError, match="no such model file"):
         load_osim("/nonexistent/model.osim")
+
+
+def _gait2392():  # type: ignore[no-untyped-def]
+    return load_osim(default_model_dir() / "source" / "gait2392_thelen2003muscle.osim")
+
+
+def test_build_model_refuses_geometry_in_millimetres(tmp_path):
+    """An .osim in millimetres (or one muscle's path points in mm) gave lengths of 100+ m and
+    flipped moment arms, built and estimated without a word: build-model now refuses it in one
+    line, before writing anything."""
+    from dataclasses import replace
+
+    from offline_tables.model_build import build_model
+
+    osim = _gait2392()
+    m = osim.muscles["rect_fem_r"]
+    pts = tuple(replace(p, location=tuple(1000.0 * x for x in p.location)) for p in m.points)
+    mm_one = replace(osim, muscles={**osim.muscles, "rect_fem_r": replace(m, points=pts)})
+    out = tmp_path / "mm_one"
+    with pytest.raises(ModelFileError, match=r"path point 'rect_fem_r-P1' of muscle 'rect_fem_r' "
+                       r"\(on 'pelvis'\) is 10\d\.\d m from its body's origin; limb takes "
+                       r"metres .*is the \.osim in millimetres\? Rescale it to metres$"):
+        build_model(mm_one, out)
+    assert not out.exists()
+    hip = osim.joint_of_body("femur_r")
+    par = replace(hip.parent, translation=tuple(1000.0 * x for x in hip.parent.translation))
+    mm_joint = replace(osim, joints={**osim.joints, hip.name: replace(hip, parent=par)})
+    with pytest.raises(ModelFileError, match=r"the frame of joint 'hip_r' in its parent "
+                       r"'pelvis' is 127\.8 m from its body's origin"):
+        build_model(mm_joint, out)
+    lopt = replace(osim, muscles={**osim.muscles, "rect_fem_r": replace(
+        m, optimal_fiber_length=1000.0 * m.optimal_fiber_length)})
+    with pytest.raises(ModelFileError, match=r"muscle 'rect_fem_r''s optimal fibre length is "
+                       r"114 m, outside \[0, 1\.5\] m"):
+        build_model(lopt, out)
+    assert not out.exists()
+
+
+def test_build_model_refuses_a_leg_without_muscles(tmp_path):
+    """Muscles not named *_r gave a model folder with 0 muscles, whose estimate ended in a
+    numpy traceback; build-model refuses it, and a muscle set without muscles is refused at
+    load."""
+    import json
+    from dataclasses import replace
+
+    from limb.muscleset import load_muscle_set
+    from offline_tables.model_build import build_model
+
+    osim = _gait2392()
+    renamed = {n[:-2] + "_x" if n.endswith("_r") else n: replace(m, name=n[:-2] + "_x")
+               if n.endswith("_r") else m for n, m in osim.muscles.items()}
+    with pytest.raises(ModelFileError, match=r"no muscle of the right leg: limb takes muscles "
+                       r"named '\*_r' whose whole path lies on calcn_r, .*\(the model has 92 "
+                       r"muscles: add_brev_l, .*rename the right leg's muscles"):
+        build_model(replace(osim, muscles=renamed), tmp_path / "none")
+    assert not (tmp_path / "none").exists()
+    f = tmp_path / "muscles.json"
+    d = json.loads((default_model_dir() / "muscles.json").read_text())
+    d["muscles"] = []
+    f.write_text(json.dumps(d))
+    with pytest.raises(ModelFileError, match=r"muscles.json: the muscle set has no muscle; "
+                       r"rebuild the model folder"):
+        load_muscle_set(f)

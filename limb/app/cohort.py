@@ -28,7 +28,9 @@ column         meaning
 ``model``      the subject's model folder, or empty / ``default`` (the shipped limb)
 ``static``     a static marker trial (``.trc``/``.c3d``) to scale gait2392 to the subject
                (instead of ``model``; the scaled model is cached, built once)
-``mass_kg``    the subject's mass for the scaling (optional)
+``mass_kg``    the subject's mass [kg]: the body weight of every trial's ``_BW`` columns
+               and load checks, and the scaling's (optional; without it the model's own
+               mass, a scaled model's estimated from its segments' volumes: warned)
 =============  ==========================================================================
 
 Results (``-o results/``)
@@ -42,12 +44,16 @@ Results (``-o results/``)
   union of their schemas; a column a file lacks is null in its rows), where a plain
   ``pyarrow.dataset.dataset("results/forces")`` takes the columns of its first file only and
   drops the others' extra columns;
-- ``status/<subject>__<trial>.json``: per trial ``ok`` or ``failed`` with the error line, the
-  inputs' hash, the time; a re-run skips trials whose status is ``ok`` with the same inputs;
-- ``summary.csv``: per trial the status, samples, ``mode`` (the dynamic model and base), the
-  ``solver`` and ``emg_mode`` (the EMG-informed mode, empty without) that ran, peaks and
-  means of every force, the knee contact's also in body weights (``mass_kg``,
-  ``peak_knee_contact_normal_BW``, ``mean_knee_contact_normal_BW``), flag counts;
+- ``status/<subject>__<trial>.json``: per trial ``ok`` or ``failed`` with the error line,
+  the ``warnings`` ``limb estimate`` would print (loads in kN, implausible samples, a mass
+  estimated by the scaling; also said on the console), the inputs' hash, the time; a re-run
+  skips trials whose status is ``ok`` with the same inputs;
+- ``summary.csv``: per trial the status, the ``warnings`` (`` | ``-separated), samples,
+  ``mode`` (the dynamic model and base), the ``solver`` and ``emg_mode`` (the EMG-informed
+  mode, empty without) that ran, peaks (the largest value, signed: a tension or a pushing
+  muscle is negative, never a peak) and means of every force, the knee contact's also in
+  body weights (``mass_kg``, ``peak_knee_contact_normal_BW``,
+  ``mean_knee_contact_normal_BW``), flag counts;
 - ``plots/<subject>.png``: knee contact and cruciate forces of the subject's trials.
 
 Schedulers: ``local`` (a :class:`distributed.LocalCluster` of ``workers`` processes on this
@@ -257,6 +263,10 @@ class SubjectResult:
     table_path: str | None
     seconds: float = 0.0
     error: str = ""
+    mass_kg: float | None = None
+    """The manifest's ``mass_kg`` (``None``: the model's own mass is the body weight)."""
+    warning: str = ""
+    """Said of every trial of the subject (a mass estimated by the scaling)."""
 
 
 def _one_line(exc: BaseException) -> str:
@@ -324,11 +334,17 @@ def run_subject(spec: SubjectSpec, options: CohortOptions) -> SubjectResult:
     never raises (the error line is in the result)."""
     t0 = time.perf_counter()
     try:
+        from limb.model import LimbModel
+
         model_dir = _subject_model(spec)
         table_path = None
+        warning = ""
+        if spec.mass_kg is None and spec.static:
+            m = LimbModel(model_dir).body_mass
+            warning = (f"warning: subject {spec.subject} has no mass_kg: its body weight is "
+                       f"the scaled model's mass, {m:.1f} kg, estimated from the segments' "
+                       "volumes (give the measured mass_kg)")
         if options.table != "none":
-            from limb.model import LimbModel
-
             model = LimbModel(model_dir)
             if options.table == "default":
                 from offline_tables.cache import load_default_table
@@ -340,7 +356,8 @@ def run_subject(spec: SubjectSpec, options: CohortOptions) -> SubjectResult:
                 table_path = str(quick_table(model).path)
             else:
                 table_path = str(Path(options.table).resolve())
-        return SubjectResult(spec.subject, model_dir, table_path, time.perf_counter() - t0)
+        return SubjectResult(spec.subject, model_dir, table_path, time.perf_counter() - t0,
+                             mass_kg=spec.mass_kg, warning=warning)
     except Exception as exc:  # recorded: never stops the other subjects
         return SubjectResult(spec.subject, None, None, time.perf_counter() - t0,
                              _one_line(exc))
@@ -365,6 +382,9 @@ def _table(model_dir: str | None, path: str | None) -> Any:
     return _LOADED[key]
 
 
+_RESULTS_REVISION = 2
+
+
 def trial_key(trial: TrialSpec, subject: SubjectSpec, options: CohortOptions) -> str:
     """The hash of everything a trial's result depends on: its files' contents, the
     subject's model or static trial, the options, the limb version."""
@@ -375,7 +395,10 @@ def trial_key(trial: TrialSpec, subject: SubjectSpec, options: CohortOptions) ->
     what: dict[str, Any] = {
         "files": files, "model": subject.model, "model_files": _model_hash(subject.model),
         "static": _sha(subject.static), "mass_kg": subject.mass_kg,
-        "options": asdict(options), "limb": __version__}
+        "options": asdict(options), "limb": __version__,
+        # the results' revision: 2, the manifest's mass_kg reaches the estimate of a subject
+        # with a model folder and the peaks are signed (the results of 1 are re-run)
+        "results": _RESULTS_REVISION}
     if trial.mode is not None or trial.emg_weight is not None:
         # (only when given: the keys of rows without them stay what they were)
         what["emg_options"] = {"mode": trial.mode, "emg_weight": trial.emg_weight}
@@ -407,7 +430,7 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
         return estimate_trial(kin, loads, model_dir=subject.model_dir, table=table,
                               solver=options.solver, dynamic=options.dynamic,
                               cutoff_hz=cutoff, table_text=subject.table_path,
-                              source=trial.kinematics)
+                              source=trial.kinematics, mass=subject.mass_kg)
     from limb.app.emgfile import load_emg_file
 
     f = load_emg_file(trial.emg_model, "manifest column emg_model")  # type: ignore[arg-type]
@@ -421,6 +444,7 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
                               solver=emg_solver(options.solver), dynamic=options.dynamic,
                               cutoff_hz=cutoff, table_text=subject.table_path,
                               source=trial.kinematics, emg=read_table(trial.emg),
+                              mass=subject.mass_kg,
                               emg_model=f.emg_model,
                               emg_mode=trial.mode if trial.mode is not None
                               else EMG_MODE_DEFAULT,
@@ -443,7 +467,8 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
     from online.trial import TrialResult
 
     leg = LimbModel(subject.model_dir)
-    prep = prepare_trial(kin, loads, leg, dynamic=options.dynamic, cutoff_hz=cutoff)
+    prep = prepare_trial(kin, loads, leg, dynamic=options.dynamic, cutoff_hz=cutoff,
+                         mass=subject.mass_kg)
     rate = 1.0 / float(np.median(np.diff(prep.time)))
     hill = AnkleHill(AnklePredictor(f.params, f.geometry, rate))  # type: ignore[arg-type]
     e = read_table(trial.emg)
@@ -549,11 +574,28 @@ def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
     return out
 
 
+def _warnings(res: Any, subject: SubjectResult) -> list[str]:
+    """What ``limb estimate`` would have printed as warnings for the trial (its notes that
+    are warnings, the implausible samples, the subject's mass estimated by the scaling)."""
+    from limb.conventions import FLAG_IMPLAUSIBLE
+
+    out = [n for n in res.notes if n.startswith("warning: ")]
+    n_bad = int(np.count_nonzero(res.batch.flags & FLAG_IMPLAUSIBLE))
+    if n_bad:
+        out.append(f"warning: {n_bad} samples have an implausible foot load or motion: "
+                   "skipped; check the loads' units, columns and the subject's mass_kg")
+    if subject.warning:
+        out.append(subject.warning)
+    return out
+
+
 def _peak_mean(x: np.ndarray) -> tuple[float, float]:
+    """The largest value (signed: a contact's tension, a closed-form muscle's push, are
+    negative and never its peak) and the mean, over the finite samples."""
     ok = np.isfinite(x)
     if not ok.any():
         return math.nan, math.nan
-    return float(np.max(np.abs(x[ok]))), float(np.mean(x[ok]))
+    return float(np.max(x[ok])), float(np.mean(x[ok]))
 
 
 def run_trial(trial: TrialSpec, subject: SubjectResult, options: CohortOptions, key: str,
@@ -582,7 +624,8 @@ def run_trial(trial: TrialSpec, subject: SubjectResult, options: CohortOptions, 
         sink = pa.BufferOutputStream()
         pq.write_table(_frame(trial, res), sink, compression="zstd")
         atomic_write(out / "forces" / f"{trial.stem}.parquet", sink.getvalue().to_pybytes())
-        status.update(status="ok", error="", summary=_summary(trial, res))
+        status.update(status="ok", error="", summary=_summary(trial, res),
+                      warnings=_warnings(res, subject))
     except Exception as exc:  # recorded per trial: never stops the others
         status.update(status="failed", error=_one_line(exc), summary={})
     status["seconds"] = time.perf_counter() - t0
@@ -673,6 +716,9 @@ def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "l
                                                 dask_key_name=f"trial-{tr.stem}")
                  for tr, key in pending]
         results = _compute(dask, tasks, scheduler, n_workers, say, timeout_s)
+        if scheduler == "processes":  # (distributed's results are said as they finish)
+            for st in results:
+                _say_status(st, say)
         answered = {(r["subject"], r["trial"]) for r in results}
         results += [{"subject": tr.subject, "trial": tr.trial, "status": "failed",
                      "error": f"not finished within {timeout_s:g} s", "summary": {}}
@@ -745,9 +791,15 @@ def _result(fut: Any, say: Callable[[str], None]) -> dict[str, Any]:
         sub, _, tri = name.partition("__")
         st = {"subject": sub, "trial": tri, "status": "failed", "error": _one_line(exc),
               "summary": {}}
+    _say_status(st, say)
+    return st
+
+
+def _say_status(st: Mapping[str, Any], say: Callable[[str], None]) -> None:
     if st.get("status") != "ok":
         say(f"  failed {st['subject']}/{st['trial']}: {st['error']}")
-    return st
+    for w in st.get("warnings", ()):
+        say(f"  {st['subject']}/{st['trial']}: {w}")
 
 
 def _cache_folder() -> Path:
@@ -767,7 +819,7 @@ def _write_summary(path: Path, statuses: Sequence[Mapping[str, Any]],
         for k in s.get("summary", {}):
             if k not in keys:
                 keys.append(k)
-    head = ["subject", "trial", "status", "error", "seconds", *keys]
+    head = ["subject", "trial", "status", "error", "warnings", "seconds", *keys]
     text = io.StringIO()
     # the csv module quotes what needs it: "mode" is e.g. "quasi-static, fixed base", and an
     # error line may hold commas and quotes (written by hand, the comma split the row)
@@ -776,6 +828,7 @@ def _write_summary(path: Path, statuses: Sequence[Mapping[str, Any]],
     for s in rows:
         summ = s.get("summary", {})
         vals = [s["subject"], s["trial"], s.get("status", ""), str(s.get("error", "")),
+                " | ".join(w.removeprefix("warning: ") for w in s.get("warnings", ())),
                 f"{s.get('seconds', math.nan):.4g}"]
         for k in keys:
             v = summ.get(k, "")
