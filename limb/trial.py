@@ -469,7 +469,10 @@ def check_load_scale(F: FloatArray, mass: float | None, *, ground: bool
       a foot at that load most of the time is no human's);
     - with ``ground`` (a floating-base trial: ground reactions), a note only when ``|F|``
       never reaches :data:`~limb.conventions.MIN_GROUND_LOAD_BW` body weights but is not
-      zero (forces in kN, or a foot never on a plate: which, the loads cannot tell).
+      zero (forces in kN, or a foot never on a plate: which, the loads cannot tell); and the
+      direction (:func:`_ground_direction`: a foot pulled down is refused, every sample when
+      it is most of them: the plate's load, not the reaction; a force mostly horizontal under
+      load is warned about: other axes).
 
     A scale error within human loads (e.g. x2 on a walk) cannot be told from the loads alone.
     Without a mass nothing is checked."""
@@ -503,7 +506,41 @@ def check_load_scale(F: FloatArray, mass: float | None, *, ground: bool
         notes.append(f"warning: the foot force never exceeds {peak:.3g} N = {peak / bw:.2g} "
                      f"body weights (of {mass:g} kg): a foot on the ground carries more; the "
                      "loads may be in kN (give N), or the foot was never on a plate")
+    if ground:
+        bad |= _ground_direction(F, f, ok, bw, notes)
     return bad, notes
+
+
+def _ground_direction(F: FloatArray, f: FloatArray, ok: NDArray[np.bool_], bw: float,
+                      notes: list[str]) -> NDArray[np.bool_]:
+    """The ground reactions' direction (world y up, OpenSim's axes): the ground pushes, so a
+    foot pulled down by more than :data:`~limb.conventions.MIN_GROUND_LOAD_BW` body weights
+    is refused (every sample when it is most of the loaded ones: the file holds the load on
+    the plate, not its reaction on the foot); a force mostly horizontal under load is warned
+    about (the loads' axes are not Y up)."""
+    loaded = ok & (f >= MIN_GROUND_LOAD_BW * bw)
+    n_loaded = int(loaded.sum())
+    down = loaded & (F[:, 1] < -MIN_GROUND_LOAD_BW * bw)
+    n_down = int(down.sum())
+    if n_loaded and n_down > n_loaded // 2:
+        notes.append(f"the vertical foot force points down (the ground pulling the foot) in "
+                     f"{n_down} of the {n_loaded} loaded samples: every sample flagged "
+                     "implausible; the file holds the load on the plate, not its reaction on "
+                     "the foot: negate the forces and moments (limb lab import checks this "
+                     "for C3D: --plate-sign)")
+        return ok.copy()
+    if n_down:
+        notes.append(f"{n_down} samples have a vertical foot force pulling the foot down by "
+                     f"more than {MIN_GROUND_LOAD_BW:g} body weights (the ground only "
+                     "pushes): flagged implausible; check the plate's zero offset and channels")
+    if n_loaded:
+        up = np.abs(F[loaded, 1]) / f[loaded]
+        if float(np.median(up)) < 0.5:
+            notes.append(f"warning: the foot force is mostly horizontal under load (its "
+                         f"vertical, y, share {float(np.median(up)):.2f} at the median): the "
+                         "loads are not in OpenSim's axes (Y up, as the kinematics)? Give them "
+                         "in the ground frame of the kinematics")
+    return down
 
 
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,

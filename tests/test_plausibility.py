@@ -351,6 +351,36 @@ def test_single_samples_above_ten_body_weights_are_flagged_and_kn_loads_warned(w
     assert check_load_scale(F * 1000.0, None, ground=True)[1] == []
 
 
+def test_ground_reactions_that_pull_the_foot_down_or_lie_flat_are_refused_or_warned(walk_mm):
+    """subject01's walk with its forces negated (the load on the plate, not its reaction on
+    the foot: 19 samples pulled the foot down by up to 803 N, unflagged, with a dorsiflexion
+    ankle moment in stance) is refused whole; a single downward sample is flagged alone; the
+    loads with y and z swapped (a Z-up lab) are warned about; a fixed base (a robot's plate
+    can pull) is not checked; the walk as recorded passes."""
+    from limb.trial import check_load_scale
+
+    _, loads, _ = walk_mm
+    F = loads.force
+    bad, notes = check_load_scale(-F, 72.6, ground=True)
+    ok = np.isfinite(F).all(axis=1)
+    assert np.array_equal(bad, ok) and len(notes) == 1
+    assert notes[0].startswith("the vertical foot force points down (the ground pulling the "
+                               "foot) in 922 of the 924 loaded samples: every sample flagged "
+                               "implausible; the file holds the load on the plate")
+    one = F.copy()
+    i = int(np.nanargmax(F[:, 1]))
+    one[i, 1] = -one[i, 1]
+    bad, notes = check_load_scale(one, 72.6, ground=True)
+    assert np.flatnonzero(bad).tolist() == [i] and notes[0].startswith(
+        "1 samples have a vertical foot force pulling the foot down by more than 0.1 body")
+    bad, notes = check_load_scale(F[:, [0, 2, 1]], 72.6, ground=True)
+    assert not bad.any() and len(notes) == 1 and notes[0].startswith(
+        "warning: the foot force is mostly horizontal under load")
+    bad, notes = check_load_scale(-F, 72.6, ground=False)
+    assert not bad.any() and notes == []
+    assert check_load_scale(F, 72.6, ground=True)[1] == []
+
+
 @pytest.mark.parametrize("mass", ["72600", "0.0726", "nan"])
 def test_a_mass_outside_human_masses_is_refused_in_one_line(tmp_path, capsys, mass):
     rc = main(["estimate", "--kinematics", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",

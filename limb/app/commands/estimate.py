@@ -286,6 +286,7 @@ def _run(args: argparse.Namespace) -> int:
                f"a torque above {MAX_FOOT_TORQUE:g} N m, the point more than "
                f"{MAX_POINT_DISTANCE:g} m from {args.body}, a trial of loads above "
                f"{TRIAL_LOAD_SCALE_BW:g} body weights"
+               + ("" if "fixed base" in res.mode else ", a ground pulling the foot down")
                + ("" if not args.dynamic else
                   f", a speed above {MAX_JOINT_SPEED:g} rad/s or an acceleration above "
                   f"{MAX_JOINT_ACCELERATION:g} rad/s^2"))
