@@ -233,6 +233,11 @@ class PatientProfile:
         return hashlib.sha256(text.encode()).hexdigest()
 
 
+MAX_HOLD_S: Final[float] = 10.0
+"""Longest hold time of an alarm [s] a profile takes (``hold_s``; 50 was 50 ms typed as
+seconds: every alarm held for 50 s)."""
+
+
 def _fail(where: str, msg: str) -> DataFileError:
     return DataFileError(f"{where}: {msg}")
 
@@ -244,8 +249,9 @@ def _check_profile(p: PatientProfile, where: str) -> None:
     if not (0.0 <= p.hysteresis < 1.0):
         raise _fail(where, f"hysteresis {p.hysteresis!r} must be a fraction in [0, 1) of each "
                     "level (e.g. 0.05)")
-    if not (0.0 <= p.hold_s < math.inf):
-        raise _fail(where, f"hold_s {p.hold_s!r} must be a time >= 0 [s] (e.g. 0.05)")
+    if not (0.0 <= p.hold_s <= MAX_HOLD_S):
+        raise _fail(where, f"hold_s {p.hold_s!r} must be a time in [0, {MAX_HOLD_S:g}] s (e.g. "
+                    "0.05; a time in milliseconds? give seconds)")
     if not (0.0 < p.sample_period_s < math.inf):
         raise _fail(where, f"sample_period_s {p.sample_period_s!r} must be > 0 [s] (e.g. "
                     "0.001 for 1 kHz)")

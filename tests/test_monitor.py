@@ -197,7 +197,7 @@ def test_profile_round_trip_and_units(tmp_path) -> None:
     ({"format_version": 2}, "format_version 2 is not supported"),
     ({"format": "x"}, "is not a patient profile"),
     ({"hysteresis": 1.5}, "hysteresis 1.5 must be a fraction in [0, 1)"),
-    ({"hold_s": -1}, "hold_s -1.0 must be a time >= 0"),
+    ({"hold_s": -1}, "hold_s -1.0 must be a time in [0, 10] s"),
     ({"on_overrun": "panic"}, "on_overrun 'panic' must be one of: ignore, warning, stop"),
     ({"on_flag": {"nope": "stop"}}, "on_flag names unknown flag 'nope'"),
     ({"limits": [{"quantity": "knee", "unit": "N", "stop": 1}]}, "quantity 'knee' is unknown"),
@@ -384,6 +384,51 @@ def test_limb_monitor_on_a_recorded_trial(tmp_path, capsys) -> None:
     bw = 70.0 * 9.80665
     m = 3.0 - np.abs(k.column("knee_contact_normal_N")) / bw
     assert np.allclose(a.column("margin_knee_contact_normal_BW"), m, equal_nan=True)
+
+
+def test_limb_monitor_refuses_another_models_forces_and_says_its_mass(tmp_path,
+                                                                      capsys) -> None:
+    """Forces estimated on another model folder (a soleus of twice the strength) were read
+    against the shipped limb's F_max, unsaid (F/F_max x2): refused without ``--model`` of
+    that folder, run with it; the body weight of the profile's BW limits is said, and a
+    warning when the forces' own BW column used another mass; a hold time of 50 s
+    (milliseconds typed as seconds) is refused."""
+    import shutil
+    from importlib import resources
+
+    from limb.cli import main
+    from limb.model import default_model_dir
+
+    base = resources.files("limb") / "data" / "squat"
+    folder = tmp_path / "subject"
+    shutil.copytree(default_model_dir(), folder)
+    forces = tmp_path / "k.sto"
+    assert main(["estimate", "--model", str(folder), "--kinematics",
+                 str(base / "squat_6kg_ik.mot"), "--external-loads",
+                 str(base / "squat_6kg_loads.mot"), "--mass", "80", "-o", str(forces)]) == 0
+    prof = tmp_path / "p.json"
+    save_profile(prof, example_profile())
+    capsys.readouterr()
+    args = ["monitor", "--profile", str(prof), "--forces", str(forces), "-o",
+            str(tmp_path / "a.csv"), "--no-plot"]
+    assert main(args) == 2
+    assert capsys.readouterr().err == (
+        f"limb: error: {forces} was estimated on the model {folder} (its header), the monitor "
+        f"reads F_max from the default limb: give --model {folder} (F/F_max of another "
+        "model's muscles is off by their strengths' ratio)\n")
+    assert main([*args, "--model", str(folder)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1:3] == [
+        "  note: BW limits use the profile's body_mass_kg, 70 kg",
+        "  warning: the forces' knee_contact_normal_BW used 80 kg (limb estimate --mass), "
+        "the profile 70 kg: one of them is not the patient's"]
+    d = json.loads(prof.read_text())
+    d["hold_s"] = 50
+    prof.write_text(json.dumps(d))
+    assert main([*args, "--model", str(folder)]) == 2
+    assert capsys.readouterr().err == (
+        f"limb: error: {prof}: hold_s 50.0 must be a time in [0, 10] s (e.g. 0.05; a time in "
+        "milliseconds? give seconds)\n")
 
 
 def test_limb_monitor_errors(tmp_path, capsys) -> None:

@@ -16,6 +16,7 @@ The plot shows each limited quantity against its levels, the alarm periods shade
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,10 +71,11 @@ def _run(args: argparse.Namespace) -> int:
     from online.monitor import Monitor, load_profile, monitor_record
 
     profile = load_profile(args.profile)
-    model = LimbModel(args.model)
     table = read_table(args.forces)
     if table.n_rows == 0:
         raise DataFileError(f"{args.forces}: no data rows")
+    _check_model(table.comments, args.model, args.forces)
+    model = LimbModel(args.model)
     monitor = Monitor(profile, muscles=model.muscles.names, coordinates=model.coordinates)
     needed = _needed_columns(monitor.names, model)
     absent = [c for c in needed if not table.has(c)]
@@ -103,9 +105,14 @@ def _run(args: argparse.Namespace) -> int:
         "flags (estimator) bit mask: " + flag_legend(),
         "margin_<limit>: stop level (else warning level) - |value|, in the limit's unit "
         "(negative: crossed); rate_margin_<limit>: the same for |d value/dt| per s",
-        f"hold {profile.hold_s:g} s, hysteresis {profile.hysteresis:g}; limits: {units}"])
+        f"hold {profile.hold_s:g} s, hysteresis {profile.hysteresis:g}; limits: {units}",
+        "BW = m g with m the profile's body_mass_kg = "
+        + (f"{profile.body_mass_kg:g} kg" if profile.body_mass_kg is not None else "-")])
     counts = {name: int(np.count_nonzero(rec.level == v)) for name, v in ALARM_LEVELS.items()}
     print(f"limb monitor: {N} samples; " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    for line in _mass_notes(profile.body_mass_kg, [
+            *table.comments, *(f"{k} = {v}" for k, v in table.header.items())]):
+        print(f"  {line}")
     all_reasons = int(np.bitwise_or.reduce(rec.reasons)) if N else 0
     if all_reasons:
         print("  reasons: " + ", ".join(describe_alarms(all_reasons)))
@@ -129,6 +136,57 @@ def _run(args: argparse.Namespace) -> int:
                     f"{Path(args.profile).name}")
         print(f"wrote {png}")
     return 0
+
+
+def _estimate_line(comments: Sequence[str], key: str) -> str | None:
+    """The value after ``key`` in the header line ``limb estimate`` writes (``mode: ...;
+    solver: ...; model: ...; table: ...``, or ``... m = 75.2 kg; ...``), or ``None``."""
+    for c in comments:
+        head, sep, rest = c.partition(key)
+        if sep and (not head or head.endswith((" ", "; "))):
+            return rest.split(";")[0].strip()
+    return None
+
+
+def _check_model(comments: Sequence[str], model: str | None, forces: str) -> None:
+    """The forces' model (their header's ``model:``) against the monitor's: ``F / F_max`` of
+    another model's muscles is off by the ratio of their strengths (a soleus of twice the
+    strength read at twice its share), so a mismatch is refused; a header without the line
+    (another tool's forces) is not checked."""
+    from limb.model import default_model_dir
+
+    theirs = _estimate_line(comments, "model: ")
+    if theirs is None:
+        return
+    try:
+        t = default_model_dir().resolve() if theirs == "default limb" else Path(theirs).resolve()
+        mine = Path(model).resolve() if model else default_model_dir().resolve()
+    except OSError:
+        return
+    if t != mine:
+        raise InputError(f"{forces} was estimated on the model {theirs} (its header), the "
+                         f"monitor reads F_max from {model or 'the default limb'}: give --model "
+                         f"{theirs if theirs != 'default limb' else '(none)'} (F/F_max of "
+                         "another model's muscles is off by their strengths' ratio)")
+
+
+def _mass_notes(mass: float | None, comments: Sequence[str]) -> list[str]:
+    """The body weight the profile's BW limits use, and a warning when the forces' own
+    ``knee_contact_normal_BW`` used another mass."""
+    if mass is None:
+        return []
+    out = [f"note: BW limits use the profile's body_mass_kg, {mass:g} kg"]
+    theirs = _estimate_line(comments, "m = ")
+    if theirs is not None and theirs.endswith(" kg"):
+        try:
+            m = float(theirs.removesuffix(" kg"))
+        except ValueError:
+            return out
+        if abs(m - mass) > 0.01 * mass:
+            out.append(f"warning: the forces' knee_contact_normal_BW used {m:g} kg (limb "
+                       f"estimate --mass), the profile {mass:g} kg: one of them is not the "
+                       "patient's")
+    return out
 
 
 def _needed_columns(channels: tuple[str, ...], model: Any) -> list[str]:
