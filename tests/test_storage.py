@@ -244,3 +244,21 @@ def test_read_table_dispatch(tmp_path: Path) -> None:
     c = tmp_path / "x.csv"
     c.write_text("time,a\n0,1\n1,2\n")
     assert read_table(c).column("a").tolist() == [1.0, 2.0]
+
+
+@pytest.mark.parametrize("head, words", [
+    (b"MATLAB 7.3 MAT-file, Platform: PCWIN64" + b"\0" * 600 + b"\x89HDF\r\n\x1a\n",
+     "but a MATLAB .mat file: read a dynamometer recording with "
+     "limb.ankle.dynamometer.read_channels"),
+    (b"\x02\x50" + b"\0" * 510, "but a C3D file: import it with 'limb lab import'"),
+    (b"\x00\x01\x02\x03" * 64, "but a binary file"),
+])
+def test_a_binary_file_given_as_a_table_says_what_it_is(tmp_path: Path, head: bytes,
+                                                        words: str) -> None:
+    """A MATLAB v7.3 (HDF5) file read as a storage file said "no 'endheader' line in 7600
+    lines"; a binary file is now named for what it is, with where limb reads it."""
+    f = tmp_path / "trial.sto"
+    f.write_bytes(head)
+    with pytest.raises(DataFileError) as exc:
+        read_storage(f)
+    assert str(exc.value).startswith(f"{f}: not a text table (.sto, .mot, .csv, .trc) {words}")

@@ -278,11 +278,30 @@ def read_text(p: Path) -> str:
     unreadable file is a :class:`DataFileError` naming it. Shared by the .sto/.mot, .csv and
     .trc readers."""
     try:
-        return _decode(p.read_bytes())
+        raw = p.read_bytes()
     except FileNotFoundError:
         raise DataFileError(f"{p}: file not found") from None
     except OSError as exc:
         raise DataFileError(f"{p}: cannot read ({exc.strerror})") from None
+    kind = binary_kind(raw[:1024])
+    if kind:
+        raise DataFileError(f"{p}: not a text table (.sto, .mot, .csv, .trc) but {kind}")
+    return _decode(raw)
+
+
+def binary_kind(head: bytes) -> str:
+    """What a binary data file is, with where limb reads it, from its first bytes (``""``: a
+    text file, or nothing known). A text reader raising on these says so, instead of a line
+    it did not find (an HDF5 .mat read as a storage file had "no 'endheader' line")."""
+    if head.startswith(b"MATLAB") or head.startswith(b"\x89HDF") or head[512:516] == b"\x89HDF":
+        return ("a MATLAB .mat file: read a dynamometer recording with "
+                "limb.ankle.dynamometer.read_channels or 'python tools/ankle_tecchio.py DIR' "
+                "(docs/ankle.md), or export its channels to .csv")
+    if len(head) > 1 and head[1] == 0x50 and head[0] in range(1, 128) and b"\0" in head:
+        return "a C3D file: import it with 'limb lab import' (docs/markers.md)"
+    if b"\0" in head:
+        return "a binary file"
+    return ""
 
 
 def check_time(p: Path, time: np.ndarray, row_lines: Sequence[int]) -> None:
