@@ -90,3 +90,24 @@ def test_ik_bad_input(subject, tmp_path, capsys):
     assert main(["scale", "--model", "x.txt", "--static", "s.trc", "-o",
                  str(tmp_path / "s")]) == 2
     assert "must be 'default' or an OpenSim .osim file" in capsys.readouterr().err
+
+
+def test_ik_that_solves_no_frame_is_refused(subject, tmp_path, capsys):
+    """Markers named otherwise than the set's (a Vicon-style export): with --allow-missing
+    every frame has too few markers; this wrote 121 all-NaN rows and exited 0 (and the
+    estimate on them said "ok 0 of 151", exit 0). Now one line, nothing written."""
+    from limb.io.trc import write_trc
+
+    d = read_trc(S01 / "subject01_walk1.trc")
+    renamed = tmp_path / "renamed.trc"
+    write_trc(renamed, [f"V_{n.replace('.', '_')}" for n in d.names], d.time,
+              d.positions)
+    out = tmp_path / "ren.mot"
+    capsys.readouterr()
+    assert main(["ik", "--model", str(subject), "--markers", str(renamed), "--allow-missing",
+                 "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"limb: error: {renamed}: no frame solved: every one of the "
+                          f"{d.time.size} frames has too few of the marker set's markers (0 of "
+                          "its ") and err.count("\n") == 1
+    assert "(limb markers template)" in err and not out.exists()

@@ -167,10 +167,19 @@ def _ik(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = ik.solve(data, allow_missing=args.allow_missing, time_range=time_range)  # type: ignore[arg-type]
     dt = time.perf_counter() - t0
-    res.write_mot(args.output, comments=[f"markers: {Path(args.markers).name}; model: "
-                                         f"{model.description.folder}"])
     n = res.time.size
     few = int(np.count_nonzero(res.flags & IKFlags.TOO_FEW_MARKERS))
+    if n and few == n:  # nothing solved: an all-NaN file is no result (it exited 0)
+        have = set(data.names)
+        shown = ", ".join(data.names[:8]) + (", ..." if len(data.names) > 8 else "")
+        used = [m for m in ik.marker_names if m in have]
+        raise DataFileError(
+            f"{args.markers}: no frame solved: every one of the {n} frames has too few of the "
+            f"marker set's markers ({len(used)} of its {len(ik.marker_names)} are in the file; "
+            f"the file's: {shown}): rename them to the set's, or make a marker set for them "
+            "(limb markers template)")
+    res.write_mot(args.output, comments=[f"markers: {Path(args.markers).name}; model: "
+                                         f"{model.description.folder}"])
     miss = int(np.count_nonzero(res.flags & IKFlags.MISSING_MARKERS))
     nc = int(np.count_nonzero(res.flags & IKFlags.NOT_CONVERGED))
     lim = int(np.count_nonzero(res.flags & IKFlags.AT_LIMIT))
