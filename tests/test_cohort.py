@@ -263,3 +263,44 @@ def test_the_manifest_mass_unit_warnings_and_signed_peaks_reach_the_summary(tmp_
         assert walk[key] == pytest.approx(np.nanmax(col), rel=1e-12), name
         pushed += bool(np.nanmax(-col) > np.nanmax(col))
     assert pushed >= 1  # (the closed form pushes: a |value| peak would differ there)
+
+
+def test_an_interrupted_run_writes_the_finished_trials_summary(tmp_path, monkeypatch) -> None:
+    """Ctrl-C during a run printed 7 tracebacks and wrote no summary.csv: now the finished
+    trials are summarised, the report counts the rest (the CLI exits 130) and the same
+    command resumes; an unreachable tcp scheduler is one line (it was a traceback)."""
+    pytest.importorskip("pyarrow")
+    import limb.app.cohort as C
+    from limb.errors import InputError
+
+    sq = ROOT / "limb" / "data" / "squat"
+    (tmp_path / "m.csv").write_text(
+        "subject,trial,kinematics,loads\n"
+        f"a,one,{sq / 'squat_0kg_ik.mot'},{sq / 'squat_0kg_loads.mot'}\n"
+        f"a,two,{sq / 'squat_6kg_ik.mot'},{sq / 'squat_6kg_loads.mot'}\n")
+    real = C._compute
+
+    def stopped(dask, tasks, scheduler, workers, say, timeout_s, results):  # type: ignore[no-untyped-def]
+        real(dask, tasks[:1], scheduler, workers, say, timeout_s, results)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(C, "_compute", stopped)
+    said: list[str] = []
+    rep = C.run_cohort(tmp_path / "m.csv", tmp_path / "out", scheduler="processes", workers=1,
+                       options=C.CohortOptions(table="none"), plots=False, say=said.append)
+    assert rep.interrupted == 1 and rep.ran == 1 and rep.failed == []
+    assert said[-1] == ("limb cohort: interrupted after 1 of 2 trials; the summary lists the "
+                        "finished ones; run the same command again to resume")
+    lines = (tmp_path / "out" / "summary.csv").read_text().splitlines()
+    assert len(lines) == 2 and lines[1].startswith("a,one,ok,")
+    monkeypatch.setattr(C, "_compute", real)
+    rep = C.run_cohort(tmp_path / "m.csv", tmp_path / "out", scheduler="processes", workers=1,
+                       options=C.CohortOptions(table="none"), plots=False, say=said.append)
+    assert rep.skipped == 1 and rep.ran == 1 and rep.interrupted == 0
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(C, "_CONNECT_TIMEOUT_S", 1.0)
+    with pytest.raises(InputError, match=r"^--scheduler tcp://127\.0\.0\.1:9: no dask "
+                       r"scheduler answered within 1 s \(.*\); start one \('dask scheduler' "
+                       r"and its workers\) or use --scheduler local$"):
+        C.run_cohort(tmp_path / "m.csv", tmp_path / "out2", scheduler="tcp://127.0.0.1:9",
+                     options=C.CohortOptions(table="none"), plots=False, say=said.append)

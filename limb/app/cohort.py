@@ -645,6 +645,9 @@ class CohortReport:
     seconds: float = 0.0
     subject_seconds: dict[str, float] = field(default_factory=dict)
     statuses: list[dict[str, Any]] = field(default_factory=list)
+    interrupted: int = 0
+    """Trials left unfinished by an interrupt (Ctrl-C): the summary lists the finished ones;
+    the same command resumes."""
 
 
 def _finished(out: Path, trial: TrialSpec, key: str) -> dict[str, Any] | None:
@@ -707,7 +710,8 @@ def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "l
     need = sorted({tr.subject for tr, _ in pending})
     say(f"limb cohort: {len(trials)} trials of {len(subjects)} subjects; {report.skipped} "
         f"finished before, {len(pending)} to run on {scheduler}"
-        + (f" ({n_workers} workers)" if scheduler != "processes" or workers else ""))
+        + (f" ({n_workers} workers)" if not scheduler.startswith("tcp://")
+           and (scheduler != "processes" or workers) else ""))
     if pending:
         delayed = dask.delayed
         subj = {sid: delayed(run_subject, pure=False)(by_id[sid], opts, dask_key_name=
@@ -715,7 +719,22 @@ def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "l
         tasks = [delayed(run_trial, pure=False)(tr, subj[tr.subject], opts, key, str(out),
                                                 dask_key_name=f"trial-{tr.stem}")
                  for tr, key in pending]
-        results = _compute(dask, tasks, scheduler, n_workers, say, timeout_s)
+        results: list[dict[str, Any]] = []
+        try:
+            _compute(dask, tasks, scheduler, n_workers, say, timeout_s, results)
+        except KeyboardInterrupt:
+            # the finished trials' files are whole (atomic); the summary lists them and the
+            # same command resumes with the rest
+            report.interrupted = len(pending) - len(results)
+            say(f"limb cohort: interrupted after {len(results)} of {len(pending)} trials; "
+                "the summary lists the finished ones; run the same command again to resume")
+            report.statuses += results
+            report.ran = len(results)
+            report.failed = [(f"{s['subject']}/{s['trial']}", s["error"])
+                             for s in report.statuses if s.get("status") != "ok"]
+            _write_summary(out / "summary.csv", report.statuses, trials)
+            report.seconds = time.perf_counter() - t0
+            return report
         if scheduler == "processes":  # (distributed's results are said as they finish)
             for st in results:
                 _say_status(st, say)
@@ -735,15 +754,19 @@ def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "l
 
 
 def _compute(dask: Any, tasks: Sequence[Any], scheduler: str, workers: int,
-             say: Callable[[str], None], timeout_s: float | None = None
-             ) -> list[dict[str, Any]]:
+             say: Callable[[str], None], timeout_s: float | None,
+             results: list[dict[str, Any]]) -> None:
+    """Run the tasks, appending each finished trial's status to ``results`` (kept when an
+    interrupt stops the run). The local cluster's worker processes start with SIGINT ignored,
+    so a Ctrl-C reaches this process only (they printed a traceback each): it closes them."""
     env = {"OPENBLAS_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1",
            "LIMB_CACHE": str(_cache_folder())}
     if scheduler == "processes":
         saved = {k: os.environ.get(k) for k in env}
         os.environ.update(env)  # the spawned processes read them; this one has its numba
         try:
-            return list(dask.compute(*tasks, scheduler="processes", num_workers=workers))
+            results += list(dask.compute(*tasks, scheduler="processes", num_workers=workers))
+            return
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -755,16 +778,28 @@ def _compute(dask: Any, tasks: Sequence[Any], scheduler: str, workers: int,
     distributed = require("distributed", "cohort", "limb cohort")
     cluster = None
     if scheduler == "local":
-        cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
-                                           processes=True, host="127.0.0.1",
-                                           dashboard_address=None, env=env,
-                                           silence_logs=40)
+        import signal
+
+        was = signal.signal(signal.SIGINT, signal.SIG_IGN)  # (inherited by the workers)
+        try:
+            cluster = distributed.LocalCluster(n_workers=workers, threads_per_worker=1,
+                                               processes=True, host="127.0.0.1",
+                                               dashboard_address=None, env=env,
+                                               silence_logs=40)
+        finally:
+            signal.signal(signal.SIGINT, was)
         client = distributed.Client(cluster)
     else:
-        client = distributed.Client(scheduler, timeout=30)
+        try:
+            client = distributed.Client(scheduler, timeout=_CONNECT_TIMEOUT_S)
+        except OSError as exc:  # (distributed's connect timeout is an OSError)
+            raise InputError(f"--scheduler {scheduler}: no dask scheduler answered within "
+                             f"{_CONNECT_TIMEOUT_S:g} s ({str(exc).splitlines()[0]}); start one "
+                             "('dask scheduler' and its workers) or use --scheduler local"
+                             ) from None
+    futures: list[Any] = []
     try:
         futures = client.compute(list(tasks))
-        results: list[dict[str, Any]] = []
         finished = 0
         try:
             for fut in distributed.as_completed(futures, timeout=timeout_s):
@@ -775,11 +810,17 @@ def _compute(dask: Any, tasks: Sequence[Any], scheduler: str, workers: int,
         except TimeoutError:
             say(f"limb: note: {len(futures) - finished} trials not finished within "
                 f"{timeout_s:g} s")
-        return results
+    except KeyboardInterrupt:
+        if futures:
+            client.cancel(futures)
+        raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+_CONNECT_TIMEOUT_S = 15.0
 
 
 def _result(fut: Any, say: Callable[[str], None]) -> dict[str, Any]:
@@ -837,6 +878,9 @@ def _write_summary(path: Path, statuses: Sequence[Mapping[str, Any]],
     atomic_write(path, text.getvalue())
 
 
+_LEGEND_MAX = 12
+
+
 def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mapping[str, Any]],
            say: Callable[[str], None]) -> None:
     from limb.errors import DependencyError
@@ -872,8 +916,11 @@ def _plots(out: Path, subjects: Sequence[SubjectSpec], statuses: Sequence[Mappin
                            strict=True):
             ax.set_ylabel(lab)
             ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7, ncol=4, loc="upper right")
-        axes[0].set_title(f"subject {sub.subject}: {len(ok)} trials", fontsize=10)
+        if len(ok) <= _LEGEND_MAX:  # (more: a legend would cover the plot)
+            axes[0].legend(fontsize=7, ncol=4, loc="upper right")
+        axes[0].set_title(f"subject {sub.subject}: {len(ok)} trials"
+                          + (f" (no legend beyond {_LEGEND_MAX})"
+                             if len(ok) > _LEGEND_MAX else ""), fontsize=10)
         axes[-1].set_xlabel("trial time [%]")
         fig.tight_layout()
         buf = io.BytesIO()

@@ -71,4 +71,8 @@ def _run(args: argparse.Namespace) -> int:
           "(forces/ Parquet dataset, summary.csv, plots/)", flush=True)
     for name, err in rep.failed:
         print(f"  failed {name}: {err}")
+    if rep.interrupted:
+        print(f"limb cohort: interrupted: {rep.interrupted} trials not run; the same command "
+              "resumes", flush=True)
+        return 130
     return 0 if not rep.failed else 1

@@ -170,8 +170,9 @@ def _ik(args: argparse.Namespace) -> int:
     n = res.time.size
     few = int(np.count_nonzero(res.flags & IKFlags.TOO_FEW_MARKERS))
     if n and few == n:  # nothing solved: an all-NaN file is no result (it exited 0)
-        have = set(data.names)
-        shown = ", ".join(data.names[:8]) + (", ..." if len(data.names) > 8 else "")
+        names: tuple[str, ...] = tuple(getattr(data, "names", ()))
+        have = set(names)
+        shown = ", ".join(names[:8]) + (", ..." if len(names) > 8 else "")
         used = [m for m in ik.marker_names if m in have]
         raise DataFileError(
             f"{args.markers}: no frame solved: every one of the {n} frames has too few of the "
