@@ -462,6 +462,7 @@ def load_default_table(model: LimbModel | None = None, *,
     InputError
         ``model`` has a floating base (tables are built on the fixed-base model).
     """
+    from limb.model import default_model_dir
     from online.table import CoefficientTable
 
     m = _model(model)
@@ -473,7 +474,9 @@ def load_default_table(model: LimbModel | None = None, *,
 
     return artefact(default_table_path(m).name, build,
                     lambda p: CoefficientTable.load(p, m), what=DEFAULT_TABLE_WHAT,
-                    note="10-20 s and about 19 MB for the shipped limb",
+                    note=("10-20 s and about 19 MB for the shipped limb"
+                          if m.description.folder == default_model_dir()
+                          else f"for the model {m.description.folder}, 10-30 s"),
                     report=report)
 
 

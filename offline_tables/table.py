@@ -1295,6 +1295,7 @@ def build_table(
     meta: dict[str, Any] = {
         "table_format_version": TABLE_FORMAT_VERSION,
         **model_identity(model),
+        "model_folder": str(model.description.folder),
         "limb_version": LIMB_VERSION,
         "units": {"C": "m (moment arm, r = -dL/dq; m per rad)", "L": "m", "angles": "rad"},
         "layout": {

@@ -167,6 +167,28 @@ def rebuild_hint(path: str | os.PathLike[str] = "TABLE") -> str:
     return f"rebuild it with 'limb tables build [--calibration TRIAL] [--model DIR] -o {path}'"
 
 
+def _another_model(path: str | os.PathLike[str], model: LimbModel) -> None:
+    """A stale table built for another model (another URDF or muscle set: a subject's table
+    given without its ``--model``, or the default table with a subject's) is said as such,
+    with the fix; the generic "rebuild it with -o PATH" would overwrite, for the default
+    table's cache file, the shipped limb's table with the subject's. Returns otherwise."""
+    try:
+        meta = load_artefact(path, TABLE_KIND).meta
+    except ArtefactError:
+        return
+    if (meta.get("urdf_sha256") == model.urdf_sha256
+            and meta.get("muscle_set_sha256") == model.muscle_set_sha256):
+        return  # (the same model, another four-bar or order: the generic message)
+    theirs = meta.get("model_folder")
+    mine = model.description.folder
+    raise ArtefactError(
+        f"{TABLE_KIND} artefact '{path}' was built for another model"
+        + (f" ({theirs})" if theirs else " (its URDF and muscle set differ)")
+        + f" than {mine}: give --model {theirs or 'DIR'} with it (its own model), or --table "
+        "default (this model's own table, built on first use); or build one for this model: "
+        "'limb tables build --model DIR -o NEW.npz'", "stale")
+
+
 class _Bad(ArtefactError):
     """An inconsistent table (``corrupted``); :meth:`CoefficientTable.load` adds the path."""
 
@@ -591,7 +613,13 @@ class CoefficientTable:
             names the file and ends with a rebuild hint (:func:`rebuild_hint`).
         """
         hint = rebuild_hint(path)
-        art = load_artefact(path, TABLE_KIND, expect=model_identity(model), rebuild_hint=hint)
+        try:
+            art = load_artefact(path, TABLE_KIND, expect=model_identity(model),
+                                rebuild_hint=hint)
+        except ArtefactError as exc:
+            if exc.reason == "stale":
+                _another_model(path, model)
+            raise
         where = f"{TABLE_KIND} artefact '{path}'"
         version = art.meta.get("table_format_version")
         if version not in READABLE_FORMATS:

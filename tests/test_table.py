@@ -199,10 +199,14 @@ def test_stale_table_is_rejected(built, tmp_path):
     with pytest.raises(ArtefactError) as exc:
         CoefficientTable.load(built[0], other)
     assert exc.value.reason == "stale"
-    msg = str(exc.value)
-    assert msg.startswith(_expected_prefix(built[0]) + "is stale: meta['urdf_sha256'] is ")
-    assert f"expected \"{other.urdf_sha256}\"" in msg
-    assert msg.endswith(rebuild_hint(built[0]))
+    # another model's table (a subject's, or the default table with a subject's model): said
+    # as such, with the fix; the generic "rebuild it with -o PATH" would overwrite the cached
+    # default table with the other model's
+    assert str(exc.value) == (
+        f"{_expected_prefix(built[0])}was built for another model ({default_model_dir()}) "
+        f"than {folder}: give --model {default_model_dir()} with it (its own model), or "
+        "--table default (this model's own table, built on first use); or build one for this "
+        "model: 'limb tables build --model DIR -o NEW.npz'")
     locked = LimbModel(lock={"subtalar_inversion": 0.0})
     with pytest.raises(ArtefactError) as exc:
         CoefficientTable.load(built[0], locked)

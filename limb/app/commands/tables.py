@@ -80,7 +80,8 @@ def register(subparsers: Any) -> None:
     b.add_argument("-o", "--output", required=True, metavar="TABLE", help="output .npz")
     b.set_defaults(func=_build)
     i = sub.add_parser("info", help="describe a coefficient table and check it for a model")
-    i.add_argument("table", metavar="TABLE")
+    i.add_argument("table", metavar="TABLE", help="a table file, or default (the model's cached "
+                   "default table)")
     _common(i)
     i.set_defaults(func=_info)
 
@@ -175,6 +176,11 @@ def _info(args: argparse.Namespace) -> int:
     from online.table import CoefficientTable
 
     model = _model(args)
-    table = CoefficientTable.load(args.table, model)
+    if args.table == "default":  # (as estimate's --table default: the model's cached table)
+        from offline_tables.cache import load_default_table
+
+        table = load_default_table(model).value
+    else:
+        table = CoefficientTable.load(args.table, model)
     print(table.info())
     return 0
