@@ -263,6 +263,23 @@ def test_the_manifest_mass_unit_warnings_and_signed_peaks_reach_the_summary(tmp_
         assert walk[key] == pytest.approx(np.nanmax(col), rel=1e-12), name
         pushed += bool(np.nanmax(-col) > np.nanmax(col))
     assert pushed >= 1  # (the closed form pushes: a |value| peak would differ there)
+    meta = pq.read_schema(tmp_path / "out" / "forces" / "w36__walk.parquet").metadata
+    assert meta[b"limb.solver"] == b"closed-form" and meta[b"limb.emg_mode"] == b""
+    # a smaller manifest run into the same folder: read_forces reads the trials of its
+    # summary (it returned the earlier run's too, whatever they ran with), and says so
+    from limb.app.cohort import read_forces
+
+    (tmp_path / "m2.csv").write_text("\n".join(
+        (tmp_path / "m.csv").read_text().splitlines()[:2]) + "\n")
+    rep = run_cohort(tmp_path / "m2.csv", tmp_path / "out", scheduler="processes", workers=1,
+                     options=CohortOptions(table="none"), plots=False, say=said.append)
+    assert rep.skipped == 1 and rep.ran == 0
+    with pytest.warns(UserWarning, match=r"1 Parquet file\(s\) of trials the last run's "
+                      r"summary.csv does not list left out \(e\.g\. w36__walk_kN\.parquet"):
+        got = read_forces(tmp_path / "out", columns=["trial"])
+    assert set(got.column("trial").to_pylist()) == {"walk"}
+    every = read_forces(tmp_path / "out", columns=["trial"], every_file=True)
+    assert set(every.column("trial").to_pylist()) == {"walk", "walk_kN"}
 
 
 def test_an_interrupted_run_writes_the_finished_trials_summary(tmp_path, monkeypatch) -> None:

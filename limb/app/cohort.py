@@ -503,11 +503,20 @@ def _frame(trial: TrialSpec, res: Any) -> Any:
             cols[lab] = pa.array(np.full(data.shape[0], np.nan))
     if "flags" in cols:
         cols["flags"] = pa.array(data[:, labels.index("flags")].astype(np.int64))
-    return pa.table(cols)
+    # what ran, in the file's own metadata (a folder's files from runs with other options
+    # can be told apart: pyarrow.parquet.read_schema(f).metadata)
+    return pa.table(cols).replace_schema_metadata({
+        "limb.solver": str(res.solver), "limb.emg_mode": str(res.emg_mode),
+        "limb.mode": str(res.mode), "limb.model": str(res.model)})
 
 
-def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None) -> Any:
-    """A cohort's per-sample forces, every trial's file, as one ``pyarrow.Table``.
+def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None, *,
+                every_file: bool = False) -> Any:
+    """A cohort's per-sample forces, the trials of its last run, as one ``pyarrow.Table``.
+
+    With the run's ``summary.csv`` beside ``forces/``, the files of its ``ok`` trials are
+    read; a file of an earlier run whose trial the last manifest no longer lists (run with
+    other options, perhaps) is left out, with a warning (``every_file``: read them all).
 
     The files' schemas are unified first (``pyarrow.unify_schemas``): a column that only some
     trials have (the EMG-informed trials' ``<muscle>_emg_activation``, a subject model's own
@@ -518,10 +527,15 @@ def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None) -> An
     ----------
     out_dir : the cohort's results folder (``limb cohort run -o``) or its ``forces/``.
     columns : the columns to read (default all).
+    every_file : read every Parquet file of ``forces/``, listed in the summary or not.
 
     Returns
     -------
     ``pyarrow.Table`` : the rows of every finished trial.
+
+    Warns
+    -----
+    UserWarning : files left out (not trials of the summary).
 
     Raises
     ------
@@ -540,6 +554,23 @@ def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None) -> An
     if not files:
         raise DataFileError(f"{folder}: no Parquet files of a cohort's forces; give the "
                             "folder that 'limb cohort run -o' wrote (or its forces/)")
+    summary = folder.parent / "summary.csv"
+    if not every_file and summary.is_file():
+        with open(summary, newline="") as fh:
+            listed = {f"{r['subject']}__{r['trial']}.parquet" for r in csv.DictReader(fh)
+                      if r.get("status") == "ok"}
+        stale = [f for f in files if Path(f).name not in listed]
+        if stale:
+            import warnings
+
+            warnings.warn(f"{folder}: {len(stale)} Parquet file(s) of trials the last run's "
+                          f"summary.csv does not list left out (e.g. {Path(stale[0]).name}: "
+                          "an earlier run's, perhaps with other options); read_forces(..., "
+                          "every_file=True) reads them", UserWarning, stacklevel=2)
+            files = [f for f in files if f not in stale]
+            if not files:
+                raise DataFileError(f"{folder}: none of the Parquet files is a trial of "
+                                    f"{summary}; read_forces(..., every_file=True) reads them")
     schema = pa.unify_schemas([pq.read_schema(f) for f in files])
     if columns is not None:
         lacking = [c for c in columns if c not in schema.names]
