@@ -330,3 +330,24 @@ SETUP = """<?xml version="1.0" encoding="UTF-8"?>
   </ScaleTool>
 </OpenSimDocument>
 """
+
+
+@pytest.mark.parametrize("entry, words", [
+    ({"RTH1": "thigh_r"}, "marker 'RTH1': body 'thigh_r' is not a body of gait2392; valid "
+                          "bodies are: pelvis, femur_r,"),
+    ({"RPSI": {"body": "pelvis", "location": [-160, 40, 55]}},
+     "marker 'RPSI': location [-160, 40, 55] is 173.9 m from the body's origin (a marker "
+     "lies within 1.5 m of it): give metres, not mm"),
+])
+def test_a_body_map_refuses_unknown_bodies_and_locations_in_mm(tmp_path, entry, words):
+    """A misspelt body was left out of the template as "outside the limb" (exit 0); a location
+    in mm was blamed on the lab axes (a fitted scale of 0.00125)."""
+    import json
+
+    from limb.lab.names import read_body_map
+
+    f = tmp_path / "map.json"
+    f.write_text(json.dumps({"RASI": "pelvis", **entry}))
+    with pytest.raises(ModelFileError) as exc:
+        read_body_map(f)
+    assert str(exc.value).startswith(f"{f}: {words}")

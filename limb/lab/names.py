@@ -32,6 +32,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from limb.conventions import MAX_MODEL_OFFSET
 from limb.errors import ModelFileError
 
 __all__ = ["BodyMap", "MarkerRole", "foot_markers", "pelvis_markers", "read_body_map",
@@ -100,6 +101,7 @@ class BodyMap:
             if isinstance(v, str):
                 if not v.strip():
                     raise ModelFileError(f"{where}: the body name is empty")
+                _check_body(v.strip(), where)
                 roles.append((str(name), MarkerRole(v.strip())))
                 continue
             if not isinstance(v, dict) or not isinstance(v.get("body"), str) or \
@@ -107,6 +109,7 @@ class BodyMap:
                 raise ModelFileError(f"{where}: must be a body name or an object with 'body' "
                                      f"(and optionally 'landmark', 'location', 'weight'), got "
                                      f"{v!r}")
+            _check_body(v["body"].strip(), where)
             unknown = sorted(set(v) - {"body", "landmark", "location", "weight"})
             if unknown:
                 raise ModelFileError(f"{where}: unknown keys {', '.join(unknown)}; valid keys "
@@ -121,6 +124,11 @@ class BodyMap:
                 if len(vals) != 3 or not all(math.isfinite(x) for x in vals):
                     raise ModelFileError(f"{where}: location {loc!r} must be 3 finite numbers "
                                          "[m] in the body frame")
+                far = math.sqrt(sum(x * x for x in vals))
+                if far > MAX_MODEL_OFFSET:
+                    raise ModelFileError(f"{where}: location {loc!r} is {far:.4g} m from the "
+                                         f"body's origin (a marker lies within "
+                                         f"{MAX_MODEL_OFFSET:g} m of it): give metres, not mm")
                 location = (vals[0], vals[1], vals[2])
             landmark = v.get("landmark", "")
             if not isinstance(landmark, str):
@@ -157,6 +165,21 @@ def read_body_map(path: str | Path) -> BodyMap:
     if not isinstance(d, dict):
         raise ModelFileError(f"{p}: a body map must be a JSON object marker -> body")
     return BodyMap.from_mapping(d, str(p))
+
+
+GAIT2392_BODIES: tuple[str, ...] = (
+    "pelvis", "femur_r", "tibia_r", "talus_r", "calcn_r", "toes_r", "femur_l", "tibia_l",
+    "talus_l", "calcn_l", "toes_l", "torso")
+"""The bodies a body map may name (gait2392's; the limb's are the right leg's and the
+pelvis)."""
+
+
+def _check_body(body: str, where: str) -> None:
+    """A misspelt body (``thigh_r``) was left out of the template as "outside the limb",
+    exit 0: it is refused, naming the valid bodies."""
+    if body not in GAIT2392_BODIES:
+        raise ModelFileError(f"{where}: body {body!r} is not a body of gait2392; valid bodies "
+                             f"are: {', '.join(GAIT2392_BODIES)}")
 
 
 # ----------------------------------------------------------------------------- name patterns
