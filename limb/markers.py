@@ -53,6 +53,7 @@ from limb.io.trc import MarkerData
 __all__ = [
     "LIMB_BODIES", "MARKER_SET_FILE", "MARKER_SET_FORMAT", "MARKER_SET_FORMAT_VERSION",
     "MISSING_FIX",
+    "SCALE_MISSING_FIX",
     "SCALE_RANGE", "IKSetup", "Marker", "MarkerSet", "Measurement", "ScaleSetup",
     "check_marker_names", "check_marker_scale", "default_marker_set", "marker_distance_ratio",
     "limb_coordinate_tasks", "load_marker_set", "marker_set_from_osim", "model_marker_set",
@@ -338,8 +339,16 @@ MISSING_FIX = ("fix: solve without them, flagged (allow_missing; limb ik --allow
                "docs/markers.md)")
 """The fix that :func:`check_marker_names`' message ends with."""
 
+SCALE_MISSING_FIX = ("fix: scale from a static trial that has them, or leave their "
+                     "measurements out (--measurement NAME=A-B[,C-D]:BODY[,BODY] or a "
+                     "scale setup with --scale-setup naming only this file's markers; "
+                     "docs/markers.md), or use a marker set that names this file's markers "
+                     "(limb markers template)")
+"""The fix of a scaling's missing markers (a scaling does not solve without them)."""
 
-def check_marker_names(expected: Iterable[str], present: Iterable[str], where: str) -> None:
+
+def check_marker_names(expected: Iterable[str], present: Iterable[str], where: str,
+                       fix: str = MISSING_FIX) -> None:
     """Raise :class:`DataFileError` if any ``expected`` marker is absent from ``present``;
     the message lists the missing, the expected and the present names and ends with
     :data:`MISSING_FIX`."""
@@ -350,7 +359,7 @@ def check_marker_names(expected: Iterable[str], present: Iterable[str], where: s
     if lacking:
         raise DataFileError(
             f"{where}: missing markers: {', '.join(lacking)}; the marker set expects: "
-            f"{', '.join(exp)}; the file has: {', '.join(pres) or 'no markers'}; {MISSING_FIX}")
+            f"{', '.join(exp)}; the file has: {', '.join(pres) or 'no markers'}; {fix}")
 
 
 # ----------------------------------------------------------------------------- IK setup

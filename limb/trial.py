@@ -77,7 +77,7 @@ from limb.errors import DataFileError, InputError
 from limb.io.coordinates import coordinates_from_storage
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
-from limb.model import FLOATING_COORDINATES, Configuration, LimbModel
+from limb.model import FLOATING_COORDINATES, Configuration, LimbModel, unknown_body
 
 FloatArray = NDArray[np.float64]
 
@@ -348,7 +348,7 @@ def floating_inverse_dynamics(floating: LimbModel, leg: LimbModel, Q: ArrayLike,
             raise InputError(f"{name} must have shape ({N}, 3), got {x.shape}")
     pf, pl = floating.pin_model, leg.pin_model
     if not pf.existFrame(body):
-        raise InputError(f"body {body!r} is not a body of the model")
+        raise unknown_body("body", body, pf)
     foot = pf.frames[pf.getFrameId(body)].parentJoint
     rows_f, rows_l = [], []
     for j in range(1, pl.njoints):

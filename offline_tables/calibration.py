@@ -82,6 +82,7 @@ from limb.io.atomic import atomic_write
 from limb.io.trc import MarkerData
 from limb.markers import (
     LIMB_BODIES,
+    SCALE_MISSING_FIX,
     MarkerSet,
     Measurement,
     check_marker_names,
@@ -217,7 +218,7 @@ def measurement_scale_factors(model: LimbModel, marker_set: MarkerSet, static: M
                               ) -> tuple[MeasurementResult, ...]:
     """Scale factors ``s = mean_j(d_exp / d_model)`` per measurement (see the module doc)."""
     needed = sorted({n for m in measurements for p in m.pairs for n in p})
-    check_marker_names(needed, static.names, static.where)
+    check_marker_names(needed, static.names, static.where, SCALE_MISSING_FIX)
     check_marker_names(needed, marker_set.names, f"marker set {marker_set.name!r}")
     sel = _time_mask(static, time_range)
     X = _model_marker_positions(model, marker_set.select(needed))
@@ -493,7 +494,8 @@ def functional_hip_centre(marker_set: MarkerSet, trial: MarkerData,
     if thigh_markers is None:
         thigh_markers = [m.name for m in marker_set.markers
                          if m.body == "femur_r" and m.name in trial.names]
-    check_marker_names(list(pelvis_markers) + list(thigh_markers), trial.names, trial.where)
+    check_marker_names(list(pelvis_markers) + list(thigh_markers), trial.names, trial.where,
+                       SCALE_MISSING_FIX)
     if len(thigh_markers) < 1 or len(pelvis_markers) < 3:
         raise InputError("functional_hip_centre needs 3 pelvis markers and at least one thigh "
                          "marker")

@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from limb.errors import InputError
-from limb.model import FLOATING_COORDINATES, LimbModel
+from limb.model import FLOATING_COORDINATES, LimbModel, unknown_body
 from limb.trial import FloatingDynamics
 from online import chain, kernel
 from online.chain import ChainArrays
@@ -113,7 +113,7 @@ class FloatingDynamicsKernel:
                              "fixed-base leg model of the same folder")
         pf, pl = floating.pin_model, leg.pin_model
         if not pf.existFrame(body):
-            raise InputError(f"body {body!r} is not a body of the model")
+            raise unknown_body("body", body, pf)
         self.floating, self.leg, self.body = floating, leg, body
         foot = pf.frames[pf.getFrameId(body)].parentJoint
         self.chain = ChainArrays.from_model(pf, foot)

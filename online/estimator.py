@@ -55,7 +55,7 @@ from limb.conventions import (
     describe_flags,
 )
 from limb.errors import InputError, OptionError
-from limb.model import LimbModel
+from limb.model import LimbModel, unknown_body
 from limb.paths import MusclePaths
 from online import kernel
 from online.batch import run_batch
@@ -206,7 +206,7 @@ class ForceEstimator:
                                           ms.specific_tension, **options)
         pm = model.pin_model
         if not pm.existFrame(foot_body):
-            raise InputError(f"foot_body {foot_body!r} is not a body of the model")
+            raise unknown_body("foot_body", foot_body, pm)
         foot_joint = pm.frames[pm.getFrameId(foot_body)].parentJoint
         self._closed_form = solver == "closed-form"
         w = (self.areas**2) / (self.areas**2).max()

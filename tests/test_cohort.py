@@ -321,3 +321,38 @@ def test_an_interrupted_run_writes_the_finished_trials_summary(tmp_path, monkeyp
                        r"and its workers\) or use --scheduler local$"):
         C.run_cohort(tmp_path / "m.csv", tmp_path / "out2", scheduler="tcp://127.0.0.1:9",
                      options=C.CohortOptions(table="none"), plots=False, say=said.append)
+
+
+def test_a_cohort_trial_refused_for_its_units_names_the_cohorts_fix(tmp_path) -> None:
+    """A trial whose radians are labelled degrees was refused with "... or pass
+    --no-unit-check", an option limb cohort does not have; the fix now names what the cohort
+    can do."""
+    pytest.importorskip("pyarrow")
+    from limb.app.cohort import CohortOptions, SubjectResult, TrialSpec, run_trial
+    from limb.io.storage import read_storage, write_storage
+
+    sq = ROOT / "limb" / "data" / "squat"
+    kin = read_storage(sq / "squat_0kg_ik.mot")
+    rad = tmp_path / "rad.mot"
+    write_storage(rad, kin.labels, kin.time, np.radians(kin.data), in_degrees=True)
+    st = run_trial(TrialSpec("a", "rad", str(rad), str(sq / "squat_0kg_loads.mot")),
+                   SubjectResult("a", None, None), CohortOptions(table="none"), "k",
+                   str(tmp_path / "out"))
+    assert st["status"] == "failed"
+    assert "these look like radians; set inDegrees=no in the header; limb cohort checks " \
+           "every trial's units: fix the file's header, or run this trial alone with 'limb " \
+           "estimate --no-unit-check'" in st["error"]
+    assert "or pass --no-unit-check" not in st["error"]
+
+
+def test_a_body_the_leg_lacks_lists_the_valid_ones(tmp_path, capsys) -> None:
+    from limb.cli import main
+
+    sq = ROOT / "limb" / "data" / "squat"
+    assert main(["estimate", "--kinematics", str(sq / "squat_6kg_ik.mot"), "--external-loads",
+                 str(sq / "squat_6kg_loads.mot"), "--body", "calcn_l", "-o",
+                 str(tmp_path / "x.sto")]) == 2
+    assert capsys.readouterr().err == (
+        "limb: error: foot_body 'calcn_l' is not a body of the model; valid bodies are: "
+        "pelvis, femur_r, tibia_r, talus_r, calcn_r, toes_r (the limb is a right leg: a left "
+        "leg's loads go on a left-leg model, built from an .osim with its sides swapped)\n")

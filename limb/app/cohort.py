@@ -658,7 +658,12 @@ def run_trial(trial: TrialSpec, subject: SubjectResult, options: CohortOptions, 
         status.update(status="ok", error="", summary=_summary(trial, res),
                       warnings=_warnings(res, subject))
     except Exception as exc:  # recorded per trial: never stops the others
-        status.update(status="failed", error=_one_line(exc), summary={})
+        err = _one_line(exc)
+        if "--no-unit-check" in err:  # (an option of limb estimate, not of a cohort)
+            err = err.split(", or pass --no-unit-check")[0] + (
+                "; limb cohort checks every trial's units: fix the file's header, or run "
+                "this trial alone with 'limb estimate --no-unit-check'")
+        status.update(status="failed", error=err, summary={})
     status["seconds"] = time.perf_counter() - t0
     atomic_write(out / "status" / f"{trial.stem}.json", json.dumps(status, indent=1) + "\n")
     return status
