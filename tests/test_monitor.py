@@ -423,6 +423,15 @@ def test_limb_monitor_refuses_another_models_forces_and_says_its_mass(tmp_path,
         "  warning: the forces' knee_contact_normal_BW used 80 kg (limb estimate --mass), "
         "the profile 70 kg: one of them is not the patient's"]
     d = json.loads(prof.read_text())
+    typo = {**d, "limits": [*d["limits"], {"quantity": "torque", "coordinate": "knee_angle_r",
+                                           "unit": "N m", "stop": 200}]}
+    prof.write_text(json.dumps(typo))
+    assert main([*args, "--model", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"limb: error: {prof}: limits[{len(d['limits'])}]: unknown coordinate "
+                          "'knee_angle_r'; valid coordinates are: hip_flexion,")
+    assert err.endswith("('knee_angle_r' is OpenSim's name: limb's is 'knee_flexion', of the "
+                        "opposite sign)\n")
     d["hold_s"] = 50
     prof.write_text(json.dumps(d))
     assert main([*args, "--model", str(folder)]) == 2

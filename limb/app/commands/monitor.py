@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from limb.errors import DataFileError, InputError
+from limb.errors import DataFileError, InputError, UnknownNameError
 
 
 def register(subparsers: Any) -> None:
@@ -76,7 +76,10 @@ def _run(args: argparse.Namespace) -> int:
         raise DataFileError(f"{args.forces}: no data rows")
     _check_model(table.comments, args.model, args.forces)
     model = LimbModel(args.model)
-    monitor = Monitor(profile, muscles=model.muscles.names, coordinates=model.coordinates)
+    try:
+        monitor = Monitor(profile, muscles=model.muscles.names, coordinates=model.coordinates)
+    except UnknownNameError as exc:
+        raise _in_profile(exc, profile, args.profile) from None
     needed = _needed_columns(monitor.names, model)
     absent = [c for c in needed if not table.has(c)]
     if absent:
@@ -136,6 +139,23 @@ def _run(args: argparse.Namespace) -> int:
                     f"{Path(args.profile).name}")
         print(f"wrote {png}")
     return 0
+
+
+def _in_profile(exc: UnknownNameError, profile: Any, path: str) -> UnknownNameError:
+    """An unknown muscle or coordinate of a profile's limit, with the file and the limit's
+    index; an OpenSim coordinate name gets limb's (``knee_angle_r`` is ``knee_flexion``, of
+    the opposite sign)."""
+    from limb.conventions import OPENSIM_COORDINATES
+
+    at = next((f"limits[{i}]: " for i, lim in enumerate(profile.limits)
+               if lim.target == exc.name), "")
+    limb_name = {os_name: (name, s) for name, (os_name, s) in OPENSIM_COORDINATES.items()}
+    hint = ""
+    if exc.name in limb_name:
+        name, sign = limb_name[exc.name]
+        hint = (f" ({exc.name!r} is OpenSim's name: limb's is {name!r}"
+                + (", of the opposite sign" if sign < 0 else "") + ")")
+    return UnknownNameError(exc.kind, exc.name, exc.valid, message=f"{path}: {at}{exc}{hint}")
 
 
 def _estimate_line(comments: Sequence[str], key: str) -> str | None:
