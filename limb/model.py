@@ -145,14 +145,14 @@ class ModelIndex(Bundle):
 
 
 
-def unknown_body(what: str, body: str, pin_model: pin.Model) -> InputError:
-    """The one-line error of a body the model lacks (``--body calcn_l``): the valid bodies,
-    and that the limb is a right leg."""
+def unknown_body(what: str, body: str, pin_model: pin.Model) -> str:
+    """The one-line message of a body the model lacks (``--body calcn_l``): the valid bodies,
+    and that the limb is a right leg (raise it as an :class:`~limb.errors.InputError`)."""
     bodies = [f.name for f in pin_model.frames
               if f.type == pin.FrameType.BODY and not f.name.endswith("_link")]
-    return InputError(f"{what} {body!r} is not a body of the model; valid bodies are: "
-                      f"{', '.join(bodies)} (the limb is a right leg: a left leg's loads go on "
-                      "a left-leg model, built from an .osim with its sides swapped)")
+    return (f"{what} {body!r} is not a body of the model; valid bodies are: "
+            f"{', '.join(bodies)} (the limb is a right leg: a left leg's loads go on a "
+            "left-leg model, built from an .osim with its sides swapped)")
 
 
 class LimbModel:

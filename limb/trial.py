@@ -348,7 +348,7 @@ def floating_inverse_dynamics(floating: LimbModel, leg: LimbModel, Q: ArrayLike,
             raise InputError(f"{name} must have shape ({N}, 3), got {x.shape}")
     pf, pl = floating.pin_model, leg.pin_model
     if not pf.existFrame(body):
-        raise unknown_body("body", body, pf)
+        raise InputError(unknown_body("body", body, pf))
     foot = pf.frames[pf.getFrameId(body)].parentJoint
     rows_f, rows_l = [], []
     for j in range(1, pl.njoints):

@@ -113,7 +113,7 @@ class FloatingDynamicsKernel:
                              "fixed-base leg model of the same folder")
         pf, pl = floating.pin_model, leg.pin_model
         if not pf.existFrame(body):
-            raise unknown_body("body", body, pf)
+            raise InputError(unknown_body("body", body, pf))
         self.floating, self.leg, self.body = floating, leg, body
         foot = pf.frames[pf.getFrameId(body)].parentJoint
         self.chain = ChainArrays.from_model(pf, foot)

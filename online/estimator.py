@@ -206,7 +206,7 @@ class ForceEstimator:
                                           ms.specific_tension, **options)
         pm = model.pin_model
         if not pm.existFrame(foot_body):
-            raise unknown_body("foot_body", foot_body, pm)
+            raise InputError(unknown_body("foot_body", foot_body, pm))
         foot_joint = pm.frames[pm.getFrameId(foot_body)].parentJoint
         self._closed_form = solver == "closed-form"
         w = (self.areas**2) / (self.areas**2).max()
