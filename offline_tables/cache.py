@@ -80,12 +80,15 @@ __all__ = [
 T = TypeVar("T")
 Report = Callable[[str], None]
 
-DEFAULT_TABLE_REVISION: Final[int] = 6
+DEFAULT_TABLE_REVISION: Final[int] = 7
 """Bumped when the default table's build changes, so that cached default tables are rebuilt
 (5: format 3, blocks, the squat and gait band; 6: every corner of every cell probed,
-``BuildSettings.corner_dims``; the band and the settings are hashed too)."""
-QUICK_TABLE_REVISION: Final[int] = 1
-"""Bumped when the quick demo table's band or settings change (see :func:`quick_spec`)."""
+``BuildSettings.corner_dims``; the band and the settings are hashed too; 7: a scaled model's
+spline knots among the knee nodes, :func:`offline_tables.table.breakpoints`, and the table's
+``model_folder``)."""
+QUICK_TABLE_REVISION: Final[int] = 2
+"""Bumped when the quick demo table's band, settings or build change (see
+:func:`quick_spec`; 2: a scaled model's spline knots)."""
 DEFAULT_TABLE_WHAT: Final[str] = "default coefficient table"
 QUICK_TABLE_WHAT: Final[str] = "quick demo table (coarse, knee -2..102 deg)"
 _KEY = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.+-]*")

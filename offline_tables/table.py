@@ -218,7 +218,8 @@ def breakpoints(model: LimbModel) -> dict[int, list[float]]:
     sorted and de-duplicated (closer than 1e-9 rad): every ``ConditionalPathPoint`` switch
     (``v = lo - tol`` and ``v = hi + tol`` with ``v = s q``, ``tol = limb.paths.COND_TOL``;
     ``C`` jumps there) and every knot of the ``MovingPathPoint`` splines (a derivative of ``C``
-    jumps there)."""
+    jumps there), also inside a scaled model's ``MultiplierFunction`` (missed before: a scaled
+    subject's table had 0.98 mm moment-arm errors at vas_lat's knot at full extension)."""
     col = {c: i for i, c in enumerate(model.coordinates)}
     raw: dict[int, list[float]] = {}
 
@@ -239,6 +240,8 @@ def breakpoints(model: LimbModel) -> dict[int, list[float]]:
                 add(p.coordinate, (p.range[0] - COND_TOL, p.range[1] + COND_TOL))
             elif p.kind == "moving" and p.moving is not None:
                 for f, c in zip(p.moving, p.moving_coordinates, strict=True):
+                    while hasattr(f, "inner"):  # a scaled model's Multiplier(s, spline)
+                        f = f.inner
                     knots = getattr(f, "x", None)
                     if c and knots is not None and len(knots) > 2:
                         add(c, [float(k) for k in knots])

@@ -111,3 +111,22 @@ def test_ik_that_solves_no_frame_is_refused(subject, tmp_path, capsys):
                           f"{d.time.size} frames has too few of the marker set's markers (0 of "
                           "its ") and err.count("\n") == 1
     assert "(limb markers template)" in err and not out.exists()
+
+
+def test_a_scaled_subjects_table_breakpoints_include_its_spline_knots(subject):
+    """A scaled model wraps its moving path points' splines in OpenSim's MultiplierFunction;
+    the table's knee nodes missed their knots (a subject table's vas_lat moment arm was off
+    by 0.98 mm at full extension, 16 times the default table's worst). The knots are the
+    shipped limb's."""
+    from limb.functions import Multiplier
+    from limb.model import LimbModel
+    from offline_tables.table import breakpoints
+
+    sub, base = LimbModel(subject), LimbModel()
+    moving = [f for m in sub.muscles.muscles for p in m.points if p.kind == "moving"
+              for f in (p.moving or ())]
+    assert moving and any(isinstance(f, Multiplier) for f in moving)
+    k = sub.knee_index
+    got, want = breakpoints(sub)[k], breakpoints(base)[k]
+    assert len(got) == len(want) >= 20
+    assert np.allclose(got, want, atol=1e-12)
