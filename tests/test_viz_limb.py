@@ -107,7 +107,8 @@ def test_frames_muscles_colours_and_arrow(model: LimbModel, mpaths: MusclePaths)
     fr = limb_scene.limb_frames(model, Q, act, force, point, paths=mpaths, color_max=0.4)
     assert [len(f) for f in fr.muscles] == [m, m]
     assert [p.name for p in fr.muscles[0]] == list(model.muscles.names)
-    assert [p.value for p in fr.muscles[0][:4]] == [1.0, 0.0, 0.0, pytest.approx(0.5)]
+    vals = [p.value for p in fr.muscles[0][:4]]
+    assert vals[0] == 1.0 and np.isnan(vals[1]) and vals[2:] == [0.0, pytest.approx(0.5)]
     cfg = model.configuration(Q[1])
     for k, pts in enumerate(mpaths.world_paths(cfg)):
         np.testing.assert_array_equal(fr.muscles[1][k].points, pts)
@@ -467,3 +468,16 @@ def test_cli_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     legend[h - 90:, :240] = True
     assert int((m["red"] & legend).sum()) > 50
     assert int((m["red"] & ~legend).sum()) == 0  # no forces given: every muscle at 0
+
+
+def test_the_png_frame_is_one_with_an_estimate() -> None:
+    """limb view --png pictured the deepest frame even when its forces were NaN (a flagged
+    sample, drawn as relaxed muscles); it now takes the deepest frame with an estimate."""
+    from limb.app.commands.view import still_frame
+
+    knee = np.array([0.1, 1.2, 0.9, 0.4])
+    act = np.full((4, 3), 0.2)
+    act[1, 0] = np.nan
+    assert still_frame(knee, act) == 2
+    assert still_frame(knee, None) == 1
+    assert still_frame(knee, np.full((4, 3), np.nan)) == 1  # (none has one: the deepest)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import re
 from pathlib import Path
@@ -83,8 +84,10 @@ def test_colormap_palette_and_hex() -> None:
     assert scene.hex_color(scene.colormap(0.0)) == 0x004CFF  # round(76.5) = 76
     with pytest.raises(InputError, match=r"^colormap value = 1.5 must be in \[0, 1\]$"):
         scene.colormap(1.5)
-    with pytest.raises(InputError, match=r"^colormap value = nan must be in \[0, 1\]$"):
-        scene.colormap(float("nan"))
+    # NaN: no value (a flagged sample's muscle: grey, not the relaxed blue of 0)
+    assert scene.colormap(float("nan")) == scene.NO_VALUE_COLOR
+    assert scene.NO_VALUE_COLOR not in scene.PALETTE
+    assert math.isnan(scene.Polyline(np.zeros((2, 3)), float("nan"), "vm").value)
 
 
 def test_value_validation() -> None:

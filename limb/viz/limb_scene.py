@@ -53,6 +53,7 @@ from limb.model import LimbModel
 from limb.optional import require
 from limb.viz.scene import (
     ARROW_COLOR,
+    NO_VALUE_COLOR,
     PALETTE,
     Arrow,
     Polyline,
@@ -223,7 +224,8 @@ def limb_frames(
             raise InputError(f"Q row {i}: {exc}") from None
         qf_rows.append(cfg.q_full)
         world = mp.world_paths(cfg)
-        vals = np.zeros(m) if act is None else np.nan_to_num(act[i], nan=0.0, posinf=1.0,
+        # a NaN activation (a flagged sample: no estimate) stays NaN, drawn grey
+        vals = np.zeros(m) if act is None else np.nan_to_num(act[i], nan=np.nan, posinf=1.0,
                                                                neginf=0.0)
         vals = np.clip(vals / color_max, 0.0, 1.0)
         muscles.append([Polyline(world[k], float(vals[k]), names[k]) for k in range(m)])
@@ -397,7 +399,8 @@ def legend_html(color_max: float = 1.0) -> str:
         f'to right, {stops})"></div><span>{"&ge; " if color_max < 1 else ""}{color_max:g}'
         "</span></div>"
         f"<div>{swatch(ACL_COLOR, 'ACL')}{swatch(PCL_COLOR, 'PCL')}"
-        f"{swatch(ARROW_COLOR, 'foot force')}</div></div>"
+        f"{swatch(ARROW_COLOR, 'foot force')}{swatch(NO_VALUE_COLOR, 'no estimate')}"
+        "</div></div>"
     )
 
 

@@ -62,6 +62,7 @@ __all__ = [
     "ARROW_COLOR",
     "BACKGROUND",
     "MODEL_COLOR",
+    "NO_VALUE_COLOR",
     "PALETTE",
     "Arrow",
     "Polyline",
@@ -118,7 +119,8 @@ class Polyline:
             )
         if not np.all(np.isfinite(pts)):
             raise InputError(f"polyline '{self.name}' points contain NaN or infinite values")
-        _check_unit(f"polyline '{self.name}' value", self.value)
+        if not math.isnan(float(self.value)):  # NaN: no estimate (drawn NO_VALUE_COLOR)
+            _check_unit(f"polyline '{self.name}' value", self.value)
         object.__setattr__(self, "points", pts)
 
 
@@ -142,8 +144,16 @@ def _check_unit(name: str, value: float) -> None:
         raise InputError(f"{name} = {value!r} must be in [0, 1]")
 
 
+NO_VALUE_COLOR: tuple[float, float, float] = (0.62, 0.62, 0.62)
+"""Colour of a muscle without an estimate (NaN force: a flagged sample), not in
+:data:`PALETTE` (it was drawn as a relaxed muscle, blue)."""
+
+
 def colormap(value: float) -> tuple[float, float, float]:
-    """RGB in [0, 1] of a scalar in [0, 1], piecewise linear through :data:`PALETTE`."""
+    """RGB in [0, 1] of a scalar in [0, 1], piecewise linear through :data:`PALETTE`; NaN
+    (no value) is :data:`NO_VALUE_COLOR`."""
+    if isinstance(value, (int, float, np.floating)) and math.isnan(float(value)):
+        return NO_VALUE_COLOR
     _check_unit("colormap value", value)
     x = float(value) * (len(PALETTE) - 1)
     i = min(int(math.floor(x)), len(PALETTE) - 2)

@@ -191,6 +191,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def still_frame(knee: np.ndarray, act: np.ndarray | None) -> int:
+    """The PNG's frame: maximal knee flexion, among the frames with an estimate when there
+    are some (a flagged sample's NaN forces were pictured as relaxed muscles)."""
+    k = np.asarray(knee, dtype=float)
+    if act is not None and np.isfinite(act).all(axis=1).any():
+        k = np.where(np.isfinite(act).all(axis=1), k, -np.inf)
+    return int(np.argmax(k))
+
+
 def _screenshot(png: str, model: Any, Q: np.ndarray, act: np.ndarray | None,
                 force: np.ndarray | None, point: np.ndarray | None,
                 opts: dict[str, Any]) -> None:
@@ -201,7 +210,7 @@ def _screenshot(png: str, model: Any, Q: np.ndarray, act: np.ndarray | None,
         print(f"limb view: no PNG written ({why}); the HTML page above has the scene",
               file=sys.stderr)
         return
-    k = int(np.argmax(Q[:, model.knee_index]))
+    k = still_frame(Q[:, model.knee_index], act)
 
     def row(x: np.ndarray | None) -> np.ndarray | None:
         return None if x is None else x[k:k + 1]
