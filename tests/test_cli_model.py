@@ -41,3 +41,22 @@ def test_info_and_fit_knee(capsys, tmp_path):
     d = json.loads(out.read_text())
     assert d["rms_error_mm"] < 1.0
     assert 0.02 < d["fourbar"]["l_a"] < 0.05
+
+
+def test_build_model_says_its_knee_fit_in_words(capsys, tmp_path):
+    """It printed the fit as a raw Python dict ({'range_deg': [0.0, 119.99999999999999],
+    ...})."""
+    import re
+
+    from limb.model import LimbModel, default_model_dir
+
+    out = tmp_path / "m"
+    assert main(["build-model", "--osim",
+                 str(default_model_dir() / "source" / "gait2392_thelen2003muscle.osim"), "-o",
+                 str(out)]) == 0
+    line = capsys.readouterr().out.strip()
+    assert re.fullmatch(
+        rf"wrote model folder {re.escape(str(out))} \(knee kinematics: fourbar; four-bar "
+        r"fitted to the knee's translations over 0-120 deg: RMS \d\.\d\d mm, max \d\.\d\d mm; "
+        r"ACL \d\d\.\d mm, PCL \d\d\.\d mm\)", line), line
+    assert LimbModel(out).n == 6

@@ -228,8 +228,15 @@ def _build_model(args: argparse.Namespace) -> int:
             raise DataFileError(f"--fourbar {args.fourbar}: no 'fourbar' object; {hint}")
         fb = FourBar.from_dict(d["fourbar"])
     desc = build_model(args.osim, args.output, fourbar=fb, knee=args.knee)
-    print(f"wrote model folder {args.output} (knee kinematics: {args.knee}; four-bar: "
-          f"{desc['knee_fit']})")
+    fit = desc.get("knee_fit")
+    if isinstance(fit, dict):
+        lo, hi = fit["range_deg"]
+        how = (f"four-bar fitted to the knee's translations over {lo:.0f}-{hi:.0f} deg: RMS "
+               f"{fit['rms_error_mm']:.2f} mm, max {fit['max_error_mm']:.2f} mm; ACL "
+               f"{fit['acl_length_mm']:.1f} mm, PCL {fit['pcl_length_mm']:.1f} mm")
+    else:
+        how = f"four-bar from {args.fourbar}"
+    print(f"wrote model folder {args.output} (knee kinematics: {args.knee}; {how})")
     return 0
 
 
