@@ -196,6 +196,10 @@ unit: kN read as N, N x 1000, or another subject's mass): every sample is flagge
 MIN_GROUND_LOAD_BW: Final[float] = 0.1
 """A floating-base (gait lab) trial whose foot force never reaches this many body weights but
 is not zero either gets a warning note: forces in kN, or a foot never on a plate."""
+MIN_ROBOT_LOAD_BW: Final[float] = 0.01
+"""A fixed-base (robot, leg press) trial whose foot force never reaches this many body weights
+(0.7 N at 75 kg) but is not zero gets a warning note: forces in kN (a relaxed leg on a
+footplate still presses with its weight, ~0.06 body weights)."""
 LOADED_FOOT_FORCE: Final[float] = 10.0
 """Below this foot force [N] the point of application is not checked (an unloaded plate's
 centre of pressure is undefined)."""

@@ -71,6 +71,7 @@ from limb.conventions import (
     MAX_FOOT_TORQUE,
     MAX_POINT_DISTANCE,
     MIN_GROUND_LOAD_BW,
+    MIN_ROBOT_LOAD_BW,
     TRIAL_LOAD_SCALE_BW,
 )
 from limb.errors import DataFileError, InputError
@@ -472,7 +473,9 @@ def check_load_scale(F: FloatArray, mass: float | None, *, ground: bool
       zero (forces in kN, or a foot never on a plate: which, the loads cannot tell); and the
       direction (:func:`_ground_direction`: a foot pulled down is refused, every sample when
       it is most of them: the plate's load, not the reaction; a force mostly horizontal under
-      load is warned about: other axes).
+      load is warned about: other axes); without ``ground`` (a robot's footplate, a leg
+      press), a note when ``|F|`` never reaches :data:`~limb.conventions.MIN_ROBOT_LOAD_BW`
+      body weights but is not zero (kN).
 
     A scale error within human loads (e.g. x2 on a walk) cannot be told from the loads alone.
     Without a mass nothing is checked."""
@@ -506,6 +509,10 @@ def check_load_scale(F: FloatArray, mass: float | None, *, ground: bool
         notes.append(f"warning: the foot force never exceeds {peak:.3g} N = {peak / bw:.2g} "
                      f"body weights (of {mass:g} kg): a foot on the ground carries more; the "
                      "loads may be in kN (give N), or the foot was never on a plate")
+    if not ground and 0.0 < peak < MIN_ROBOT_LOAD_BW * bw:
+        notes.append(f"warning: the foot force never exceeds {peak:.3g} N = {peak / bw:.2g} "
+                     f"body weights (of {mass:g} kg): a leg on a footplate presses with more "
+                     "(its weight alone is ~0.06); the loads may be in kN (give N)")
     if ground:
         bad |= _ground_direction(F, f, ok, bw, notes)
     return bad, notes

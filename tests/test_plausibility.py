@@ -347,7 +347,13 @@ def test_single_samples_above_ten_body_weights_are_flagged_and_kn_loads_warned(w
     assert len(notes) == 1 and notes[0].startswith("1 samples have a foot force above 10 body")
     bad, notes = check_load_scale(loads.force / 1000.0, 72.6, ground=True)
     assert not bad.any() and len(notes) == 1 and notes[0].startswith("warning: the foot force")
-    assert check_load_scale(loads.force / 1000.0, 72.6, ground=False)[1] == []
+    # a fixed base (a robot's footplate): kN warned too, below 0.01 body weights (a relaxed
+    # leg presses with its weight); a robot's light loads above it are not
+    bad, notes = check_load_scale(loads.force / 1000.0, 72.6, ground=False)
+    assert not bad.any() and len(notes) == 1 and notes[0].startswith(
+        "warning: the foot force never exceeds 0.812 N = 0.0011 body weights (of 72.6 kg): a "
+        "leg on a footplate presses with more")
+    assert check_load_scale(loads.force / 100.0, 72.6, ground=False)[1] == []
     assert check_load_scale(F * 1000.0, None, ground=True)[1] == []
 
 
