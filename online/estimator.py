@@ -186,6 +186,16 @@ class ForceEstimator:
             check_solver(solver)
             ob = replace(ob, physiology=True)
             ms = emg_model.muscle_set(ms)
+        if solver == "closed-form" and ob.min_activation:
+            raise InputError(f"min_activation {ob.min_activation:g} with the closed form: it is "
+                             "unbounded (its forces leave [0, F_max], flagged bounds), so a "
+                             "lower activation bound cannot hold; give solver dual, qp or daqp "
+                             "(--solver dual), or drop it")
+        if solver == "closed-form" and ob.physiology and ob.kind == "stress":
+            raise InputError("physiology with the closed form and the stress objective changes "
+                             "nothing: the closed form's weights are the areas' (its maxima "
+                             "bound nothing); give the activation objective (--objective "
+                             "activation), or a bounded solver (--solver dual), or drop it")
         self.objective = ob
         self.locked_names: tuple[str, ...] = ()
         locked: FloatArray | None = None

@@ -107,13 +107,17 @@ class Objective:
             raise OptionError(f"min_activation = {self.min_activation!r} must lie in [0, 1) "
                               "(OpenSim uses 0.01)")
 
-    def describe(self) -> str:
-        """One line for a results file's header."""
+    def describe(self, velocities: bool = True) -> str:
+        """One line for a results file's header (``velocities``: the run had the muscles'
+        speeds, so the physiology's maxima are force-length-velocity's, else force-length's
+        at zero speed)."""
         what = ("sum (F/A)^2 (stress)" if self.kind == "stress"
                 else f"sum a^{self.exponent:g} (activation)")
         parts = [f"objective {what}"]
         if self.physiology:
-            parts.append("maximum forces from force-length-velocity (Thelen 2003, inextensible "
+            curve = ("force-length-velocity" if velocities
+                     else "force-length (quasi-static: at zero fibre speed)")
+            parts.append(f"maximum forces from {curve} (Thelen 2003, inextensible "
                          "tendon; OpenSim's use_muscle_physiology)")
         if self.min_activation:
             parts.append(f"activations >= {self.min_activation:g}")

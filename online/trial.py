@@ -263,7 +263,9 @@ class TrialResult:
                "; the PCL alone (--knee-ligaments pcl, a cruciate-retaining replacement): "
                "it takes posterior tibial shear in tension, the insert the anterior shear "
                "(then knee_contact_normal_N is the reaction's axial component)"
-               if self.ligaments == "pcl" else "")
+               if self.ligaments == "pcl" else
+               "; knee_contact_tangential_N is the reaction's shear, which the cruciate "
+               "carries (the plateau is frictionless: it takes the normal force only)")
             + ("" if self.tibial_slope == 0.0 else
                f"; the plateau slopes posteriorly by {math.degrees(self.tibial_slope):g} deg "
                "(--tibial-slope): normal and tangential are the sloped plateau's"),
@@ -446,7 +448,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                        (*prep.notes, *emg_notes),
                        prep.mode, solver, str(model_dir) if model_dir else "default limb",
                        table_text, patella, source, t1 - t0, t2 - t1,
-                       session.estimator.objective.describe(), kl, bd, ligaments,
+                       session.estimator.objective.describe(velocities=prep.V is not None),
+                       kl, bd, ligaments,
                        tuple(emg_model.muscles) if emg_model is not None else (), acts, note,
                        tibial_slope, emg_forces, emg_mode if emg_model is not None else "")
 

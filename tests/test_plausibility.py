@@ -420,3 +420,65 @@ def test_a_coordinate_that_is_no_real_number_is_one_typed_line(limb_model, q):
         est.step(q, (0.0, 300.0, 0.0), (0.1, -0.8, 0.1))
     assert str(err.value).startswith("q must be real numbers, got ")
     assert str(err.value).endswith("pass a float array (SI units, radians)")
+
+
+_K = ["--kinematics", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",
+      str(SQUAT / "squat_6kg_loads.mot")]
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--min-activation", "0.05"],
+     "min_activation 0.05 with the closed form: it is unbounded (its forces leave [0, F_max], "
+     "flagged bounds), so a lower activation bound cannot hold; give solver dual, qp or daqp "
+     "(--solver dual), or drop it"),
+    (["--physiology"],
+     "physiology with the closed form and the stress objective changes nothing: the closed "
+     "form's weights are the areas' (its maxima bound nothing); give the activation objective "
+     "(--objective activation), or a bounded solver (--solver dual), or drop it"),
+    (["--cutoff-hz", "2"],
+     "--cutoff-hz 2 without --dynamic: it filters the coordinates for the velocities and "
+     "accelerations of the full dynamic model; a quasi-static run takes them as given; give "
+     "--dynamic, or drop it"),
+])
+def test_options_that_would_change_nothing_are_refused(tmp_path, capsys, extra, expected):
+    """Each was accepted, changed the output by 0.0 N, and (the first two) was claimed in the
+    results file's header."""
+    rc = main(["estimate", *_K, *extra, "-o", str(tmp_path / "o.sto")])
+    assert rc == 2 and not (tmp_path / "o.sto").exists()
+    assert capsys.readouterr().err == f"limb: error: {expected}\n"
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--emg-band", "0.05"], "--emg-band 0.05 with --mode hybrid: it sets the assisted mode's "
+                             "bounds' band; give --mode assisted, or drop it"),
+    (["--mode", "assisted", "--emg-weight", "5"],
+     "--emg-weight 5 with --mode assisted: it sets the hybrid mode's targets' weight; give "
+     "--mode hybrid, or drop it"),
+])
+def test_the_other_emg_modes_option_is_refused(tmp_path, capsys, extra, expected):
+    rc = main(["estimate", *_K, "--emg", "e.sto", "--emg-model", "m.json", *extra, "-o",
+               str(tmp_path / "o.sto")])
+    assert rc == 2 and capsys.readouterr().err == f"limb: error: {expected}\n"
+
+
+def test_a_lock_is_recorded_and_a_moving_locked_column_warned(tmp_path, capsys):
+    """--lock replaced a moving kinematics column with nothing said, and the file did not
+    record it; --strict no longer refuses out_of_band samples (computed from the exact
+    geometry), and a quasi-static run's physiology is said to be force-length's."""
+    from limb.io.storage import read_table
+
+    out = tmp_path / "l.sto"
+    assert main(["estimate", *_K, "--lock", "subtalar_inversion=5", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert ("  warning: --lock subtalar_inversion=5 replaces the kinematics' subtalar_angle_r, "
+            "which moves over 5.55 deg: its motion is not in these forces") in text
+    head = read_table(out).comments
+    assert "locked: subtalar_inversion = 5 deg (the kinematics' column is not used)" in head
+    assert main(["estimate", *_K, "--table", "default", "--strict", "-o",
+                 str(tmp_path / "s.sto")]) == 0
+    assert "out_of_band" in capsys.readouterr().out  # (there are such samples, passed)
+    assert main(["estimate", *_K, "--solver", "dual", "--physiology", "-o",
+                 str(tmp_path / "p.sto")]) == 0
+    head = read_table(tmp_path / "p.sto").comments
+    assert any("maximum forces from force-length (quasi-static: at zero fibre speed)" in c
+               for c in head)

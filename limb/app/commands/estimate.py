@@ -22,9 +22,9 @@ subject's ``--mass``, default the model's body mass), ``knee_resultant_angle_deg
 ``--contributions`` each muscle's, the gravity's, the foot load's and the inertial forces' share
 of the contact force (``knee_contact_<muscle>_N``, ...; they sum to it).
 
-OpenSim's static optimisation on the same inputs: ``--objective activation --physiology
---min-activation 0.01 --locked-joints --dynamic`` on a model built with ``limb build-model
---knee osim`` (:mod:`online.objective`).
+OpenSim's static optimisation on the same inputs: ``--solver dual --objective activation
+--physiology --min-activation 0.01 --locked-joints --dynamic --cutoff-hz 0`` on a model built
+with ``limb build-model --knee osim`` (:mod:`online.objective`).
 
 Inputs: ``.mot``/``.sto`` (OpenSim) or ``.csv`` tables. The kinematics hold the leg coordinates
 (OpenSim gait2392 names and signs, or limb names; degrees when the file says so) and, for a
@@ -43,7 +43,9 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
+
+import numpy as np
 
 from limb.app.commands.args import (
     EMG_MODE_DEFAULT,
@@ -96,16 +98,18 @@ def register(subparsers: Any) -> None:
     p.add_argument("--dynamic", action="store_true",
                    help="full dynamic model: velocities and accelerations from the kinematics "
                         "(low-pass + spline derivatives)")
-    p.add_argument("--cutoff-hz", type=float, default=6.0,
+    p.add_argument("--cutoff-hz", type=float, default=None,
                    help="low-pass cutoff for --dynamic [Hz] (default 6, as OpenSim's ID "
-                        "setup; <= 0: no filter)")
+                        "setup; <= 0: no filter; refused without --dynamic, whose "
+                        "derivatives it filters)")
     p.add_argument("--body", default="calcn_r", help="body the foot load acts on")
     p.add_argument("--no-patella", dest="patella", action="store_false",
                    help="apply the quadriceps' last path segments to the tibia as they are "
                         "(default: through their patellar links, online.patella)")
     p.add_argument("--strict", action="store_true",
                    help="refuse the trial (exit 2, no output) if any sample carries a flag "
-                        "other than the informational bounds (default: flag and count them)")
+                        "other than the informational bounds and out_of_band (computed from "
+                        "the exact geometry) (default: flag and count them)")
     p.add_argument("--no-unit-check", dest="unit_check", action="store_false",
                    help="do not refuse kinematics whose angles look like the other unit than "
                         "their header's inDegrees says")
@@ -174,6 +178,31 @@ def table_for(table: str, model_dir: str | None = None,
     return CoefficientTable.load(path, model), str(path)
 
 
+def _lock_notes(kin: Any, lock: list[tuple[str, float]]) -> list[str]:
+    """What ``--lock`` did, for the header (a results file names its settings), and a warning
+    when the kinematics' own column of a locked coordinate moves (it is ignored: subtalar
+    locked at 5 deg in a squat whose subtalar moved over 5.5 deg changed forces by 119 N)."""
+    from limb.conventions import OPENSIM_COORDINATES
+
+    out = []
+    for name, value in lock:
+        deg = math.degrees(value)
+        out.append(f"locked: {name} = {deg:g} deg (the kinematics' column is not used)")
+        os_name = OPENSIM_COORDINATES.get(name, ("", 1.0))[0]
+        col = name if kin.has(name) else os_name if os_name and kin.has(os_name) else None
+        if col is None:
+            continue
+        x = kin.column(col)
+        x = x[np.isfinite(x)]
+        span = float(np.ptp(x)) if x.size else 0.0
+        if not kin.in_degrees:
+            span = math.degrees(span)
+        if span > 0.5:
+            out.append(f"warning: --lock {name}={deg:g} replaces the kinematics' {col}, which "
+                       f"moves over {span:.3g} deg: its motion is not in these forces")
+    return out
+
+
 def _model_mismatch(kin: Any, model: str | None) -> list[str]:
     """A warning when ``limb ik`` solved the kinematics on another model folder than this
     estimate's (its header's ``model:``): the coordinates of one model on another's geometry
@@ -198,6 +227,10 @@ def _model_mismatch(kin: Any, model: str | None) -> list[str]:
     return []
 
 
+CUTOFF_HZ_DEFAULT: Final[float] = 6.0
+"""``--cutoff-hz`` with ``--dynamic`` when not given [Hz] (OpenSim's ID setup)."""
+
+
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -218,6 +251,19 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"{', '.join(given)} without --emg-model: they set the EMG-informed "
                          "mode, which needs --emg emg.sto --emg-model emg_model.json; give "
                          "those, or drop them")
+    mode = EMG_MODE_DEFAULT if args.mode is None else args.mode
+    for opt, val, its in (("--emg-band", args.emg_band, "assisted"),
+                          ("--emg-weight", args.emg_weight, "hybrid")):
+        if val is not None and mode != its:  # (the other mode's option: it did nothing)
+            what = "bounds' band" if its == "assisted" else "targets' weight"
+            raise InputError(f"{opt} {val:g} with --mode {mode}: it sets the {its} mode's "
+                             f"{what}; give --mode {its}, or drop it")
+    if args.cutoff_hz is not None and not args.dynamic:
+        raise InputError(f"--cutoff-hz {args.cutoff_hz:g} without --dynamic: it filters the "
+                         "coordinates for the velocities and accelerations of the full "
+                         "dynamic model; a quasi-static run takes them as given; give "
+                         "--dynamic, or drop it")
+    args.cutoff_hz = CUTOFF_HZ_DEFAULT if args.cutoff_hz is None else args.cutoff_hz
     args.mode = EMG_MODE_DEFAULT if args.mode is None else args.mode
     args.emg_weight = EMG_WEIGHT_DEFAULT if args.emg_weight is None else args.emg_weight
     args.emg_band = EMG_BAND_DEFAULT if args.emg_band is None else args.emg_band
@@ -248,7 +294,8 @@ def _run(args: argparse.Namespace) -> int:
     if kin.n_rows == 0:
         raise DataFileError(f"{args.kinematics}: no data rows")
     loads, load_notes = select_foot_loads(args.external_loads, args.loads_xml, args.body)
-    load_notes = (*load_notes, *_model_mismatch(kin, args.model))
+    load_notes = (*load_notes, *_model_mismatch(kin, args.model),
+                  *_lock_notes(kin, args.lock or []))
     table, table_text = _table(args)
     res = estimate_trial(kin, loads, model_dir=args.model, lock=dict(args.lock or []),
                          table=table, solver=args.solver, dynamic=args.dynamic,
@@ -261,7 +308,7 @@ def _run(args: argparse.Namespace) -> int:
                          emg_weight=args.emg_weight, emg_band=args.emg_band,
                          tibial_slope=math.radians(args.tibial_slope))
     if args.strict:
-        bad = np.flatnonzero(res.batch.flags & ~FLAGS_INFORMATIONAL)
+        bad = np.flatnonzero(res.batch.flags & ~(FLAGS_INFORMATIONAL | FLAGS["out_of_band"]))
         if bad.size:
             i = int(bad[0])
             raise InputError(
