@@ -258,6 +258,9 @@ def _run(args: argparse.Namespace) -> int:
             what = "bounds' band" if its == "assisted" else "targets' weight"
             raise InputError(f"{opt} {val:g} with --mode {mode}: it sets the {its} mode's "
                              f"{what}; give --mode {its}, or drop it")
+    if args.cutoff_hz is not None and not np.isfinite(args.cutoff_hz):
+        raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
+                         "no filter; default 6)")
     if args.cutoff_hz is not None and not args.dynamic:
         raise InputError(f"--cutoff-hz {args.cutoff_hz:g} without --dynamic: it filters the "
                          "coordinates for the velocities and accelerations of the full "
@@ -282,9 +285,6 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.mass is not None:
         check_body_mass(args.mass, "--mass")
-    if not np.isfinite(args.cutoff_hz):
-        raise InputError(f"--cutoff-hz {args.cutoff_hz} must be a finite frequency [Hz] (<= 0: "
-                         "no filter; default 6)")
     out_path = Path(args.output)
     ext = out_path.suffix.lower()
     if ext not in (".sto", ".mot", ".csv"):
