@@ -427,11 +427,14 @@ class Session:
 
     def _quick_tick(self) -> Callable[[Sample], SessionResult]:
         """:meth:`tick` for a session with neither monitors nor sinks, bound as the
-        instance's ``tick`` at its first compiled tick: its common case (the own loads sample,
-        one compiled call) reads its objects from the closure instead of the session's
+        instance's ``tick`` at its first compiled tick: its common case (an own sample of any
+        kind, one compiled call) reads its objects from the closure instead of the session's
         attributes (measured 2.57 against 2.71 us a closed-form squat tick on the development
-        VM); any other sample, or a tick the compiled call cannot finish, takes the method."""
+        VM); a sample of the user's own takes the method, and a tick the compiled call cannot
+        finish the estimator's step, as the method does."""
         entry, code, table, own, r = self._tick, self._code, self._table, self._own, self.result
+        tf_own, dyn_own, sc = self._tf_own, self._dyn_own, self._sc
+        tf_slot, dyn_slot = self._tf_slot, self._dyn_slot
         st = r.step
         general = Session.tick.__get__(self)
         clock, slow = _clock, _SLOW
@@ -440,15 +443,26 @@ class Session:
             t0 = clock()
             if sample is own:
                 fl = entry(code, table)
-                if not fl & slow:
-                    st.flags = fl
-                    r.alarms = 0
-                    r.time = sample.time
-                    st.time_us = r.time_us = (clock() - t0) * 1e6
-                    return r
+            elif sample is tf_own:  # (the precomputed tau_full in the tick's buffer)
+                sc[tf_slot] = 1.0
+                fl = entry(code, table)
+                sc[tf_slot] = 0.0
+            elif sample is dyn_own:  # (v and a in the tick's buffers)
+                sc[dyn_slot] = 1.0
+                fl = entry(code, table)
+                sc[dyn_slot] = 0.0
+            else:
+                return general(sample)
+            if not fl & slow:
+                st.flags = fl
+                r.alarms = 0
+                r.time = sample.time
+                st.time_us = r.time_us = (clock() - t0) * 1e6
+                return r
+            if sample is own:
                 self.estimator.step_inputs()
                 return self._finish(r, sample, t0)
-            return general(sample)
+            return self._python_tick(r, sample, t0)
 
         tick.__doc__ = Session.tick.__doc__
         return tick
@@ -543,6 +557,11 @@ class Session:
             r.time = sample.time
             st.time_us = r.time_us = (_clock() - t0) * 1e6
             return r
+        return self._python_tick(r, sample, t0)
+
+    def _python_tick(self, r: SessionResult, sample: Sample, t0: float) -> SessionResult:
+        """The tick through :meth:`ForceEstimator.step` (a sample of the user's own, a Hill
+        model or an envelope, or one the compiled tick could not finish)."""
         hill_forces = None
         env = self._no_emg
         if sample.emg is not None:
