@@ -421,23 +421,26 @@ class Session:
         """The first compiled tick: binds :attr:`_tick` to its entry point for the session's
         code and pack (:func:`online.jit.bound_entry`: no per-call typing), then runs it."""
         self._tick = bound_entry(tick_self, code, table)
-        if self._quick and not self.monitors and not self.sinks:
+        if self._quick:
             self.tick = self._quick_tick()  # type: ignore[method-assign,assignment]
         return int(self._tick(code, table))
 
     def _quick_tick(self) -> Callable[[Sample], SessionResult]:
-        """:meth:`tick` for a session with neither monitors nor sinks, bound as the
-        instance's ``tick`` at its first compiled tick: its common case (an own sample of any
-        kind, one compiled call) reads its objects from the closure instead of the session's
-        attributes (measured 2.57 against 2.71 us a closed-form squat tick on the development
-        VM); a sample of the user's own takes the method, and a tick the compiled call cannot
-        finish the estimator's step, as the method does."""
+        """:meth:`tick` bound as the instance's ``tick`` at its first compiled tick (a session
+        without Hill model, envelope or EMG model): its common case (an own sample of any
+        kind, one compiled call, then the monitors and sinks if any) reads its objects from
+        the closure instead of the session's attributes (measured 2.57 against 2.71 us a
+        closed-form squat tick on the development VM); a sample of the user's own takes the
+        method, and a tick the compiled call cannot finish the estimator's step, as the
+        method does."""
         entry, code, table, own, r = self._tick, self._code, self._table, self._own, self.result
         tf_own, dyn_own, sc = self._tf_own, self._dyn_own, self._sc
         tf_slot, dyn_slot = self._tf_slot, self._dyn_slot
         st = r.step
         general = Session.tick.__get__(self)
         clock, slow = _clock, _SLOW
+        watched = bool(self.monitors or self.sinks)
+        finish = self._finish
 
         def tick(sample: Sample) -> SessionResult:
             t0 = clock()
@@ -455,6 +458,8 @@ class Session:
                 return general(sample)
             if not fl & slow:
                 st.flags = fl
+                if watched:  # the monitors and sinks see the tick (as the method)
+                    return finish(r, sample, t0, False)
                 r.alarms = 0
                 r.time = sample.time
                 st.time_us = r.time_us = (clock() - t0) * 1e6

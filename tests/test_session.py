@@ -349,11 +349,11 @@ def test_bound_entry_is_the_compiled_function_of_those_arguments(limb_model, squ
 @pytest.mark.parametrize("solver", ["closed-form", "dual"])
 def test_the_bound_quick_tick_takes_every_other_case_to_the_method(limb_model, squat,
                                                                    solver: str) -> None:
-    """After its first compiled tick a session without monitors or sinks ticks through the
+    """After its first compiled tick a session ticks through the
     closure :meth:`Session._quick_tick` binds; a sample of the user's own, a sample the
     compiled call stops at (non-finite ``q``) and a later own sample still give what the
-    estimator's step gives, with the time stamp and wall time set; a session with a sink keeps
-    the method."""
+    estimator's step gives, with the time stamp and wall time set; a session with a sink
+    binds it too, and its sink sees every tick."""
     from online.session import Sample
 
     _, _, trial = squat
@@ -396,11 +396,13 @@ def test_the_bound_quick_tick_takes_every_other_case_to_the_method(limb_model, s
 
     sunk = Session(limb_model, solver=solver, sinks=[Count()])
     smp = sunk.sample()
-    for i in (100, 200):
+    for i in (100, 200, 300):
         smp.q[:], smp.force[:] = trial.Q[i], trial.force[i]
         smp.point[:], smp.moment[:] = trial.point[i], trial.moment[i]
-        sunk.tick(smp)
-    assert "tick" not in vars(sunk) and len(seen) == 2
+        got = sunk.tick(smp)
+        assert got.time_us > 0.0
+    # the quick tick is bound with a sink too, and the sink sees every tick
+    assert callable(vars(sunk)["tick"]) and len(seen) == 3
 
 
 def test_online_monitor_is_the_safety_monitor() -> None:
