@@ -246,6 +246,13 @@ class ProxQP(BoundedQP):
         return (np.asarray(self.qp.results.y) / self._rn)[:self.n]
 
 
+QPSOLVERS_KNOWN: tuple[str, ...] = (
+    "clarabel", "cvxopt", "daqp", "ecos", "gurobi", "highs", "hpipm", "jaxopt_osqp", "kvxopt",
+    "mosek", "osqp", "piqp", "proxqp", "qpalm", "qpax", "qpoases", "qpswift", "qtqp",
+    "quadprog", "scs", "sip")
+"""The backends qpsolvers 4 can call (``qp:<name>``; installed or not)."""
+
+
 class QpsolversBackend(BoundedQP):
     """The same QP through ``qpsolvers`` (e.g. ``daqp``, ``quadprog``): exact active-set
     solvers used to check ProxSuite, and for users who prefer them (slower per tick)."""
@@ -255,9 +262,12 @@ class QpsolversBackend(BoundedQP):
                  min_activation: float = 0.0, locked: FloatArray | None = None):
         qpsolvers = require("qpsolvers", "qp", f"solver 'qp:{solver}'")
         if solver not in qpsolvers.available_solvers:
+            have = ", ".join(qpsolvers.available_solvers)
+            if solver not in QPSOLVERS_KNOWN:  # (a typo: no package to install)
+                raise DependencyError(f"QP solver {solver!r} is not one qpsolvers knows; the "
+                                      f"installed ones are: {have}")
             raise DependencyError(f"QP solver {solver!r} is not installed (available: "
-                                  f"{', '.join(qpsolvers.available_solvers)}); "
-                                  f"pip install {solver} (or {install_hint('qp')})")
+                                  f"{have}); pip install {solver} (or {install_hint('qp')})")
         super().__init__(n, f_max, stress_weights, r_opt, reserve_tolerance, min_activation,
                          locked)
         self._qpsolvers = qpsolvers
@@ -443,8 +453,10 @@ def _fusion(n: int, f_max: FloatArray, areas: FloatArray, sigma: float, *,
             emg_index: Any = (), weight: float = 1.0, free_rows: tuple[int, ...] = (),
             **kw: Any) -> Solver:
     if len(emg_index) == 0:
-        raise InputError("the fusion solver needs emg_muscles (e.g. tib_ant_r, soleus_r, "
-                         "med_gas_r, lat_gas_r)")
+        raise InputError("the fusion solver needs the muscles of its Hill forces: "
+                         "emg_muscles=(...) in Python (e.g. tib_ant_r, soleus_r, med_gas_r, "
+                         "lat_gas_r) or Session(..., hill=...); limb estimate does not run it "
+                         "(its EMG-informed modes: --emg --emg-model)")
     return FusionQP(n, f_max, _stress(f_max, areas, sigma), emg_index, weight, free_rows, **kw)
 
 

@@ -78,5 +78,26 @@ def test_estimator_fusion_mode(limb_model):
     assert np.abs(fused.forces[idx] - target).sum() < np.abs(plain.forces[idx] - target).sum()
     # the gastrocnemii cross the knee: EMG changes the knee solution and its forces too
     assert np.abs(fused.knee - plain.knee).max() > 1.0
-    with pytest.raises(InputError, match="needs emg_muscles"):
+    with pytest.raises(InputError, match=r"needs the muscles of its Hill forces: "
+                       r"emg_muscles=\(\.\.\.\) in Python"):
         ForceEstimator(limb_model, solver="fusion")
+
+
+def test_an_unknown_qpsolvers_backend_is_not_offered_for_install(limb_model) -> None:
+    """``qp:bogus`` said "pip install bogus": a typo has no package; a known backend that is
+    not installed is still offered."""
+    pytest.importorskip("qpsolvers")
+    from limb.errors import DependencyError
+    from online.estimator import ForceEstimator
+
+    with pytest.raises(DependencyError, match=r"^QP solver 'bogus' is not one qpsolvers knows; "
+                       r"the installed ones are: "):
+        ForceEstimator(limb_model, solver="qp:bogus")
+    import qpsolvers
+
+    from online.solvers import QPSOLVERS_KNOWN
+
+    missing = [n for n in QPSOLVERS_KNOWN if n not in qpsolvers.available_solvers]
+    if missing:  # (on this machine: gurobi, mosek, ...)
+        with pytest.raises(DependencyError, match=rf"pip install {missing[0]} "):
+            ForceEstimator(limb_model, solver=f"qp:{missing[0]}")
