@@ -108,7 +108,8 @@ def test_closed_form_scale_invariance_and_errors(limb_model):
     assert np.abs(a - b).max() < 1e-9
     with pytest.raises(Exception, match="unknown solver 'lbfgs'"):
         make_solver("lbfgs", 6, np.ones(3), np.ones(3), 1.0)
-    with pytest.raises(Exception, match="pip install nosuch"):
+    with pytest.raises(Exception, match="QP solver 'nosuch' is not one qpsolvers knows; the "
+                       "installed ones are: "):
         make_solver("qp:nosuch", 6, np.ones(3), np.ones(3), 1.0)
 
 
