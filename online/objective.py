@@ -104,8 +104,8 @@ class Objective:
                 f"supported exponents are {', '.join(f'{p:g}' for p in EXPONENTS)} "
                 "(OpenSim's default activation_exponent is 2)")
         if not (0.0 <= self.min_activation < 1.0):
-            raise OptionError(f"min_activation = {self.min_activation!r} must lie in [0, 1) "
-                              "(OpenSim uses 0.01)")
+            raise OptionError(f"min_activation (--min-activation) = {self.min_activation!r} "
+                              "must lie in [0, 1) (OpenSim uses 0.01)")
 
     def describe(self, velocities: bool = True) -> str:
         """One line for a results file's header (``velocities``: the run had the muscles'

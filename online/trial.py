@@ -295,7 +295,10 @@ class TrialResult:
             lines.append("knee_contact_<muscle>_N + knee_contact_gravity_N (shank and foot "
                          "weight) + knee_contact_external_N (foot load) + "
                          "knee_contact_inertial_N = knee_contact_normal_N (each source's share "
-                         "of the contact normal force, for the cruciate that carries the shear); "
+                         "of the contact normal force, for the cruciate that carries the shear; "
+                         "the inertial share is the remainder: the inertial forces with the full "
+                         "dynamic model, else the coefficients' rounding, e.g. 0.03 N with a "
+                         "table); "
                          "knee_contact_ligament_axial_N: that cruciate's pull along the plateau "
                          "normal, already inside the shares")
         return lines

@@ -439,6 +439,8 @@ _K = ["--kinematics", str(SQUAT / "squat_6kg_ik.mot"), "--external-loads",
      "--cutoff-hz 2 without --dynamic: it filters the coordinates for the velocities and "
      "accelerations of the full dynamic model; a quasi-static run takes them as given; give "
      "--dynamic, or drop it"),
+    (["--solver", "dual", "--min-activation", "-0.1"],
+     "min_activation (--min-activation) = -0.1 must lie in [0, 1) (OpenSim uses 0.01)"),
 ])
 def test_options_that_would_change_nothing_are_refused(tmp_path, capsys, extra, expected):
     """Each was accepted, changed the output by 0.0 N, and (the first two) was claimed in the
@@ -482,3 +484,9 @@ def test_a_lock_is_recorded_and_a_moving_locked_column_warned(tmp_path, capsys):
     head = read_table(tmp_path / "p.sto").comments
     assert any("maximum forces from force-length (quasi-static: at zero fibre speed)" in c
                for c in head)
+    # the contributions' inertial share is said to be the remainder (0.03 N quasi-static)
+    assert main(["estimate", *_K, "--table", "default", "--contributions", "-o",
+                 str(tmp_path / "c.sto")]) == 0
+    c = read_table(tmp_path / "c.sto")
+    assert any("the inertial share is the remainder" in x for x in c.comments)
+    assert 0.0 < np.nanmax(np.abs(c.column("knee_contact_inertial_N"))) < 0.1
