@@ -525,32 +525,28 @@ class Session:
         t0 = _clock()
         r = self.result
         fl = -1  # the compiled tick's flags, when one compiled call did the whole tick
-        if sample is self._own and self._quick:
-            # the common tick (the branch below with slot -1, fewer look-ups)
-            fl = self._tick(self._code, self._table)
-            if fl & _SLOW:
+        # (a session without Hill model, envelope or EMG model ticks through the closure of
+        # _quick_tick after its first compiled tick; this is its first tick, and every tick
+        # of the others)
+        slot = (-1 if sample is self._own else self._tf_slot if sample is self._tf_own
+                else self._dyn_slot if sample is self._dyn_own else -2)
+        if slot > -2 and self._plain:
+            # the inputs are already in the tick's buffers: one compiled call
+            if self._fast is not None:
+                if self._tick_emg:
+                    self._sc[self._emg_slot] = 1.0  # the own sample's emg is the buffer
+                if slot >= 0:
+                    sc = self._sc
+                    sc[slot] = 1.0
+                    f = self._tick(self._code, self._table)
+                    sc[slot] = 0.0
+                else:
+                    f = self._tick(self._code, self._table)
+                if not f & _SLOW:
+                    fl = f
+            if fl < 0 and slot < 0:
                 self.estimator.step_inputs()
                 return self._finish(r, sample, t0)
-        else:
-            slot = (-1 if sample is self._own else self._tf_slot if sample is self._tf_own
-                    else self._dyn_slot if sample is self._dyn_own else -2)
-            if slot > -2 and self._plain:
-                # the inputs are already in the tick's buffers: one compiled call
-                if self._fast is not None:
-                    if self._tick_emg:
-                        self._sc[self._emg_slot] = 1.0  # the own sample's emg is the buffer
-                    if slot >= 0:
-                        sc = self._sc
-                        sc[slot] = 1.0
-                        f = self._tick(self._code, self._table)
-                        sc[slot] = 0.0
-                    else:
-                        f = self._tick(self._code, self._table)
-                    if not f & _SLOW:
-                        fl = f
-                if fl < 0 and slot < 0:
-                    self.estimator.step_inputs()
-                    return self._finish(r, sample, t0)
         if fl >= 0:
             if self._tick_emg:
                 fl |= self._emg_rate(sample.time)

@@ -232,8 +232,6 @@ CUTOFF_HZ_DEFAULT: Final[float] = 6.0
 
 
 def _run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
     from online.objective import Objective
@@ -251,7 +249,7 @@ def _run(args: argparse.Namespace) -> int:
         raise InputError(f"{', '.join(given)} without --emg-model: they set the EMG-informed "
                          "mode, which needs --emg emg.sto --emg-model emg_model.json; give "
                          "those, or drop them")
-    mode = EMG_MODE_DEFAULT if args.mode is None else args.mode
+    mode = args.mode = EMG_MODE_DEFAULT if args.mode is None else args.mode
     for opt, val, its in (("--emg-band", args.emg_band, "assisted"),
                           ("--emg-weight", args.emg_weight, "hybrid")):
         if val is not None and mode != its:  # (the other mode's option: it did nothing)
@@ -267,7 +265,6 @@ def _run(args: argparse.Namespace) -> int:
                          "dynamic model; a quasi-static run takes them as given; give "
                          "--dynamic, or drop it")
     args.cutoff_hz = CUTOFF_HZ_DEFAULT if args.cutoff_hz is None else args.cutoff_hz
-    args.mode = EMG_MODE_DEFAULT if args.mode is None else args.mode
     args.emg_weight = EMG_WEIGHT_DEFAULT if args.emg_weight is None else args.emg_weight
     args.emg_band = EMG_BAND_DEFAULT if args.emg_band is None else args.emg_band
     if args.emg_model:

@@ -196,7 +196,8 @@ def _mass_notes(mass: float | None, comments: Sequence[str]) -> list[str]:
     if mass is None:
         return []
     out = [f"note: BW limits use the profile's body_mass_kg, {mass:g} kg"]
-    theirs = _estimate_line(comments, "m = ")
+    theirs = _estimate_line([c for c in comments if c.startswith("knee_contact_normal_BW")],
+                            "m = ")
     if theirs is not None and theirs.endswith(" kg"):
         try:
             m = float(theirs.removesuffix(" kg"))
