@@ -39,6 +39,17 @@ once a window, outside the timed window): ``windows`` and, of them, ``windows_wi
 ``slow_ticks_with_irq`` and ``slow_ticks_with_steal`` (their window had such a jiffy). A
 jiffy is 10 ms, so a window shows the time only when it spans a timer tick charged to it:
 the base rates (the windows' fractions) say how often that happens by chance.
+
+Paced, the waits are watched too: during each spin before a due time, a gap of over 1 ms
+between two clock reads is a stall of the thread with no tick running
+(``spin_gaps_over_1ms``, ``spin_gap_s``, over ``spin_s`` of spinning; ``tick_s`` the ticks'
+own time). ``stalls_per_tick_s`` and ``stalls_per_spin_s`` are the two rates: equal rates say
+the stalls strike the thread wherever it is (the machine's), a higher rate inside the ticks
+says the ticks cause them. ``late_wakes_over_1ms`` and ``max_wake_late_us``: ticks that began
+over 1 ms after their due time (the sleep's wake-up came late; a controller sees it as
+jitter, not as a long tick). By default the run holds ``/dev/cpu_dma_latency`` at 0 (the PM
+QoS request ``cyclictest`` makes: an idle core polls instead of halting, so a virtual CPU
+keeps its physical one; ``--no-latency-qos``: not), where permitted (``latency_qos``).
 """
 
 from __future__ import annotations
@@ -112,6 +123,24 @@ def core_jiffies(cpu: int) -> tuple[int, int]:
     return (f[5] + f[6], f[7]) if f is not None and len(f) > 7 else (-1, -1)
 
 
+def latency_qos() -> int | None:
+    """Hold the CPU's wake-up latency at 0 through ``/dev/cpu_dma_latency`` (the kernel's PM
+    QoS request, as ``cyclictest`` makes by default: while the file stays open, an idle core
+    polls instead of entering a sleep state, and a virtual CPU does not halt and hand its
+    time back to the host). The open file descriptor, to close at the end; ``None`` where the
+    file is missing or not writable (the run goes on without it)."""
+    try:
+        fd = os.open("/dev/cpu_dma_latency", os.O_WRONLY)
+    except OSError:
+        return None
+    try:
+        os.write(fd, (0).to_bytes(4, sys.byteorder))
+    except OSError:  # pragma: no cover - a kernel refusing the request
+        os.close(fd)
+        return None
+    return fd
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -122,6 +151,10 @@ def main() -> int:
     ap.add_argument("--no-realtime", dest="realtime", action="store_false",
                     help="do not ask for the SCHED_FIFO real-time policy (a control loop's "
                          "setting; needs the privilege, else the run goes on without it)")
+    ap.add_argument("--no-latency-qos", dest="latency_qos", action="store_false",
+                    help="do not hold /dev/cpu_dma_latency at 0 (cyclictest's default: the "
+                         "idle core polls instead of halting; needs the privilege, else the "
+                         "run goes on without it)")
     args = ap.parse_args()
 
     from limb.model import LimbModel
@@ -158,6 +191,7 @@ def main() -> int:
             realtime = True
         except (AttributeError, OSError, PermissionError):  # pragma: no cover
             realtime = False
+    qos = latency_qos() if args.latency_qos else None
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -174,6 +208,8 @@ def main() -> int:
     j_irq, j_steal = core_jiffies(core)
     windows = win_irq = win_steal = slow_irq = slow_steal = 0
     slow_in_window = 0
+    spin_gaps, spin_gap_s, spin_s, late_worst, late_wakes = 0, 0.0, 0.0, 0.0, 0
+    due = wait0 = 0.0
     start = time.perf_counter()
     for k in range(n_ticks):
         if k % WINDOW_TICKS == 0 and k and j_irq >= 0:
@@ -199,13 +235,26 @@ def main() -> int:
             q_buf[0] = np.nan
         if args.paced:  # sleep until just before the sample is due, then spin
             due = start + k * period
+            wait0 = time.perf_counter()
             rest = due - time.perf_counter() - SPIN_S
             if rest > 0:
                 time.sleep(rest)
-            while time.perf_counter() < due:
-                pass
+            prev = time.perf_counter()
+            while prev < due:
+                now = time.perf_counter()
+                if now - prev > 1e-3:  # the thread stood still while waiting
+                    spin_gaps += 1
+                    spin_gap_s += now - prev
+                prev = now
         c0 = cpu_clock()
         t0 = time.perf_counter()
+        if args.paced:
+            spin_s += t0 - max(due - SPIN_S, wait0)
+            late = t0 - due
+            if late > late_worst:
+                late_worst = late
+            if late > 1e-3:
+                late_wakes += 1
         r = session.tick(sample)
         t1 = time.perf_counter()
         dc = (cpu_clock() - c0) * 1e6
@@ -225,6 +274,8 @@ def main() -> int:
         flag_count[fl] = flag_count.get(fl, 0) + 1
     wall = time.perf_counter() - start
     steal1 = steal_seconds()
+    if qos is not None:
+        os.close(qos)
     if realtime:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     gc.enable()
@@ -244,8 +295,17 @@ def main() -> int:
            "core": core, "windows": windows, "windows_with_irq": win_irq,
            "windows_with_steal": win_steal, "slow_ticks_with_irq": slow_irq,
            "slow_ticks_with_steal": slow_steal,
+           "latency_qos": qos is not None,
            "slowest_ticks": slow[:20],
            "flags": {str(k): v for k, v in sorted(flag_count.items())}}
+    if args.paced:
+        tick_s = float(np.dot(np.arange(hist.size) / 10.0, hist)) * 1e-6
+        out.update({
+            "spin_s": spin_s, "spin_gaps_over_1ms": spin_gaps, "spin_gap_s": spin_gap_s,
+            "tick_s": tick_s,
+            "stalls_per_tick_s": int(hist[10_000:].sum()) / tick_s if tick_s > 0 else None,
+            "stalls_per_spin_s": spin_gaps / spin_s if spin_s > 0 else None,
+            "late_wakes_over_1ms": late_wakes, "max_wake_late_us": late_worst * 1e6})
     report(out, args.json)
     return 0
 

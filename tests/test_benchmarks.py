@@ -76,6 +76,18 @@ def test_replay_benchmark_runs() -> None:
     assert 0 <= d["slow_ticks_with_steal"] <= d["ticks_over_1ms"]
 
 
+def test_replay_paced_accounts_for_its_waits() -> None:
+    # 2 s paced at 1 kHz: the time spent spinning before the due times and ticking is
+    # accounted for, so a stall can be told from the tick's own work
+    d = _run("replay.py", "--hours", str(2 / 3600), "--paced", "--no-realtime")
+    assert d["ticks"] == 2000 and d["paced"] and d["wall_s"] >= 1.99
+    assert isinstance(d["latency_qos"], bool)
+    assert 0 < d["tick_s"] < d["wall_s"] and 0 < d["spin_s"] < d["wall_s"]
+    assert 0 <= d["spin_gaps_over_1ms"] and 0 <= d["late_wakes_over_1ms"] <= d["ticks"]
+    assert d["stalls_per_tick_s"] == d["ticks_over_1ms"] / d["tick_s"]
+    assert d["max_wake_late_us"] >= 0
+
+
 def test_inverse_dynamics_benchmark_runs() -> None:
     d = _run("inverse_dynamics.py", "--frames", "500")
     assert d["frames"] == 500 and d["compiled_us_per_frame"] > 0
