@@ -124,7 +124,8 @@ FLAG_IMPLAUSIBLE: Final[int] = 256
 """An implausible input: a foot force above :data:`MAX_FOOT_FORCE`, a foot torque above
 :data:`MAX_FOOT_TORQUE`, or (under a load of at least :data:`LOADED_FOOT_FORCE`) the point of
 application farther than :data:`MAX_POINT_DISTANCE` from the foot (points in mm, a plate's
-origin instead of the centre of pressure); a dynamic sample's speed above
+origin instead of the centre of pressure); a coordinate more than :data:`MAX_RANGE_EXCESS`
+outside its range (degrees as radians); a dynamic sample's speed above
 :data:`MAX_JOINT_SPEED` or acceleration above :data:`MAX_JOINT_ACCELERATION`; in a trial, a
 foot force above :data:`MAX_FOOT_LOAD_BW` body weights or loads of the wrong scale
 (:data:`TRIAL_LOAD_SCALE_BW`): the sample is skipped, its outputs are NaN."""
@@ -177,6 +178,11 @@ MAX_MODEL_OFFSET: Final[float] = 1.5
 points, joint offsets, mass centres, wrap surfaces (gait2392's reach 0.43 m), and the largest
 optimal fibre or tendon slack length [m] (0.52 m, 0.43 m). An ``.osim`` beyond it is in
 millimetres or centimetres: ``limb build-model`` refuses it."""
+MAX_RANGE_EXCESS: Final[float] = 1.0
+"""Largest plausible excess [rad] (57 deg) of a coordinate beyond its range (the limb's knee
+flexion [-10, 120] deg: a full deep squat's 160 deg is 0.7 rad beyond): a sample farther
+outside (degrees given as radians, an angle wrapped by 2 pi) is flagged ``FLAG_IMPLAUSIBLE``
+and skipped; closer, it is ``FLAG_OUT_OF_RANGE`` (coefficients computed directly)."""
 MAX_JOINT_SPEED: Final[float] = 50.0
 """Largest plausible speed of a leg coordinate [rad/s] (~2900 deg/s; a kick's knee extension
 peaks near 35 rad/s): a dynamic sample above it (velocities in deg/s, a bad derivative) is

@@ -296,6 +296,12 @@ class OsimModel:
     coordinates: dict[str, Coordinate]
     muscles: dict[str, Muscle]
     markers: dict[str, Marker]
+    disabled: tuple[str, ...] = ()
+    """The forces of the ``ForceSet`` with ``appliesForce`` false (OpenSim leaves them out)."""
+    path_actuators: tuple[str, ...] = ()
+    """The ``PathActuator`` forces (not muscles: limb has no such actuator)."""
+    couplers: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    """The enforced ``CoordinateCouplerConstraint``'s: ``(dependent, independents)``."""
 
     def joint_of_body(self, body: str) -> Joint:
         for j in self.joints.values():
@@ -440,6 +446,20 @@ def load_osim(path: str | Path) -> OsimModel:
         except ModelFileError as exc:
             raise ModelFileError(f"{exc} (in muscle {m.attrib.get('name', '')!r})") from None
 
+    disabled = tuple(
+        f.attrib.get("name", "") for f in (forceset.iter() if forceset is not None else ())
+        if f is not forceset and f.find("appliesForce") is not None
+        and rd.text(f, "appliesForce", "true").strip().lower() == "false")
+    actuators = tuple(f.attrib.get("name", "")
+                      for f in (forceset.iter("PathActuator") if forceset is not None else ()))
+    couplers: list[tuple[str, tuple[str, ...]]] = []
+    cset = model.find("ConstraintSet")
+    for c in (cset.iter("CoordinateCouplerConstraint") if cset is not None else ()):
+        if rd.text(c, "isEnforced", "true").strip().lower() == "false":
+            continue
+        couplers.append((rd.text(c, "dependent_coordinate_name", "").strip(),
+                         tuple(rd.text(c, "independent_coordinate_names", "").split())))
+
     markers: dict[str, Marker] = {}
     ms = model.find("MarkerSet")
     for mk in (ms.iter("Marker") if ms is not None else iter(())):
@@ -453,7 +473,7 @@ def load_osim(path: str | Path) -> OsimModel:
                 raise ModelFileError(f"{p}: muscle {mu.name!r} point {pp.name!r} is on unknown "
                                      f"body {pp.body!r}")
     return OsimModel(model.attrib.get("name", p.stem), str(p), gravity, bodies, joints,
-                     coordinates, muscles, markers)
+                     coordinates, muscles, markers, disabled, actuators, tuple(couplers))
 
 
 def _read_muscle(rd: _Reader, m: _Node, coordinates: dict[str, Coordinate]) -> Muscle:

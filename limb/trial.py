@@ -100,9 +100,50 @@ __all__ = [
 _PELVIS_ROTATIONS = ("pelvis_tilt", "pelvis_list", "pelvis_rotation")
 
 
+MAX_HORIZONTAL_FREE_MOMENT = 20.0
+"""[N m] the largest horizontal component of a ground reaction's torque under load that
+:func:`prepare_trial` passes without a warning. The free moment about the centre of pressure
+is vertical (a few N m in gait; the real trials here: horizontal at most 1.8 N m, vertical
+13.5 N m); a large horizontal torque says the torque columns hold the moment about another
+point than the load's point (the plate's centre, the lab's origin)."""
+
+
+def _torque_notes(F: FloatArray, M: FloatArray, gravity: FloatArray, bw: float) -> list[str]:
+    """The warning of a ground reaction whose torque has a horizontal component above
+    :data:`MAX_HORIZONTAL_FREE_MOMENT` under load (at least
+    :data:`~limb.conventions.MIN_GROUND_LOAD_BW` body weights ``bw`` [N])."""
+    g = np.asarray(gravity, float)
+    up = -g / max(float(np.linalg.norm(g)), 1e-12)
+    f = np.linalg.norm(F, axis=1)
+    loaded = np.isfinite(f) & np.isfinite(M).all(axis=1) & (f >= MIN_GROUND_LOAD_BW * bw)
+    if not loaded.any():
+        return []
+    Ml = M[loaded]
+    horiz = np.linalg.norm(Ml - np.outer(Ml @ up, up), axis=1)
+    n = int(np.count_nonzero(horiz > MAX_HORIZONTAL_FREE_MOMENT))
+    if not n:
+        return []
+    return [f"warning: the foot torque has a horizontal component above "
+            f"{MAX_HORIZONTAL_FREE_MOMENT:g} N m in {n} loaded samples (up to "
+            f"{float(horiz.max()):.3g} N m): a free moment about the centre of pressure is "
+            "vertical and a few N m, so the torque columns may hold the moment about another "
+            "point than the load's point columns (the plate's centre or the lab's origin); "
+            "give the centre of pressure with the free moment, or the point the torque is "
+            "taken about"]
+
+
 def has_pelvis(st: Storage) -> bool:
-    """Whether the table has all six ``ground_pelvis`` columns."""
-    return all(st.has(c) for c in FLOATING_COORDINATES)
+    """Whether the table has all six ``ground_pelvis`` columns (a floating-base trial; none:
+    fixed base). Raises :class:`DataFileError` for some of them only (a floating-base trial
+    missing its translations would run fixed base, the rotations given dropped)."""
+    have = [c for c in FLOATING_COORDINATES if st.has(c)]
+    if have and len(have) < len(FLOATING_COORDINATES):
+        lack = [c for c in FLOATING_COORDINATES if not st.has(c)]
+        raise DataFileError(
+            f"{st.where}: has the pelvis columns {', '.join(have)} but not {', '.join(lack)}: a "
+            "floating-base (gait) trial needs all six, a fixed-base trial (a leg press, a "
+            "robot) none; add the missing ones (the IK's full output) or drop these")
+    return len(have) == len(FLOATING_COORDINATES)
 
 
 def trial_coordinates(st: Storage, coordinates: Sequence[str]) -> FloatArray:
@@ -282,6 +323,11 @@ def resample(t_src: ArrayLike, values: ArrayLike, t_dst: ArrayLike) -> FloatArra
     return out
 
 
+MAX_LOADS_INTERVAL = 0.1
+"""[s] external loads sampled this sparsely, and 20 times more sparsely than the
+kinematics, are refused by :func:`resample_loads` (a time column in frame numbers or ms)."""
+
+
 def resample_loads(loads: FootLoads, time: ArrayLike) -> FootLoads:
     """``loads`` on the time base ``time`` [s] (linear interpolation, NaN outside the loads'
     span). Raises :class:`InputError` when the two time spans do not overlap."""
@@ -289,8 +335,23 @@ def resample_loads(loads: FootLoads, time: ArrayLike) -> FootLoads:
     t0, t1 = float(loads.time[0]), float(loads.time[-1])
     if t.size == 0 or t[-1] < t0 or t[0] > t1:
         span = f"[{t[0]:.6g}, {t[-1]:.6g}] s" if t.size else "no samples"
+        hint = ""
+        if t.size > 1 and t1 > t0:
+            r = (t[-1] - t[0]) / (t1 - t0)
+            if r >= 100.0 or r <= 0.01:
+                hint = (f"; the {'kinematics' if r > 1 else 'loads'}' span is {max(r, 1 / r):.3g}"
+                        " times the other's: a time column in ms or in frame numbers? give "
+                        "both in seconds")
         raise InputError(f"kinematics time {span} and external loads time [{t0:.6g}, "
-                         f"{t1:.6g}] s do not overlap")
+                         f"{t1:.6g}] s do not overlap{hint}")
+    if t.size > 1 and loads.time.size > 1:
+        dk = float(np.median(np.diff(t)))
+        dl = float(np.median(np.diff(loads.time)))
+        if dk > 0.0 and dl >= MAX_LOADS_INTERVAL and dl > 20.0 * dk:
+            raise InputError(
+                f"the external loads are sampled every {dl:.6g} s, the kinematics every "
+                f"{dk:.6g} s: the loads' time looks like frame numbers or ms (a force plate "
+                f"samples faster than every {MAX_LOADS_INTERVAL:g} s); give it in seconds")
     allv = resample(loads.time, np.hstack([loads.force, loads.point, loads.moment]), t)
     return FootLoads(t, allv[:, :3], allv[:, 3:6], allv[:, 6:], loads.body, loads.columns,
                      loads.description + " (linearly interpolated onto the kinematics times)")
@@ -601,6 +662,16 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
             notes.append(f"{outside} kinematics samples lie outside the loads' time span "
                          f"[{loads.time[0]:.6g}, {loads.time[-1]:.6g}] s (flagged nonfinite)")
     floating_trial = has_pelvis(kinematics)
+    if loads is not None and floating_trial:
+        fin = np.isfinite(F).all(axis=1)
+        if fin.any() and not np.any(F[fin]):
+            notes.append(f"warning: the load on {body} is zero in every sample: a foot on the "
+                         "ground carries its share of the body weight; the loads' columns for "
+                         "this foot may be empty, or the plate mapped to the other foot (the "
+                         "loads .xml's applied_to_body)")
+        body_kg = mass if mass is not None else leg.body_mass
+        if body_kg is not None:
+            notes += _torque_notes(F, M, leg.gravity, body_kg * GRAVITY)
     scale_bad, scale_notes = check_load_scale(
         F, mass if mass is not None else leg.body_mass, ground=floating_trial)
     notes += scale_notes

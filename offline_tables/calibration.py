@@ -312,7 +312,8 @@ def scale_osim(osim: OsimModel, factors: Mapping[str, Scale3], mass: float | Non
     markers = {n: dataclasses.replace(m, location=_t3(np.asarray(m.location) * _s(factors, m.body)))
                for n, m in osim.markers.items()}
     return OsimModel(osim.name + name_suffix, osim.path, osim.gravity, bodies, joints,
-                     dict(osim.coordinates), muscles, markers)
+                     dict(osim.coordinates), muscles, markers, osim.disabled,
+                     osim.path_actuators, osim.couplers)
 
 
 # ----------------------------------------------------------------------------- placement

@@ -21,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from limb.conventions import MAX_MODEL_OFFSET
+from limb.conventions import FROM_OPENSIM, MAX_MODEL_OFFSET
 from limb.errors import ModelFileError
 from limb.fourbar import FourBar, SplineKnee
 from limb.io.atomic import atomic_write
 from limb.markers import MARKER_SET_FILE, MarkerSet, marker_set_from_osim
 from limb.model import DEFAULT_MODEL_FILE, MODEL_FORMAT, MODEL_FORMAT_VERSION
-from limb.muscleset import LIMB_BODY_SET, MuscleSet, from_osim
+from limb.muscleset import _TRUNK, LIMB_BODY_SET, MuscleSet, from_osim
 from limb.osim import OsimModel, load_osim
 from limb.urdfgen import DEFAULT_RANGES, limb_urdf
 from offline_tables.knee_fit import KneeFit, fit_fourbar
@@ -41,7 +41,11 @@ def knee_reference(osim: OsimModel, theta: np.ndarray, derivative: bool = False)
     ax = {a.name: a for a in knee.axes}
     if "translation1" not in ax or "translation2" not in ax:
         raise ModelFileError(f"joint {knee.name}: the knee needs translation1 and "
-                             f"translation2 axes, it has {', '.join(ax) or 'none'}")
+                             f"translation2 axes, it has {', '.join(ax) or 'none'}"
+                             + ("; a PinJoint knee is the CustomJoint of a knee_angle_r "
+                                "rotation about z with constant translation1 and "
+                                "translation2 (build it with --knee osim)"
+                                if knee.kind == "PinJoint" else ""))
     t1, t2 = ax["translation1"], ax["translation2"]
     if t1.axis != (1.0, 0.0, 0.0) or t2.axis != (0.0, 1.0, 0.0):
         raise ModelFileError(f"joint {knee.name}: translations must be along x (1, 0, 0) "
@@ -155,6 +159,149 @@ def check_osim_geometry(osim: OsimModel, muscles: MuscleSet) -> None:
                                      f"[0, {lim:g}] m; {fix}")
 
 
+_LIMB_JOINTS: dict[str, tuple[str, ...]] = {
+    "femur_r": ("hip_flexion_r", "hip_adduction_r", "hip_rotation_r"),
+    "tibia_r": ("knee_angle_r",),
+    "talus_r": ("ankle_angle_r",),
+    "calcn_r": ("subtalar_angle_r",),
+    "toes_r": ("mtp_angle_r",),
+}
+"""The limb's joints by child body, and the coordinates of their ``rotation1``, ``rotation2``,
+... axes in gait2392's order (limb reads each axis's vector, by position)."""
+
+
+def _span(osim: OsimModel, coords: tuple[str, ...]) -> np.ndarray:
+    """Points across the range of an axis's coordinate (0 for a constant axis)."""
+    if not coords or coords[0] not in osim.coordinates:
+        return np.zeros(1)
+    lo, hi = osim.coordinates[coords[0]].range
+    return np.linspace(lo, hi, 25)
+
+
+def check_osim_representable(osim: OsimModel, muscles: MuscleSet) -> list[str]:
+    """Refuse what limb would read wrongly and return the departures it states.
+
+    limb takes gait2392's leg: the hip's three rotations of ``hip_flexion_r``,
+    ``hip_adduction_r``, ``hip_rotation_r`` in that order, the ankle, subtalar and mtp one
+    rotation each, every one the identity function of its coordinate about the axis given,
+    with no translation in the joints (the offsets sit in the joint frames); a planar knee
+    (flexion about z, the tibia's x and y translations functions of it); muscles only (every
+    ``*_r`` muscle on the limb's bodies, applying force); moving path points of one
+    coordinate; independent coordinates. Refused: a missing coordinate, another rotation
+    order, a function other than the identity, a translation, a knee rotation about another
+    axis than z or a knee translation along z, a right-leg muscle with a point on another
+    body (a patella, the torso), a disabled muscle, moving points of two coordinates, a
+    coupler between the limb's coordinates.
+
+    Returns
+    -------
+    list of str : the departures stated (a coordinate the model locks, which limb leaves
+        free; a ``PathActuator`` limb leaves out).
+
+    Raises
+    ------
+    ModelFileError : one line naming what and why, with the fix.
+    """
+    src = osim.path
+    need = [c for cs in _LIMB_JOINTS.values() for c in cs[:] if c != "mtp_angle_r"]
+    lack = [c for c in need if c not in osim.coordinates]
+    if lack:
+        raise ModelFileError(
+            f"{src}: no coordinate {', '.join(lack)}: limb takes gait2392's leg coordinates "
+            f"({', '.join(need)}); rename the model's coordinates to these")
+    for child, order in _LIMB_JOINTS.items():
+        if child not in osim.bodies:
+            continue
+        j = osim.joint_of_body(child)
+        if j.kind != "CustomJoint":
+            continue
+        knee = child == "tibia_r"
+        for a in j.axes:
+            x = _span(osim, a.coordinates)
+            v = np.asarray(a.function.value(x), dtype=float) * np.ones_like(x)
+            rot = a.name.startswith("rotation")
+            k = int(a.name[-1]) - 1 if a.name[-1:].isdigit() else -1
+            if rot and 0 <= k < len(order):
+                if a.coordinates != (order[k],):
+                    raise ModelFileError(
+                        f"{src}: joint {j.name}'s {a.name} turns with "
+                        f"{' '.join(a.coordinates) or 'no coordinate'}; limb takes its "
+                        f"rotations in gait2392's order ({', '.join(order)}): reorder the "
+                        "joint's TransformAxis elements (and their axes) to that order")
+                if np.abs(v - x).max() > 1e-9:
+                    raise ModelFileError(
+                        f"{src}: joint {j.name}'s {a.name} is not the identity of "
+                        f"{order[k]} ({type(a.function).__name__}: {v[-1]:.4g} at "
+                        f"{x[-1]:.4g}); limb takes the rotation angle equal to its "
+                        "coordinate: make the function LinearFunction 1 0")
+                if knee and np.abs(np.asarray(a.axis) - (0.0, 0.0, 1.0)).max() > 1e-9:
+                    raise ModelFileError(
+                        f"{src}: the knee {j.name} flexes about {a.axis}; limb's knee is "
+                        "planar (flexion about the femur frame's z): rotate the joint's "
+                        "frames so that the flexion axis is z")
+                continue
+            if knee and a.name in ("translation1", "translation2"):
+                continue
+            if np.abs(v).max() > 1e-9:
+                what = ("a knee rotation about another axis (screw home, valgus) or a "
+                        "translation along z" if knee else "a translation")
+                fix = ("limb's knee is planar: flexion about z with x and y translations"
+                       if knee else "move a constant offset into the joint's parent frame "
+                       "(the translation of its PhysicalOffsetFrame)")
+                raise ModelFileError(
+                    f"{src}: joint {j.name}'s {a.name} is not zero (up to "
+                    f"{np.abs(v).max():.4g}): {what}, which limb does not model; {fix}")
+    kept = {m.name for m in muscles.muscles}
+    dropped = {n: sorted({p.body for p in m.points} - LIMB_BODY_SET)
+               for n, m in osim.muscles.items()
+               if n.endswith("_r") and n not in kept and n not in _TRUNK}
+    if dropped:
+        shown = "; ".join(f"{n} (on {', '.join(b)})" for n, b in sorted(dropped.items())[:6])
+        raise ModelFileError(
+            f"{src}: {len(dropped)} right-leg muscle{'s' if len(dropped) > 1 else ''} "
+            f"{'have' if len(dropped) > 1 else 'has'} path points off the limb's bodies "
+            f"({', '.join(sorted(LIMB_BODY_SET))}): {shown}; limb would drop them. Put "
+            "their paths on these bodies (a patella's points on the tibia, as gait2392's "
+            "quadriceps), or remove the muscles from the model")
+    off = sorted(set(osim.disabled) & kept)
+    if off:
+        raise ModelFileError(
+            f"{src}: muscle{'s' if len(off) > 1 else ''} {', '.join(off)} "
+            f"{'have' if len(off) > 1 else 'has'} appliesForce false (OpenSim leaves "
+            "them out); remove them from the model, or set appliesForce true")
+    movers = sorted({c for m in muscles.muscles for p in m.points
+                     for c in p.moving_coordinates if c})
+    if len(movers) > 1:
+        raise ModelFileError(
+            f"{src}: moving path points depend on {len(movers)} coordinates "
+            f"({', '.join(movers)}); limb's muscle paths take moving points of one coordinate "
+            "(gait2392's knee): replace the others by fixed or conditional path points")
+    limb_coords = {c for cs in _LIMB_JOINTS.values() for c in cs}
+    for dep, ind in osim.couplers:
+        if dep in limb_coords or limb_coords & set(ind):
+            raise ModelFileError(
+                f"{src}: a CoordinateCouplerConstraint makes {dep} a function of "
+                f"{', '.join(ind)}; limb's coordinates are independent: remove the "
+                "constraint (or set its isEnforced false)")
+    notes = []
+    for c in sorted(limb_coords - {"mtp_angle_r"}):
+        co = osim.coordinates.get(c)
+        if co is not None and co.locked:
+            name, sign = FROM_OPENSIM[c]
+            deg = sign * math.degrees(co.default) + 0.0
+            notes.append(
+                f"coordinate {c} is locked in the .osim (at {math.degrees(co.default):.4g} "
+                f"deg): limb leaves it free; pass --lock {name}={deg:.4g} to limb estimate "
+                "to lock it too (OpenSim's static optimisation leaves locked coordinates out)")
+    mtp = osim.coordinates.get("mtp_angle_r")
+    if mtp is not None and abs(mtp.default) > 1e-9:
+        notes.append(f"the mtp is welded at 0 deg (the .osim's mtp_angle_r default is "
+                     f"{math.degrees(mtp.default):.4g} deg)")
+    for act in osim.path_actuators:
+        notes.append(f"PathActuator {act!r} is left out: limb's actuators are the muscles")
+    return notes
+
+
 def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
                 fourbar: FourBar | None = None, knee_fit: KneeFit | None = None,
                 marker_set: MarkerSet | None = None, knee: str = "fourbar"
@@ -197,6 +344,7 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     out = Path(out)
     ms = from_osim(osim)
     check_osim_geometry(osim, ms)  # (before anything is fitted or written)
+    departures = check_osim_representable(osim, ms)
     if fourbar is None:
         knee_fit = fit_knee_to_osim(osim)
         fourbar = knee_fit.fourbar
@@ -236,6 +384,7 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
         "knee_kinematics": knee,
         "body_mass_kg": float(sum(b.mass for b in osim.bodies.values())),
         "locked_joints": [locked_joint(osim, "toes_r")] if "toes_r" in osim.bodies else [],
+        "departures": departures,
         "licence": "Geometry and parameters from OpenSim gait2392 (CC BY 3.0): Delp et al. "
                    "1990, Anderson & Pandy 1999, Thelen 2003.",
     }

@@ -107,6 +107,12 @@ def _as_float(x: ArrayLike, what: str) -> FloatArray:
     return np.asarray(a, float)
 
 
+_NO_EMG_MODEL = ("{0} was given to an estimator without an EMG model: it would change "
+                 "nothing; build the estimator with emg_model=EmgModel.load(...) (or leave "
+                 "{0} out)")
+_ONE_OF_VA = ("{0} was given without {1}: the full dynamic model needs both the velocities "
+              "and the accelerations (pass both, or neither for the quasi-static model)")
+
 class ForceEstimator:
     """Streaming muscle and knee force estimation on a :class:`LimbModel`.
 
@@ -343,6 +349,8 @@ class ForceEstimator:
             raise InputError(f"step needs q ({self.n},) and force, point, moment (3,), got "
                              f"{qa.shape}, {Fe.shape}, {Pe.shape}, {Me.shape}")
         dyn = v is not None and a is not None
+        if not dyn and (v is not None or a is not None):
+            raise InputError(_ONE_OF_VA.format(*(("v", "a") if a is None else ("a", "v"))))
         tf_in = va = aa = None
         if tau_full is not None:
             tf_in = _f64(tau_full)
@@ -362,6 +370,8 @@ class ForceEstimator:
             if mf:
                 return self._fail(mf, t0)
         eg = emg_given = False
+        if (emg is not None or emg_targets is not None) and self.emg_model is None:
+            raise InputError(_NO_EMG_MODEL.format("emg" if emg is not None else "emg_targets"))
         if emg is not None and self.emg_model is not None:
             if not self.emg_model.per_tick:
                 raise OptionError(NOT_PER_TICK.format(self.emg_model.hill))
@@ -610,6 +620,8 @@ class ForceEstimator:
 
         Fa, Pa, Ma = arr3(force, "force"), arr3(point, "point"), arr3(moment, "moment")
         dyn = V is not None and A is not None
+        if not dyn and (V is not None or A is not None):
+            raise InputError(_ONE_OF_VA.format(*(("V", "A") if A is None else ("A", "V"))))
         TF = None
         if tau_full is not None:
             TF = np.asarray(tau_full, dtype=float)
@@ -622,6 +634,8 @@ class ForceEstimator:
             if SP.shape != (N, self.n):
                 raise InputError(f"speeds must have shape ({N}, {self.n}), got {SP.shape}")
         TG = None
+        if targets is not None and self.emg_model is None:
+            raise InputError(_NO_EMG_MODEL.format("targets"))
         if targets is not None and self.emg_model is not None:
             TG = np.asarray(targets, dtype=float)
             k = len(self.emg_model.muscles)

@@ -38,6 +38,7 @@ from limb.conventions import (
     MAX_JOINT_ACCELERATION,
     MAX_JOINT_SPEED,
     MAX_POINT_DISTANCE,
+    MAX_RANGE_EXCESS,
 )
 from online.jit import kernel_jit
 
@@ -171,7 +172,8 @@ def fourbar_ddp(theta, fb, pose):  # type: ignore[no-untyped-def]
 def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):  # type: ignore[no-untyped-def]  # noqa: E501
     """Check the sample and write ``q_full`` and the four-bar ``pose``; returns the flags
     (``NONFINITE`` means: skip the sample; ``IMPLAUSIBLE``: a foot force or torque beyond
-    :data:`~limb.conventions.MAX_FOOT_FORCE` / :data:`~limb.conventions.MAX_FOOT_TORQUE`,
+    :data:`~limb.conventions.MAX_FOOT_FORCE` / :data:`~limb.conventions.MAX_FOOT_TORQUE`, or
+    a coordinate more than :data:`~limb.conventions.MAX_RANGE_EXCESS` outside its range,
     skip it; ``KNEE``: the four-bar cannot close)."""
     flags = 0
     for k in range(3):
@@ -185,6 +187,8 @@ def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):
         if not math.isfinite(v):
             return NONFINITE
         if v < lo[k] or v > hi[k]:
+            if v < lo[k] - MAX_RANGE_EXCESS or v > hi[k] + MAX_RANGE_EXCESS:
+                return IMPLAUSIBLE  # (degrees as radians)
             flags |= OUT_OF_RANGE
     if not fourbar_pose(q[knee_index], fb, pose):
         return flags | KNEE

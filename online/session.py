@@ -23,6 +23,7 @@ estimator (compiled and parallel for the closed form).
 from __future__ import annotations
 
 import math
+import numbers
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -203,6 +204,12 @@ class AnkleHill:
         return out.force
 
 
+EMG_GAP_SAMPLES = 4.0
+"""[samples] an interval between two ticks of an EMG-informed session longer than this many
+of the EMG model's sample periods is flagged ``FLAG_EMG`` at once (samples were lost: the
+activation dynamics advance one sample a tick)."""
+
+
 @dataclass
 class Sample:
     """One tick's inputs (fill the arrays in place and pass the same object every tick; a
@@ -233,12 +240,30 @@ class Sample:
         array to one of them (``smp.q = q``) copies it in, as ``smp.q[:] = q`` does (a new
         array there would never reach the compiled tick, which reads the buffers); ``v``,
         ``a`` or ``tau_full`` on a kind without them is refused; ``emg`` without a buffer
-        (a Hill model's session) is set as given."""
+        (a Hill model's session) is set as given. ``time`` must be a real number (a string,
+        ``None`` or a bool is refused); a name that is not a field is refused (a typo such
+        as ``smp.tim = t`` would leave the time as it was)."""
+        if name == "time":
+            if type(value) is not float:
+                if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                    raise InputError(f"Sample.time must be a number [s], got {value!r} "
+                                     f"({type(value).__name__}): set it to the sample's time "
+                                     "stamp, e.g. smp.time = 0.001 * k")
+                value = float(value)
+            object.__setattr__(self, name, value)
+            return
+        if name not in _FIELDS and not name.startswith("_"):
+            raise InputError(f"Sample has no field {name!r}: its fields are "
+                             f"{', '.join(sorted(_FIELDS))}")
         own = self.__dict__.get("_session_buffers")
         if own is not None and name in _BUFFERS:
             if name in own:
                 cur = self.__dict__[name]
-                val = np.asarray(value, dtype=float)
+                try:
+                    val = np.asarray(value, dtype=float)
+                except (TypeError, ValueError):
+                    raise InputError(f"Sample.{name} must be numbers of shape {cur.shape}, "
+                                     f"got {value!r}") from None
                 if val.shape != cur.shape:
                     raise InputError(f"Sample.{name} must have shape {cur.shape}, got "
                                      f"{val.shape}")
@@ -252,6 +277,7 @@ class Sample:
 
 
 _BUFFERS = frozenset({"q", "force", "point", "moment", "v", "a", "tau_full", "emg"})
+_FIELDS = _BUFFERS | {"time"}
 
 
 @dataclass
@@ -296,6 +322,11 @@ class SessionResult:
 
 class Session:
     """The per-sample chain (see the module documentation).
+
+    A session is not thread-safe: its tick reads and writes preallocated buffers (and the
+    compiled tick runs without the GIL), so two threads ticking one session corrupt each
+    other's forces. Give each thread its own session; sessions on the same model and table
+    are independent.
 
     Parameters
     ----------
@@ -387,6 +418,8 @@ class Session:
         self._emg_hz, self._emg_t, self._emg_off = float(rate_hz), math.nan, 0
         # (a qiu2024 model runs over whole trials: its own samples carry no envelope)
         ein = self.estimator.emg_arrays.emg_in if self._tick_emg else None
+        if ein is not None:  # an own sample whose emg is never filled is missing, not zero
+            ein.fill(np.nan)
         self._own = Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], emg=ein)
         self._kinds = {
             "loads": self._own,
@@ -566,6 +599,10 @@ class Session:
         hill_forces = None
         env = self._no_emg
         if sample.emg is not None:
+            if self.envelope is None and self.hill is None and self.emg_model is None:
+                raise InputError("Sample.emg was given to a session without an EMG model, "
+                                 "Hill model or envelope: it would change nothing; give the "
+                                 "Session emg_model=EmgModel.load(...) (or leave emg None)")
             env = self.envelope.process(sample.emg)[-1] if self.envelope is not None \
                 else sample.emg
             if self.hill is not None:
@@ -600,19 +637,27 @@ class Session:
 
     def _emg_rate(self, t: float) -> int:
         """``FLAG_EMG`` when the samples' times have run at another rate than the EMG
-        model's activation dynamics assume (``rate_hz``: its time constants are in samples)
-        for three ticks in a row (an interval outside half to twice ``1 / rate_hz``; a
-        session whose samples carry no time, all 0, is not checked)."""
-        dt = t - self._emg_t
+        model's activation dynamics assume (``rate_hz``: its time constants are in samples,
+        one a tick): for three ticks in a row an interval outside half to twice
+        ``1 / rate_hz``; at once a gap of over :data:`EMG_GAP_SAMPLES` samples (the
+        activations advance one sample however long the gap), a time that repeats or goes
+        back, or a time that is not a finite number. A session whose samples carry no time
+        (all 0) is not checked."""
+        prev = self._emg_t
         self._emg_t = t
-        if not dt > 0.0:
+        if not math.isfinite(t):
+            return FLAG_EMG
+        if prev != prev:  # (NaN: the first tick)
             return 0
+        dt = t - prev
+        if dt <= 0.0:
+            return FLAG_EMG if t != 0.0 or prev != 0.0 else 0
         x = dt * self._emg_hz
         if 0.5 <= x <= 2.0:
             self._emg_off = 0
             return 0
         self._emg_off += 1
-        return FLAG_EMG if self._emg_off >= 3 else 0
+        return FLAG_EMG if self._emg_off >= 3 or x > EMG_GAP_SAMPLES else 0
 
     def warmup(self, batch: bool = True) -> float:
         """:meth:`ForceEstimator.warmup` (every kernel path once, so the first real tick is as
@@ -637,6 +682,8 @@ class Session:
             smp.moment.fill(0.0)
         self.estimator.solver.reset()
         self._emg_t, self._emg_off = math.nan, 0
+        if self._tick_emg:
+            self.estimator.emg_arrays.emg_in.fill(np.nan)
         return time.perf_counter() - t0
 
     def emg_targets(self, trial: PreparedTrial, emg: ArrayLike

@@ -366,8 +366,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     """
     if mass is not None:
         check_body_mass(mass, "mass")
-    if unit_check:
-        check_angle_units(kinematics)
+    unit_note = check_angle_units(kinematics) if unit_check else None
     leg = LimbModel(model_dir, lock=lock)
     floating = idyn = None
     if has_pelvis(kinematics):
@@ -377,7 +376,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                          body=body, floating=floating, inverse_dynamics=idyn, mass=mass)
     E = None
     rate = 100.0
-    emg_notes: list[str] = []
+    emg_notes: list[str] = [unit_note] if unit_note else []
     emg_silent = False
     if emg_model is not None:
         if emg is None:

@@ -370,9 +370,12 @@ def test_an_emg_session_ticked_at_another_rate_than_its_own_is_flagged(walk) -> 
     rng = np.random.default_rng(0)
     for dt, expect in ((0.001, [0, 0, 0, 1, 1, 1]), (0.01, [0] * 6), (None, [0] * 6)):
         got = []
+        t = 100.0
         for i in range(6):
             own.q[:], own.tau_full[:], own.emg[:] = prep.Q[i], prep.tau_full[i], E[i]
-            own.time = 0.0 if dt is None else 100.0 + i * dt * (1 + 0.2 * rng.uniform(-1, 1))
+            if i and dt is not None:  # (each interval dt +- 20 %)
+                t += dt * (1 + 0.2 * rng.uniform(-1, 1))
+            own.time = 0.0 if dt is None else t
             got.append(int(bool(s.tick(own).flags & FLAG_EMG)))
         assert got == expect, (dt, got)
         s.warmup(batch=False)  # (resets the session, its clock included)

@@ -116,8 +116,9 @@ def test_both_kinds_stream_their_emg_driven_forces(files, tmp_path, kind: str) -
         inlet.open_stream(timeout=30.0)
         assert outlet.wait_for_consumers(60.0)
         time.sleep(0.3)
-        for row in rows:
-            outlet.push_sample(row)
+        t0 = pylsl.local_clock()
+        for i, row in enumerate(rows):  # (time stamps at the stream's rate, whatever the
+            outlet.push_sample(row, t0 + i / RATE)  # machine's load: no gap to flag)
             time.sleep(0.005)
         deadline = time.monotonic() + 60.0
         while len(got) < n and time.monotonic() < deadline:
@@ -138,11 +139,11 @@ def test_both_kinds_stream_their_emg_driven_forces(files, tmp_path, kind: str) -
     out = np.array(got)
     m = len(model.muscles.names)
     fcol = m + 4
-    # the same Session offline, as the stream runs it: a warm-up tick (the EMG state then
+    # the same Session offline, as the stream runs it: a warm-up (the EMG state then
     # reset), then the samples; (ProxSuite's fusion QP agrees across processes to ~1e-7 N)
     plain = Session(model, None, solver="dual")
     s, p = ref.sample(), plain.sample()
-    ref.tick(s)
+    ref.warmup(batch=False)
     if kind == "emg_model":
         ref.estimator.emg_arrays.reset()
     env = s.emg if kind == "emg_model" else np.zeros(cols.size)

@@ -475,7 +475,8 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     m = len(names)
     buf = np.zeros(len(chans))
     s = session.sample()
-    session.tick(s)  # warm up: the first tick loads the compiled code
+    session.warmup(batch=False)  # the first ticks load the compiled code (and the clock
+    # of the EMG model's rate check restarts: the warm-up's time 0 is not the stream's)
     if emg_m is not None:
         session.estimator.emg_arrays.reset()  # the first real envelope starts at steady state
     if monitor is not None:

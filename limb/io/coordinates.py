@@ -41,7 +41,16 @@ DEGREES_MIN: float = 2.0 * math.pi + 0.2
 """A radian file with an angle beyond +-this looks like degrees (no joint turns 360 deg)."""
 
 
-def check_angle_units(st: Storage) -> None:
+def _header(st: Storage) -> str:
+    """Where a table's ``inDegrees`` goes: an OpenSim file's header, or a CSV's ``#`` line
+    (a CSV without one is read as radians, an OpenSim file as degrees)."""
+    if str(st.where).lower().endswith(".csv"):
+        return ("in a '# inDegrees=...' line above the CSV's column names (without it a CSV "
+                "is read as radians)")
+    return "in the header"
+
+
+def check_angle_units(st: Storage) -> str | None:
     """Refuse a coordinates table whose angles look like the other unit than its
     ``inDegrees`` header says (the trial-level unit check of ``limb estimate``, ``limb ankle
     identify/predict`` and ``limb view``; ``--no-unit-check`` skips it).
@@ -55,17 +64,23 @@ def check_angle_units(st: Storage) -> None:
     ----------
     st : the table (as read: values in the file's unit).
 
+    Returns
+    -------
+    ``None``, or a warning where the rule cannot decide: a degree file whose angles all stay
+    within +-:data:`RADIANS_MAX` and move less than :data:`RADIANS_MIN_SPAN` (a held pose:
+    radians under a degree header look the same).
+
     Raises
     ------
     DataFileError : naming the column, its values, the rule and the fix.
     """
     cols = [c for c in st.labels if c in _ANGLE_COLUMNS]
     if not cols:
-        return
+        return None
     X = np.column_stack([st.column(c) for c in cols])
     good = np.isfinite(X)
     if not good.any():
-        return
+        return None
     absmax = np.where(good, np.abs(X), 0.0).max(axis=0)
     lo = np.where(good, X, np.inf).min(axis=0)
     hi = np.where(good, X, -np.inf).max(axis=0)
@@ -76,8 +91,14 @@ def check_angle_units(st: Storage) -> None:
             raise DataFileError(
                 f"{st.where}: inDegrees=yes but every angle lies within +-{RADIANS_MAX:.2f} "
                 f"({cols[j]} spans {lo[j]:.3g}..{hi[j]:.3g}): these look like radians; set "
-                "inDegrees=no in the header, or pass --no-unit-check if they really are "
+                f"inDegrees=no {_header(st)}, or pass --no-unit-check if they really are "
                 "degrees")
+        if absmax.max() <= RADIANS_MAX:
+            return (f"warning: {st.where}: the angles' unit was not checked: inDegrees=yes, "
+                    f"but every angle stays within +-{RADIANS_MAX:.2f} and moves less than "
+                    f"{RADIANS_MIN_SPAN:g} (a held pose, where radians under a degree header "
+                    f"look the same: {cols[j]} {lo[j]:.3g}..{hi[j]:.3g}); make sure they are "
+                    "degrees")
     else:
         j = int(np.argmax(absmax))
         if absmax[j] > DEGREES_MIN:
@@ -85,8 +106,9 @@ def check_angle_units(st: Storage) -> None:
             raise DataFileError(
                 f"{st.where}: inDegrees=no but {cols[j]} reaches {peak:.4g}, "
                 f"beyond +-{DEGREES_MIN:.2f} rad (a full turn): these look like degrees; set "
-                "inDegrees=yes in the header, or pass --no-unit-check if they really are "
+                f"inDegrees=yes {_header(st)}, or pass --no-unit-check if they really are "
                 "radians")
+    return None
 
 
 def coordinates_from_storage(

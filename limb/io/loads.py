@@ -94,7 +94,10 @@ class ExternalLoadsSpec:
         if len(found) > 1:
             raise DataFileError(
                 f"{self.source or self.name}: {len(found)} ExternalForces are applied to body "
-                f"'{body}' ({', '.join(f.name for f in found)}); limb expects one per body"
+                f"'{body}' ({', '.join(f.name for f in found)}); limb expects one per body: "
+                "sum them into one force with its centre of pressure (one set of columns, and "
+                "one ExternalForce), or import the trial's C3D with `limb lab import`, which "
+                "combines a foot's plates"
             )
         return found[0]
 
@@ -262,6 +265,15 @@ def _loads(
         + [torque_id + a if torque_id else "" for a in _AXES]
     )
     desc = LoadColumns(force_id, point_id, torque_id).describe() + f" from {st.where}"
+    # an exporter's swing rows: no force, and the centre of pressure (and torque) undefined,
+    # NaN; that is no load, not a non-finite one
+    unloaded = (force == 0.0).all(axis=1) & ~(np.isfinite(point).all(axis=1)
+                                              & np.isfinite(torque).all(axis=1))
+    if unloaded.any():
+        point = np.where(unloaded[:, None] & ~np.isfinite(point), 0.0, point)
+        torque = np.where(unloaded[:, None] & ~np.isfinite(torque), 0.0, torque)
+        desc += (f"; {int(unloaded.sum())} rows with zero force and a NaN point or torque read "
+                 "as no load")
     for a in (force, point, torque):
         a.setflags(write=False)
     return FootLoads(st.time, force, point, torque, body, cols, desc)

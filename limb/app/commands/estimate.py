@@ -62,6 +62,7 @@ from limb.conventions import (
     MAX_JOINT_ACCELERATION,
     MAX_JOINT_SPEED,
     MAX_POINT_DISTANCE,
+    MAX_RANGE_EXCESS,
     TRIAL_LOAD_SCALE_BW,
     check_body_mass,
     describe_flags,
@@ -329,7 +330,8 @@ def _run(args: argparse.Namespace) -> int:
         why = (f"a foot force above {MAX_FOOT_FORCE:g} N or {MAX_FOOT_LOAD_BW:g} body weights, "
                f"a torque above {MAX_FOOT_TORQUE:g} N m, the point more than "
                f"{MAX_POINT_DISTANCE:g} m from {args.body}, a trial of loads above "
-               f"{TRIAL_LOAD_SCALE_BW:g} body weights"
+               f"{TRIAL_LOAD_SCALE_BW:g} body weights, a coordinate more than "
+               f"{MAX_RANGE_EXCESS:g} rad outside its range"
                + ("" if "fixed base" in res.mode else ", a ground pulling the foot down")
                + ("" if not args.dynamic else
                   f", a speed above {MAX_JOINT_SPEED:g} rad/s or an acceleration above "
