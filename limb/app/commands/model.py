@@ -237,7 +237,8 @@ def _build_model(args: argparse.Namespace) -> int:
     else:
         how = f"four-bar from {args.fourbar}"
     print(f"wrote model folder {args.output} (knee kinematics: {args.knee}; {how})")
-    for d in desc.get("departures") or ():  # type: ignore[union-attr]
+    departures = desc.get("departures")
+    for d in departures if isinstance(departures, list) else ():
         print(f"  note: {d}")
     return 0
 
