@@ -125,7 +125,9 @@ FLAG_IMPLAUSIBLE: Final[int] = 256
 :data:`MAX_FOOT_TORQUE`, or (under a load of at least :data:`LOADED_FOOT_FORCE`) the point of
 application farther than :data:`MAX_POINT_DISTANCE` from the foot (points in mm, a plate's
 origin instead of the centre of pressure); a coordinate more than :data:`MAX_RANGE_EXCESS`
-outside its range (degrees as radians); a dynamic sample's speed above
+outside its range (degrees as radians); precomputed generalized forces (``tau_full``) with a
+torque above :data:`MAX_FOOT_TORQUE` or a knee-translation force above :data:`MAX_FOOT_FORCE`
+(N mm as N m); a dynamic sample's speed above
 :data:`MAX_JOINT_SPEED` or acceleration above :data:`MAX_JOINT_ACCELERATION`; in a trial, a
 foot force above :data:`MAX_FOOT_LOAD_BW` body weights or loads of the wrong scale
 (:data:`TRIAL_LOAD_SCALE_BW`): the sample is skipped, its outputs are NaN."""

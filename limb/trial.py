@@ -69,6 +69,7 @@ from limb.conventions import (
     MAX_FOOT_FORCE,
     MAX_FOOT_LOAD_BW,
     MAX_FOOT_TORQUE,
+    MAX_JOINT_SPEED,
     MAX_POINT_DISTANCE,
     MIN_GROUND_LOAD_BW,
     MIN_ROBOT_LOAD_BW,
@@ -238,6 +239,39 @@ def _extend_end(t: FloatArray, x: FloatArray, pad: int, cutoff_hz: float) -> Flo
     pred = np.r_[r[-1], _predict(r, burg(r, order), n_pred)]
     tp = h * np.arange(1, pad + 1)
     return np.interp(tp, step * h * np.arange(n_pred + 1), pred) + np.polyval(c, tp)
+
+
+def glitch_rows(time: ArrayLike, Q: ArrayLike, cutoff_hz: float | None
+                ) -> tuple[NDArray[np.bool_], str]:
+    """The rows whose smoothed velocities and accelerations use a glitch of the kinematics:
+    a step between two samples faster than :data:`~limb.conventions.MAX_JOINT_SPEED`
+    (a frame of another trial, a wrapped angle), and every row within one cutoff period
+    (``fs / cutoff_hz`` samples; 2 samples without a filter) of it, where the filter and the
+    spline spread it (a 90 deg step in one frame of the 6 kg squat moved forces of the ten
+    frames either side by up to 865 N, unflagged). Returns the (N,) mask and its note."""
+    t = np.asarray(time, dtype=float)
+    X = np.asarray(Q, dtype=float)
+    N = t.shape[0]
+    mask = np.zeros(N, dtype=bool)
+    if N < 2:
+        return mask, ""
+    dt = np.diff(t)
+    with np.errstate(invalid="ignore"):
+        speed = np.abs(np.diff(X, axis=0)) / dt[:, None]
+    jump = np.flatnonzero(np.nan_to_num(speed, nan=0.0).max(axis=1) > MAX_JOINT_SPEED)
+    if not jump.size:
+        return mask, ""
+    h = float(np.median(dt))
+    span = 2 if cutoff_hz is None else max(2, int(math.ceil(1.0 / (cutoff_hz * h))))
+    for k in jump:
+        mask[max(0, k + 1 - span):min(N, k + 1 + span)] = True
+    first = float(t[jump[0] + 1])
+    return mask, (
+        f"{int(mask.sum())} samples lie within {span} samples of a step of the kinematics "
+        f"faster than {MAX_JOINT_SPEED:g} rad/s ({jump.size} such step"
+        f"{'s' if jump.size > 1 else ''}, the first at t = {first:.6g} s: a glitch, a "
+        "wrapped angle): their velocities and accelerations used it, so they are flagged "
+        "implausible and skipped")
 
 
 def smooth_derivatives(time: ArrayLike, Q: ArrayLike, cutoff_hz: float | None = 6.0,
@@ -685,6 +719,11 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         idyn = inverse_dynamics or floating_inverse_dynamics
         Qf = trial_coordinates(kinematics, fl.coordinates)
         if dynamic:
+            glitch, gnote = glitch_rows(t, Qf, cutoff_hz)
+            if glitch.any():
+                notes.append(gnote)
+                scale_bad = scale_bad | glitch
+                F, P, M = (np.where(glitch[:, None], np.nan, x) for x in (F, P, M))
             d = smooth_derivatives(t, Qf, cutoff_hz)
             Qf, Vf, Af = d.q, d.v, d.a
             notes.append(f"velocities and accelerations: {d.description}")
@@ -709,6 +748,11 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     Q = trial_coordinates(kinematics, leg.coordinates)
     V = A = None
     if dynamic:
+        glitch, gnote = glitch_rows(t, Q, cutoff_hz)
+        if glitch.any():
+            notes.append(gnote)
+            scale_bad = scale_bad | glitch
+            F, P, M = (np.where(glitch[:, None], np.nan, x) for x in (F, P, M))
         d = smooth_derivatives(t, Q, cutoff_hz)
         notes.append(f"velocities and accelerations: {d.description}")
         Q, V, A = d.q, d.v, d.a

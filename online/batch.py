@@ -68,6 +68,8 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
             tf[k] = TF[i, k]
             if not math.isfinite(tf[k]):
                 fl |= kernel.NONFINITE
+        if not fl & kernel.NONFINITE and kernel.tau_full_implausible(tf, iv_tx, iv_ty):
+            fl |= kernel.IMPLAUSIBLE
     else:
         fl = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb, q_cols, iv_tx,
                         iv_ty, q_full, pose)

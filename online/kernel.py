@@ -209,6 +209,19 @@ def finite_all(x):  # type: ignore[no-untyped-def]
 
 
 @_jit_inline
+def tau_full_implausible(tf, iv_tx, iv_ty):  # type: ignore[no-untyped-def]
+    """Whether precomputed generalized forces ``tf`` (nv,) are beyond what a foot load can
+    give: a torque above :data:`~limb.conventions.MAX_FOOT_TORQUE` [N m], or a force along the
+    knee translations ``iv_tx``, ``iv_ty`` above :data:`~limb.conventions.MAX_FOOT_FORCE` [N]
+    (N mm read as N m: x1000)."""
+    for k in range(tf.shape[0]):
+        lim = MAX_FOOT_FORCE if k == iv_tx or k == iv_ty else MAX_FOOT_TORQUE
+        if abs(tf[k]) > lim:
+            return True
+    return False
+
+
+@_jit_inline
 def motion_check(v, a):  # type: ignore[no-untyped-def]
     """The flags of a dynamic sample's velocities ``v`` [rad/s] and accelerations ``a``
     [rad/s^2] (n,): ``NONFINITE``, ``IMPLAUSIBLE`` (a speed above

@@ -340,3 +340,41 @@ def test_build_model_states_a_locked_coordinate(tmp_path) -> None:  # type: igno
                      "lock it too (OpenSim's static optimisation leaves locked coordinates out)"]
     plain = load_osim(S01 / "subject01_simbody.osim")
     assert check_osim_representable(plain, from_osim(plain)) == []
+
+
+def test_a_glitch_in_dynamic_kinematics_flags_the_rows_its_derivatives_reach() -> None:
+    sq = FIXTURES.parents[1] / "limb" / "data" / "squat"
+    kin = read_storage(sq / "squat_6kg_ik.mot")
+    loads = select_foot_loads(sq / "squat_6kg_loads.mot", None, "calcn_r")[0]
+    leg = LimbModel()
+    clean = prepare_trial(kin, loads, leg, dynamic=True)
+    assert clean.flags is None or not np.any(clean.flags & FLAG_IMPLAUSIBLE)
+    col = kin.labels.index("knee_angle_r")
+    data = kin.data.copy()
+    data[500, col] -= 90.0  # one frame of another pose (degrees)
+    spiked = Storage(kin.name, kin.labels, kin.time, data, kin.in_degrees, dict(kin.header))
+    prep = prepare_trial(spiked, loads, leg, dynamic=True)
+    flagged = np.flatnonzero(prep.flags & FLAG_IMPLAUSIBLE)
+    h = float(np.median(np.diff(kin.time)))
+    span = int(math.ceil(1.0 / (6.0 * h)))
+    # the steps into and out of frame 500, and one cutoff period (span frames) either side
+    assert list(flagged) == list(range(500 - span, 500 + span + 1))
+    assert np.isnan(prep.force[flagged]).all() and np.isfinite(prep.force[:flagged[0]]).all()
+    assert any("within" in n and "of a step of the kinematics faster than 50 rad/s" in n
+               for n in prep.notes)
+
+
+def test_precomputed_generalized_forces_beyond_a_foot_load_are_implausible(limb_model) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    kin = read_storage(S01 / "subject01_walk1_ik.mot")
+    prep = prepare_trial(kin, _s01_loads(), limb_model)
+    i = int(np.nanargmax(np.abs(prep.tau_full).max(axis=1)))
+    tf = prep.tau_full[i]
+    s = Session(limb_model, None, solver="dual")
+    ok = s.tick(Sample(prep.Q[i].copy(), tau_full=tf.copy()))
+    assert not ok.flags & FLAG_IMPLAUSIBLE and np.isfinite(ok.step.forces).all()
+    bad = s.tick(Sample(prep.Q[i].copy(), tau_full=tf * 1000.0))  # N mm read as N m
+    assert bad.flags & FLAG_IMPLAUSIBLE and np.isnan(bad.step.forces).all()
+    est = ForceEstimator(limb_model, solver="dual")
+    out = est.run(prep.Q[[i, i]], tau_full=np.vstack([tf, tf * 1000.0]))
+    assert list(out.flags & FLAG_IMPLAUSIBLE) == [0, FLAG_IMPLAUSIBLE]
+    assert est.step(prep.Q[i], tau_full=tf * 1000.0).flags & FLAG_IMPLAUSIBLE
