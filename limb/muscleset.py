@@ -32,6 +32,8 @@ FORMAT_VERSION = 1
 
 # Right-leg gait2392 muscles that do not cross the hip, knee or ankle (trunk muscles).
 _TRUNK = ("ercspn_r", "intobl_r", "extobl_r")
+TRUNK_MUSCLES: tuple[str, ...] = _TRUNK
+"""gait2392's right-side trunk muscles (pelvis to torso), which the limb leaves out."""
 
 
 @dataclass(frozen=True)

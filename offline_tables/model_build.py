@@ -27,7 +27,7 @@ from limb.fourbar import FourBar, SplineKnee
 from limb.io.atomic import atomic_write
 from limb.markers import MARKER_SET_FILE, MarkerSet, marker_set_from_osim
 from limb.model import DEFAULT_MODEL_FILE, MODEL_FORMAT, MODEL_FORMAT_VERSION
-from limb.muscleset import _TRUNK, LIMB_BODY_SET, MuscleSet, from_osim
+from limb.muscleset import LIMB_BODY_SET, TRUNK_MUSCLES, MuscleSet, from_osim
 from limb.osim import OsimModel, load_osim
 from limb.urdfgen import DEFAULT_RANGES, limb_urdf
 from offline_tables.knee_fit import KneeFit, fit_fourbar
@@ -254,7 +254,7 @@ def check_osim_representable(osim: OsimModel, muscles: MuscleSet) -> list[str]:
     kept = {m.name for m in muscles.muscles}
     dropped = {n: sorted({p.body for p in m.points} - LIMB_BODY_SET)
                for n, m in osim.muscles.items()
-               if n.endswith("_r") and n not in kept and n not in _TRUNK}
+               if n.endswith("_r") and n not in kept and n not in TRUNK_MUSCLES}
     if dropped:
         shown = "; ".join(f"{n} (on {', '.join(b)})" for n, b in sorted(dropped.items())[:6])
         raise ModelFileError(

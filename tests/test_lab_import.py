@@ -143,6 +143,30 @@ def test_real_vicon_file(tmp_path) -> None:
     assert fz.max() > 900.0 and fz.min() > -30.0
 
 
+def test_a_centre_of_pressure_off_its_plate_is_said_so(tmp_path) -> None:
+    """The real walk with plate 1's My channel shifted by 0.4 m x Fz (a miswired or
+    miscalibrated moment): its centre of pressure leaves the plate, and the contact is left
+    unassigned for that reason (it was "both feet on the plate")."""
+    import ezc3d
+
+    from limb.lab.names import read_body_map
+
+    bodies = Path(__file__).resolve().parents[1] / "examples" / "lab" / "opensim_c3d_bodies.json"
+    c = ezc3d.c3d(str(REAL))
+    a = c["data"]["analogs"]
+    a[0, 4, :] = a[0, 4, :] + 400.0 * a[0, 2, :]  # My [N mm] += 0.4 m x Fz
+    c["data"]["analogs"] = a
+    bad = tmp_path / "cop_out.c3d"
+    c.write(str(bad))
+    t = import_c3d(bad, body_map=read_body_map(bodies))
+    assert t.loads is not None
+    (c1,) = t.loads.plates[0].contacts
+    assert c1.foot == "" and "outside plate 1 (median over the contact): no foot can press " \
+        "there; check the plate's moment channels" in c1.reason
+    (c2,) = t.loads.plates[1].contacts
+    assert c2.foot == "right"
+
+
 def test_real_vicon_walk_through_template_scale_ik_estimate(tmp_path, capsys) -> None:
     """The walk of test_walking.c3d with a marker set built from its own markers."""
     bodies = Path(__file__).resolve().parents[1] / "examples" / "lab" / "opensim_c3d_bodies.json"

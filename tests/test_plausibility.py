@@ -129,7 +129,11 @@ def test_a_floating_trial_with_points_in_mm_is_flagged_implausible(walk_mm):
     assert np.all(res.flags[loaded] & FLAG_IMPLAUSIBLE)
     assert not np.any(res.flags[loaded] & FLAG_NONFINITE)
     assert np.all(np.isnan(res.forces[loaded]))
-    assert flag_counts(res.flags)["implausible"] == loaded.sum()
+    # and the few rows under 10 N whose mm points give generalized forces no foot load can
+    # (10 N at 1000 m: kN m), precomputed for the tick: implausible too, nothing else
+    extra = np.flatnonzero((res.flags & FLAG_IMPLAUSIBLE != 0) & ~loaded)
+    assert flag_counts(res.flags)["implausible"] == loaded.sum() + extra.size
+    assert np.all(np.abs(bad.tau_full[extra]).max(axis=1) > 1000.0)
 
 
 def test_a_nan_output_always_carries_a_flag(limb_model):

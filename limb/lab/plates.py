@@ -184,6 +184,12 @@ def _frame_index(t_a: FloatArray, t_m: FloatArray) -> NDArray[np.int64]:
                    t_m.size - 1).astype(np.int64)
 
 
+COP_OUTSIDE_M = 0.01
+"""[m] a contact whose centre of pressure lies farther outside its plate (median over the
+contact) is left unassigned, said so: a plate measures loads on its surface only (wrong moment
+channels or units put it elsewhere)."""
+
+
 def _outside(pts: FloatArray, corners: FloatArray) -> FloatArray:
     """Horizontal distance [m] of points (k, 3) outside the plate (0 inside)."""
     o = corners[0]
@@ -367,6 +373,16 @@ def ground_loads(plates: Sequence[ForcePlate], axes: LabAxes, markers: MarkerDat
             foot = max(("right", "left"), key=best.count)
             share = best.count(foot) / len(best)
             dmed = float(np.median(dist[foot]))
+            off = _outside(cop[a:b], corners)
+            off_med = float(np.median(off[np.isfinite(off)])) if np.isfinite(off).any() else 0.0
+            if off_med > COP_OUTSIDE_M:
+                contacts.append(Contact(k, t0, t1, "", share, dmed, peak,
+                                        reason=f"the centre of pressure lies {off_med:.2f} m "
+                                        f"outside plate {k} (median over the contact): no "
+                                        "foot can press there; check the plate's moment "
+                                        "channels (their order, N mm or N m) and its "
+                                        "calibration"))
+                continue
             if share < SHARE:
                 contacts.append(Contact(k, t0, t1, "", share, dmed, peak,
                                         reason=f"both feet on the plate (the {foot} foot is "
