@@ -50,6 +50,9 @@ over 1 ms after their due time (the sleep's wake-up came late; a controller sees
 jitter, not as a long tick). By default the run holds ``/dev/cpu_dma_latency`` at 0 (the PM
 QoS request ``cyclictest`` makes: an idle core polls instead of halting, so a virtual CPU
 keeps its physical one; ``--no-latency-qos``: not), where permitted (``latency_qos``).
+``--qos-ab S`` alternates every S seconds between holding it and releasing it (an A/B in
+one run, under the same load): ``qos_on`` and ``qos_off`` each count their ``ticks``,
+``ticks_over_1ms`` and ``max_tick_us``.
 """
 
 from __future__ import annotations
@@ -155,6 +158,9 @@ def main() -> int:
                     help="do not hold /dev/cpu_dma_latency at 0 (cyclictest's default: the "
                          "idle core polls instead of halting; needs the privilege, else the "
                          "run goes on without it)")
+    ap.add_argument("--qos-ab", type=float, default=0.0, metavar="S",
+                    help="alternate every S seconds between holding the latency request and "
+                         "not (an A/B in one run: the keys qos_on / qos_off)")
     args = ap.parse_args()
 
     from limb.model import LimbModel
@@ -191,7 +197,10 @@ def main() -> int:
             realtime = True
         except (AttributeError, OSError, PermissionError):  # pragma: no cover
             realtime = False
-    qos = latency_qos() if args.latency_qos else None
+    qos = latency_qos() if args.latency_qos or args.qos_ab > 0 else None
+    ab_every = int(round(args.qos_ab * args.rate_hz)) if qos is not None else 0
+    ab = {True: [0, 0, 0.0], False: [0, 0, 0.0]}  # ticks, over 1 ms, longest [us]
+    qos_on = True
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -223,6 +232,10 @@ def main() -> int:
             slow_steal += slow_in_window * had_steal
             slow_in_window = 0
             j_irq, j_steal = n_irq, n_steal
+        if ab_every and k % ab_every == 0 and k and qos is not None:  # (not timed)
+            qos_on = not qos_on
+            os.write(qos, (0 if qos_on else 2_000_000_000).to_bytes(4, sys.byteorder,
+                                                                   signed=True))
         i = k % N
         q_buf[:] = Q[i]
         scale = 25.0 if (k % heavy_every) < heavy_len else 1.0
@@ -270,6 +283,12 @@ def main() -> int:
             if len(slow) < 20:
                 slow.append((k, round(dt), int(r.step.flags), round(dc)))
         hist[min(int(dt * 10.0), 100_000)] += 1
+        if ab_every:
+            cell = ab[qos_on]
+            cell[0] += 1
+            cell[1] += dt > 1000.0
+            if dt > cell[2]:
+                cell[2] = dt
         fl = r.step.flags
         flag_count[fl] = flag_count.get(fl, 0) + 1
     wall = time.perf_counter() - start
@@ -296,6 +315,9 @@ def main() -> int:
            "windows_with_steal": win_steal, "slow_ticks_with_irq": slow_irq,
            "slow_ticks_with_steal": slow_steal,
            "latency_qos": qos is not None,
+           **({f"qos_{'on' if on else 'off'}": {"ticks": c[0], "ticks_over_1ms": c[1],
+                                                 "max_tick_us": c[2]}
+               for on, c in ab.items()} if ab_every else {}),
            "slowest_ticks": slow[:20],
            "flags": {str(k): v for k, v in sorted(flag_count.items())}}
     if args.paced:

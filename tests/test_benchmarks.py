@@ -88,6 +88,18 @@ def test_replay_paced_accounts_for_its_waits() -> None:
     assert d["max_wake_late_us"] >= 0
 
 
+def test_replay_alternates_the_latency_request() -> None:
+    d = _run("replay.py", "--hours", str(2 / 3600), "--paced", "--no-realtime", "--qos-ab",
+             "0.5")
+    if not d["latency_qos"]:  # (no /dev/cpu_dma_latency, or not writable here)
+        assert "qos_on" not in d
+        return
+    on, off = d["qos_on"], d["qos_off"]
+    assert on["ticks"] + off["ticks"] == d["ticks"] == 2000 and on["ticks"] == 1000
+    assert max(on["max_tick_us"], off["max_tick_us"]) == d["max_tick_us"]
+    assert on["ticks_over_1ms"] + off["ticks_over_1ms"] == d["ticks_over_1ms"]
+
+
 def test_inverse_dynamics_benchmark_runs() -> None:
     d = _run("inverse_dynamics.py", "--frames", "500")
     assert d["frames"] == 500 and d["compiled_us_per_frame"] > 0
