@@ -196,7 +196,8 @@ def check_osim_representable(osim: OsimModel, muscles: MuscleSet) -> list[str]:
     Returns
     -------
     list of str : the departures stated (a coordinate the model locks, which limb leaves
-        free; a ``PathActuator`` limb leaves out).
+        free; a ``PathActuator`` limb leaves out; a wrap ellipsoid taken as a sphere, a wrap
+        torus ignored, with the muscles that use them).
 
     Raises
     ------
@@ -299,6 +300,17 @@ def check_osim_representable(osim: OsimModel, muscles: MuscleSet) -> list[str]:
                      f"{math.degrees(mtp.default):.4g} deg)")
     for act in osim.path_actuators:
         notes.append(f"PathActuator {act!r} is left out: limb's actuators are the muscles")
+    for w in muscles.wrap_objects:
+        users = ", ".join(m.name for m in muscles.muscles
+                          if any(pw.wrap_object == w.name for pw in m.wraps))
+        if w.kind == "ellipsoid":
+            notes.append(f"wrap ellipsoid {w.name!r} on {w.body} (radii "
+                         f"{', '.join(f'{x:.4g}' for x in w.dimensions)} m) is taken as a "
+                         f"sphere of their mean radius {float(np.mean(w.dimensions)):.4g} m, "
+                         f"for {users}")
+        elif w.kind == "torus":
+            notes.append(f"wrap torus {w.name!r} on {w.body} is ignored: {users} follow their "
+                         "path points")
     return notes
 
 

@@ -378,3 +378,24 @@ def test_precomputed_generalized_forces_beyond_a_foot_load_are_implausible(limb_
     out = est.run(prep.Q[[i, i]], tau_full=np.vstack([tf, tf * 1000.0]))
     assert list(out.flags & FLAG_IMPLAUSIBLE) == [0, FLAG_IMPLAUSIBLE]
     assert est.step(prep.Q[i], tau_full=tf * 1000.0).flags & FLAG_IMPLAUSIBLE
+
+
+def test_build_model_states_an_ellipsoid_taken_as_a_sphere() -> None:
+    import dataclasses
+
+    from limb.muscleset import from_osim
+    from limb.osim import PathWrap, WrapObject, load_osim
+    from offline_tables.model_build import check_osim_representable
+
+    osim = load_osim(S01 / "subject01_simbody.osim")
+    e = WrapObject("Fem_ell", "ellipsoid", "femur_r", (0.0, -0.4, 0.0), (0.0, 0.0, 0.0), 0.0,
+                   0.0, (0.03, 0.04, 0.05), "all", True)
+    bodies = dict(osim.bodies)
+    bodies["femur_r"] = dataclasses.replace(bodies["femur_r"], wrap_objects=(e,))
+    muscles = dict(osim.muscles)
+    muscles["vas_lat_r"] = dataclasses.replace(
+        muscles["vas_lat_r"], wraps=(PathWrap("Fem_ell", "hybrid", (-1, -1)),))
+    osim = dataclasses.replace(osim, bodies=bodies, muscles=muscles)
+    notes = check_osim_representable(osim, from_osim(osim))
+    assert notes == ["wrap ellipsoid 'Fem_ell' on femur_r (radii 0.03, 0.04, 0.05 m) is taken "
+                     "as a sphere of their mean radius 0.04 m, for vas_lat_r"]
