@@ -8,13 +8,13 @@ import math
 import numpy as np
 import pytest
 from conftest import FIXTURES
+from test_emg import walk  # noqa: F401  (the walk36 EMG fixture, shared)
 
 from limb.conventions import FLAG_EMG, FLAG_IMPLAUSIBLE, FLAG_OUT_OF_RANGE, MAX_RANGE_EXCESS
-from limb.emgmodel import EmgModel
 from limb.errors import DataFileError, InputError
 from limb.io.coordinates import check_angle_units
 from limb.io.loads import FootLoads, load_external_loads, select_foot_loads
-from limb.io.storage import Storage, read_storage, read_table
+from limb.io.storage import Storage, read_storage
 from limb.model import LimbModel
 from limb.trial import has_pelvis, prepare_trial, resample_loads
 from online.estimator import ForceEstimator
@@ -92,21 +92,8 @@ def test_a_coordinate_far_outside_its_range_is_implausible(limb_model, solver) -
     assert np.isnan(out.forces[1]).all() and np.isfinite(out.forces[[0, 2]]).all()
 
 
-@pytest.fixture(scope="module")
-def walk36():  # type: ignore[no-untyped-def]
-    emg = read_table(W36 / "emgFilt.sto")
-    kin = read_table(W36 / "ik.sto").slice_time(19.0, 20.0)
-    loads, _ = select_foot_loads(W36 / "XLD.mot", None, "calcn_r")
-    leg = LimbModel()
-    prep = prepare_trial(kin, loads, leg)
-    model = EmgModel.default(leg.muscles, emg.labels)
-    E = np.column_stack([np.interp(prep.time, emg.time, emg.column(c))
-                         for c in model.channels])
-    return leg, prep, model, E
-
-
-def test_an_own_emg_sample_never_filled_is_missing_not_zero(walk36) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
-    leg, prep, model, E = walk36
+def test_an_own_emg_sample_never_filled_is_missing_not_zero(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501, F811
+    leg, prep, model, E, *_ = walk
     s = Session(leg, None, solver="dual", emg_model=model, rate_hz=100.0)
     own = s.sample("tau_full")
     for i in range(3):
@@ -120,8 +107,8 @@ def test_an_own_emg_sample_never_filled_is_missing_not_zero(walk36) -> None:  # 
     assert not s.tick(own).flags & FLAG_EMG
 
 
-def test_emg_time_gaps_repeats_and_nan_are_flagged_at_once(walk36) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
-    leg, prep, model, E = walk36
+def test_emg_time_gaps_repeats_and_nan_are_flagged_at_once(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501, F811
+    leg, prep, model, E, *_ = walk
     s = Session(leg, None, solver="dual", emg_model=model, rate_hz=100.0)
     own = s.sample("tau_full")
 
