@@ -133,6 +133,95 @@ def _torque_notes(F: FloatArray, M: FloatArray, gravity: FloatArray, bw: float) 
             "taken about"]
 
 
+SYNC_COP_DISTANCE = 0.035
+"""[m] the force-weighted mean horizontal distance of the centre of pressure from the foot's
+heel-toe line (``calcn_r`` to ``toes_r``) under load above which :func:`sync_note` looks for
+a time shift of the loads. Real gait trials here: 0.020-0.022 m (subject01's walk, walk36,
+walking2.c3d); subject01's loads 0.05 s late: 0.042 m, 0.2 s late: 0.157 m."""
+
+
+def _heel_toe(fl: LimbModel, Qf: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """World positions [m] of the ``calcn_r`` and ``toes_r`` frames at each row of ``Qf``
+    (the floating model's coordinates; NaN rows stay NaN)."""
+    pm = fl.pin_model
+    data = pm.createData()
+    hid, tid = pm.getFrameId("calcn_r"), pm.getFrameId("toes_r")
+    H = np.full((Qf.shape[0], 3), np.nan)
+    T = np.full((Qf.shape[0], 3), np.nan)
+    for i, q in enumerate(Qf):
+        if not np.isfinite(q).all():
+            continue
+        try:
+            qf = fl.full_q(q, fl.fourbar.pose(float(q[fl.knee_index])))
+        except InputError:  # (a knee the four-bar cannot close: no foot there)
+            continue
+        pin.framesForwardKinematics(pm, data, qf)
+        H[i] = data.oMf[hid].translation
+        T[i] = data.oMf[tid].translation
+    return H, T
+
+
+def _cop_distance(F: FloatArray, P: FloatArray, H: FloatArray, T: FloatArray,
+                  up: FloatArray, bw: float) -> float:
+    """The force-weighted mean horizontal distance [m] of the points ``P`` from the segments
+    ``H``-``T`` over the rows loaded with at least 0.2 body weights (NaN: under 10 such)."""
+    f = np.linalg.norm(F, axis=1)
+    ok = np.isfinite(f) & (f >= 0.2 * bw) & np.isfinite(H).all(axis=1) \
+        & np.isfinite(P).all(axis=1)
+    if ok.sum() < 10:
+        return math.nan
+
+    def flat(x: FloatArray) -> FloatArray:
+        return x - np.outer(x @ up, up)
+
+    p, h, e = flat(P[ok]), flat(H[ok]), flat(T[ok])
+    v, w = e - h, p - h
+    s = np.clip(np.einsum("ij,ij->i", w, v) / np.maximum(np.einsum("ij,ij->i", v, v), 1e-12),
+                0.0, 1.0)
+    d = np.linalg.norm(p - (h + s[:, None] * v), axis=1)
+    return float(np.sum(d * f[ok]) / np.sum(f[ok]))
+
+
+def sync_note(time: FloatArray, Qf: FloatArray, fl: LimbModel, loads: FootLoads,
+              bw: float) -> str | None:
+    """A warning when a gait trial's loads look out of sync with its kinematics: under load
+    the centre of pressure lies farther than :data:`SYNC_COP_DISTANCE` from the foot's
+    heel-toe line on average, and the loads shifted in time (by up to 0.3 s, in steps of
+    0.01 s) fit the foot at least a third closer. A foot on the ground does not move, so
+    loads that are late or early land where the foot is not (subject01's loads 0.2 s late
+    raised the knee contact peak by 70 %, every sample ok). ``None``: no sign of it, or the
+    load is not on ``calcn_r``."""
+    if loads.body not in ("", "calcn_r"):
+        return None
+    up = -np.asarray(fl.gravity, float)
+    up /= max(float(np.linalg.norm(up)), 1e-12)
+    H, T = _heel_toe(fl, Qf)
+    rl = resample_loads(loads, time)
+    d0 = _cop_distance(rl.force, rl.point, H, T, up, bw)
+    if not d0 > SYNC_COP_DISTANCE:
+        return None
+    best, d_best = 0.0, d0
+    for k in range(-30, 31):
+        if k == 0:
+            continue
+        sh = FootLoads(loads.time + 0.01 * k, loads.force, loads.point, loads.moment,
+                       loads.body, loads.columns, "")
+        try:
+            r2 = resample_loads(sh, time)
+        except InputError:
+            continue
+        d = _cop_distance(r2.force, r2.point, H, T, up, bw)
+        if d < d_best:
+            best, d_best = 0.01 * k, d
+    if d_best > d0 * (2.0 / 3.0):
+        return None
+    return (f"warning: under load the centre of pressure lies {d0:.3f} m on average from the "
+            f"foot's heel-toe line (a foot's own load: about 0.02 m); with the loads "
+            f"{abs(best):.2f} s {'earlier' if best < 0 else 'later'} it lies {d_best:.3f} m: "
+            "the loads look out of sync with the kinematics (check the analog and video "
+            "synchronisation, or the loads' time column)")
+
+
 def has_pelvis(st: Storage) -> bool:
     """Whether the table has all six ``ground_pelvis`` columns (a floating-base trial; none:
     fixed base). Raises :class:`DataFileError` for some of them only (a floating-base trial
@@ -718,6 +807,11 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
             muscle_set=leg.muscles)
         idyn = inverse_dynamics or floating_inverse_dynamics
         Qf = trial_coordinates(kinematics, fl.coordinates)
+        if loads is not None:
+            body_kg = mass if mass is not None else leg.body_mass
+            sync = sync_note(t, Qf, fl, loads, body_kg * GRAVITY) if body_kg else None
+            if sync:
+                notes.append(sync)
         if dynamic:
             glitch, gnote = glitch_rows(t, Qf, cutoff_hz)
             if glitch.any():

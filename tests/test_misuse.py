@@ -386,3 +386,16 @@ def test_build_model_states_an_ellipsoid_taken_as_a_sphere() -> None:
     notes = check_osim_representable(osim, from_osim(osim))
     assert notes == ["wrap ellipsoid 'Fem_ell' on femur_r (radii 0.03, 0.04, 0.05 m) is taken "
                      "as a sphere of their mean radius 0.04 m, for vas_lat_r"]
+
+
+def test_loads_out_of_sync_with_the_kinematics_are_warned() -> None:
+    kin = read_storage(S01 / "subject01_walk1_ik.mot")
+    leg = LimbModel()
+    loads = _s01_loads()
+    assert not any("out of sync" in n for n in prepare_trial(kin, loads, leg).notes)
+    late = FootLoads(loads.time + 0.1, loads.force, loads.point, loads.moment, loads.body,
+                     loads.columns, "late")  # the analog 0.1 s behind the video
+    notes = [n for n in prepare_trial(kin, late, leg).notes if "out of sync" in n]
+    assert len(notes) == 1 and notes[0].startswith("warning: under load the centre of "
+                                                   "pressure lies 0.")
+    assert "with the loads 0.1" in notes[0] and "s earlier it lies 0.02" in notes[0]
