@@ -138,7 +138,10 @@ saturated at 1, a NaN held, an angle outside its geometry's fitted range clamped
 model's own flags), or missing (a tick of an EMG-informed session without its envelopes: no
 targets, NaN EMG activations), or paced wrong (an EMG-informed session's samples arriving at
 another rate than its ``rate_hz``), or without signal (envelopes not normalised): the forces
-stand, with those targets or without."""
+stand, with those targets or without. A substituted envelope flags its own sample and the
+samples its delay and the activation dynamics' settling carry it to
+(:meth:`limb.ankle.params.ActivationParams.flag_span`: 14 at 100 Hz for the default
+activation), in the tick and over a trial alike."""
 
 FLAG_TENSION: Final[int] = 1024
 """The knee's contact normal force came out negative: the solution pulls the femur and tibia

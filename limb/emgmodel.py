@@ -408,12 +408,19 @@ class EmgModel:
 
     def flagged_activations(self, envelope: ArrayLike, rate_hz: float
                             ) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """:meth:`activations` and the rows (T,) whose envelope :meth:`sanitise` substituted
-        (to be flagged ``FLAG_EMG``)."""
+        """:meth:`activations` and the rows (T,) whose activations a substituted envelope
+        (:meth:`sanitise`) reaches: its own row and the
+        :meth:`~limb.ankle.params.ActivationParams.flag_span` rows after it (the delay and
+        the activation dynamics' settling), to be flagged ``FLAG_EMG``, as the streaming
+        tick flags them."""
         from limb.ankle.hill import muscle_activation
         from limb.ankle.predictor import neural_activation
 
-        e, rows = self.sanitise(envelope)
+        e, sub = self.sanitise(envelope)
+        rows = sub.copy()
+        span = self.activation.flag_span(rate_hz)
+        for r in np.flatnonzero(sub):
+            rows[r:r + span + 1] = True
         u = neural_activation(e, rate_hz, self._as_ankle_params())
         A = np.clip(muscle_activation(u, self.activation.shape_factor), 0.0, 1.0)
         g = np.asarray(self.gains, dtype=float)

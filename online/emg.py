@@ -109,10 +109,11 @@ def check_options(mode: str, weight: float, band: float = 0.25) -> None:
         raise OptionError(f"EMG band {band!r} must lie in [0, 1] (a fraction of the EMG "
                           "activation)")
 
-EA_LEN = 10
+EA_LEN = 12
 # ea: alpha, beta1, beta2, shape A, delay samples, mode (0 off, 1 hybrid, 2 assisted), weight,
-# band, base lower bound, started
-(_ALPHA, _B1, _B2, _SHAPE, _DELAY, _MODE, _W, _BAND, _LO, _STARTED) = range(EA_LEN)
+# band, base lower bound, started, flag span [samples], flagged ticks left
+(_ALPHA, _B1, _B2, _SHAPE, _DELAY, _MODE, _W, _BAND, _LO, _STARTED, _SPAN,
+ _LEFT) = range(EA_LEN)
 
 _jit = kernel_jit()
 
@@ -159,7 +160,8 @@ class EmgArrays(Bundle):
         em[2] = model.gains  # type: ignore[attr-defined]
         alpha, b1, b2, d = model.activation.at_rate(rate_hz)  # type: ignore[attr-defined]
         ea = np.array([alpha, b1, b2, model.activation.shape_factor, d,  # type: ignore[attr-defined]
-                       1 + MODES.index(mode), weight, band, min_activation, 0.0])
+                       1 + MODES.index(mode), weight, band, min_activation, 0.0,
+                       model.activation.flag_span(rate_hz), 0.0])  # type: ignore[attr-defined]
         nch = len(model.channels)  # type: ignore[attr-defined]
         es = np.zeros((4, nch))
         es[3] = model.emg_max  # type: ignore[attr-defined]
@@ -177,6 +179,7 @@ class EmgArrays(Bundle):
         self.eh.fill(0.0)
         self.es[:3].fill(0.0)
         self.ea[_STARTED] = 0.0
+        self.ea[_LEFT] = 0.0
         self.et.fill(0.0)
 
 
@@ -189,7 +192,9 @@ def emg_step(emg_in, em, ea, eh, es, et):  # type: ignore[no-untyped-def]
     at steady state (as the record's :meth:`limb.emgmodel.EmgModel.activations`). Returns
     True when an envelope was substituted (NaN, above 1, or below
     ``-EMG_NEGATIVE_TOLERANCE``: the caller flags ``FLAG_EMG``; the small undershoot of real
-    envelopes is clipped unflagged)."""
+    envelopes is clipped unflagged) on this tick or within the flag span before it (its
+    delay and settling: the ticks whose activations it reaches, as
+    :meth:`limb.emgmodel.EmgModel.flagged_activations` flags a record's rows)."""
     nch = emg_in.shape[0]
     depth = eh.shape[0]
     first = ea[_STARTED] == 0.0
@@ -217,6 +222,11 @@ def emg_step(emg_in, em, ea, eh, es, et):  # type: ignore[no-untyped-def]
     delayed = (idx + 1) % depth
     es[2, 0] = (idx + 1) % depth
     ea[_STARTED] = 1.0
+    if substituted:
+        ea[_LEFT] = ea[_SPAN]
+    elif ea[_LEFT] > 0.0:
+        ea[_LEFT] -= 1.0
+        substituted = True
     # per channel: neural activation, then the shape; the muscles read their channel
     for j in range(nch):
         xd = eh[delayed, j] if depth > 1 else eh[idx, j]

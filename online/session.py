@@ -682,7 +682,8 @@ class Session:
             smp.moment.fill(0.0)
         self.estimator.solver.reset()
         self._emg_t, self._emg_off = math.nan, 0
-        if self._tick_emg:
+        if self._tick_emg:  # (the warm-up's envelopes were no one's: start afresh)
+            self.estimator.emg_arrays.reset()
             self.estimator.emg_arrays.emg_in.fill(np.nan)
         return time.perf_counter() - t0
 

@@ -237,7 +237,12 @@ def test_substituted_envelopes_are_held_and_flagged_in_the_tick_and_the_trial(wa
     assert e[10, 0] == Eb[9, 0] and e[20, 3] == 1.0 and e[30, 5] == 0.0 and e[40, 2] == 0.0
     kw = {"emg_model": model, "emg_mode": "hybrid", "emg_weight": 2.0, "rate_hz": 100.0}
     out = Session(leg, None, solver="dual", objective=OB, **kw).run(prep, emg=Eb)
-    assert set(np.flatnonzero(out.flags & FLAG_EMG)) == bad
+    # each substituted sample flags its row and the rows its delay and the activation
+    # dynamics' settling carry it to (the flag span), in the trial and the tick alike
+    span = model.activation.flag_span(100.0)
+    assert span == 14  # (a 4-sample delay, 10 of settling to 1 %, at 100 Hz)
+    reached = {r + j for r in bad for j in range(span + 1) if r + j < n}
+    assert set(np.flatnonzero(out.flags & FLAG_EMG)) == reached
     assert np.all(np.isfinite(out.forces))
     s = Session(leg, None, solver="dual", objective=OB, **kw)
     smp = s.sample("tau_full")
@@ -251,7 +256,7 @@ def test_substituted_envelopes_are_held_and_flagged_in_the_tick_and_the_trial(wa
         if r.flags & FLAG_EMG:
             got.add(i)
         assert np.all(np.isfinite(r.step.forces))
-    assert got == bad
+    assert got == reached
 
 
 def test_emg_that_starts_after_the_kinematics_is_held_at_zero_and_flagged(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
@@ -269,7 +274,11 @@ def test_emg_that_starts_after_the_kinematics_is_held_at_zero_and_flagged(walk) 
     early = res.time < late.time[0]
     assert early.sum() >= 40
     assert np.array_equal(flags[early] & FLAG_EMG, np.full(early.sum(), FLAG_EMG))
-    assert not np.any(flags[~early] & FLAG_EMG)
+    # and the rows the zero stand-ins' delay and settling reach (the flag span), no others
+    span = model.activation.flag_span(100.0)
+    last = int(np.flatnonzero(early)[-1])
+    assert np.all(flags[last + 1:last + 1 + span] & FLAG_EMG)
+    assert not np.any(flags[last + 1 + span:] & FLAG_EMG)
     assert np.all(np.isfinite(res.batch.forces[flags & ~FLAG_EMG == 0]))
     assert res.emg_activations is not None and np.all(res.emg_activations[early] == 0.0)
 

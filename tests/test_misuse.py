@@ -101,10 +101,16 @@ def test_an_own_emg_sample_never_filled_is_missing_not_zero(walk) -> None:  # ty
         own.time = float(prep.time[i])
         r = s.tick(own)
         assert r.flags & FLAG_EMG, i  # not zero envelopes taken as measured
-    own.emg[:] = E[3]
-    own.q[:], own.tau_full[:] = prep.Q[3], prep.tau_full[3]
-    own.time = float(prep.time[3])
-    assert not s.tick(own).flags & FLAG_EMG
+    # filled from tick 3 on: the missing samples' stand-ins still reach the activations for
+    # the flag span (the delay and the activation dynamics' settling), then the flag clears
+    span = model.activation.flag_span(100.0)
+    got = []
+    for i in range(3, 3 + span + 3):
+        own.emg[:] = E[i]
+        own.q[:], own.tau_full[:] = prep.Q[i], prep.tau_full[i]
+        own.time = float(prep.time[i])
+        got.append(bool(s.tick(own).flags & FLAG_EMG))
+    assert got == [True] * span + [False] * 3  # (ticks 3 .. 2 + span: the last stand-in's)
 
 
 def test_emg_time_gaps_repeats_and_nan_are_flagged_at_once(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501, F811

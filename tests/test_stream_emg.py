@@ -66,7 +66,7 @@ def test_both_kinds_stream_their_emg_driven_forces(files, tmp_path, kind: str) -
     --emg-model M``. An emg_model.json (``--emg-weight 5``): the forces of a Session with
     that model fed the same envelopes tick by tick (hybrid, dual). An ankle parameter file:
     the fusion solver's, as before (a Session with its AnkleHill). Neither the forces without
-    EMG; the NaN sample alone flagged ``emg``."""
+    EMG; the NaN sample flagged ``emg`` (with an emg_model.json, and the ticks it reaches)."""
     pytest.importorskip("pylsl")
     from limb.ankle.paramfile import load_params
     from limb.ankle.predictor import AnklePredictor
@@ -164,7 +164,11 @@ def test_both_kinds_stream_their_emg_driven_forces(files, tmp_path, kind: str) -
         diff = max(diff, float(np.nanmax(np.abs(r.step.forces - rp.step.forces))))
     assert diff > 10.0  # the EMG moves the forces [N]
     flagged = np.flatnonzero(out[:, fcol].astype(np.int64) & FLAG_EMG)
-    assert flagged.tolist() == [bad]
+    if kind == "emg_model":  # the NaN sample and the ticks its delay and settling reach
+        span = emg_model.activation.flag_span(RATE)
+        assert flagged.tolist() == list(range(bad, min(n, bad + span + 1)))
+    else:
+        assert flagged.tolist() == [bad]
 
 
 def test_a_qiu2024_model_is_refused_before_the_stream_opens(files, monkeypatch,

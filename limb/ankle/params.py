@@ -184,6 +184,24 @@ class ActivationParams:
         s = math.sqrt(disc)
         return (0.5 * (self.beta1 + s), 0.5 * (self.beta1 - s))
 
+    def flag_span(self, rate_hz: float, tol: float = 0.01) -> int:
+        """[samples] how long a substituted EMG sample reaches the activations after its own
+        tick: the delay plus the samples until the activation dynamics' impulse response
+        ``u[n] = alpha e[n - d] - beta1 u[n-1] - beta2 u[n-2]`` stays below ``tol`` of its
+        peak (the ticks :data:`~limb.conventions.FLAG_EMG` marks for it)."""
+        alpha, b1, b2, d = self.at_rate(rate_hz)
+        u1 = u2 = 0.0
+        h = []
+        for n in range(int(60.0 * rate_hz) + 2):  # (a minute at most)
+            u = (alpha if n == 0 else 0.0) - b1 * u1 - b2 * u2
+            u2, u1 = u1, u
+            h.append(abs(u))
+            if n > 2 and max(h[-3:]) < tol * max(h):
+                break
+        peak = max(h)
+        last = max(i for i, x in enumerate(h) if x >= tol * peak)
+        return d + last
+
     def at_rate(self, rate_hz: float) -> tuple[float, float, float, int]:
         """``(alpha, beta1, beta2, delay_samples)`` for EMG sampled at ``rate_hz`` [Hz]."""
         if not (rate_hz > 0 and math.isfinite(rate_hz)):
