@@ -203,10 +203,7 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
         q_full[k] = q_locked[k]
     fl = kernel.pre(q, Fe, Pe, Me, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose)
     if tf_given:
-        if not kernel.finite_all(tf):
-            fl |= kernel.NONFINITE
-        elif kernel.tau_full_implausible(tf, iv_tx, iv_ty):
-            fl |= kernel.IMPLAUSIBLE
+        fl |= kernel.tau_full_flags(tf, iv_tx, iv_ty)
     if dyn_given:
         fl |= kernel.motion_check(v_in, a_in)
     if fl & kernel.SKIP:
