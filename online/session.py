@@ -273,6 +273,11 @@ class Sample:
                 raise InputError(f"this session sample has no {name} buffer: take the sample "
                                  "of its kind (Session.sample('dynamic') for v and a, "
                                  "'tau_full' for tau_full)")
+            if value is not None and not self.__dict__.get("_emg_used", True):
+                raise InputError("Sample.emg was given to the own sample of a session "
+                                 "without an EMG model, Hill model or envelope: it would "
+                                 "change nothing; give the Session emg_model=EmgModel.load"
+                                 "(...) (or leave emg None)")
         object.__setattr__(self, name, value)
 
 
@@ -427,9 +432,11 @@ class Session:
                                emg=ein),
             "dynamic": Sample(ins["q"], ins["Fe"], ins["Pe"], ins["Me"], v=buf.v_in,
                               a=buf.a_in, emg=ein)}
+        used = envelope is not None or hill is not None or emg_model is not None
         for own in self._kinds.values():  # assigning to their buffers copies in
             object.__setattr__(own, "_session_buffers", frozenset(
                 nm for nm in _BUFFERS if getattr(own, nm) is not None))
+            object.__setattr__(own, "_emg_used", used)
         self._tf_own = self._kinds["tau_full"]
         self._dyn_own = self._kinds["dynamic"]
         pk = self.estimator.engine.pack

@@ -52,6 +52,14 @@ def test_emg_without_an_emg_model_is_refused(limb_model) -> None:  # type: ignor
                                               emg=np.ones(9)))
 
 
+def test_emg_on_the_own_sample_of_a_session_without_emg_is_refused(limb_model) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    own = Session(limb_model, None).sample()
+    with pytest.raises(InputError, match=r"^Sample.emg was given to the own sample of a "
+                       r"session without an EMG model"):
+        own.emg = np.ones(9)
+    own.emg = None  # (nothing given: fine)
+
+
 def test_sample_time_must_be_a_number_and_fields_are_spelt_right() -> None:
     s = Sample(Q0.copy())
     s.time = np.float64(0.25)
