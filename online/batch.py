@@ -66,10 +66,7 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
                         iv_ty, q_full, pose)
         for k in range(tf.shape[0]):
             tf[k] = TF[i, k]
-            if not math.isfinite(tf[k]):
-                fl |= kernel.NONFINITE
-        if not fl & kernel.NONFINITE and kernel.tau_full_implausible(tf, iv_tx, iv_ty):
-            fl |= kernel.IMPLAUSIBLE
+        fl |= kernel.tau_full_flags(tf, iv_tx, iv_ty)
     else:
         fl = kernel.pre(Q[i], Fe[i], Pe[i], Me[i], lo, hi, knee_index, fb, q_cols, iv_tx,
                         iv_ty, q_full, pose)

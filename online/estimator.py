@@ -359,10 +359,10 @@ class ForceEstimator:
                                  f"velocity order), got {tf_in.shape}")
             if dyn:
                 raise InputError("pass either v and a or tau_full, not both")
-            if not math.isfinite(tf_in.sum()):
-                return self._fail(FLAG_NONFINITE, t0)
-            if kernel.tau_full_implausible(tf_in, self._iv_tx, self._iv_ty):
-                return self._fail(FLAG_IMPLAUSIBLE, t0)  # (N mm as N m)
+            tff = kernel.tau_full_flags(tf_in, self._iv_tx, self._iv_ty)
+            if tff:  # non-finite, or implausible (N mm as N m): nothing computed
+                return self._fail(FLAG_NONFINITE if tff & kernel.NONFINITE
+                                  else FLAG_IMPLAUSIBLE, t0)
         if dyn:
             va, aa = _f64(v), _f64(a)  # type: ignore[arg-type]
             if va.shape != (self.n,) or aa.shape != (self.n,):

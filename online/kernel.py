@@ -210,8 +210,11 @@ def finite_all(x):  # type: ignore[no-untyped-def]
 
 @_jit_inline
 def tau_full_flags(tf, iv_tx, iv_ty):  # type: ignore[no-untyped-def]
-    """``NONFINITE`` for a non-finite entry of ``tf``, ``IMPLAUSIBLE`` for one beyond
-    :func:`tau_full_implausible`'s limits, else 0 (one pass)."""
+    """The flags of precomputed generalized forces ``tf`` (nv,), in one pass: ``NONFINITE``
+    for a non-finite entry; ``IMPLAUSIBLE`` for one beyond what a foot load can give: a
+    torque above :data:`~limb.conventions.MAX_FOOT_TORQUE` [N m], or a force along the knee
+    translations ``iv_tx``, ``iv_ty`` above :data:`~limb.conventions.MAX_FOOT_FORCE` [N]
+    (N mm read as N m: x1000); else 0."""
     fl = 0
     for k in range(tf.shape[0]):
         x = abs(tf[k])
@@ -220,19 +223,6 @@ def tau_full_flags(tf, iv_tx, iv_ty):  # type: ignore[no-untyped-def]
                 return NONFINITE
             fl = IMPLAUSIBLE
     return fl
-
-
-@_jit_inline
-def tau_full_implausible(tf, iv_tx, iv_ty):  # type: ignore[no-untyped-def]
-    """Whether precomputed generalized forces ``tf`` (nv,) are beyond what a foot load can
-    give: a torque above :data:`~limb.conventions.MAX_FOOT_TORQUE` [N m], or a force along the
-    knee translations ``iv_tx``, ``iv_ty`` above :data:`~limb.conventions.MAX_FOOT_FORCE` [N]
-    (N mm read as N m: x1000)."""
-    for k in range(tf.shape[0]):
-        lim = MAX_FOOT_FORCE if k == iv_tx or k == iv_ty else MAX_FOOT_TORQUE
-        if abs(tf[k]) > lim:
-            return True
-    return False
 
 
 @_jit_inline
