@@ -192,6 +192,10 @@ MAX_JOINT_SPEED: Final[float] = 50.0
 """Largest plausible speed of a leg coordinate [rad/s] (~2900 deg/s; a kick's knee extension
 peaks near 35 rad/s): a dynamic sample above it (velocities in deg/s, a bad derivative) is
 flagged ``FLAG_IMPLAUSIBLE`` and skipped."""
+MIN_DERIVATIVE_RATE_HZ: Final[float] = 5.0
+"""Slowest sampling [Hz] of kinematics whose velocities and accelerations are taken (the full
+dynamic model, ``--dynamic``): below it a time column in milliseconds or frame numbers (read as
+seconds) would make the inertial forces vanish (x1e-6) without a sign; refused."""
 MAX_JOINT_ACCELERATION: Final[float] = 10000.0
 """Largest plausible acceleration of a leg coordinate [rad/s^2] (a kick's knee peaks at
 1000-2000 rad/s^2; unfiltered derivatives of noisy angles reach 1e4-1e5): above it the

@@ -71,6 +71,7 @@ from limb.conventions import (
     MAX_FOOT_TORQUE,
     MAX_JOINT_SPEED,
     MAX_POINT_DISTANCE,
+    MIN_DERIVATIVE_RATE_HZ,
     MIN_GROUND_LOAD_BW,
     MIN_ROBOT_LOAD_BW,
     TRIAL_LOAD_SCALE_BW,
@@ -393,6 +394,11 @@ def smooth_derivatives(time: ArrayLike, Q: ArrayLike, cutoff_hz: float | None = 
         for j in range(X.shape[1]):
             X[bad, j] = np.interp(t[bad], t[good], X[good, j])
     fs = 1.0 / h
+    if fs < MIN_DERIVATIVE_RATE_HZ:
+        raise InputError(
+            f"the kinematics are sampled every {h:.6g} s ({fs:.3g} Hz): velocities and "
+            f"accelerations need at least {MIN_DERIVATIVE_RATE_HZ:g} Hz; a time column in "
+            "milliseconds or frame numbers is read as seconds: give the time in seconds")
     desc = "quintic interpolating spline derivatives"
     T = t
     pad = 0

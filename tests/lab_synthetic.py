@@ -110,8 +110,12 @@ def _plate_axes(corners: np.ndarray) -> np.ndarray:
 
 
 def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0,
-          emg: bool = True) -> None:
-    """Write ``syn`` as a C3D file in the lab whose axes are ``p_opensim = R p_lab``."""
+          emg: bool = True, corner_order: tuple[int, ...] = (0, 1, 2, 3),
+          moment_unit: str = "Nmm") -> None:
+    """Write ``syn`` as a C3D file in the lab whose axes are ``p_opensim = R p_lab``;
+    ``corner_order`` lists plate 1's corners in that order (the channels stay those of the
+    true axes: a file whose corners are misordered); ``moment_unit`` ``"Nm"`` writes the moment
+    channels in N m and labels them so (ezc3d takes N mm from POINT:UNITS)."""
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
     c["parameters"]["POINT"]["LABELS"]["value"] = tuple(syn.names)
@@ -141,9 +145,9 @@ def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0
             labels.append(f"F{a}{k + 1}")
             units.append("N")
         for j, a in enumerate("xyz"):
-            chans.append(m[:, j])
+            chans.append(m[:, j] * (1e-3 if moment_unit == "Nm" else 1.0))
             labels.append(f"M{a}{k + 1}")
-            units.append("Nmm")
+            units.append(moment_unit)
     if emg:
         rng = np.random.default_rng(3)
         burst = (np.sin(2 * np.pi * syn.t_analog / 1.4) > 0.3).astype(float)
@@ -160,6 +164,7 @@ def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0
     fp["USED"]["value"] = [n_pl]
     fp["TYPE"]["value"] = [2] * n_pl
     fp["ZERO"]["value"] = [1, 0]
+    corners_lab[0] = corners_lab[0][list(corner_order)]
     fp["CORNERS"]["value"] = np.stack([cl.T * 1e3 for cl in corners_lab], axis=2)
     fp["ORIGIN"]["value"] = np.tile(origin_mm.reshape(3, 1), (1, n_pl))
     fp["CHANNEL"]["value"] = np.arange(1, 6 * n_pl + 1, dtype=float).reshape(n_pl, 6).T

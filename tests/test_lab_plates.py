@@ -1,12 +1,13 @@
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 from lab_synthetic import Z_UP, walk, write
 
-from limb.errors import InputError
+from limb.errors import DataFileError, InputError
 from limb.io.c3d import ForcePlate, read_c3d
 from limb.io.trc import MarkerData
 from limb.lab.axes import LabAxes
@@ -134,3 +135,38 @@ def test_a_plate_sign_the_data_contradict_is_refused(files) -> None:
     assert msg.endswith("drop the plate sign (auto) or give 'reaction'") and "\n" not in msg
     a = _loads(files["zup"], Z_UP, sign="reaction")
     assert a.loaded["right"].any() and a.loaded["left"].any()
+
+
+@pytest.mark.parametrize("order", [(3, 2, 1, 0), (1, 2, 3, 0), (2, 3, 0, 1)])
+def test_a_plate_whose_corners_are_misordered_gives_no_contact(syn, tmp_path, order) -> None:
+    # the corners reversed or shifted by one: ezc3d's plate axes are flipped or turned, the
+    # centre of pressure mirrored or rotated away from the foot (walking2: knee peak +51 % and
+    # +102 %, no warning); now the plate's contacts are left to no foot, said why
+    write(tmp_path / "good.c3d", syn)
+    good = _loads(tmp_path / "good.c3d", Z_UP)
+    assert all(not c.reason for p in good.plates for c in p.contacts)
+    path = tmp_path / "bad.c3d"
+    write(path, syn, corner_order=order)
+    bad = _loads(path, Z_UP)
+    (c1,) = bad.plates[0].contacts
+    assert c1.foot == ""
+    assert re.fullmatch(
+        r"the centre of pressure lies 0\.\d{3} m from the nearest foot marker \(median\), "
+        r"0\.\d{3} m with the plate's axes (flipped|turned) [a-z0-9 ]+: its FORCE_PLATFORM:CORNERS "
+        r"are probably listed in another order, or a channel's polarity is reversed; check the "
+        r"plate's parameters", c1.reason), c1.reason
+    assert not bad.loaded["right"].any()
+    (c2,) = bad.plates[1].contacts  # the other plate is as it was
+    assert c2.foot == "left" and not c2.reason
+
+
+def test_moment_channels_in_another_unit_than_ezc3d_assumes_are_refused(syn, tmp_path) -> None:
+    # channels in N m, labelled so, under POINT:UNITS mm: ezc3d read them as N mm and the
+    # centre of pressure collapsed to the plate's centre (walking2: knee off by 1612 N)
+    path = tmp_path / "nm.c3d"
+    write(path, syn, moment_unit="Nm")
+    with pytest.raises(DataFileError, match=r"nm\.c3d \(force plate 1\): moment channel 'Mx1' "
+                       r"is in 'Nm' \(ANALOG:UNITS\) but ezc3d reads the plate's moments in "
+                       r"'Nmm' \(from POINT:UNITS 'mm'\): .*their ANALOG:SCALE x 1000, and "
+                       r"ANALOG:UNITS\)$"):
+        read_c3d(path)

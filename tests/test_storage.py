@@ -262,3 +262,42 @@ def test_a_binary_file_given_as_a_table_says_what_it_is(tmp_path: Path, head: by
     with pytest.raises(DataFileError) as exc:
         read_storage(f)
     assert str(exc.value).startswith(f"{f}: not a text table (.sto, .mot, .csv, .trc) {words}")
+
+
+def test_first_column_must_be_time(tmp_path: Path) -> None:
+    # frame numbers (or milliseconds) in a first column named otherwise were read as seconds
+    p = _write(tmp_path, "x\nendheader\nframe\ta\n1\t0.1\n2\t0.2\n", "f.mot")
+    with pytest.raises(DataFileError, match=r"f\.mot:3: the first column is 'frame', not "
+                       r"'time'.*labelled 'time'$"):
+        read_storage(p)
+    assert read_storage(_write(tmp_path, "x\nendheader\nTime\ta\n0\t1\n1\t2\n")).labels == ("a",)
+
+
+def test_comma_separated_storage_says_so(tmp_path: Path) -> None:
+    p = _write(tmp_path, "x\nnColumns=2\nendheader\ntime,a\n0,1\n", "c.mot")
+    with pytest.raises(DataFileError, match=r"c\.mot:4: the column labels are separated by "
+                       r"commas .*name it \.csv"):
+        read_storage(p)
+
+
+def test_comment_row_after_labels_says_so(tmp_path: Path) -> None:
+    p = _write(tmp_path, "x\nendheader\ntime\ta\tb\n# note here\n0\t1\t2\n")
+    with pytest.raises(DataFileError, match=r"t\.sto:4: a comment line \('#'\) after the column "
+                       "labels; a storage file has only numbers there: delete the line$"):
+        read_storage(p)
+
+
+def test_repeated_label_names_the_file(tmp_path: Path) -> None:
+    p = _write(tmp_path, "x\nendheader\ntime\ta\ta\n0\t1\t2\n")
+    with pytest.raises(InputError, match=r"t\.sto: Storage labels must be unique; repeated: a: "
+                       "rename or drop"):
+        read_storage(p)
+
+
+@pytest.mark.parametrize("key", ["indegrees", "InDegrees", "INDEGREES"])
+def test_in_degrees_key_any_case(tmp_path: Path, key: str) -> None:
+    p = _write(tmp_path, f"x\n{key}=yes\nendheader\ntime\ta\n0\t1\n", "d.sto")
+    st = read_storage(p)
+    assert st.in_degrees and st.header["inDegrees"] == "yes"
+    p = _write(tmp_path, f"x\n{key}=no\nendheader\ntime\ta\n0\t1\n", "d.mot")
+    assert not read_storage(p).in_degrees

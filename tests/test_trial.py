@@ -46,6 +46,15 @@ def test_non_uniform_sampling_is_refused():
         smooth_derivatives(t, np.zeros((t.size, 1)))
 
 
+def test_derivatives_of_kinematics_timed_in_milliseconds_are_refused():
+    # time in ms read as s: the derivatives were x1e-3 and x1e-6, the inertial forces vanished
+    t = np.arange(0, 2000.0, 10.0)
+    with pytest.raises(InputError, match=r"^the kinematics are sampled every 10 s \(0\.1 Hz\): "
+                       r"velocities and accelerations need at least 5 Hz; .*give the time in "
+                       "seconds$"):
+        smooth_derivatives(t, np.zeros((t.size, 2)), 6.0)
+
+
 def test_resample_is_linear_and_nan_outside():
     ts = np.array([0.0, 1.0, 2.0])
     v = np.array([[0.0], [10.0], [0.0]])

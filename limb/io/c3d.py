@@ -270,15 +270,29 @@ def read_c3d(path: str | os.PathLike[str], *, point_units: str | None = None) ->
         pos_s = unit_scale(str(pf["unit_position"]), where)
         f_s = _scale(_FORCE_SCALE, str(pf["unit_force"]), "force", where)
         m_s = _scale(_MOMENT_SCALE, str(pf["unit_moment"]), "moment", where)
+        names = (tuple(a_labels[int(i) - 1] for i in chan[:, k] if 0 < int(i) <= len(a_labels))
+                 if chan.shape[1] > k else ())
+        ptype = _param(params, "FORCE_PLATFORM", "TYPE")
+        ptype_k = int(np.asarray(ptype).reshape(-1)[k]) if ptype is not None else 0
+        if len(names) >= 6 and ptype_k in (2, 4):
+            for lab in names[3:6]:
+                u = analog_units.get(lab, "")
+                su = _MOMENT_SCALE.get(u.lower().replace(" ", "").replace("\u00b7", "."))
+                if su is not None and su != m_s:
+                    raise DataFileError(
+                        f"{where}: moment channel {lab!r} is in {u!r} (ANALOG:UNITS) but ezc3d "
+                        f"reads the plate's moments in {pf['unit_moment']!r} (from POINT:UNITS "
+                        f"{units!r}): its centre of pressure would be off by the factor; "
+                        f"rescale the plate's moment channels to {pf['unit_moment']!r} "
+                        f"(their ANALOG:SCALE x {su / m_s:g}, and ANALOG:UNITS)")
         force = np.asarray(pf["force"], dtype=np.float64).T * f_s
         cop = np.asarray(pf["center_of_pressure"], dtype=np.float64).T * pos_s
         cop[~np.all(np.isfinite(cop), axis=1)] = math.nan
         corners = np.asarray(pf["corners"], dtype=np.float64).T * pos_s
-        ptype = _param(params, "FORCE_PLATFORM", "TYPE")
         plates.append(
             ForcePlate(
                 index=k,
-                plate_type=int(np.asarray(ptype).reshape(-1)[k]) if ptype is not None else 0,
+                plate_type=ptype_k,
                 time=_readonly(t_analog[: force.shape[0]]),
                 force=_readonly(force),
                 moment=_readonly(np.asarray(pf["moment"], dtype=np.float64).T * m_s),
@@ -288,8 +302,7 @@ def read_c3d(path: str | os.PathLike[str], *, point_units: str | None = None) ->
                 centre=_readonly(corners.mean(axis=0)),
                 origin=_readonly(np.asarray(pf["origin"], dtype=np.float64).reshape(3) * pos_s),
                 rate=analog_rate,
-                channels=tuple(a_labels[int(i) - 1] for i in chan[:, k]
-                               if 0 < int(i) <= len(a_labels)) if chan.shape[1] > k else (),
+                channels=names,
             )
         )
     return C3DData(

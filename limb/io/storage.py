@@ -115,7 +115,9 @@ class Storage:
             )
         dup = sorted({s for s in labels if labels.count(s) > 1})
         if dup:
-            raise InputError(f"Storage labels must be unique; repeated: {', '.join(dup)}")
+            where = f"{self.source}: " if self.source else ""
+            raise InputError(f"{where}Storage labels must be unique; repeated: "
+                             f"{', '.join(dup)}: rename or drop the repeated columns")
         object.__setattr__(self, "labels", labels)
         object.__setattr__(self, "time", _readonly(time))
         object.__setattr__(self, "data", _readonly(data))
@@ -358,7 +360,10 @@ def read_storage(path: str | os.PathLike[str]) -> Storage:
         elif key in _RESERVED:
             header[key] = rest
         elif kv is not None:
-            header[kv.group(1)] = kv.group(2).strip()
+            k_ = kv.group(1)
+            if k_.lower() == "indegrees" and k_ != "inDegrees":
+                k_ = "inDegrees"  # OpenSim writes inDegrees; InDegrees, indegrees mean it
+            header[k_] = kv.group(2).strip()
         elif first:
             name = line
         else:
@@ -380,6 +385,17 @@ def read_storage(path: str | os.PathLike[str]) -> Storage:
         raise DataFileError(
             f"{p}:{li + 1}: empty column label at column {all_labels.index('') + 1}"
         )
+    if len(all_labels) == 1 and all_labels[0].count(",") >= 1:
+        raise DataFileError(
+            f"{p}:{li + 1}: the column labels are separated by commas "
+            f"({all_labels[0][:60]}...); an OpenSim {p.suffix or 'storage'} file separates "
+            "them (and the values) by tabs: write it with tabs, or name it .csv to read it as "
+            "a CSV table")
+    if all_labels[0].lower() != "time":
+        raise DataFileError(
+            f"{p}:{li + 1}: the first column is {all_labels[0]!r}, not 'time'; an OpenSim "
+            "storage file's first column is the time [s] (frame numbers or milliseconds "
+            "would be read as seconds): put the time in seconds first, labelled 'time'")
     ncols = len(all_labels)
     for k in _COL_KEYS:
         if k in header:
@@ -401,6 +417,9 @@ def read_storage(path: str | os.PathLike[str]) -> Storage:
         line = lines[j]
         if not line.strip():
             continue
+        if line.lstrip().startswith("#"):
+            raise DataFileError(f"{p}:{j + 1}: a comment line ('#') after the column labels; "
+                                "a storage file has only numbers there: delete the line")
         fields = _split_fields(line)
         while len(fields) > ncols and fields[-1] == "":
             fields.pop()

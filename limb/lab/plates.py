@@ -22,7 +22,11 @@ Per plate, in OpenSim axes (``n`` the plate's upward normal, ``c`` its surface c
        Each contact goes to the foot whose nearest marker is closest (3-D) to the centre of
        pressure in the most frames of the contact: at least 80 % of them, within 0.25 m;
        otherwise it stays unassigned (both feet on the plate, or no foot near) and the report
-       says so. A contact is *partial* when a low marker (< 0.10 m above the surface) of its foot
+       says so. It also stays unassigned when another reading of the plate's corners (their
+       order shifted or reversed: the axes turned about the normal or flipped about a side)
+       puts the centre of pressure much nearer the feet (:func:`axes_doubt`): misordered
+       ``FORCE_PLATFORM:CORNERS`` mirror or turn the shear and the centre of pressure.
+       A contact is *partial* when a low marker (< 0.10 m above the surface) of its foot
        lies more than 5 cm outside the plate: the plate then sees only part of that foot's load.
 
 Per foot
@@ -48,7 +52,7 @@ from limb.io.trc import MarkerData
 from limb.lab.axes import LabAxes
 from limb.lab.names import BodyMap, foot_markers
 
-__all__ = ["FOOT_BODIES", "MOT_PREFIX", "Contact", "GroundLoads", "PlateResult",
+__all__ = ["FOOT_BODIES", "MOT_PREFIX", "Contact", "GroundLoads", "PlateResult", "axes_doubt",
            "ground_loads"]
 
 FloatArray = NDArray[np.float64]
@@ -213,6 +217,68 @@ def _hold(points: FloatArray, loaded: BoolArray) -> FloatArray:
     return out
 
 
+AXES_GAIN = 0.8
+AXES_MARGIN_M = 0.02
+"""A plate's axes are doubted when another reading of its corners (a quarter turn about its
+normal, a half turn about a side) puts the centre of pressure at most ``AXES_GAIN`` times as far
+from the nearest foot marker (median over the loaded marker frames), and at least
+``AXES_MARGIN_M`` closer."""
+
+_AXES_NAMES = ("as given", "turned 90 deg about the normal", "turned 180 deg about the normal",
+               "turned 270 deg about the normal", "flipped about its first side",
+               "flipped about its first side and turned 90 deg",
+               "flipped about its second side", "flipped about its first side and turned "
+               "270 deg")
+
+
+def _rot(axis: FloatArray, deg: float) -> FloatArray:
+    """The rotation matrix of ``deg`` about the unit ``axis``."""
+    a = math.radians(deg)
+    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]],
+                  [-axis[1], axis[0], 0.0]])
+    return np.eye(3) + math.sin(a) * K + (1.0 - math.cos(a)) * (K @ K)
+
+
+def _cop_distance(F: FloatArray, M: FloatArray, c: FloatArray, nrm: FloatArray,
+                  markers: FloatArray) -> float:
+    """Median over the samples of the distance [m] from the centre of pressure of ``F``, ``M``
+    (k, 3), moments about ``c``, to the nearest of ``markers`` (k, j, 3)."""
+    v = F @ nrm
+    cop = c + np.cross(nrm, M) / v[:, None]
+    d = np.linalg.norm(markers - cop[:, None, :], axis=2)
+    d = np.where(np.isfinite(d), d, np.inf).min(axis=1)
+    d = d[np.isfinite(d)]
+    return float(np.median(d)) if d.size else math.nan
+
+
+def axes_doubt(F: FloatArray, M: FloatArray, c: FloatArray, nrm: FloatArray,
+               corners: FloatArray, markers: FloatArray) -> tuple[float, float, str]:
+    """How well the plate's axes fit the feet: the median distance [m] of the centre of
+    pressure to the nearest foot marker as read, the best distance another reading of the
+    corners gives (their order shifted or reversed: the plate's axes turned a quarter turn
+    about its normal, or flipped about a side, each re-signed so the load points up) and that
+    reading's name. ``F``, ``M`` (k, 3) the loaded samples at marker frames (moments about the
+    centre ``c``), ``markers`` (k, j, 3) the feet's markers there."""
+    d0 = _cop_distance(F, M, c, nrm, markers)
+    e1 = corners[1] - corners[0]
+    e1 = e1 - (e1 @ nrm) * nrm
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(nrm, e1)
+    best, name = d0, _AXES_NAMES[0]
+    for k, (flip, turn) in enumerate(((None, 90.0), (None, 180.0), (None, 270.0),
+                                      (e1, 0.0), (e1, 90.0), (e2, 0.0), (e1, 270.0))):
+        S = _rot(nrm, turn)
+        if flip is not None:
+            S = S @ _rot(flip, 180.0)
+        Fc, Mc = F @ S, M @ S  # S^T applied to each row
+        if float(np.sum(Fc @ nrm)) < 0:
+            Fc, Mc = -Fc, -Mc
+        d = _cop_distance(Fc, Mc, c, nrm, markers)
+        if d < best:
+            best, name = d, _AXES_NAMES[k + 1]
+    return d0, best, name
+
+
 MAX_PLATE_TILT_DEG = 30.0
 """Largest angle [deg] between a floor plate's normal and the vertical (+y) after the lab axes:
 beyond it the axes are wrong (a z-up lab read with y up), refused."""
@@ -344,6 +410,20 @@ def ground_loads(plates: Sequence[ForcePlate], axes: LabAxes, markers: MarkerDat
         T[:] = M - np.cross(cop - c, F)
         ang = float(np.degrees(np.mean(np.arccos(np.clip(v[loaded] / np.linalg.norm(
             F[loaded], axis=1), -1, 1))))) if loaded.any() else math.nan
+        # the plate's axes against the feet (corners listed in another order)
+        axes_reason = ""
+        all_idx = foot_idx["right"] + foot_idx["left"]
+        if loaded.any() and all_idx:
+            sel = np.flatnonzero(loaded)
+            _, first = np.unique(fi[sel], return_index=True)
+            sel = sel[first]
+            d0, db, how = axes_doubt(F[sel], M[sel], c, nrm, corners, P[fi[sel]][:, all_idx])
+            if db <= AXES_GAIN * d0 and d0 - db >= AXES_MARGIN_M:
+                axes_reason = (
+                    f"the centre of pressure lies {d0:.3f} m from the nearest foot marker "
+                    f"(median), {db:.3f} m with the plate's axes {how}: its "
+                    "FORCE_PLATFORM:CORNERS are probably listed in another order, or a "
+                    "channel's polarity is reversed; check the plate's parameters")
         # 4. contacts -> feet
         contacts: list[Contact] = []
         masks = {s: np.zeros(n, bool) for s in ("right", "left")}
@@ -382,6 +462,9 @@ def ground_loads(plates: Sequence[ForcePlate], axes: LabAxes, markers: MarkerDat
                                         "foot can press there; check the plate's moment "
                                         "channels (their order, N mm or N m) and its "
                                         "calibration"))
+                continue
+            if axes_reason:
+                contacts.append(Contact(k, t0, t1, "", share, dmed, peak, reason=axes_reason))
                 continue
             if share < SHARE:
                 contacts.append(Contact(k, t0, t1, "", share, dmed, peak,
