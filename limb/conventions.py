@@ -220,6 +220,20 @@ LOADED_FOOT_FORCE: Final[float] = 10.0
 centre of pressure is undefined)."""
 
 
+MIN_EMG_RATE_HZ: Final[float] = 20.0
+"""Slowest sampling [Hz] of an EMG envelope file: below it the time column is in another unit
+(milliseconds read as seconds: a 100 Hz file reads as 0.1 Hz, every target a constant);
+refused."""
+EMG_SATURATED_SHARE: Final[float] = 0.05
+"""A share of an envelope channel's samples above 1 (its maximum) beyond which it is not
+normalised to [0, 1] (percent, or too small an MVC): warned about (an estimate; those samples
+are flagged ``FLAG_EMG``), refused in a calibration window."""
+EMG_FROZEN_S: Final[float] = 0.1
+"""An EMG envelope channel that holds the same value (bit for bit) for this long [s] (at least
+5 samples) is not a live signal: a frozen stream (a stale LSL inlet, a stuck amplifier), a
+dropout written as zeros, a clipped channel; those samples are flagged ``FLAG_EMG``
+(:meth:`limb.emgmodel.EmgModel.frozen_samples`; a real envelope never repeats for 2 samples in
+the bundled walk)."""
 EMG_MIN_PEAK: Final[float] = 0.01
 """A normalised EMG envelope channel whose peak over a trial stays below this [-] carries no
 signal (a detached electrode, or envelopes not normalised: volts instead of a fraction of the

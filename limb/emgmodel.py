@@ -99,7 +99,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from limb.artefact import Artefact
 
 __all__ = ["DEFAULT_CHANNELS", "EmgModel", "HILL_MODELS", "KIND", "emg_model_from_artefact",
-           "load_emg_model"]
+           "envelopes_on", "load_emg_model"]
 
 FloatArray = NDArray[np.float64]
 
@@ -125,6 +125,16 @@ the medial hamstring channel driving semimembranosus and semitendinosus, the bic
 channel both heads, the vastus medialis channel also the vastus intermedius (no surface EMG)."""
 
 
+GAIN_RANGE = (0.01, 100.0)
+"""The EMG gains an EMG model may hold [-] (the calibration's box is [0.1, 10])."""
+L0_SCALE_RANGE = (0.5, 2.0)
+LS_SCALE_RANGE = (0.5, 1.5)
+"""The driven muscles' optimal fibre and tendon slack lengths an EMG model may hold, as
+multiples of the limb model's (the calibration's box is 0.85-1.15 and 0.95-1.05): beyond them
+the model was made for another limb model, or its lengths are in another unit (checked where
+it meets the limb model, :meth:`EmgModel.muscle_set`)."""
+
+
 def _floats(v: ArrayLike) -> tuple[float, ...]:
     return tuple(float(x) for x in np.asarray(v, dtype=float).reshape(-1))
 
@@ -142,6 +152,92 @@ def silent_channels(envelopes: ArrayLike, channels: Sequence[str]) -> tuple[list
               and pk < EMG_MIN_PEAK]
     top = float(peaks.max()) if peaks.size and np.isfinite(peaks.max()) else math.nan
     return silent, top
+
+
+def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[str],
+                 time: ArrayLike, source: str = "the EMG") -> tuple[FloatArray, list[str]]:
+    """The envelopes ``emg_data`` (N, channels) at ``emg_time`` (N,) [s] interpolated
+    linearly onto ``time`` (T,) [s] (NaN outside the EMG), after checking the EMG's time
+    base, and the warnings its values earn.
+
+    Raises
+    ------
+    InputError : the EMG sampled below :data:`~limb.conventions.MIN_EMG_RATE_HZ` (its time in
+        milliseconds or frame numbers), or no overlap at all between the EMG and ``time``.
+
+    The warnings (one line each, ``"warning: ..."``): less than half of ``time`` covered; a
+    channel above 1 in more than :data:`~limb.conventions.EMG_SATURATED_SHARE` of its samples
+    (percent, or too small an MVC); a channel mostly negative (raw, unrectified EMG); a
+    channel holding one value for :data:`~limb.conventions.EMG_FROZEN_S` or longer (a frozen
+    stream, a dropout to zeros, clipping). The samples these reach are flagged by the
+    estimate (:meth:`EmgModel.flagged_activations`)."""
+    from limb.conventions import (
+        EMG_FROZEN_S,
+        EMG_NEGATIVE_TOLERANCE,
+        EMG_SATURATED_SHARE,
+        MIN_EMG_RATE_HZ,
+    )
+
+    te = np.asarray(emg_time, dtype=float)
+    D = np.asarray(emg_data, dtype=float)
+    t = np.asarray(time, dtype=float)
+    if te.size > 1:
+        h = float(np.median(np.diff(te)))
+        if h > 0 and 1.0 / h < MIN_EMG_RATE_HZ:
+            raise InputError(
+                f"{source} is sampled every {h:.6g} s ({1.0 / h:.3g} Hz): envelopes come at "
+                f"{MIN_EMG_RATE_HZ:g} Hz or more; its time column is probably in milliseconds "
+                "or frame numbers: give it in seconds")
+    if t.size and te.size:
+        cover = (t >= te[0] - 1e-9) & (t <= te[-1] + 1e-9)
+        if not cover.any():
+            raise InputError(
+                f"{source} ({te[0]:.6g}-{te[-1]:.6g} s) and the kinematics ({t[0]:.6g}-"
+                f"{t[-1]:.6g} s) do not overlap: give both on one clock (shift the EMG's "
+                "time, or cut both to the same trial)")
+    else:
+        cover = np.zeros(t.shape, dtype=bool)
+    E = np.column_stack([np.interp(t, te, D[:, j], left=np.nan, right=np.nan)
+                         for j in range(D.shape[1])]) if D.shape[1] else np.zeros((t.size, 0))
+    notes: list[str] = []
+    if t.size and cover.mean() < 0.5:
+        notes.append(f"warning: {source} ({te[0]:.6g}-{te[-1]:.6g} s) covers "
+                     f"{100 * cover.mean():.0f} % of the kinematics ({t[0]:.6g}-{t[-1]:.6g} s): "
+                     "the other samples have no EMG (flagged emg); check the two files' clocks")
+    sat, neg, frozen = [], [], []
+    n_fz = max(5, int(math.ceil(EMG_FROZEN_S / float(np.median(np.diff(te))) - 1e-9))) \
+        if te.size > 1 and np.median(np.diff(te)) > 0 else 5
+    for j, c in enumerate(channels):
+        x = D[:, j]
+        f = x[np.isfinite(x)]
+        if not f.size:
+            continue
+        if np.mean(f > 1.0) > EMG_SATURATED_SHARE:
+            sat.append(f"{c} ({100 * np.mean(f > 1.0):.0f} %, peak {f.max():.3g})")
+        if np.mean(f < -EMG_NEGATIVE_TOLERANCE) > 0.25:
+            neg.append(c)
+        same = np.isfinite(x[1:]) & (x[1:] == x[:-1])
+        run = best = 1
+        for k in range(same.size):
+            run = run + 1 if same[k] else 1
+            best = max(best, run)
+        if best >= n_fz:
+            frozen.append(f"{c} ({best} samples)")
+    if sat:
+        notes.append(f"warning: EMG channel{'s' if len(sat) > 1 else ''} {', '.join(sat)} "
+                     f"above 1 in over {100 * EMG_SATURATED_SHARE:g} % of the samples: the "
+                     "envelopes are normalised to [0, 1] by each channel's maximum (percent? "
+                     "divide by 100; too small an MVC?); those samples are flagged emg")
+    if neg:
+        notes.append(f"warning: EMG channel{'s' if len(neg) > 1 else ''} {', '.join(neg)} "
+                     "mostly negative: raw EMG? envelopes are rectified and low-passed "
+                     "(>= 0); those samples are flagged emg")
+    if frozen:
+        notes.append(f"warning: EMG channel{'s' if len(frozen) > 1 else ''} "
+                     f"{', '.join(frozen)} hold{'' if len(frozen) > 1 else 's'} one value for "
+                     f"{EMG_FROZEN_S:g} s or longer: a frozen stream, a dropout written as "
+                     "zeros, a stuck or clipped channel; those samples are flagged emg")
+    return E, notes
 
 
 @dataclass(frozen=True)
@@ -222,8 +318,18 @@ class EmgModel:
         if any(not (0 <= j < len(self.channels)) for j in self.channel_of):
             raise InputError(f"EMG model: channel indices {self.channel_of} must lie in "
                              f"[0, {len(self.channels)})")
-        if any(not (g > 0 and np.isfinite(g)) for g in self.gains):
-            raise InputError(f"EMG model: gains {self.gains} must be positive numbers")
+        for what, names in (("muscle", self.muscles), ("channel", self.channels)):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            if dup:
+                raise InputError(f"EMG model: {what} {', '.join(dup)} listed more than once "
+                                 "(one line per muscle; one channel may drive several "
+                                 "muscles): drop the repeat")
+        for name, g in zip(self.muscles, self.gains, strict=False):
+            if not (GAIN_RANGE[0] <= g <= GAIN_RANGE[1]):
+                raise InputError(f"EMG model: {name}'s gain {g!r} is outside "
+                                 f"[{GAIN_RANGE[0]:g}, {GAIN_RANGE[1]:g}] (an activation is "
+                                 "the gain times the channel's; calibration keeps it in "
+                                 "[0.1, 10]): recalibrate (limb emg calibrate)")
         positive = [("optimal_fiber_length", self.optimal_fiber_length, "lengths [m]"),
                     ("tendon_slack_length", self.tendon_slack_length, "lengths [m]")]
         if qiu:
@@ -355,6 +461,15 @@ class EmgModel:
         for name, l0, ls in zip(self.muscles, self.optimal_fiber_length,
                                 self.tendon_slack_length, strict=True):
             i = base.index(name)
+            for what, v, ref, (lo, hi) in (
+                    ("optimal fibre length", l0, ms[i].optimal_fiber_length, L0_SCALE_RANGE),
+                    ("tendon slack length", ls, ms[i].tendon_slack_length, LS_SCALE_RANGE)):
+                if not (lo * ref <= v <= hi * ref):
+                    raise InputError(
+                        f"EMG model: {name}'s {what} {v:.4g} m is outside [{lo * ref:.4g}, "
+                        f"{hi * ref:.4g}] m ({lo:g}-{hi:g} x the limb model's {ref:.4g} m): an "
+                        "EMG model of another limb model, or lengths in another unit; "
+                        "calibrate it on this model (limb emg calibrate --model ...)")
             ms[i] = replace(ms[i], optimal_fiber_length=l0, tendon_slack_length=ls)
         return replace(base, muscles=tuple(ms))
 
@@ -406,17 +521,52 @@ class EmgModel:
         :meth:`sanitise`."""
         return self.flagged_activations(envelope, rate_hz)[0]
 
+    @staticmethod
+    def frozen_samples(rate_hz: float) -> int:
+        """The run of identical envelope values [samples] that is not a live signal at
+        ``rate_hz`` [Hz]: :data:`~limb.conventions.EMG_FROZEN_S`, at least 5 samples."""
+        from limb.conventions import EMG_FROZEN_S
+
+        return max(5, int(math.ceil(EMG_FROZEN_S * rate_hz - 1e-9)))
+
+    def dead_rows(self, envelope: ArrayLike, rate_hz: float) -> NDArray[np.bool_]:
+        """The rows (T,) of ``envelope`` (T, channels) that are not a live signal, as the
+        streaming tick (:func:`online.emg.emg_step`) tells them: a channel in its
+        :meth:`frozen_samples`-th (or later) sample of identical finite values (NaN breaks a
+        run), or every channel's running peak ``|e / E_max|`` still below
+        :data:`~limb.conventions.EMG_MIN_PEAK`."""
+        from limb.conventions import EMG_MIN_PEAK
+
+        e = np.asarray(envelope, dtype=float)
+        T = e.shape[0]
+        rows = np.zeros(T, dtype=bool)
+        if T == 0:
+            return rows
+        fin = np.isfinite(e)
+        same = np.zeros_like(fin)
+        same[1:] = fin[1:] & fin[:-1] & (e[1:] == e[:-1])
+        run = np.zeros(e.shape, dtype=np.int64)  # run length including this sample
+        run[0] = fin[0]
+        for t in range(1, T):
+            run[t] = np.where(same[t], run[t - 1] + 1, fin[t].astype(np.int64))
+        rows |= np.any(run >= self.frozen_samples(rate_hz), axis=1)
+        mx = np.asarray(self.emg_max, dtype=float)[None, :]
+        mag = np.where(fin, np.abs(e / mx), 0.0)
+        rows |= np.all(np.maximum.accumulate(mag, axis=0) < EMG_MIN_PEAK, axis=1)
+        return rows
+
     def flagged_activations(self, envelope: ArrayLike, rate_hz: float
                             ) -> tuple[FloatArray, NDArray[np.bool_]]:
         """:meth:`activations` and the rows (T,) whose activations a substituted envelope
-        (:meth:`sanitise`) reaches: its own row and the
-        :meth:`~limb.ankle.params.ActivationParams.flag_span` rows after it (the delay and
-        the activation dynamics' settling), to be flagged ``FLAG_EMG``, as the streaming
-        tick flags them."""
+        (:meth:`sanitise`) or one that is not a live signal (:meth:`dead_rows`) reaches: its
+        own row and the :meth:`~limb.ankle.params.ActivationParams.flag_span` rows after it
+        (the delay and the activation dynamics' settling), to be flagged ``FLAG_EMG``, as the
+        streaming tick flags them."""
         from limb.ankle.hill import muscle_activation
         from limb.ankle.predictor import neural_activation
 
         e, sub = self.sanitise(envelope)
+        sub = sub | self.dead_rows(envelope, rate_hz)
         rows = sub.copy()
         span = self.activation.flag_span(rate_hz)
         for r in np.flatnonzero(sub):
@@ -533,6 +683,11 @@ class EmgModel:
         hill = str(meta.get("hill", "thelen2003-rigid"))
         qiu = hill == "qiu2024"
         hc = meta.get("hill_constants")
+        for m in mus:
+            if str(m["channel"]) not in channels:
+                raise InputError(f"EMG model: muscle {m['name']}'s channel {m['channel']!r} is "
+                                 f"not one of its channels ({', '.join(channels)}): name one of "
+                                 "them, or add it to the channels")
         return cls(channels, tuple(str(m["name"]) for m in mus),
                    tuple(channels.index(str(m["channel"])) for m in mus),
                    tuple(float(m["gain"]) for m in mus),

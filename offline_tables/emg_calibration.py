@@ -348,29 +348,62 @@ def trial_data(model: EmgModel, leg: LimbModel, emg: object, kinematics: object,
     else:
         tau = est.run(prep.Q, prep.force, prep.point, prep.moment, prep.V, prep.A).tau
         V = prep.V if prep.V is not None else np.zeros_like(prep.Q)
+    from limb.emgmodel import envelopes_on
+
     st = emg
     cols = model.channel_columns(st.labels)  # type: ignore[attr-defined]
-    E = np.column_stack([np.interp(prep.time, st.time, st.data[:, c],  # type: ignore[attr-defined]
-                                   left=np.nan, right=np.nan) for c in cols])
+    E, _ = envelopes_on(st.time, st.data[:, cols], model.channels, prep.time,  # type: ignore[attr-defined]
+                        getattr(st, "source", "") or "the EMG")
     keep = np.ones(prep.time.size, dtype=bool)
     if window is not None:
         a, b = window
         keep = (prep.time >= a - 1e-9) & (prep.time <= b + 1e-9)
-        if keep.sum() < 20:
-            raise InputError(f"--window {a:g}:{b:g} holds {int(keep.sum())} samples of the "
-                             f"kinematics ({prep.time[0]:g}-{prep.time[-1]:g} s); give a "
-                             "window of at least 0.2 s inside it")
-    check_calibration_emg(E[keep], model.channels)
+        span = float(prep.time[keep][-1] - prep.time[keep][0]) if keep.sum() > 1 else 0.0
+        if span < MIN_WINDOW_S - 1e-9:
+            raise InputError(f"--window {a:g}:{b:g} holds {span:.3g} s of the kinematics "
+                             f"({int(keep.sum())} samples; the trial runs {prep.time[0]:g}-"
+                             f"{prep.time[-1]:g} s); give a window of at least "
+                             f"{MIN_WINDOW_S:g} s (a gait cycle, stance and swing) inside it")
+    check_calibration_emg(E[keep], model.channels, model.frozen_samples(
+        1.0 / float(np.median(np.diff(prep.time)))))
     return prepare_calibration(model, leg, prep.time[keep], E[keep], prep.Q[keep], V[keep],
                                tau[keep], dof_weights)
 
 
-def check_calibration_emg(E: FloatArray, channels: Sequence[str]) -> None:
+MIN_WINDOW_S = 1.0
+"""The shortest calibration window [s]: about a gait cycle (a 0.2 s or a swing-only window fit
+its 39 parameters to 0.6-5.9 N m and predicted the rest of walk36 at 28-33 N m)."""
+
+
+def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 0) -> None:
     """Refuse a calibration window whose envelopes ``E`` (T, channels) carry no signal (every
-    channel below :data:`limb.conventions.EMG_MIN_PEAK`: volts, or not normalised) or are
-    mostly negative (a sign flipped): a model fitted to them would be useless."""
-    from limb.conventions import EMG_MIN_PEAK, EMG_NEGATIVE_TOLERANCE
+    channel below :data:`limb.conventions.EMG_MIN_PEAK`: volts, or not normalised), are
+    mostly negative (a sign flipped), saturate (a channel above 1 in more than twice
+    :data:`limb.conventions.EMG_SATURATED_SHARE` of the samples: percent, too small an MVC) or
+    hold one value for ``frozen`` samples or more (a flat, stuck or clipped channel): a model
+    fitted to them would be useless."""
+    from limb.conventions import EMG_MIN_PEAK, EMG_NEGATIVE_TOLERANCE, EMG_SATURATED_SHARE
     from limb.emgmodel import silent_channels
+
+    for j, c in enumerate(channels):
+        x = E[:, j]
+        f = x[np.isfinite(x)]
+        if f.size and np.mean(f > 1.0) > 2 * EMG_SATURATED_SHARE:
+            raise InputError(
+                f"EMG channel {c} is above 1 in {100 * np.mean(f > 1.0):.0f} % of the "
+                f"calibration window (peak {f.max():.3g}): envelopes are normalised to [0, 1] "
+                "by each channel's maximum (percent? divide by 100; too small an MVC?)")
+        if frozen:
+            same = np.isfinite(x[1:]) & (x[1:] == x[:-1])
+            run = 1
+            for k in range(same.size):
+                run = run + 1 if same[k] else 1
+                if run >= frozen:
+                    raise InputError(
+                        f"EMG channel {c} holds one value ({x[k + 1]:.6g}) for {run} samples "
+                        "or more in the calibration window: a flat, stuck or clipped channel "
+                        "(or a dropout); fix the channel, leave it out (--channels), or pick "
+                        "another window")
 
     silent, top = silent_channels(E, channels)
     if silent and len(silent) == len(channels):

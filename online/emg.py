@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from limb.conventions import EMG_NEGATIVE_TOLERANCE
+from limb.conventions import EMG_MIN_PEAK, EMG_NEGATIVE_TOLERANCE
 from limb.errors import OptionError, UnknownNameError
 from limb.layout import Bundle, array_field, scalar_field
 from limb.thelen import thelen_max_force
@@ -103,17 +103,21 @@ def check_options(mode: str, weight: float, band: float = 0.25) -> None:
     if mode not in MODES:
         raise OptionError(f"EMG mode {mode!r}; choose {', '.join(MODES)}")
     if not (weight >= 0 and math.isfinite(weight)):
-        raise OptionError(f"--emg-weight {weight!r} must be >= 0 (0: the targets do "
-                          "nothing)")
+        raise OptionError(f"--emg-weight {weight!r} must be a finite number >= 0 (default "
+                          "1; 0: the targets do nothing)")
     if not (0.0 <= band <= 1.0):
-        raise OptionError(f"EMG band {band!r} must lie in [0, 1] (a fraction of the EMG "
-                          "activation)")
+        raise OptionError(f"--emg-band {band!r} must lie in [0, 1] (a fraction of the EMG "
+                          "activation; default 0.25)")
 
-EA_LEN = 12
+EA_LEN = 13
 # ea: alpha, beta1, beta2, shape A, delay samples, mode (0 off, 1 hybrid, 2 assisted), weight,
-# band, base lower bound, started, flag span [samples], flagged ticks left
+# band, base lower bound, started, flag span [samples], flagged ticks left, frozen run
+# [samples] (EmgModel.frozen_samples)
 (_ALPHA, _B1, _B2, _SHAPE, _DELAY, _MODE, _W, _BAND, _LO, _STARTED, _SPAN,
- _LEFT) = range(EA_LEN)
+ _LEFT, _FROZEN) = range(EA_LEN)
+ES_ROWS = 7
+# es rows: u[n-1], u[n-2], the ring's write index (es[2, 0]), E_max, the last finite envelope
+# (NaN: none), the length of its run of identical values [samples], the running peak |e / E_max|
 
 _jit = kernel_jit()
 
@@ -124,7 +128,9 @@ class EmgArrays(Bundle):
     index, gain; ``ea`` (:data:`EA_LEN`,) the activation constants at the tick's rate and the
     mode; ``eh`` (d + 1, channels) the delay's ring buffer; ``es`` (3, channels) the filter
     state ``u[n-1]``, ``u[n-2]`` and the ring's write index (in ``es[2, 0]``); ``es`` row 3:
-    the channels' EMG maxima ``E_max`` (kept by :meth:`reset`); ``emg_in`` (channels,) this
+    the channels' EMG maxima ``E_max`` (kept by :meth:`reset`); rows 4-6: each channel's last
+    finite envelope, the length of its run of identical values and its running peak
+    (:data:`ES_ROWS` rows in all; :func:`emg_step`); ``emg_in`` (channels,) this
     tick's envelopes [EMG unit] (an input, filled in place); ``et`` (k,)
     this tick's activations ``t_k`` [-] (an output); ``e_given`` (set per call: the sample has
     EMG)."""
@@ -161,23 +167,29 @@ class EmgArrays(Bundle):
         alpha, b1, b2, d = model.activation.at_rate(rate_hz)  # type: ignore[attr-defined]
         ea = np.array([alpha, b1, b2, model.activation.shape_factor, d,  # type: ignore[attr-defined]
                        1 + MODES.index(mode), weight, band, min_activation, 0.0,
-                       model.activation.flag_span(rate_hz), 0.0])  # type: ignore[attr-defined]
+                       model.activation.flag_span(rate_hz), 0.0,  # type: ignore[attr-defined]
+                       model.frozen_samples(rate_hz)])  # type: ignore[attr-defined]
         nch = len(model.channels)  # type: ignore[attr-defined]
-        es = np.zeros((4, nch))
+        es = np.zeros((ES_ROWS, nch))
         es[3] = model.emg_max  # type: ignore[attr-defined]
+        es[4] = np.nan
         return cls(em, ea, np.zeros((d + 1, nch)), es, np.zeros(nch), np.zeros(k), False)
 
     @classmethod
     def placeholders(cls) -> EmgArrays:
         """No EMG model (mode 0)."""
-        return cls(np.zeros((3, 0)), np.zeros(EA_LEN), np.zeros((1, 1)),
-                   np.vstack([np.zeros((3, 1)), np.ones((1, 1))]), np.zeros(1), np.zeros(0),
-                   False)
+        es = np.zeros((ES_ROWS, 1))
+        es[3] = 1.0
+        es[4] = np.nan
+        return cls(np.zeros((3, 0)), np.zeros(EA_LEN), np.zeros((1, 1)), es, np.zeros(1),
+                   np.zeros(0), False)
 
     def reset(self) -> None:
         """Forget the activation state (the next EMG sample starts at steady state)."""
         self.eh.fill(0.0)
         self.es[:3].fill(0.0)
+        self.es[4].fill(np.nan)
+        self.es[5:].fill(0.0)
         self.ea[_STARTED] = 0.0
         self.ea[_LEFT] = 0.0
         self.et.fill(0.0)
@@ -192,7 +204,10 @@ def emg_step(emg_in, em, ea, eh, es, et):  # type: ignore[no-untyped-def]
     at steady state (as the record's :meth:`limb.emgmodel.EmgModel.activations`). Returns
     True when an envelope was substituted (NaN, above 1, or below
     ``-EMG_NEGATIVE_TOLERANCE``: the caller flags ``FLAG_EMG``; the small undershoot of real
-    envelopes is clipped unflagged) on this tick or within the flag span before it (its
+    envelopes is clipped unflagged) or is not a live signal (a channel holding the same value
+    for ``ea[_FROZEN]`` samples: a frozen stream or a dropout to zeros; every channel's peak
+    so far below :data:`~limb.conventions.EMG_MIN_PEAK`: volts, not normalised) on this tick
+    or within the flag span before it (its
     delay and settling: the ticks whose activations it reaches, as
     :meth:`limb.emgmodel.EmgModel.flagged_activations` flags a record's rows)."""
     nch = emg_in.shape[0]
@@ -202,13 +217,26 @@ def emg_step(emg_in, em, ea, eh, es, et):  # type: ignore[no-untyped-def]
     alpha, b1, b2, A = ea[_ALPHA], ea[_B1], ea[_B2], ea[_SHAPE]
     gain0 = 1.0 + b1 + b2
     substituted = False
+    frozen = ea[_FROZEN]
+    live = False
     for j in range(nch):
         x = emg_in[j]
         if not math.isfinite(x):
             x = eh[(idx - 1) % depth, j] if not first else 0.0
             substituted = True
-        elif es[3, j] != 1.0:
-            x = x / es[3, j]
+            es[4, j] = np.nan
+            es[5, j] = 0.0
+        else:
+            es[5, j] = es[5, j] + 1.0 if x == es[4, j] else 1.0
+            es[4, j] = x
+            if frozen > 0.0 and es[5, j] >= frozen:
+                substituted = True
+            if es[3, j] != 1.0:
+                x = x / es[3, j]
+            if abs(x) > es[6, j]:
+                es[6, j] = abs(x)
+        if es[6, j] >= EMG_MIN_PEAK:
+            live = True
         if x < 0.0:
             substituted = substituted or x < -EMG_NEGATIVE_TOLERANCE
             x = 0.0
@@ -219,6 +247,8 @@ def emg_step(emg_in, em, ea, eh, es, et):  # type: ignore[no-untyped-def]
             for i in range(depth):
                 eh[i, j] = x
         eh[idx, j] = x
+    if not live:
+        substituted = True
     delayed = (idx + 1) % depth
     es[2, 0] = (idx + 1) % depth
     ea[_STARTED] = 1.0

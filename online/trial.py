@@ -383,10 +383,12 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
             from limb.errors import InputError
 
             raise InputError("an EMG model needs the trial's EMG (--emg emg.sto)")
+        from limb.emgmodel import envelopes_on, silent_channels
+
         cols = emg_model.channel_columns(emg.labels)
-        E = np.column_stack([np.interp(prep.time, emg.time, emg.data[:, c], left=np.nan,
-                                       right=np.nan) for c in cols])
-        from limb.emgmodel import silent_channels
+        E, env_notes = envelopes_on(emg.time, emg.data[:, cols], emg_model.channels,
+                                    prep.time, emg.source or "the EMG")
+        emg_notes += env_notes
 
         silent, top = silent_channels(E, emg_model.channels)
         if silent and len(silent) == len(emg_model.channels):

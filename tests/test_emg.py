@@ -388,3 +388,91 @@ def test_an_emg_session_ticked_at_another_rate_than_its_own_is_flagged(walk) -> 
             got.append(int(bool(s.tick(own).flags & FLAG_EMG)))
         assert got == expect, (dt, got)
         s.warmup(batch=False)  # (resets the session, its clock included)
+
+
+@pytest.mark.parametrize("fault", ["frozen", "zeros", "volts", "one_channel_flat"])
+def test_an_envelope_that_is_not_a_live_signal_is_flagged_in_the_tick_and_the_record(
+        walk, fault) -> None:  # type: ignore[no-untyped-def]
+    """A stale stream (the last envelope repeated), a dropout to exact zeros, a channel stuck
+    at one level, or envelopes in volts: the tick flagged none of them (ux9: the knee contact
+    moved by up to 246 N with 0 of 401 ticks flagged). Now each is flagged from its
+    EMG_FROZEN_S-th sample (volts: every sample), by the tick and the record alike."""
+    leg, _, model, E, *_ = walk
+    X = E.copy()
+    n = model.frozen_samples(100.0)
+    assert n == 10
+    if fault == "frozen":
+        X[150:250] = X[150]
+    elif fault == "zeros":
+        X[150:250] = 0.0
+    elif fault == "volts":
+        X = X * 1e-4
+    else:
+        X[:, 0] = 0.02
+    _, rec = model.flagged_activations(X, 100.0)
+    ea = EmgArrays.build(model, leg.muscles.names, 100.0, "hybrid", 1.0, 0.25, 0.01)
+    tick = np.zeros(X.shape[0], dtype=bool)
+    for i in range(X.shape[0]):
+        ea.emg_in[:] = X[i]
+        tick[i] = emg_step(ea.emg_in, ea.em, ea.ea, ea.eh, ea.es, ea.et)
+    np.testing.assert_array_equal(tick, rec)
+    assert not model.flagged_activations(E, 100.0)[1].any()  # the real walk: none
+    span = model.activation.flag_span(100.0)
+    if fault in ("frozen", "zeros"):
+        np.testing.assert_array_equal(np.flatnonzero(rec), np.arange(150 + n - 1, 250 + span))
+    elif fault == "volts":
+        assert rec.all()
+    else:
+        assert rec[n - 1:].all() and not rec[:n - 1].any()
+
+
+def test_envelopes_on_the_kinematics_refuse_a_wrong_clock_and_warn_of_dead_channels(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """ux9: EMG time in ms made every target a constant with no flag; EMG that misses the
+    kinematics gave targets of 0; percent envelopes and frozen channels only counted."""
+    from limb.emgmodel import envelopes_on
+
+    _, prep, model, _, emg, *_ = walk
+    cols = model.channel_columns(emg.labels)
+    D = emg.data[:, cols]
+    E, notes = envelopes_on(emg.time, D, model.channels, prep.time, "emg.sto")
+    assert notes == [] and np.isfinite(E).all()
+    with pytest.raises(InputError, match=r"^emg\.sto is sampled every 10 s \(0\.1 Hz\): "
+                       r"envelopes come at 20 Hz or more; .*give it in seconds$"):
+        envelopes_on(emg.time * 1000.0, D, model.channels, prep.time, "emg.sto")
+    with pytest.raises(InputError, match=r"^emg\.sto \(100-160\.96 s\) and the kinematics "
+                       r"\(19-23 s\) do not overlap: give both on one clock"):
+        envelopes_on(emg.time + 100.0, D, model.channels, prep.time, "emg.sto")
+    X = D.copy()
+    X[:, 0] *= 100.0  # percent
+    i = np.flatnonzero((emg.time > 20.0) & (emg.time < 21.0))
+    X[i, 2] = 0.0  # a dropout
+    _, notes = envelopes_on(emg.time, X, model.channels, prep.time, "emg.sto")
+    assert len(notes) == 2
+    assert notes[0].startswith(f"warning: EMG channel {model.channels[0]} (") and \
+        "above 1 in over 5 % of the samples" in notes[0] and "percent? divide by 100" in notes[0]
+    assert notes[1] == (f"warning: EMG channel {model.channels[2]} ({i.size} samples) holds one "
+                        "value for 0.1 s or longer: a frozen stream, a dropout written as "
+                        "zeros, a stuck or clipped channel; those samples are flagged emg")
+
+
+@pytest.mark.parametrize("fault", ["short", "percent", "flat"])
+def test_a_calibration_window_that_cannot_fit_the_model_is_refused(walk, fault) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    from dataclasses import replace
+
+    from offline_tables.emg_calibration import trial_data
+
+    leg, _, model, _, emg, kin, loads = walk
+    data = emg.data.copy()
+    window = (19.5, 21.5)
+    if fault == "short":
+        window, msg = (19.5, 20.0), (r"^--window 19\.5:20 holds 0\.5 s of the kinematics .*give a "
+                                     r"window of at least 1 s \(a gait cycle, stance and swing\)")
+    elif fault == "percent":
+        data *= 100.0
+        msg = r"^EMG channel \w+ is above 1 in \d+ % of the calibration window .*divide by 100"
+    else:
+        data[:, emg.labels.index(model.channels[0])] = 0.02
+        msg = (rf"^EMG channel {model.channels[0]} holds one value \(0\.02\) for 10 samples or "
+               r"more in the calibration window: a flat, stuck or clipped channel")
+    with pytest.raises(InputError, match=msg):
+        trial_data(model, leg, replace(emg, data=data), kin, loads, window=window)

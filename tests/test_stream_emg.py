@@ -247,8 +247,8 @@ def test_a_foreign_kind_and_misplaced_options_are_one_line(files, capsys) -> Non
         "drop --emg-weight 2\n")
     assert main([*base, "--emg-model", str(files / "emg_model.json"), "--emg-weight",
                  "-1"]) == 2
-    assert capsys.readouterr().err == ("limb: error: --emg-weight -1.0 must be >= 0 (0: the "
-                                       "targets do nothing)\n")
+    assert capsys.readouterr().err == ("limb: error: --emg-weight -1.0 must be a finite number "
+                                       ">= 0 (default 1; 0: the targets do nothing)\n")
 
 
 def test_a_missing_emg_channel_names_it_the_names_and_the_fix(files) -> None:  # type: ignore[no-untyped-def]  # noqa: E501

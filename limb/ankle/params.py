@@ -156,8 +156,12 @@ class ActivationParams:
             raise InputError(
                 f"activation reference_rate_hz = {self.reference_rate_hz!r} must be > 0"
             )
+        if not (np.isfinite(self.alpha) and self.alpha > 0.0):
+            raise InputError(
+                f"activation alpha = {self.alpha!r} must be a number > 0 (the filter's gain; "
+                "unit static gain: alpha = 1 + beta1 + beta2; 0 silences every muscle)")
         z = np.roots([1.0, self.beta1, self.beta2])
-        if np.any(np.abs(z) >= 1.0) or not np.isfinite(self.alpha):
+        if np.any(np.abs(z) >= 1.0):
             raise InputError(
                 f"activation filter (beta1={self.beta1!r}, beta2={self.beta2!r}) is unstable: "
                 f"poles {z.tolist()} must lie inside the unit circle"
