@@ -99,7 +99,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from limb.artefact import Artefact
 
 __all__ = ["DEFAULT_CHANNELS", "EmgModel", "HILL_MODELS", "KIND", "emg_model_from_artefact",
-           "envelopes_on", "load_emg_model"]
+           "calibration_notes", "envelopes_on", "load_emg_model"]
 
 FloatArray = NDArray[np.float64]
 
@@ -152,6 +152,47 @@ def silent_channels(envelopes: ArrayLike, channels: Sequence[str]) -> tuple[list
               and pk < EMG_MIN_PEAK]
     top = float(peaks.max()) if peaks.size and np.isfinite(peaks.max()) else math.nan
     return silent, top
+
+
+EMG_SCALE_RATIO = 3.0
+"""A channel whose 95th percentile differs from the calibration window's by more than this
+factor (either way) is warned about: another normalisation (gain, MVC, unit) or another task."""
+
+
+def calibration_notes(model: EmgModel, leg_identity: Mapping[str, str], E: ArrayLike
+                      ) -> list[str]:
+    """Warnings for an EMG model used on another limb model than its calibration's (its
+    ``info["limb_model"]`` hashes against ``leg_identity``'s ``urdf_sha256`` and
+    ``muscle_set_sha256``) or on envelopes ``E`` (T, channels) scaled otherwise than its
+    calibration window's (each channel's 95th percentile against ``info["emg_p95"]``, by more
+    than :data:`EMG_SCALE_RATIO`). Models written before these were recorded: none."""
+    notes: list[str] = []
+    info = model.info or {}
+    lm = info.get("limb_model")
+    if isinstance(lm, Mapping) and any(lm.get(k) != leg_identity.get(k)
+                                       for k in ("urdf_sha256", "muscle_set_sha256")):
+        notes.append(f"warning: the EMG model was calibrated on another limb model "
+                     f"({lm.get('folder', '?')}) than this estimate's "
+                     f"({leg_identity.get('folder', '?')}): its gains and lengths are that "
+                     "model's; calibrate it on this one (limb emg calibrate --model ...)")
+    p95 = info.get("emg_p95")
+    if isinstance(p95, Mapping):
+        X = np.asarray(E, dtype=float)
+        off = []
+        for j, c in enumerate(model.channels):
+            ref = p95.get(c)
+            x = X[:, j][np.isfinite(X[:, j])] / model.emg_max[j]
+            if not ref or not x.size:
+                continue
+            r = float(np.percentile(x, 95)) / float(ref)
+            if not (1.0 / EMG_SCALE_RATIO <= r <= EMG_SCALE_RATIO):
+                off.append(f"{c} x{r:.3g}")
+        if off:
+            notes.append(f"warning: EMG channel{'s' if len(off) > 1 else ''} {', '.join(off)} "
+                         "against the calibration window (95th percentiles): another "
+                         "normalisation (gain, MVC, unit: mV for V?) or another task; the "
+                         "model's gains assume the calibration's scale")
+    return notes
 
 
 def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[str],

@@ -383,12 +383,15 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
             from limb.errors import InputError
 
             raise InputError("an EMG model needs the trial's EMG (--emg emg.sto)")
-        from limb.emgmodel import envelopes_on, silent_channels
+        from limb.emgmodel import calibration_notes, envelopes_on, silent_channels
 
         cols = emg_model.channel_columns(emg.labels)
         E, env_notes = envelopes_on(emg.time, emg.data[:, cols], emg_model.channels,
                                     prep.time, emg.source or "the EMG")
         emg_notes += env_notes
+        emg_notes += calibration_notes(emg_model, {
+            "folder": str(leg.description.folder), "urdf_sha256": leg.urdf_sha256,
+            "muscle_set_sha256": leg.muscle_set_sha256}, E)
 
         silent, top = silent_channels(E, emg_model.channels)
         if silent and len(silent) == len(emg_model.channels):

@@ -476,3 +476,30 @@ def test_a_calibration_window_that_cannot_fit_the_model_is_refused(walk, fault) 
                r"more in the calibration window: a flat, stuck or clipped channel")
     with pytest.raises(InputError, match=msg):
         trial_data(model, leg, replace(emg, data=data), kin, loads, window=window)
+
+
+def test_an_emg_model_says_when_its_limb_model_or_envelope_scale_is_not_its_calibrations(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """ux9: a model calibrated on subject01 ran on the default limb, and envelopes at 0.3x
+    the calibration's (mV for V), without a word."""
+    from dataclasses import replace
+
+    from limb.emgmodel import calibration_notes
+
+    leg, _, model, E, *_ = walk
+    me = {"folder": "default", "urdf_sha256": leg.urdf_sha256,
+          "muscle_set_sha256": leg.muscle_set_sha256}
+    p95 = {c: float(np.percentile(E[:, j], 95)) for j, c in enumerate(model.channels)}
+    m = replace(model, info={"limb_model": me, "emg_p95": p95})
+    assert calibration_notes(m, me, E) == []
+    assert calibration_notes(model, me, 0.01 * E) == []  # an older model: nothing recorded
+    other = replace(m, info={"limb_model": {**me, "folder": "s01", "urdf_sha256": "x"}})
+    assert calibration_notes(other, me, E) == [
+        "warning: the EMG model was calibrated on another limb model (s01) than this "
+        "estimate's (default): its gains and lengths are that model's; calibrate it on this "
+        "one (limb emg calibrate --model ...)"]
+    X = E.copy()
+    X[:, 1] *= 0.3
+    (note,) = calibration_notes(m, me, X)
+    assert note.startswith(f"warning: EMG channel {model.channels[1]} x0.3 against the "
+                           "calibration window (95th percentiles)")
+    assert calibration_notes(m, me, E * 2.0) == []  # within a factor 3: a faster walk

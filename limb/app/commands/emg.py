@@ -106,10 +106,17 @@ def _calibrate(args: argparse.Namespace) -> int:
     model.channel_columns(emg.labels)  # every channel present
     data = trial_data(model, leg, emg, kin, loads, window=args.window,
                       dof_weights=args.dof_weights)
+    import numpy as np
+
     res = calibrate(model, data, max_evaluations=args.evaluations, seed=args.seed,
                     kappa=args.prior_weight,
                     info={"emg": str(args.emg), "kinematics": str(args.kinematics),
-                          "window_s": list(args.window) if args.window else None})
+                          "window_s": list(args.window) if args.window else None,
+                          "limb_model": {"folder": str(leg.description.folder),
+                                         "urdf_sha256": leg.urdf_sha256,
+                                         "muscle_set_sha256": leg.muscle_set_sha256},
+                          "emg_p95": {c: float(np.percentile(data.envelope[:, j], 95))
+                                      for j, c in enumerate(model.channels)}})
     res.model.save(Path(args.output))
     print(f"limb emg calibrate: {len(model.channels)} channels -> {len(model.muscles)} muscle "
           f"lines, {data.time.size} samples, {res.evaluations} evaluations in "
