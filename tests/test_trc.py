@@ -105,3 +105,27 @@ def test_marker_and_require_messages() -> None:
     assert m.select(["B"]).names == ("B",)
     with pytest.raises(InputError, match="does not match"):
         MarkerData(("A",), [0.0, 1.0], np.zeros((2, 2, 3)), "m", 1.0)
+
+
+def test_a_marker_at_the_origin_is_missing_and_the_time_must_match_the_data_rate(tmp_path) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    # (0, 0, 0) is how exporters write a lost marker: it was read as a position at the lab's
+    # origin (IK angles up to 23 deg off, unflagged); a Time in ms was read as seconds
+    names = ["A", "B"]
+    t = np.arange(5) / 100.0
+    P = np.ones((5, 2, 3))
+    P[2, 1] = 0.0
+    p = tmp_path / "m.trc"
+    write_trc(p, names, t, P)
+    got = read_trc(p)
+    assert np.isnan(got.positions[2, 1]).all() and np.isfinite(got.positions[2, 0]).all()
+    assert np.isfinite(np.delete(got.positions, 2, axis=0)).all()
+    text = p.read_text().splitlines()
+    for i in range(5, len(text)):
+        f = text[i].split("\t")
+        if len(f) > 2:
+            f[1] = f"{float(f[1]) * 1000:g}"
+            text[i] = "\t".join(f)
+    p.write_text("\n".join(text) + "\n")
+    with pytest.raises(DataFileError, match=r"m\.trc: the Time column steps 10 s but DataRate = "
+                       r"100 Hz steps 0\.01 s: .*give the Time in seconds and DataRate in Hz$"):
+        read_trc(p)

@@ -11,7 +11,9 @@ Layout of a ``.trc`` file (tab-separated)::
     1  0.000000  617.2  1055.3  170.8 ...
 
 Positions are converted to metres by the ``Units`` field (``mm``, ``cm``, ``m``); missing entries
-(empty fields, ``nan``, or a row that stops early) become NaN.
+(empty fields, ``nan``, a row that stops early, or a marker at exactly (0, 0, 0): how many
+exporters write a marker they lost) become NaN. The Time column must step as ``DataRate`` says
+(within 10 %).
 """
 
 from __future__ import annotations
@@ -239,7 +241,15 @@ def read_trc(path: str | os.PathLike[str]) -> MarkerData:
         )
     time = np.array(times, dtype=np.float64)
     check_time(p, time, row_lines)
+    if rate > 0 and time.size > 1:
+        step = float(np.median(np.diff(time)))
+        if abs(step * rate - 1.0) > 0.1:
+            raise DataFileError(
+                f"{p}: the Time column steps {step:.6g} s but DataRate = {rate:g} Hz steps "
+                f"{1.0 / rate:.6g} s: a Time column in milliseconds or frame numbers, or a "
+                "wrong DataRate; give the Time in seconds and DataRate in Hz")
     pos = np.array(rows, dtype=np.float64).reshape(len(rows), n_markers, 3) * scale
+    pos[np.all(pos == 0.0, axis=2)] = np.nan  # (0, 0, 0): how exporters write a missing marker
     return MarkerData(tuple(names), time, pos, units, rate, str(p))
 
 
