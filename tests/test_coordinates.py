@@ -84,3 +84,24 @@ def test_round_trip_through_mot(tmp_path: Path) -> None:
     assert one.shape == (1, 6)
     with pytest.raises(InputError, match=r"got shape \(3,\)$"):
         coordinates_to_opensim(np.zeros(3))
+
+
+def test_a_knee_angle_of_the_other_sign_is_refused() -> None:
+    # knee_angle_r positive in flexion: most samples out of range under other reasons, 30
+    # left unflagged up to 218 N off (ux10 8); now the trial is refused, naming the sign
+    from limb.errors import DataFileError
+    from limb.io.coordinates import check_angle_units
+    from limb.io.storage import Storage
+
+    t = np.arange(100) / 100.0
+    knee = 60.0 * np.sin(np.pi * t) ** 2  # 0..60 deg, flexion positive
+    st = Storage("x", ("knee_angle_r",), t, knee[:, None], True, {}, source="ik.mot")
+    with pytest.raises(DataFileError, match=r"^ik\.mot: knee_angle_r is hyperextended beyond 10 "
+                       r"deg in \d+ % of the samples \(peak \+60 deg\): knee_angle_r is negative "
+                       r"in flexion \(OpenSim's sign\); negate the column"):
+        check_angle_units(st)
+    assert check_angle_units(Storage("x", ("knee_angle_r",), t, -knee[:, None], True, {})) is None
+    limb_sign = Storage("x", ("knee_flexion",), t, -np.radians(knee)[:, None], False, {})
+    with pytest.raises(DataFileError, match=r"knee_flexion is hyperextended .* positive in "
+                       "flexion"):
+        check_angle_units(limb_sign)

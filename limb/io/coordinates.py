@@ -108,7 +108,38 @@ def check_angle_units(st: Storage) -> str | None:
                 f"beyond +-{DEGREES_MIN:.2f} rad (a full turn): these look like degrees; set "
                 f"inDegrees=yes {_header(st)}, or pass --no-unit-check if they really are "
                 "radians")
-    return None
+    return check_knee_sign(st)
+
+
+KNEE_SIGN_DEG = 10.0
+"""A knee hyperextended beyond this [deg] in most of a trial's samples has the other sign
+convention (flexion positive in ``knee_angle_r``, or negative in limb's ``knee_flexion``)."""
+
+
+def check_knee_sign(st: Storage) -> None:
+    """Refuse a coordinates table whose knee angle has the other sign convention: OpenSim's
+    ``knee_angle_r``/``_l`` above +:data:`KNEE_SIGN_DEG` (limb's ``knee_flexion`` below minus
+    it), i.e. hyperextended, in more than half of the finite samples (part of
+    :func:`check_angle_units`; ``--no-unit-check`` skips it).
+
+    Raises
+    ------
+    DataFileError : naming the column, the share, its peak and the fix.
+    """
+    scale = 1.0 if st.in_degrees else 180.0 / math.pi
+    for col, sign, other in (("knee_angle_r", 1.0, "negative"), ("knee_angle_l", 1.0, "negative"),
+                             ("knee_flexion", -1.0, "positive")):
+        if col not in st.labels:
+            continue
+        x = st.column(col) * scale * sign
+        x = x[np.isfinite(x)]
+        if x.size and np.mean(x > KNEE_SIGN_DEG) > 0.5:
+            raise DataFileError(
+                f"{st.where}: {col} is hyperextended beyond {KNEE_SIGN_DEG:g} deg in "
+                f"{100 * np.mean(x > KNEE_SIGN_DEG):.0f} % of the samples (peak "
+                f"{sign * x.max():+.3g} deg): {col} is {other} in flexion (OpenSim's sign); "
+                "negate the column, or pass --no-unit-check if the knee really is "
+                "hyperextended")
 
 
 def coordinates_from_storage(
