@@ -183,8 +183,71 @@ def _cop_distance(F: FloatArray, P: FloatArray, H: FloatArray, T: FloatArray,
     return float(np.sum(d * f[ok]) / np.sum(f[ok]))
 
 
+WALK_STANCE_S = 0.45
+"""The shortest stance [s] :func:`gait_load_notes` judges as a walk's (walking stances last
+0.55-0.8 s; running's 0.2-0.3 s)."""
+WALK_STANCE_MAX_S = 1.5
+"""The longest (a longer loaded run is standing, a squat, a slow step: not judged)."""
+WALK_PEAK_BW = 1.8
+"""The largest plausible median of a walk's stance peaks of the vertical ground reaction
+[body weights] (walking gives 1.0-1.5)."""
+
+
+def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArray, bw: float,
+                    up: FloatArray) -> list[str]:
+    """Warnings for a walk's ground reaction on the right foot that no walk gives, judged on
+    its walking stances (loaded runs of :data:`WALK_STANCE_S` to :data:`WALK_STANCE_MAX_S`;
+    running and hopping stances are shorter, standing and squatting longer), along the foot's
+    heel-toe direction ``T - H`` (world positions (N, 3) [m] of ``calcn_r`` and ``toes_r``;
+    overground or on a treadmill):
+
+    - the fore-aft force pushing forward in early stance and back in late stance in most
+      stances (walking brakes, then propels: the force's sign along the walking direction is
+      reversed, a plate's or the file's x polarity);
+    - the stances' vertical peaks above :data:`WALK_PEAK_BW` body weights ``bw`` [N] (a
+      plate's gain, or another subject's mass).
+
+    ``F`` (N, 3) [N] the load at ``time``, ``up`` the vertical unit vector."""
+    notes: list[str] = []
+    if time.size < 10 or bw <= 0:
+        return notes
+    v = np.where(np.isfinite(F).all(axis=1), F @ up, 0.0)
+    on = v > 0.05 * bw
+    edges = np.diff(np.r_[0, on.astype(np.int8), 0])
+    runs = [(a, b) for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1),
+                                   strict=True)
+            if WALK_STANCE_S <= time[b - 1] - time[a] <= WALK_STANCE_MAX_S]
+    if not runs:
+        return notes
+    reversed_ = normal = 0
+    for a, b in runs:
+        d = np.nanmean(T[a:b] - H[a:b], axis=0)
+        d = d - (d @ up) * up
+        if not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-3:
+            continue
+        fa = F[a:b] @ (d / np.linalg.norm(d))
+        m = (b - a) // 2
+        i1, i2 = float(np.nansum(fa[:m])), float(np.nansum(fa[m:]))
+        if i1 > 0 > i2:
+            reversed_ += 1
+        elif i1 < 0 < i2:
+            normal += 1
+    if reversed_ >= 1 and reversed_ > 2 * normal:
+        notes.append(f"warning: the fore-aft ground force pushes forward in early stance and "
+                     f"back in late stance in {reversed_} of {len(runs)} walking stances: a "
+                     "walk brakes, then propels; its sign along the walking direction is "
+                     "probably reversed (negate the loads' x force, e.g. ground_force_vx, or "
+                     "check the plate's x channel)")
+    med = float(np.median([float(v[a:b].max()) / bw for a, b in runs]))
+    if med > WALK_PEAK_BW:
+        notes.append(f"warning: the vertical ground force peaks at {med:.2f} body weights "
+                     f"(median over {len(runs)} walking stances): walking gives 1.0-1.5; "
+                     "check the plates' gain (their scale) or the subject's mass (--mass)")
+    return notes
+
+
 def sync_note(time: FloatArray, Qf: FloatArray, fl: LimbModel, loads: FootLoads,
-              bw: float) -> str | None:
+              bw: float, heel_toe: tuple[FloatArray, FloatArray] | None = None) -> str | None:
     """A warning when a gait trial's loads look out of sync with its kinematics: under load
     the centre of pressure lies farther than :data:`SYNC_COP_DISTANCE` from the foot's
     heel-toe line on average, and the loads shifted in time (by up to 0.3 s, in steps of
@@ -196,7 +259,7 @@ def sync_note(time: FloatArray, Qf: FloatArray, fl: LimbModel, loads: FootLoads,
         return None
     up = -np.asarray(fl.gravity, float)
     up /= max(float(np.linalg.norm(up)), 1e-12)
-    H, T = _heel_toe(fl, Qf)
+    H, T = heel_toe if heel_toe is not None else _heel_toe(fl, Qf)
     rl = resample_loads(loads, time)
     d0 = _cop_distance(rl.force, rl.point, H, T, up, bw)
     if not d0 > SYNC_COP_DISTANCE:
@@ -815,9 +878,14 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         Qf = trial_coordinates(kinematics, fl.coordinates)
         if loads is not None:
             body_kg = mass if mass is not None else leg.body_mass
-            sync = sync_note(t, Qf, fl, loads, body_kg * GRAVITY) if body_kg else None
-            if sync:
-                notes.append(sync)
+            if body_kg and loads.body in ("", "calcn_r"):
+                ht = _heel_toe(fl, Qf)
+                sync = sync_note(t, Qf, fl, loads, body_kg * GRAVITY, ht)
+                if sync:
+                    notes.append(sync)
+                up = -np.asarray(fl.gravity, float)
+                up /= max(float(np.linalg.norm(up)), 1e-12)
+                notes += gait_load_notes(t, *ht, F, body_kg * GRAVITY, up)
         if dynamic:
             glitch, gnote = glitch_rows(t, Qf, cutoff_hz)
             if glitch.any():

@@ -148,3 +148,35 @@ def test_end_accelerations_of_a_real_walk_beat_odd_reflection(rate_hz):
                             np.abs(a[-edge:, rot] - full[i1 - edge:i1, rot]).max()))
     assert np.median(errs_new) < 0.75 * np.median(errs_odd), (errs_new, errs_odd)
     assert max(errs_new) < 0.6 * max(errs_odd)
+
+
+def test_a_walks_ground_force_that_no_walk_gives_is_warned_about() -> None:
+    """ux10: a reversed fore-aft shear raised the knee contact peak 51 % (106 of 121 samples
+    ok, no warning); plates at twice their gain doubled it. Stances of 0.6 s along +x."""
+    from limb.trial import gait_load_notes
+
+    t = np.arange(0, 3.0, 0.01)
+    bw = 700.0
+    F = np.zeros((t.size, 3))
+    for t0 in (0.2, 1.4):
+        s = (t >= t0) & (t < t0 + 0.6)
+        ph = (t[s] - t0) / 0.6
+        F[s, 1] = 1.1 * bw * np.sin(np.pi * ph)
+        F[s, 0] = -0.2 * bw * np.sin(2 * np.pi * ph)  # brakes, then propels
+    H = np.zeros((t.size, 3))
+    T = np.tile([0.2, 0.0, 0.0], (t.size, 1))
+    up = np.array([0.0, 1.0, 0.0])
+    assert gait_load_notes(t, H, T, F, bw, up) == []
+    rev = F * np.array([-1.0, 1.0, 1.0])
+    assert gait_load_notes(t, H, T, rev, bw, up) == [
+        "warning: the fore-aft ground force pushes forward in early stance and back in late "
+        "stance in 2 of 2 walking stances: a walk brakes, then propels; its sign along the "
+        "walking direction is probably reversed (negate the loads' x force, e.g. "
+        "ground_force_vx, or check the plate's x channel)"]
+    assert gait_load_notes(t, -H, -T, rev, bw, up) == []  # walking the other way: fine
+    (note,) = gait_load_notes(t, H, T, 2 * F, bw, up)
+    assert note.startswith("warning: the vertical ground force peaks at 2.20 body weights "
+                           "(median over 2 walking stances): walking gives 1.0-1.5")
+    long = F.copy()
+    long[:, 1] = 0.5 * bw  # one loaded run of 3 s (standing, a squat): not judged
+    assert gait_load_notes(t, H, T, long * np.array([-1.0, 1.0, 1.0]), bw, up) == []

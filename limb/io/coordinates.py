@@ -108,7 +108,8 @@ def check_angle_units(st: Storage) -> str | None:
                 f"beyond +-{DEGREES_MIN:.2f} rad (a full turn): these look like degrees; set "
                 f"inDegrees=yes {_header(st)}, or pass --no-unit-check if they really are "
                 "radians")
-    return check_knee_sign(st)
+    check_knee_sign(st)
+    return None
 
 
 KNEE_SIGN_DEG = 10.0
