@@ -1,5 +1,6 @@
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
@@ -60,3 +61,34 @@ def test_build_model_says_its_knee_fit_in_words(capsys, tmp_path):
         r"fitted to the knee's translations over 0-120 deg: RMS \d\.\d\d mm, max \d\.\d\d mm; "
         r"ACL \d\d\.\d mm, PCL \d\d\.\d mm\)", line), line
     assert LimbModel(out).n == 6
+
+
+def test_a_knee_fit_beyond_the_knee_or_a_four_bar_of_another_knee_is_refused(capsys, tmp_path):
+    """ux11: fit-knee --range 0:200 fitted extrapolated knee functions (ACL 45.5 mm against
+    24.6), build-model --fourbar took it, and the squat's knee contact came out 30 % low with
+    every sample ok."""
+    osim = "urdf/source/gait2392_thelen2003muscle.osim"
+    assert main(["fit-knee", "--range", "0:200", "-o", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert "--range 0:200: flexion 0..200 deg is outside the knee's range in" in err
+    assert "[-10, 120] deg" in err and not (tmp_path / "x.json").exists()
+    # a four-bar whose tibia path is off by 3 mm RMS: its links are another knee's
+    import numpy as np
+
+    from limb.fourbar import FourBar
+    from limb.osim import load_osim
+    from offline_tables.knee_fit import fit_fourbar
+    from offline_tables.model_build import knee_reference
+
+    th = np.radians(np.arange(0.0, 121.0))
+    ref = knee_reference(load_osim(osim), th)
+    bent = fit_fourbar(th, ref + np.column_stack([0.004 * np.sin(th), 0.0 * th])).fourbar
+    fb = tmp_path / "bent.json"
+    fb.write_text(json.dumps({"fourbar": bent.to_dict()}))
+    assert isinstance(bent, FourBar)
+    assert main(["build-model", "--osim", osim, "--fourbar", str(fb), "-o",
+                 str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err
+    assert re.search(r"its tibia path departs from .* by RMS \d\.\d\d mm \(max \d\.\d\d mm; "
+                     r"limit RMS 2 mm", err), err
+    assert not (tmp_path / "m").exists()
