@@ -105,7 +105,7 @@ def _oracle(t: np.ndarray, x: np.ndarray, level: float, release: float, hold: fl
 
 # --------------------------------------------------------------------------- property tests
 values = st.lists(st.floats(0.0, 200.0, allow_nan=False), min_size=1, max_size=60)
-steps = st.lists(st.floats(0.0005, 0.02), min_size=60, max_size=60)
+steps = st.lists(st.floats(0.00001, 0.02), min_size=60, max_size=60)
 
 
 @settings(max_examples=300, deadline=None)
@@ -157,7 +157,9 @@ def test_rate_limits_latch_on_the_rate_of_change(x, dts, hold, rate) -> None:
                   muscles=MUSCLES, coordinates=COORDS)
     levels, reasons = _run(mon, t, xa)
     r = np.full(t.size, np.nan)
-    r[1:] = np.abs(np.diff(xa)) / np.diff(t)
+    dt = np.diff(t)
+    # a step under half the profile's period (1 ms) is bunched delivery: the period is used
+    r[1:] = np.abs(np.diff(xa)) / np.where(dt >= 0.5e-3, dt, 1e-3)
     expect = _oracle(t[1:], r[1:], rate, rate, hold) if t.size > 1 else np.zeros(0, bool)
     assert not levels[0]
     assert np.array_equal(levels[1:] == 2, expect)
@@ -468,3 +470,20 @@ def test_the_hazard_table_names_tests_that_exist() -> None:
         for m in re.finditer(r"`(tests/[\w/]+\.py)?::(test_\w+)`", row):
             file = m.group(1) or file
             assert f"def {m.group(2)}(" in (root / file).read_text(), (file, m.group(2))
+
+
+def test_stamps_bunched_after_a_stall_do_not_raise_a_rate_alarm() -> None:
+    """ux11: an LSL replay stalled 5.7 ms, then delivered its samples 3.8 us apart; the live
+    monitor divided the load's change by those microseconds (470 BW/s against ~14) and stopped
+    372 of 5000 samples. A step under half the period now counts as the period."""
+    t = np.arange(60) * 1e-3
+    t[31:34] = t[30] + np.array([5e-5, 1e-4, 1.5e-4])  # the burst
+    x = 100.0 + 50.0 * t / t[-1]  # 50 N over the trial: ~840 N/s at most
+    mon = Monitor(PatientProfile((Limit("knee_contact_normal", "N", rate_stop=2000.0),),
+                                 hold_s=0.0, hysteresis=0.0), muscles=MUSCLES, coordinates=COORDS)
+    levels, reasons = _run(mon, t, x)
+    assert not levels.any() and not reasons.any()
+    fast = x.copy()
+    fast[40] += 10.0  # a real jump: 10 N in 1 ms, 10 kN/s
+    levels, reasons = _run(Monitor(mon.profile, muscles=MUSCLES, coordinates=COORDS), t, fast)
+    assert levels[40] == 2 and reasons[40] == ALARM_RATE
