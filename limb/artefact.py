@@ -411,6 +411,8 @@ def _read_json(raw: bytes) -> tuple[dict[str, Any], dict[str, Any]]:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise _Fail("corrupted", f"not valid JSON: {exc}") from None
+    if isinstance(doc, dict) and isinstance(doc.get("format"), str) and "header" not in doc:
+        raise _Fail("mismatch", f"is a {doc['format']!r} file, not a limb artefact")
     if not isinstance(doc, dict) or not isinstance(doc.get("header"), dict):
         raise _Fail("corrupted", "no 'header' object")
     if not isinstance(doc.get("arrays"), dict):

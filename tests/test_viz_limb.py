@@ -382,6 +382,41 @@ def test_cli_kinematics_and_forces_files(model: LimbModel, tmp_path: Path) -> No
     assert clips["/meshcat/limb_scene/fourbar/acl"]["fps"] == pytest.approx(100.0)
 
 
+def test_cli_forces_of_another_trial_or_model_are_said(model: LimbModel, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """ux11: forces of another trial were drawn on this one's time, and of another model with
+    its F_max, without a word (limb monitor refuses the second)."""
+    from limb.io.coordinates import write_coordinates_mot
+    from limb.io.storage import write_storage
+
+    Q = _sweep(model, [0.0, 20.0, 40.0, 60.0])
+    t = np.arange(4) * 0.01
+    write_coordinates_mot(tmp_path / "ik.mot", t, Q)
+    names = model.muscles.names
+    F = _extensor_activations(model, 4) * model.muscles.max_isometric_force[None, :]
+    forces = tmp_path / "forces.sto"
+    write_storage(forces, [f"{n}_force_N" for n in names], t, F, comments=(
+        "mode: quasi-static, fixed base; solver: dual; model: default limb; table: x",
+        "kinematics: other_walk_ik.mot"))
+    out = tmp_path / "v.html"
+    assert main(["view", "--kinematics", str(tmp_path / "ik.mot"), "--forces", str(forces),
+                 "--html", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert (f"limb view: warning: {forces} was estimated from other_walk_ik.mot (its header), "
+            f"not {tmp_path / 'ik.mot'}: the colours are another trial's") in err
+    other = tmp_path / "subject"
+    import shutil
+
+    from limb.model import default_model_dir
+
+    shutil.copytree(default_model_dir(), other)
+    assert main(["view", "--model", str(other), "--kinematics", str(tmp_path / "ik.mot"),
+                 "--forces", str(forces), "--html", str(out)]) == 2
+    assert "was estimated on the model default limb (its header), limb view reads F_max from" \
+        in capsys.readouterr().err
+
+
 def test_cli_loads_file_draws_the_arrow(model: LimbModel, tmp_path: Path) -> None:
     from limb.io.storage import write_storage
 

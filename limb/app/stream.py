@@ -72,6 +72,7 @@ from typing import TYPE_CHECKING, Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from limb.conventions import FLAGS_INFORMATIONAL
 from limb.errors import DataFileError, InputError
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -335,7 +336,8 @@ class StreamReport:
     tick_us : (samples,) the session's tick times [us] (stream).
     latency_s : (samples,) push time minus the input's time stamp [s] (stream).
     levels : (3,) samples at alarm level 0, 1, 2 (stream).
-    flagged : samples with estimator flags (stream).
+    flagged : samples with estimator flags other than the informational ones
+        (:data:`~limb.conventions.FLAGS_INFORMATIONAL`: ``bounds``) (stream).
     timestamps : (samples,) the time stamps pushed (replay) [s, LSL clock].
     """
 
@@ -545,7 +547,7 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
             ticks.append(r.time_us)
             lat.append(t_out - ts)
             report.levels[r.alarm_level] += 1
-            report.flagged += bool(st.flags)
+            report.flagged += bool(st.flags & ~FLAGS_INFORMATIONAL)
             report.samples += 1
             if samples and report.samples >= samples:
                 stopped = "samples"

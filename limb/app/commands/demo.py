@@ -14,7 +14,7 @@ def register(subparsers: Any) -> None:
         "demo", help="run the online loop, an ankle identification and the EMG fusion on the "
                      "bundled data and write a report folder",
         description="On the shipped limb: the online force loop on the bundled synthetic "
-                    "squat (QP and closed form, per-sample timings), a fast EMG Hill ankle "
+                    "squat (QP, dual and closed form, per-sample timings), a fast EMG Hill ankle "
                     "identification on walk36, the EMG-informed QP on walk36 at several "
                     "weights, the EMG-driven Hill model of walk36's nine channels calibrated "
                     "and used in the hybrid and assisted modes; writes forces (.sto), PNG "

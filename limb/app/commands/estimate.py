@@ -306,12 +306,14 @@ def _run(args: argparse.Namespace) -> int:
                          emg_weight=args.emg_weight, emg_band=args.emg_band,
                          tibial_slope=math.radians(args.tibial_slope))
     if args.strict:
-        bad = np.flatnonzero(res.batch.flags & ~(FLAGS_INFORMATIONAL | FLAGS["out_of_band"]))
+        strict_ok = FLAGS_INFORMATIONAL | FLAGS["out_of_band"]
+        bad = np.flatnonzero(res.batch.flags & ~strict_ok)
         if bad.size:
             i = int(bad[0])
             raise InputError(
                 f"--strict: {bad.size} of {res.time.shape[0]} samples are flagged, the first at "
-                f"t = {res.time[i]:.6g} s: {', '.join(describe_flags(int(res.batch.flags[i])))}"
+                f"t = {res.time[i]:.6g} s: "
+                f"{', '.join(describe_flags(int(res.batch.flags[i]) & ~strict_ok))}"
                 f" (all: {summarise_flags(res.batch.flags)}); drop --strict to write them "
                 "flagged")
     labels, data = res.columns()
@@ -325,6 +327,10 @@ def _run(args: argparse.Namespace) -> int:
     for n in (*res.notes, *load_notes):
         print(f"  {n}" if n.startswith("warning: ") else f"  note: {n}")
     print("  flags: " + summarise_flags(res.batch.flags))
+    if res.loads is not None:
+        print(f"  note: the _BW columns are in body weights of {res.loads.mass:.4g} kg ("
+              + ("--mass)" if args.mass is not None else
+                 "the model's body mass; give the subject's with --mass)"))
     n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
     if n_bad:
         why = (f"a foot force above {MAX_FOOT_FORCE:g} N or {MAX_FOOT_LOAD_BW:g} body weights, "

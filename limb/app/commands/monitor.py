@@ -168,7 +168,8 @@ def _estimate_line(comments: Sequence[str], key: str) -> str | None:
     return None
 
 
-def _check_model(comments: Sequence[str], model: str | None, forces: str) -> None:
+def _check_model(comments: Sequence[str], model: str | None, forces: str,
+                 reader: str = "the monitor") -> None:
     """The forces' model (their header's ``model:``) against the monitor's: ``F / F_max`` of
     another model's muscles is off by the ratio of their strengths (a soleus of twice the
     strength read at twice its share), so a mismatch is refused; a header without the line
@@ -184,10 +185,12 @@ def _check_model(comments: Sequence[str], model: str | None, forces: str) -> Non
     except OSError:
         return
     if t != mine:
-        raise InputError(f"{forces} was estimated on the model {theirs} (its header), the "
-                         f"monitor reads F_max from {model or 'the default limb'}: give --model "
-                         f"{theirs if theirs != 'default limb' else '(none)'} (F/F_max of "
-                         "another model's muscles is off by their strengths' ratio)")
+        raise InputError(f"{forces} was estimated on the model {theirs} (its header), "
+                         f"{reader} reads F_max from {model or 'the default limb'}: "
+                         + (f"give --model {theirs}" if theirs != "default limb" else
+                            "drop --model (the default limb)")
+                         + " (F/F_max of another model's muscles is off by their strengths' "
+                         "ratio)")
 
 
 def _mass_notes(mass: float | None, comments: Sequence[str]) -> list[str]:

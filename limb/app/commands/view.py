@@ -107,8 +107,24 @@ def _on_time(st: Any, values: np.ndarray, time: np.ndarray | None, what: str) ->
     return out
 
 
-def _activations(path: str, model: Any, time: np.ndarray | None) -> np.ndarray:
+def _activations(path: str, model: Any, time: np.ndarray | None, model_arg: str | None = None,
+                 kinematics: str | None = None) -> np.ndarray:
     st = _read(path, "--forces", "give the estimator's results file (<muscle>_force_N columns)")
+    from limb.app.commands.monitor import _check_model, _estimate_line
+
+    # forces of another model: F / F_max off by the strengths' ratio (refused, as the monitor)
+    _check_model(st.comments, model_arg, path, "limb view")
+    theirs = _estimate_line(st.comments, "kinematics: ")
+    if kinematics and theirs:
+        try:
+            same = (Path(theirs).resolve() == Path(kinematics).resolve()
+                    or Path(theirs).name == Path(kinematics).name)
+        except OSError:
+            same = True
+        if not same:
+            print(f"limb view: warning: {st.where} was estimated from {theirs} (its header), "
+                  f"not {kinematics}: the colours are another trial's, on this one's time",
+                  file=sys.stderr)
     names = model.muscles.names
     cols = [f"{n}_force_N" for n in names]
     found = [k for k, c in enumerate(cols) if st.has(c)]
@@ -168,7 +184,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         Q = limb_scene.knee_sweep(model, SWEEP_S, SWEEP_FPS)
         fps, what = SWEEP_FPS, f"a {SWEEP_S:g} s knee sweep 0 -> 90 -> 0 deg"
-    act = _activations(args.forces, model, time) if args.forces else None
+    act = (_activations(args.forces, model, time, args.model, args.kinematics)
+           if args.forces else None)
     force, point = _loads(args.loads, time) if args.loads else (None, None)
     opts: dict[str, Any] = dict(fps=fps, max_frames=args.max_frames,
                                 force_scale=args.force_scale, color_max=args.color_max)
