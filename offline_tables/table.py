@@ -846,6 +846,8 @@ class _Progress:
         self.t0 = time.perf_counter()
         self.next = 1
         self.lock = threading.Lock()
+        self.t_first: float | None = None
+        self.n_first = 0
 
     def __call__(self, done: int) -> None:
         if self.report is None or self.total == 0:
@@ -855,10 +857,18 @@ class _Progress:
             if tenth < self.next and done != self.total:
                 return
             self.next = tenth + 1
-            el = time.perf_counter() - self.t0
-            left = el * (self.total - done) / max(done, 1)
+            now = time.perf_counter()
+            el = now - self.t0
+            if self.t_first is None:
+                # the first grids also paid the workers' start-up (a first run: their
+                # kernels' compilation): the remaining time is estimated from the next ones
+                self.t_first, self.n_first = now, done
+                eta = ""
+            else:
+                rate = (done - self.n_first) / max(now - self.t_first, 1e-9)
+                eta = f", about {(self.total - done) / max(rate, 1e-9):.0f} s left"
             self.report(f"{self.what}: {100 * done // self.total:3d} % ({done}/{self.total} "
-                        f"grids), {el:.1f} s elapsed, about {left:.0f} s left")
+                        f"grids), {el:.1f} s elapsed{eta}")
 
 
 def _worker_env() -> dict[str, str]:

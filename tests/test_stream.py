@@ -228,3 +228,13 @@ def test_marker_input_is_solved_by_the_marker_ik(tmp_path) -> None:
         r = session.tick(s)
         assert np.allclose(got[i][:m], r.step.forces, rtol=1e-3, atol=0.5)
         assert np.allclose(got[i][m:m + 4], r.step.knee, rtol=1e-3, atol=0.5)
+
+
+def test_a_replay_without_loads_says_so() -> None:
+    """ux11: a replay without --external-loads played zero foot loads without the note
+    limb estimate prints."""
+    from limb.app.stream import read_replay
+
+    sq = Path(__file__).resolve().parents[1] / "limb" / "data" / "squat"
+    assert read_replay(sq / "squat_6kg_ik.mot").notes == ("no external load",)
+    assert read_replay(sq / "squat_6kg_ik.mot", sq / "squat_6kg_loads.mot").notes == ()

@@ -269,7 +269,10 @@ def test_progress_lines_reach_a_log(tmp_path):
     assert rc == 0, err.read_text()
     lines = [x for x in err.read_text().splitlines() if "% (" in x]
     assert len(lines) >= 5 and lines[-1].startswith("coefficient table: 100 % (")
-    assert all("s elapsed, about" in x for x in lines)
+    assert all("s elapsed" in x for x in lines)
+    # the first line's time includes the workers' start-up: no estimate from it; the others
+    # estimate from the rate since
+    assert "left" not in lines[0] and all("s elapsed, about" in x for x in lines[1:-1])
     assert "wrote" in out.read_text()
 
 

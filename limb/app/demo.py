@@ -183,7 +183,11 @@ class _LineProgress:
         self.update(0)
 
     def close(self) -> None:
-        pass
+        """A last line: the count reached and the time (the quarters' lines may stop short
+        of it when the loop updates in chunks)."""
+        print(f"limb demo: {self.desc}: done, {min(self.n, self.total)}/{self.total} "
+              f"{self.unit}s, {time.perf_counter() - self.t0:.1f} s", file=sys.stderr,
+              flush=True)
 
 
 def _bar(total: int, desc: str, unit: str) -> Any:

@@ -578,6 +578,7 @@ class ReplayTrial:
     data: FloatArray
     channels: tuple[tuple[str, str, str], ...]
     rate_hz: float
+    notes: tuple[str, ...] = ()
 
 
 def read_replay(kinematics: str | Path, loads: str | Path | None = None,
@@ -612,7 +613,9 @@ def read_replay(kinematics: str | Path, loads: str | Path | None = None,
     chans += [(lab, u, "Load") for lab, u in zip(LOAD_CHANNELS, _LOAD_UNITS, strict=True)]
     if emg:
         e = read_table(emg)
-        cols.append(np.column_stack([np.interp(t, e.time, e.column(c)) for c in e.labels]))
+        # (NaN beyond the EMG's span: the session flags those samples, as a trial's)
+        cols.append(np.column_stack([np.interp(t, e.time, e.column(c), left=np.nan,
+                                               right=np.nan) for c in e.labels]))
         chans += [(c, "", "EMG") for c in e.labels]
     data = np.hstack(cols)
     own = 1.0 / float(np.median(np.diff(t)))
@@ -622,7 +625,8 @@ def read_replay(kinematics: str | Path, loads: str | Path | None = None,
         grid = t[0] + np.arange(int(math.floor((t[-1] - t[0]) * rate_hz)) + 1) / rate_hz
         data = np.column_stack([np.interp(grid, t, data[:, j]) for j in range(data.shape[1])])
         t, own = grid, float(rate_hz)
-    return ReplayTrial(t, data, tuple(chans), own)
+    notes = tuple(n for n in prep.notes if n == "no external load" or n.startswith("warning"))
+    return ReplayTrial(t, data, tuple(chans), own, notes)
 
 
 def run_replay(trial: ReplayTrial, out_name: str, *, local: bool = False,

@@ -70,7 +70,7 @@ def warmup(model: LimbModel | None = None, table: Any | None = None, *,
         dt = time.perf_counter() - t0
         steps[name] = dt
         how = "compiled (first run; cached for the next ones)" if dt > FIRST_RUN_S \
-            else "loaded from the cache"
+            else "ready (loaded from the cache, or compiled by a step above)"
         report(f"limb warmup: {name}: {dt:.1f} s, {how}")
 
     step("closed-form tick and batch", lambda: Session(model, table).warmup())

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, Final
 
 from limb.errors import OptionError
@@ -101,3 +102,41 @@ def window_argument(text: str) -> tuple[float, float]:
         raise OptionError(f"window {text!r}: START and STOP must be finite with STOP > START "
                           "(seconds, e.g. 19:24)")
     return t0, t1
+
+
+def estimate_header_value(comments: Sequence[str], key: str) -> str | None:
+    """The value after ``key`` in the header line ``limb estimate`` writes (``mode: ...;
+    solver: ...; model: ...; table: ...``, or ``... m = 75.2 kg; ...``), or ``None``."""
+    for c in comments:
+        head, sep, rest = c.partition(key)
+        if sep and (not head or head.endswith((" ", "; "))):
+            return rest.split(";")[0].strip()
+    return None
+
+
+def check_forces_model(comments: Sequence[str], model: str | None, forces: str,
+                 reader: str = "the monitor") -> None:
+    """The forces' model (their header's ``model:``) against the monitor's: ``F / F_max`` of
+    another model's muscles is off by the ratio of their strengths (a soleus of twice the
+    strength read at twice its share), so a mismatch is refused; a header without the line
+    (another tool's forces) is not checked."""
+    from pathlib import Path
+
+    from limb.errors import InputError
+    from limb.model import default_model_dir
+
+    theirs = estimate_header_value(comments, "model: ")
+    if theirs is None:
+        return
+    try:
+        t = default_model_dir().resolve() if theirs == "default limb" else Path(theirs).resolve()
+        mine = Path(model).resolve() if model else default_model_dir().resolve()
+    except OSError:
+        return
+    if t != mine:
+        raise InputError(f"{forces} was estimated on the model {theirs} (its header), "
+                         f"{reader} reads F_max from {model or 'the default limb'}: "
+                         + (f"give --model {theirs}" if theirs != "default limb" else
+                            "drop --model (the default limb)")
+                         + " (F/F_max of another model's muscles is off by their strengths' "
+                         "ratio)")

@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from limb.app.commands.args import check_forces_model, estimate_header_value
 from limb.errors import DataFileError, InputError, UnknownNameError
 
 
@@ -74,7 +75,7 @@ def _run(args: argparse.Namespace) -> int:
     table = read_table(args.forces)
     if table.n_rows == 0:
         raise DataFileError(f"{args.forces}: no data rows")
-    _check_model(table.comments, args.model, args.forces)
+    check_forces_model(table.comments, args.model, args.forces)
     model = LimbModel(args.model)
     try:
         monitor = Monitor(profile, muscles=model.muscles.names, coordinates=model.coordinates)
@@ -158,48 +159,13 @@ def _in_profile(exc: UnknownNameError, profile: Any, path: str) -> UnknownNameEr
     return UnknownNameError(exc.kind, exc.name, exc.valid, message=f"{path}: {at}{exc}{hint}")
 
 
-def _estimate_line(comments: Sequence[str], key: str) -> str | None:
-    """The value after ``key`` in the header line ``limb estimate`` writes (``mode: ...;
-    solver: ...; model: ...; table: ...``, or ``... m = 75.2 kg; ...``), or ``None``."""
-    for c in comments:
-        head, sep, rest = c.partition(key)
-        if sep and (not head or head.endswith((" ", "; "))):
-            return rest.split(";")[0].strip()
-    return None
-
-
-def _check_model(comments: Sequence[str], model: str | None, forces: str,
-                 reader: str = "the monitor") -> None:
-    """The forces' model (their header's ``model:``) against the monitor's: ``F / F_max`` of
-    another model's muscles is off by the ratio of their strengths (a soleus of twice the
-    strength read at twice its share), so a mismatch is refused; a header without the line
-    (another tool's forces) is not checked."""
-    from limb.model import default_model_dir
-
-    theirs = _estimate_line(comments, "model: ")
-    if theirs is None:
-        return
-    try:
-        t = default_model_dir().resolve() if theirs == "default limb" else Path(theirs).resolve()
-        mine = Path(model).resolve() if model else default_model_dir().resolve()
-    except OSError:
-        return
-    if t != mine:
-        raise InputError(f"{forces} was estimated on the model {theirs} (its header), "
-                         f"{reader} reads F_max from {model or 'the default limb'}: "
-                         + (f"give --model {theirs}" if theirs != "default limb" else
-                            "drop --model (the default limb)")
-                         + " (F/F_max of another model's muscles is off by their strengths' "
-                         "ratio)")
-
-
 def _mass_notes(mass: float | None, comments: Sequence[str]) -> list[str]:
     """The body weight the profile's BW limits use, and a warning when the forces' own
     ``knee_contact_normal_BW`` used another mass."""
     if mass is None:
         return []
     out = [f"note: BW limits use the profile's body_mass_kg, {mass:g} kg"]
-    theirs = _estimate_line([c for c in comments if c.startswith("knee_contact_normal_BW")],
+    theirs = estimate_header_value([c for c in comments if c.startswith("knee_contact_normal_BW")],
                             "m = ")
     if theirs is not None and theirs.endswith(" kg"):
         try:

@@ -138,6 +138,9 @@ def _run(args: argparse.Namespace) -> int:
         trial = stream.read_replay(args.replay, args.external_loads, args.emg,
                                    rate_hz=args.rate, loads_xml=args.loads_xml,
                                    model_dir=args.model)
+        for n in trial.notes:
+            print(f"  {n}" if n.startswith("warning") else
+                  f"  note: {n} (the foot load channels are zero)", flush=True)
         rep = stream.run_replay(trial, args.out, local=args.local, wait_s=args.wait,
                                 samples=args.samples, repeat=args.repeat)
         print(f"limb stream --replay: pushed {rep.samples} samples ({rep.stopped})",

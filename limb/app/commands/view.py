@@ -110,11 +110,11 @@ def _on_time(st: Any, values: np.ndarray, time: np.ndarray | None, what: str) ->
 def _activations(path: str, model: Any, time: np.ndarray | None, model_arg: str | None = None,
                  kinematics: str | None = None) -> np.ndarray:
     st = _read(path, "--forces", "give the estimator's results file (<muscle>_force_N columns)")
-    from limb.app.commands.monitor import _check_model, _estimate_line
+    from limb.app.commands.args import check_forces_model, estimate_header_value
 
     # forces of another model: F / F_max off by the strengths' ratio (refused, as the monitor)
-    _check_model(st.comments, model_arg, path, "limb view")
-    theirs = _estimate_line(st.comments, "kinematics: ")
+    check_forces_model(st.comments, model_arg, path, "limb view")
+    theirs = estimate_header_value(st.comments, "kinematics: ")
     if kinematics and theirs:
         try:
             same = (Path(theirs).resolve() == Path(kinematics).resolve()
