@@ -195,8 +195,15 @@ def calibration_notes(model: EmgModel, leg_identity: Mapping[str, str], E: Array
     return notes
 
 
+EMG_RAW_CHANGE = 0.2
+"""An envelope channel whose median sample-to-sample change exceeds this share of its range
+(5th-95th percentile) per 10 ms (``x fs / 100 Hz``) is raw EMG, not an envelope: walk36's
+low-passed envelopes change 0.8-2.6 % per 10 ms, rectified unfiltered EMG at 1 kHz 41-170 %."""
+
+
 def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[str],
-                 time: ArrayLike, source: str = "the EMG") -> tuple[FloatArray, list[str]]:
+                 time: ArrayLike, source: str = "the EMG"
+                 ) -> tuple[FloatArray, list[str], list[str]]:
     """The envelopes ``emg_data`` (N, channels) at ``emg_time`` (N,) [s] interpolated
     linearly onto ``time`` (T,) [s] (NaN outside the EMG), after checking the EMG's time
     base, and the warnings its values earn.
@@ -211,7 +218,9 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
     (percent, or too small an MVC); a channel mostly negative (raw, unrectified EMG); a
     channel holding one value for :data:`~limb.conventions.EMG_FROZEN_S` or longer (a frozen
     stream, a dropout to zeros, clipping). The samples these reach are flagged by the
-    estimate (:meth:`EmgModel.flagged_activations`)."""
+    estimate (:meth:`EmgModel.flagged_activations`). The third value: the channels that look
+    raw (:data:`EMG_RAW_CHANGE`: rectify and low-pass them first), warned about too; a trial
+    flags every sample for them."""
     from limb.conventions import (
         EMG_FROZEN_S,
         EMG_NEGATIVE_TOLERANCE,
@@ -245,7 +254,8 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
         notes.append(f"warning: {source} ({te[0]:.6g}-{te[-1]:.6g} s) covers "
                      f"{100 * cover.mean():.0f} % of the kinematics ({t[0]:.6g}-{t[-1]:.6g} s): "
                      "the other samples have no EMG (flagged emg); check the two files' clocks")
-    sat, neg, frozen = [], [], []
+    sat, neg, frozen, raw = [], [], [], []
+    fs = 1.0 / float(np.median(np.diff(te))) if te.size > 1 else 0.0
     n_fz = max(5, int(math.ceil(EMG_FROZEN_S / float(np.median(np.diff(te))) - 1e-9))) \
         if te.size > 1 and np.median(np.diff(te)) > 0 else 5
     for j, c in enumerate(channels):
@@ -264,6 +274,11 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
             best = max(best, run)
         if best >= n_fz:
             frozen.append(f"{c} ({best} samples)")
+        span = float(np.percentile(f, 95) - np.percentile(f, 5))
+        if f.size > 10 and span > 0 and fs > 0:
+            change = float(np.median(np.abs(np.diff(f)))) / span * fs / 100.0
+            if change > EMG_RAW_CHANGE:
+                raw.append(c)
     if sat:
         notes.append(f"warning: EMG channel{'s' if len(sat) > 1 else ''} {', '.join(sat)} "
                      f"above 1 in over {100 * EMG_SATURATED_SHARE:g} % of the samples: the "
@@ -278,7 +293,13 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
                      f"{', '.join(frozen)} hold{'' if len(frozen) > 1 else 's'} one value for "
                      f"{EMG_FROZEN_S:g} s or longer: a frozen stream, a dropout written as "
                      "zeros, a stuck or clipped channel; those samples are flagged emg")
-    return E, notes
+    if raw:
+        notes.append(f"warning: EMG channel{'s' if len(raw) > 1 else ''} {', '.join(raw)} "
+                     f"look{'' if len(raw) > 1 else 's'} raw, not an envelope (from one sample "
+                     f"to the next {'they change' if len(raw) > 1 else 'it changes'} by over "
+                     f"{100 * EMG_RAW_CHANGE:g} % of the range per 10 ms): rectify and "
+                     "low-pass the EMG first (e.g. 6 Hz); every sample is flagged emg")
+    return E, notes, raw
 
 
 @dataclass(frozen=True)

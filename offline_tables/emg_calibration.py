@@ -352,8 +352,13 @@ def trial_data(model: EmgModel, leg: LimbModel, emg: object, kinematics: object,
 
     st = emg
     cols = model.channel_columns(st.labels)  # type: ignore[attr-defined]
-    E, _ = envelopes_on(st.time, st.data[:, cols], model.channels, prep.time,  # type: ignore[attr-defined]
-                        getattr(st, "source", "") or "the EMG")
+    E, _, raw = envelopes_on(st.time, st.data[:, cols], model.channels,  # type: ignore[attr-defined]
+                             prep.time, getattr(st, "source", "") or "the EMG")
+    if raw:
+        raise InputError(f"EMG channel{'s' if len(raw) > 1 else ''} {', '.join(raw)} look "
+                         "raw, not an envelope (sample-to-sample changes over "
+                         "20 % of the range per 10 ms): rectify and low-pass the EMG first "
+                         "(e.g. 6 Hz), then calibrate")
     keep = np.ones(prep.time.size, dtype=bool)
     if window is not None:
         a, b = window

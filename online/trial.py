@@ -386,9 +386,10 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
         from limb.emgmodel import calibration_notes, envelopes_on, silent_channels
 
         cols = emg_model.channel_columns(emg.labels)
-        E, env_notes = envelopes_on(emg.time, emg.data[:, cols], emg_model.channels,
-                                    prep.time, emg.source or "the EMG")
+        E, env_notes, raw = envelopes_on(emg.time, emg.data[:, cols], emg_model.channels,
+                                         prep.time, emg.source or "the EMG")
         emg_notes += env_notes
+        emg_silent = bool(raw)  # (raw EMG: every target is noise, every sample flagged)
         emg_notes += calibration_notes(emg_model, {
             "folder": str(leg.description.folder), "urdf_sha256": leg.urdf_sha256,
             "muscle_set_sha256": leg.muscle_set_sha256}, E)

@@ -434,8 +434,8 @@ def test_envelopes_on_the_kinematics_refuse_a_wrong_clock_and_warn_of_dead_chann
     _, prep, model, _, emg, *_ = walk
     cols = model.channel_columns(emg.labels)
     D = emg.data[:, cols]
-    E, notes = envelopes_on(emg.time, D, model.channels, prep.time, "emg.sto")
-    assert notes == [] and np.isfinite(E).all()
+    E, notes, raw = envelopes_on(emg.time, D, model.channels, prep.time, "emg.sto")
+    assert notes == [] and raw == [] and np.isfinite(E).all()
     with pytest.raises(InputError, match=r"^emg\.sto is sampled every 10 s \(0\.1 Hz\): "
                        r"envelopes come at 20 Hz or more; .*give it in seconds$"):
         envelopes_on(emg.time * 1000.0, D, model.channels, prep.time, "emg.sto")
@@ -446,13 +446,22 @@ def test_envelopes_on_the_kinematics_refuse_a_wrong_clock_and_warn_of_dead_chann
     X[:, 0] *= 100.0  # percent
     i = np.flatnonzero((emg.time > 20.0) & (emg.time < 21.0))
     X[i, 2] = 0.0  # a dropout
-    _, notes = envelopes_on(emg.time, X, model.channels, prep.time, "emg.sto")
+    _, notes, _ = envelopes_on(emg.time, X, model.channels, prep.time, "emg.sto")
     assert len(notes) == 2
     assert notes[0].startswith(f"warning: EMG channel {model.channels[0]} (") and \
         "above 1 in over 5 % of the samples" in notes[0] and "percent? divide by 100" in notes[0]
     assert notes[1] == (f"warning: EMG channel {model.channels[2]} ({i.size} samples) holds one "
                         "value for 0.1 s or longer: a frozen stream, a dropout written as "
                         "zeros, a stuck or clipped channel; those samples are flagged emg")
+    # raw, rectified EMG at 1 kHz (an envelope times noise): not an envelope
+    t1k = np.arange(emg.time[0], emg.time[-1], 1e-3)
+    R = np.abs(np.random.default_rng(0).standard_normal((t1k.size, 1))) * np.interp(
+        t1k, emg.time, D[:, 1])[:, None]
+    _, notes, raw = envelopes_on(t1k, np.hstack([np.column_stack(
+        [np.interp(t1k, emg.time, D[:, 0])]), R]), model.channels[:2], prep.time, "emg.sto")
+    assert raw == [model.channels[1]]
+    assert notes[-1].startswith(f"warning: EMG channel {model.channels[1]} looks raw, not an "
+                                "envelope") and notes[-1].endswith("every sample is flagged emg")
 
 
 @pytest.mark.parametrize("fault", ["short", "percent", "flat"])
