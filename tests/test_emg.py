@@ -4,6 +4,8 @@ assisted modes in the compiled tick, the batch and the Session (:mod:`online.emg
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from conftest import FIXTURES
@@ -190,6 +192,14 @@ def test_cli_calibrate_then_estimate(tmp_path, capsys) -> None:  # type: ignore[
                  "-o", str(out)]) == 0
     text = capsys.readouterr().out
     assert "ankle_dorsiflexion: RMSE" in text and "12 muscle lines" in text
+    # the fit judged outside its window too (ux9: a 0.2 s window printed a better fit than a
+    # good one and predicted the rest at 28-33 N m)
+    assert re.search(r"ankle_dorsiflexion: RMSE \d+\.\d N m \(uncalibrated \d+\.\d; held out "
+                     r"\d+\.\d\)", text), text
+    assert "held out: the trial's 21-51 s outside the window, open loop" in text
+    info = load_emg_model(out).info or {}
+    assert set(info["emg_p95"]) == set(load_emg_model(out).channels)
+    assert info["limb_model"]["urdf_sha256"] == LimbModel().urdf_sha256
     kin = tmp_path / "k.sto"
     from limb.io.storage import write_storage
 

@@ -124,10 +124,50 @@ def _calibrate(args: argparse.Namespace) -> int:
     print(f"  inputs: {data.time.size} samples used, {data.dropped} dropped (a non-finite "
           f"EMG, coordinate or torque), {data.substituted} with an envelope saturated at 1 or "
           "clipped at 0")
+    held = _held_out(res.model, leg, emg, kin, loads, args.window, args.dof_weights)
     for n in data.coordinates:
-        print(f"  {n}: RMSE {res.rmse[n]:.1f} N m (uncalibrated {res.rmse_start[n]:.1f})")
+        extra = "" if held is None else f"; held out {held[1][n]:.1f}"
+        print(f"  {n}: RMSE {res.rmse[n]:.1f} N m (uncalibrated {res.rmse_start[n]:.1f}"
+              f"{extra})")
+    if held is not None:
+        a, b = held[0]
+        print(f"  held out: the trial's {a:g}-{b:g} s outside the window, open loop (EMG -> "
+              "torques)")
+        worse = [n for n in data.coordinates if held[1][n] > 2.0 * max(res.rmse[n], 1.0)]
+        if worse:
+            print(f"  warning: held out, the RMSE of {', '.join(worse)} is over twice the "
+                  "window's: the fit does not generalise (a window too short or unlike the "
+                  "trial; raise --prior-weight, or widen the window)")
     print(f"wrote {args.output}")
     return 0
+
+
+def _held_out(model: Any, leg: Any, emg: Any, kin: Any, loads: Any,
+              window: tuple[float, float] | None, dof_weights: Any
+              ) -> tuple[tuple[float, float], dict[str, float]] | None:
+    """The open-loop torque RMSE [N m] of the calibrated ``model`` on the longer part of the
+    trial outside ``window`` (at least 1 s, at most 30 s), or ``None`` (no window, too short a
+    rest, or data there it cannot use)."""
+    import numpy as np
+
+    from limb.errors import LimbError
+    from offline_tables.emg_calibration import predict_torques, trial_data
+
+    if window is None:
+        return None
+    t0, t1 = float(kin.time[0]), float(kin.time[-1])
+    a, b = window
+    parts = [(b, min(t1, b + 30.0)), (max(t0, a - 30.0), a)]
+    span = max(parts, key=lambda p: p[1] - p[0])
+    if span[1] - span[0] < 1.0:
+        return None
+    try:
+        d = trial_data(model, leg, emg, kin, loads, window=span, dof_weights=dof_weights)
+    except LimbError:
+        return None
+    tau = predict_torques(model, d)
+    return span, {n: float(np.sqrt(np.mean((tau[:, j] - d.torques[:, j]) ** 2)))
+                  for j, n in enumerate(d.coordinates)}
 
 
 def _from_ankle(args: argparse.Namespace) -> int:
