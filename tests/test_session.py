@@ -416,3 +416,16 @@ def test_online_monitor_is_the_safety_monitor() -> None:
     assert type(mon).__module__ == "online.monitor"
     assert isinstance(mon, online.TickMonitor) and online.load_profile is not None
     assert example_profile().flag_action("bounds") == "ignore"
+
+
+def test_warmup_says_it_is_compiling_while_a_step_runs(monkeypatch) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """ux11: the first demo printed nothing for 245 s while it compiled (its log showed one
+    line). A step now prints a line every HEARTBEAT_S while it runs."""
+    import limb.app.warmup as wu
+
+    monkeypatch.setattr(wu, "HEARTBEAT_S", 0.01)
+    lines: list[str] = []
+    rep = wu.warmup(report=lines.append)
+    assert any(x.startswith("limb warmup: closed-form tick and batch: compiling, ") for x in lines)
+    assert lines[-1] == f"limb warmup: done in {rep.seconds:.1f} s"
+    assert set(rep.steps) >= {"closed-form tick and batch", "dual QP tick and batch"}

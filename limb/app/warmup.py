@@ -8,6 +8,7 @@ times reported are measured, and say which it was.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,6 +22,8 @@ Report = Callable[[str], None]
 
 FIRST_RUN_S = 3.0
 """A step slower than this [s] compiled its kernels (a load from the cache takes ~1 s)."""
+HEARTBEAT_S = 30.0
+"""While a step runs longer, a line every this many seconds says it is still compiling."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +69,20 @@ def warmup(model: LimbModel | None = None, table: Any | None = None, *,
 
     def step(name: str, fn: Callable[[], object]) -> None:
         t0 = time.perf_counter()
-        fn()
+        done = threading.Event()
+
+        def beat() -> None:  # a line every HEARTBEAT_S while a step compiles (for a log)
+            while not done.wait(HEARTBEAT_S):
+                report(f"limb warmup: {name}: compiling, {time.perf_counter() - t0:.0f} s so "
+                       "far")
+
+        th = threading.Thread(target=beat, daemon=True)
+        th.start()
+        try:
+            fn()
+        finally:
+            done.set()
+            th.join()
         dt = time.perf_counter() - t0
         steps[name] = dt
         how = "compiled (first run; cached for the next ones)" if dt > FIRST_RUN_S \
