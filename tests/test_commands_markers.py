@@ -130,3 +130,23 @@ def test_a_scaled_subjects_table_breakpoints_include_its_spline_knots(subject):
     got, want = breakpoints(sub)[k], breakpoints(base)[k]
     assert len(got) == len(want) >= 20
     assert np.allclose(got, want, atol=1e-12)
+
+
+def test_ik_warns_of_frames_with_a_glitched_marker(subject, tmp_path, capsys):
+    """A marker 0.3 m off in 10 frames (a mislabelled marker) gave angles written as good
+    (ux10 5: knee off by up to 23 deg with one IK message about scaling)."""
+    from limb.io.trc import write_trc
+
+    d = read_trc(S01 / "subject01_walk1.trc")
+    P = d.positions.copy()
+    P[40:50, d.names.index("R.Heel")] += [0.3, 0.0, 0.0]
+    write_trc(tmp_path / "g.trc", d.names, d.time, P)
+    capsys.readouterr()
+    assert main(["ik", "--model", str(subject), "--markers", str(tmp_path / "g.trc"),
+                 "--allow-missing", "-o", str(tmp_path / "g.mot")]) == 0
+    out = capsys.readouterr().out
+    assert ("warning: 10 frames have a marker 50 mm or more off the model, over 3 times the "
+            "trial's median worst") in out and f"the first at t = {d.time[40]:.6g} s" in out
+    assert main(["ik", "--model", str(subject), "--markers", str(S01 / "subject01_walk1.trc"),
+                 "--allow-missing", "-o", str(tmp_path / "ok.mot")]) == 0
+    assert "frames have a marker" not in capsys.readouterr().out

@@ -196,11 +196,27 @@ def _ik(args: argparse.Namespace) -> int:
     if up > 25.0:
         print(f"WARNING: the pelvis's up axis is {up:.0f} deg from Y (median): is the lab's "
               "vertical OpenSim's Y? (limb estimate applies gravity along -Y; --lab-axes)")
+    worst = np.nanmax(np.where(np.isfinite(me), me, -np.inf), axis=1) if me.size else me
+    worst = np.where(np.isfinite(worst), worst, np.nan)
+    if np.isfinite(worst).any():
+        med = float(np.nanmedian(worst))
+        bad = np.flatnonzero(worst > max(BAD_FRAME_M, 3.0 * med))
+        if bad.size:
+            print(f"warning: {bad.size} frames have a marker {BAD_FRAME_M * 1e3:.0f} mm or more "
+                  f"off the model, over 3 times the trial's median worst ({med * 1e3:.0f} mm), "
+                  f"the first at t = {res.time[bad[0]]:.6g} s: a mislabelled or glitched "
+                  "marker there; those frames' angles are suspect (check the markers; leave "
+                  "the frames out with --time-range)")
     if rms > 20.0:
         print(f"warning: marker errors of {rms:.0f} mm RMS mean the model does not fit this "
               "subject: scale it first (limb scale --static ...) and give --model subject/")
     print(f"written {args.output} (OpenSim names and signs, degrees)")
     return 0
+
+
+BAD_FRAME_M = 0.05
+"""A frame whose worst marker lies this far [m] off the model (and over 3 times the trial's
+median worst) is warned about by ``limb ik``."""
 
 
 def _template(args: argparse.Namespace) -> int:
