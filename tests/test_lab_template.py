@@ -4,6 +4,7 @@ held coordinates, measurements through landmarks or an OpenSim Scale setup, the 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -351,3 +352,19 @@ def test_a_body_map_refuses_unknown_bodies_and_locations_in_mm(tmp_path, entry, 
     with pytest.raises(ModelFileError) as exc:
         read_body_map(f)
     assert str(exc.value).startswith(f"{f}: {words}")
+
+
+def test_markers_occluded_in_the_frames_chosen_are_not_called_absent(capsys) -> None:
+    """ux11: 'none of the body map's markers ... is present in the trial' when all 17 were in
+    the file, occluded in the frames of --time-range."""
+    from limb.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    rc = main(["markers", "template", "--static",
+               str(root / "tests" / "fixtures" / "opensim_c3d" / "test_walking.c3d"), "--bodies",
+               str(root / "examples" / "lab" / "opensim_c3d_bodies.json"), "--time-range", "0",
+               "0.05", "-o", "m.json"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "the body map's markers on the limb's bodies are in the file but never seen" in err
+    assert "choose frames where they are seen (--time-range)" in err

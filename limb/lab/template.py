@@ -126,6 +126,12 @@ def marker_set_template(static: MarkerData, body_map: BodyMap, *,
         left_out.append("never present in the time range: " + ", ".join(never))
     roles = [(n, r) for n, r in roles if n in Y]
     if not roles:
+        if never:
+            raise InputError(
+                f"{static.where}: the body map's markers on the limb's bodies are in the file "
+                f"but never seen (occluded or gap-filled as NaN) in the frames selected "
+                f"({', '.join(never[:6])}{', ...' if len(never) > 6 else ''}): choose frames "
+                "where they are seen (--time-range), or the whole trial")
         raise InputError(f"{static.where}: none of the body map's markers on the limb's bodies "
                          f"({', '.join(LIMB_BODIES)}) is present in the trial")
     q0 = mdl.neutral()
