@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import ezc3d
@@ -150,3 +151,14 @@ def test_ik_warns_of_frames_with_a_glitched_marker(subject, tmp_path, capsys):
     assert main(["ik", "--model", str(subject), "--markers", str(S01 / "subject01_walk1.trc"),
                  "--allow-missing", "-o", str(tmp_path / "ok.mot")]) == 0
     assert "frames have a marker" not in capsys.readouterr().out
+
+
+def test_scale_says_the_body_mass_it_wrote(tmp_path, capsys):
+    """ux11: without --mass the subject's body mass (79.9 kg for subject01's 72.6) was only
+    in the files; it sets every _BW column downstream."""
+    rc = main(["scale", "--model", "default", "--static", str(S01 / "subject01_static.trc"),
+               "--time-range", "1", "2", "-o", str(tmp_path / "s")])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^body mass \d+\.?\d* kg \(the generic model's masses scaled by the "
+                     r"segments' sizes; give the subject's with --mass", out, re.M), out

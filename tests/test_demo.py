@@ -122,8 +122,13 @@ def test_squat_forces_file_has_the_estimate_columns(quick_run):
     st = read_storage(out / "squat_forces.sto")
     assert st.n_rows == 1001
     for c in ("vas_int_r_force_N", "knee_contact_normal_N", "acl_force_N", "pcl_force_N",
-              "tau_knee_flexion_Nm", "residual_knee_flexion_Nm", "flags"):
+              "tau_knee_flexion_Nm", "residual_knee_flexion_Nm", "flags",
+              "knee_contact_normal_BW", "knee_resultant_angle_deg"):
         assert st.has(c), c
+    # (the squat's subject is 60 kg: the _BW column is the contact over 60 g)
+    np.testing.assert_allclose(st.column("knee_contact_normal_BW"),
+                               st.column("knee_contact_normal_N") / (60.0 * 9.80665),
+                               rtol=1e-9, equal_nan=True)
     assert np.nanmax(st.column("vas_int_r_force_N")) > 0
     assert np.nanmax(np.abs(st.column("residual_knee_flexion_Nm"))) < 1e-4
 

@@ -35,7 +35,8 @@ On the shipped generic limb (6 coordinates, 43 gait2392 muscles) it
    with physiology, as ``limb estimate --emg``): knee contact in body weights, the distance
    of the driven muscles' activations to their EMG's, the joint residual;
 5. **report folder** (default ``./limb-demo/``): ``squat_forces.sto`` (the ``limb estimate``
-   columns), PNG plots, ``fusion_effect.csv``, ``emg_model.json`` (step 4's calibrated
+   columns of the ProxSuite run, body weights of the squat's 60 kg), PNG plots,
+   ``fusion_effect.csv``, ``emg_model.json`` (step 4's calibrated
    model, for ``limb estimate --emg-model``), ``limb_squat.html`` (Meshcat, muscles coloured
    by activation F/F_max), ``limb_squat.png`` (headless Chromium, if found),
    ``summary.json`` and ``summary.txt``.
@@ -517,16 +518,25 @@ def _id_check(model: Any, ids: Any, t: FloatArray, keep: NDArray[np.bool_],
 
 
 # ---------------------------------------------------------------------------------- outputs
+SQUAT_MASS_KG = 60.0
+"""The bundled synthetic squat's subject mass [kg] (:func:`limb.squat.synthetic_squat`)."""
+
+
 def _write_squat_sto(path: Path, model: Any, sq: dict[str, Any], table_info: dict[str, Any]
                      ) -> None:
     from limb.io.storage import write_storage
+    from online.knee import knee_loads
     from online.trial import TrialResult
 
-    res = TrialResult(sq["time"], sq["qp"]["batch"], model.coordinates, None,
+    batch = sq["qp"]["batch"]
+    # the synthetic squat's subject: 60 kg (limb.squat), as limb estimate --mass 60
+    kl = knee_loads(model.fourbar, sq["Q"][:, model.knee_index], batch.knee, SQUAT_MASS_KG)
+    res = TrialResult(sq["time"], batch, model.coordinates, None,
                       ("loads on calcn_r: ground_force_v*/p*, ground_torque_*",
                        f"loads: {sq['files'][1]}"),
                       "quasi-static, fixed base", "qp (ProxSuite), streaming step",
-                      "default limb", str(table_info["path"]), True, sq["files"][0])
+                      "default limb", str(table_info["path"]), True, sq["files"][0],
+                      loads=kl)
     labels, data = res.columns()
     write_storage(path, labels, res.time, data, name="limb_demo_squat",
                   comments=res.header("limb demo (limb estimate columns)"))

@@ -140,6 +140,14 @@ def _scale(args: argparse.Namespace) -> int:
                     holds=dict(args.hold or []),
                     place=setup.place if setup is not None else True)
     print(rep.text(), end="")
+    from limb.model import LimbModel
+
+    bm = LimbModel(args.output).body_mass
+    if bm is not None:
+        print(f"body mass {bm:.4g} kg" + (" (--mass)" if args.mass is not None else
+              " (the setup's <mass>)" if mass is not None else
+              " (the generic model's masses scaled by the segments' sizes; give the subject's "
+              "with --mass: it sets the _BW columns of limb estimate)"))
     print(f"subject model written to {args.output} (report: calibration_report.txt)")
     return 0
 
