@@ -514,7 +514,9 @@ def make_solver(kind: str, n: int, f_max: FloatArray, areas: FloatArray, sigma: 
         return QpsolversBackend(backend, n, f_max, _stress(f_max, areas, sigma), **options)
     builder = SOLVERS.get(kind)
     if builder is None:
-        raise SolverError(f"unknown solver {kind!r}; choose {', '.join(SOLVERS)}, or "
-                          "qp:<backend> (e.g. qp:daqp, qp:quadprog)")
+        raise SolverError(f"unknown solver {kind!r}; choose "
+                          f"{', '.join(k for k in SOLVERS if k != 'fusion')}, or qp:<backend> "
+                          "(e.g. qp:daqp, qp:quadprog); in Python also fusion (with the "
+                          "Hill model's emg_muscles)")
     _check_options(kind, builder, options)
     return builder(n, f_max, areas, sigma, **options)

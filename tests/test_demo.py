@@ -192,3 +192,14 @@ def test_demo_is_registered():
     args = build_parser().parse_args(["demo"])
     assert args.out == "limb-demo" and not args.quick and not args.no_browser
     assert Path(args.out).name == "limb-demo"
+
+
+def test_a_previous_report_is_said_to_be_replaced(tmp_path, capsys):
+    from limb.app.demo import prepare_out_dir
+
+    prepare_out_dir(tmp_path / "r")
+    assert "replacing" not in capsys.readouterr().err
+    (tmp_path / "r" / "summary.txt").write_text("x")
+    prepare_out_dir(tmp_path / "r")
+    assert capsys.readouterr().err == (f"limb demo: note: replacing the previous report in "
+                                       f"{tmp_path / 'r'}\n")

@@ -282,7 +282,8 @@ def test_make_solver_and_its_error_message(limb_model):
     with pytest.raises(SolverError) as err:
         make_solver("lbfgs", 6, np.ones(3), np.ones(3), 1.0)
     assert str(err.value) == ("unknown solver 'lbfgs'; choose closed-form, qp, daqp, dual, "
-                              "fusion, or qp:<backend> (e.g. qp:daqp, qp:quadprog)")
+                              "or qp:<backend> (e.g. qp:daqp, qp:quadprog); in Python also "
+                              "fusion (with the Hill model's emg_muscles)")
     with pytest.raises(InputError):
         DualQP(6, np.ones(3), np.array([1.0, 0.0, 1.0]))
 

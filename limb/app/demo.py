@@ -137,6 +137,9 @@ def prepare_out_dir(out: str | os.PathLike[str]) -> Path:
     """Create ``out`` and check that a file can be written there; :class:`InputError` naming
     the folder otherwise."""
     p = Path(out)
+    if (p / "summary.txt").is_file():
+        print(f"limb demo: note: replacing the previous report in {p}", file=sys.stderr,
+              flush=True)
     try:
         p.mkdir(parents=True, exist_ok=True)
         probe = p / f".limb-demo-write-test-{os.getpid()}"
@@ -851,11 +854,12 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
     t0 = time.perf_counter()
     sq = squat_online(model, table)
     step_s["online loop"] = time.perf_counter() - t0
+    # (the load next to the loop's timings: sampled as it ends)
+    load1 = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
     report("limb demo: step 4/8: FDM vs SGM (the 2022 paper's Table 3)")
     agree = model_agreement()
     step_s["FDM vs SGM"] = time.perf_counter() - t0
-    load1 = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
     report("limb demo: step 5/8: the EMG-driven ankle identification (CMA-ES)")
     ank = ankle_identification(settings)
