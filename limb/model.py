@@ -151,8 +151,8 @@ def unknown_body(what: str, body: str, pin_model: pin.Model) -> str:
     bodies = [f.name for f in pin_model.frames
               if f.type == pin.FrameType.BODY and not f.name.endswith("_link")]
     return (f"{what} {body!r} is not a body of the model; valid bodies are: "
-            f"{', '.join(bodies)} (the limb is a right leg: a left leg's loads go on a "
-            "left-leg model, built from an .osim with its sides swapped)")
+            f"{', '.join(bodies)} (the limb is a right leg: mirror a left leg's trial onto "
+            "it and give its foot's load as calcn_r's; README, Conventions)")
 
 
 class LimbModel:

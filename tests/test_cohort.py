@@ -354,5 +354,6 @@ def test_a_body_the_leg_lacks_lists_the_valid_ones(tmp_path, capsys) -> None:
                  str(tmp_path / "x.sto")]) == 2
     assert capsys.readouterr().err == (
         "limb: error: foot_body 'calcn_l' is not a body of the model; valid bodies are: "
-        "pelvis, femur_r, tibia_r, talus_r, calcn_r, toes_r (the limb is a right leg: a left "
-        "leg's loads go on a left-leg model, built from an .osim with its sides swapped)\n")
+        "pelvis, femur_r, tibia_r, talus_r, calcn_r, toes_r (the limb is a right leg: mirror "
+        "a left leg's trial onto it and give its foot's load as calcn_r's; README, "
+        "Conventions)\n")
