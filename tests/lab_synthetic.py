@@ -111,19 +111,21 @@ def _plate_axes(corners: np.ndarray) -> np.ndarray:
 
 def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0,
           emg: bool = True, corner_order: tuple[int, ...] = (0, 1, 2, 3),
-          moment_unit: str = "Nmm") -> None:
+          moment_unit: str = "Nmm", point_unit: str = "mm") -> None:
     """Write ``syn`` as a C3D file in the lab whose axes are ``p_opensim = R p_lab``;
     ``corner_order`` lists plate 1's corners in that order (the channels stay those of the
     true axes: a file whose corners are misordered); ``moment_unit`` ``"Nm"`` writes the moment
-    channels in N m and labels them so (ezc3d takes N mm from POINT:UNITS)."""
+    channels in N m and labels them so (ezc3d takes N mm from POINT:UNITS); ``point_unit``
+    ``"cm"`` writes the markers, corners and origin in cm and the moments in N cm."""
+    u = {"mm": 1e3, "cm": 1e2}[point_unit]
     c = ezc3d.c3d()
     c["parameters"]["POINT"]["RATE"]["value"] = [RATE]
     c["parameters"]["POINT"]["LABELS"]["value"] = tuple(syn.names)
-    c["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    c["parameters"]["POINT"]["UNITS"]["value"] = [point_unit]
     pts = np.ones((4, len(syn.names), syn.time.size))
-    pts[:3] = np.transpose(syn.markers @ R * 1e3, (2, 1, 0))  # (p_os @ R) = (R^T p_os)^T
+    pts[:3] = np.transpose(syn.markers @ R * u, (2, 1, 0))  # (p_os @ R) = (R^T p_os)^T
     c["data"]["points"] = pts
-    origin_mm = np.array([0.0, 0.0, -40.0])
+    origin_mm = np.array([0.0, 0.0, -40.0]) * u / 1e3  # (in the point unit)
     chans, labels, units = [], [], []
     corners_lab = []
     na = syn.t_analog.size
@@ -138,7 +140,7 @@ def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0
         F_lab, cop_lab, T_lab = F @ R, cop @ R, T @ R
         M_c = np.cross(cop_lab - centre, F_lab) + T_lab  # about the surface centre [N m]
         f = sign * F_lab @ Rp           # plate axes
-        m_c = sign * M_c @ Rp * 1e3     # N mm
+        m_c = sign * M_c @ Rp * u       # N mm (N cm)
         m = m_c - np.cross(f, origin_mm)
         for j, a in enumerate("xyz"):
             chans.append(f[:, j])
@@ -147,7 +149,7 @@ def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0
         for j, a in enumerate("xyz"):
             chans.append(m[:, j] * (1e-3 if moment_unit == "Nm" else 1.0))
             labels.append(f"M{a}{k + 1}")
-            units.append(moment_unit)
+            units.append(moment_unit if point_unit == "mm" else "N" + point_unit)
     if emg:
         rng = np.random.default_rng(3)
         burst = (np.sin(2 * np.pi * syn.t_analog / 1.4) > 0.3).astype(float)
@@ -165,7 +167,7 @@ def write(path: Path, syn: Synthetic, R: np.ndarray = Z_UP, *, sign: float = 1.0
     fp["TYPE"]["value"] = [2] * n_pl
     fp["ZERO"]["value"] = [1, 0]
     corners_lab[0] = corners_lab[0][list(corner_order)]
-    fp["CORNERS"]["value"] = np.stack([cl.T * 1e3 for cl in corners_lab], axis=2)
+    fp["CORNERS"]["value"] = np.stack([cl.T * u for cl in corners_lab], axis=2)
     fp["ORIGIN"]["value"] = np.tile(origin_mm.reshape(3, 1), (1, n_pl))
     fp["CHANNEL"]["value"] = np.arange(1, 6 * n_pl + 1, dtype=float).reshape(n_pl, 6).T
     c.write(str(path))

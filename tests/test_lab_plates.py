@@ -168,5 +168,17 @@ def test_moment_channels_in_another_unit_than_ezc3d_assumes_are_refused(syn, tmp
     with pytest.raises(DataFileError, match=r"nm\.c3d \(force plate 1\): moment channel 'Mx1' "
                        r"is in 'Nm' \(ANALOG:UNITS\) but ezc3d reads the plate's moments in "
                        r"'Nmm' \(from POINT:UNITS 'mm'\): .*their ANALOG:SCALE x 1000, and "
-                       r"ANALOG:UNITS\)$"):
+                       r"ANALOG:UNITS\); else correct POINT:UNITS \(read_c3d's point_units\)$"):
         read_c3d(path)
+
+
+def test_a_c3d_in_cm_reads_as_the_same_loads(syn, tmp_path) -> None:
+    # POINT:UNITS cm (moments in N cm): refused as an "unknown moment unit 'Ncm'" before
+    write(tmp_path / "mm.c3d", syn)
+    write(tmp_path / "cm.c3d", syn, point_unit="cm")
+    a, b = _loads(tmp_path / "mm.c3d", Z_UP), _loads(tmp_path / "cm.c3d", Z_UP)
+    for foot in ("right", "left"):
+        for x, y in ((a.feet[foot].force, b.feet[foot].force),
+                     (a.feet[foot].point, b.feet[foot].point),
+                     (a.feet[foot].moment, b.feet[foot].moment)):
+            np.testing.assert_allclose(x, y, atol=2e-3)

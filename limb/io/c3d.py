@@ -39,7 +39,7 @@ from limb.optional import require
 
 __all__ = ["C3DData", "ForcePlate", "read_c3d"]
 
-_MOMENT_SCALE = {"nmm": 1e-3, "n.mm": 1e-3, "nm": 1.0, "n.m": 1.0}
+_MOMENT_SCALE = {"nmm": 1e-3, "n.mm": 1e-3, "ncm": 1e-2, "n.cm": 1e-2, "nm": 1.0, "n.m": 1.0}
 _FORCE_SCALE = {"n": 1.0}
 
 
@@ -286,8 +286,9 @@ def read_c3d(path: str | os.PathLike[str], *, point_units: str | None = None) ->
                         f"{where}: moment channel {lab!r} is in {u!r} (ANALOG:UNITS) but ezc3d "
                         f"reads the plate's moments in {pf['unit_moment']!r} (from POINT:UNITS "
                         f"{units!r}): its centre of pressure would be off by the factor; "
-                        f"rescale the plate's moment channels to {pf['unit_moment']!r} "
-                        f"(their ANALOG:SCALE x {su / m_s:g}, and ANALOG:UNITS)")
+                        f"if POINT:UNITS is right, rescale the plate's moment channels to "
+                        f"{pf['unit_moment']!r} (their ANALOG:SCALE x {su / m_s:g}, and "
+                        "ANALOG:UNITS); else correct POINT:UNITS (read_c3d's point_units)")
         force = np.asarray(pf["force"], dtype=np.float64).T * f_s
         cop = np.asarray(pf["center_of_pressure"], dtype=np.float64).T * pos_s
         cop[~np.all(np.isfinite(cop), axis=1)] = math.nan
