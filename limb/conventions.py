@@ -232,8 +232,8 @@ EMG_FROZEN_S: Final[float] = 0.1
 """An EMG envelope channel that holds the same value (bit for bit) for this long [s] (at least
 5 samples) is not a live signal: a frozen stream (a stale LSL inlet, a stuck amplifier), a
 dropout written as zeros, a clipped channel; those samples are flagged ``FLAG_EMG``
-(:meth:`limb.emgmodel.EmgModel.frozen_samples`; a real envelope never repeats for 2 samples in
-the bundled walk)."""
+(:meth:`limb.emgmodel.EmgModel.frozen_samples`; the bundled walk's envelopes never hold a value
+for more than 2 samples)."""
 EMG_MIN_PEAK: Final[float] = 0.01
 """A normalised EMG envelope channel whose peak over a trial stays below this [-] carries no
 signal (a detached electrode, or envelopes not normalised: volts instead of a fraction of the

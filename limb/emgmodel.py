@@ -99,7 +99,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from limb.artefact import Artefact
 
 __all__ = ["DEFAULT_CHANNELS", "EmgModel", "HILL_MODELS", "KIND", "emg_model_from_artefact",
-           "calibration_notes", "envelopes_on", "load_emg_model"]
+           "calibration_notes", "envelopes_on", "identical_runs", "limb_identity",
+           "load_emg_model"]
 
 FloatArray = NDArray[np.float64]
 
@@ -152,6 +153,28 @@ def silent_channels(envelopes: ArrayLike, channels: Sequence[str]) -> tuple[list
               and pk < EMG_MIN_PEAK]
     top = float(peaks.max()) if peaks.size and np.isfinite(peaks.max()) else math.nan
     return silent, top
+
+
+def identical_runs(envelope: ArrayLike) -> NDArray[np.int64]:
+    """The length [samples] of the run of identical finite values each sample of
+    ``envelope`` (T, channels) ends (1 for a value unlike the one before it, 0 for a non-finite
+    one: NaN breaks a run)."""
+    e = np.asarray(envelope, dtype=float)
+    if e.ndim == 1:
+        e = e[:, None]
+    fin = np.isfinite(e)
+    same = np.zeros_like(fin)
+    same[1:] = fin[1:] & fin[:-1] & (e[1:] == e[:-1])
+    idx = np.arange(e.shape[0])[:, None]
+    start = np.maximum.accumulate(np.where(same, 0, idx), axis=0)  # where each run began
+    return np.where(fin, idx - start + 1, 0).astype(np.int64)
+
+
+def limb_identity(leg: Any) -> dict[str, str]:
+    """What an EMG model records of the limb model it was calibrated on (and
+    :func:`calibration_notes` compares): its folder, URDF and muscle-set hashes."""
+    return {"folder": str(leg.description.folder), "urdf_sha256": leg.urdf_sha256,
+            "muscle_set_sha256": leg.muscle_set_sha256}
 
 
 EMG_SCALE_RATIO = 3.0
@@ -231,11 +254,12 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
     te = np.asarray(emg_time, dtype=float)
     D = np.asarray(emg_data, dtype=float)
     t = np.asarray(time, dtype=float)
+    h = float(np.median(np.diff(te))) if te.size > 1 else 0.0
+    fs = 1.0 / h if h > 0 else 0.0
     if te.size > 1:
-        h = float(np.median(np.diff(te)))
-        if h > 0 and 1.0 / h < MIN_EMG_RATE_HZ:
+        if h > 0 and fs < MIN_EMG_RATE_HZ:
             raise InputError(
-                f"{source} is sampled every {h:.6g} s ({1.0 / h:.3g} Hz): envelopes come at "
+                f"{source} is sampled every {h:.6g} s ({fs:.3g} Hz): envelopes come at "
                 f"{MIN_EMG_RATE_HZ:g} Hz or more; its time column is probably in milliseconds "
                 "or frame numbers: give it in seconds")
     if t.size and te.size:
@@ -255,9 +279,8 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
                      f"{100 * cover.mean():.0f} % of the kinematics ({t[0]:.6g}-{t[-1]:.6g} s): "
                      "the other samples have no EMG (flagged emg); check the two files' clocks")
     sat, neg, frozen, raw = [], [], [], []
-    fs = 1.0 / float(np.median(np.diff(te))) if te.size > 1 else 0.0
-    n_fz = max(5, int(math.ceil(EMG_FROZEN_S / float(np.median(np.diff(te))) - 1e-9))) \
-        if te.size > 1 and np.median(np.diff(te)) > 0 else 5
+    n_fz = EmgModel.frozen_samples(fs)
+    longest = identical_runs(D).max(axis=0) if D.size else np.zeros(D.shape[1], np.int64)
     for j, c in enumerate(channels):
         x = D[:, j]
         f = x[np.isfinite(x)]
@@ -267,13 +290,8 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
             sat.append(f"{c} ({100 * np.mean(f > 1.0):.0f} %, peak {f.max():.3g})")
         if np.mean(f < -EMG_NEGATIVE_TOLERANCE) > 0.25:
             neg.append(c)
-        same = np.isfinite(x[1:]) & (x[1:] == x[:-1])
-        run = best = 1
-        for k in range(same.size):
-            run = run + 1 if same[k] else 1
-            best = max(best, run)
-        if best >= n_fz:
-            frozen.append(f"{c} ({best} samples)")
+        if longest[j] >= n_fz:
+            frozen.append(f"{c} ({longest[j]} samples)")
         span = float(np.percentile(f, 95) - np.percentile(f, 5))
         if f.size > 10 and span > 0 and fs > 0:
             change = float(np.median(np.abs(np.diff(f)))) / span * fs / 100.0
@@ -605,13 +623,7 @@ class EmgModel:
         if T == 0:
             return rows
         fin = np.isfinite(e)
-        same = np.zeros_like(fin)
-        same[1:] = fin[1:] & fin[:-1] & (e[1:] == e[:-1])
-        run = np.zeros(e.shape, dtype=np.int64)  # run length including this sample
-        run[0] = fin[0]
-        for t in range(1, T):
-            run[t] = np.where(same[t], run[t - 1] + 1, fin[t].astype(np.int64))
-        rows |= np.any(run >= self.frozen_samples(rate_hz), axis=1)
+        rows |= np.any(identical_runs(e) >= self.frozen_samples(rate_hz), axis=1)
         mx = np.asarray(self.emg_max, dtype=float)[None, :]
         mag = np.where(fin, np.abs(e / mx), 0.0)
         rows |= np.all(np.maximum.accumulate(mag, axis=0) < EMG_MIN_PEAK, axis=1)

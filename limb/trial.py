@@ -141,6 +141,12 @@ a time shift of the loads. Real gait trials here: 0.020-0.022 m (subject01's wal
 walking2.c3d); subject01's loads 0.05 s late: 0.042 m, 0.2 s late: 0.157 m."""
 
 
+def _up(fl: LimbModel) -> FloatArray:
+    """The model's vertical unit vector (against its gravity)."""
+    up = -np.asarray(fl.gravity, float)
+    return up / max(float(np.linalg.norm(up)), 1e-12)
+
+
 def _heel_toe(fl: LimbModel, Qf: FloatArray) -> tuple[FloatArray, FloatArray]:
     """World positions [m] of the ``calcn_r`` and ``toes_r`` frames at each row of ``Qf``
     (the floating model's coordinates; NaN rows stay NaN)."""
@@ -257,8 +263,7 @@ def sync_note(time: FloatArray, Qf: FloatArray, fl: LimbModel, loads: FootLoads,
     load is not on ``calcn_r``."""
     if loads.body not in ("", "calcn_r"):
         return None
-    up = -np.asarray(fl.gravity, float)
-    up /= max(float(np.linalg.norm(up)), 1e-12)
+    up = _up(fl)
     H, T = heel_toe if heel_toe is not None else _heel_toe(fl, Qf)
     rl = resample_loads(loads, time)
     d0 = _cop_distance(rl.force, rl.point, H, T, up, bw)
@@ -883,9 +888,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                 sync = sync_note(t, Qf, fl, loads, body_kg * GRAVITY, ht)
                 if sync:
                     notes.append(sync)
-                up = -np.asarray(fl.gravity, float)
-                up /= max(float(np.linalg.norm(up)), 1e-12)
-                notes += gait_load_notes(t, *ht, F, body_kg * GRAVITY, up)
+                notes += gait_load_notes(t, *ht, F, body_kg * GRAVITY, _up(fl))
         if dynamic:
             glitch, gnote = glitch_rows(t, Qf, cutoff_hz)
             if glitch.any():

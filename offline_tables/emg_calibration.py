@@ -258,7 +258,9 @@ class CalibrationResult:
     seconds: float
 
 
-def _rmse(tau: FloatArray, ref: FloatArray, names: tuple[str, ...]) -> dict[str, float]:
+def torque_rmse(tau: FloatArray, ref: FloatArray, names: tuple[str, ...]) -> dict[str, float]:
+    """The RMSE [N m] of the torques ``tau`` (T, J) against ``ref`` per coordinate of
+    ``names``."""
     return {n: float(np.sqrt(np.mean((tau[:, j] - ref[:, j]) ** 2)))
             for j, n in enumerate(names)}
 
@@ -297,8 +299,8 @@ def calibrate(model: EmgModel, data: CalibrationData, *, max_evaluations: int = 
         if opt.should_stop():
             break
     secs = _time.perf_counter() - t0
-    start = _rmse(pb.torques(x0).copy(), data.torques, data.coordinates)
-    fit = _rmse(pb.torques(best_x).copy(), data.torques, data.coordinates)
+    start = torque_rmse(pb.torques(x0).copy(), data.torques, data.coordinates)
+    fit = torque_rmse(pb.torques(best_x).copy(), data.torques, data.coordinates)
     g, act, l0s, lss = pb.split(best_x)
     l0 = np.asarray(model.optimal_fiber_length) * l0s
     ls = np.asarray(model.tendon_slack_length) * lss
@@ -388,7 +390,7 @@ def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 
     hold one value for ``frozen`` samples or more (a flat, stuck or clipped channel): a model
     fitted to them would be useless."""
     from limb.conventions import EMG_MIN_PEAK, EMG_NEGATIVE_TOLERANCE, EMG_SATURATED_SHARE
-    from limb.emgmodel import silent_channels
+    from limb.emgmodel import identical_runs, silent_channels
 
     for j, c in enumerate(channels):
         x = E[:, j]
@@ -399,16 +401,13 @@ def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 
                 f"calibration window (peak {f.max():.3g}): envelopes are normalised to [0, 1] "
                 "by each channel's maximum (percent? divide by 100; too small an MVC?)")
         if frozen:
-            same = np.isfinite(x[1:]) & (x[1:] == x[:-1])
-            run = 1
-            for k in range(same.size):
-                run = run + 1 if same[k] else 1
-                if run >= frozen:
-                    raise InputError(
-                        f"EMG channel {c} holds one value ({x[k + 1]:.6g}) for {run} samples "
-                        "or more in the calibration window: a flat, stuck or clipped channel "
-                        "(or a dropout); fix the channel, leave it out (--channels), or pick "
-                        "another window")
+            hit = np.flatnonzero(identical_runs(x)[:, 0] >= frozen)
+            if hit.size:
+                raise InputError(
+                    f"EMG channel {c} holds one value ({x[hit[0]]:.6g}) for {frozen} samples "
+                    "or more in the calibration window: a flat, stuck or clipped channel "
+                    "(or a dropout); fix the channel, leave it out (--channels), or pick "
+                    "another window")
 
     silent, top = silent_channels(E, channels)
     if silent and len(silent) == len(channels):

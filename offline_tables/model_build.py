@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from limb.conventions import FROM_OPENSIM, MAX_MODEL_OFFSET
-from limb.errors import ModelFileError
+from limb.errors import InputError, ModelFileError
 from limb.fourbar import FourBar, SplineKnee
 from limb.io.atomic import atomic_write
 from limb.markers import MARKER_SET_FILE, MarkerSet, marker_set_from_osim
@@ -33,10 +33,22 @@ from limb.urdfgen import DEFAULT_RANGES, limb_urdf
 from offline_tables.knee_fit import KneeFit, fit_fourbar
 
 
+def _knot_domain(fn: object) -> tuple[float, float] | None:
+    """The span of a spline's knots (through a multiplier), or ``None`` for a function defined
+    everywhere (constant, linear, polynomial)."""
+    x = getattr(fn, "x", None)
+    if x is not None and len(x) >= 2:
+        return float(x[0]), float(x[-1])
+    inner = getattr(fn, "inner", None)
+    return _knot_domain(inner) if inner is not None else None
+
+
 def knee_reference(osim: OsimModel, theta: np.ndarray, derivative: bool = False) -> np.ndarray:
     """Tibia origin in the femur frame [m] from the knee ``CustomJoint`` at flexion ``theta``
     [rad] (``knee_angle_r = -theta``), shape (n, 2); with ``derivative``, its derivative with
-    respect to flexion [m/rad]."""
+    respect to flexion [m/rad]. Raises :class:`InputError` for a flexion beyond the knee
+    functions' knots (extrapolated there: a four-bar fitted over 0-200 deg had an ACL of
+    45.5 mm against 24.6 mm)."""
     knee = osim.joint_of_body("tibia_r")
     ax = {a.name: a for a in knee.axes}
     if "translation1" not in ax or "translation2" not in ax:
@@ -47,6 +59,19 @@ def knee_reference(osim: OsimModel, theta: np.ndarray, derivative: bool = False)
                                 "translation2 (build it with --knee osim)"
                                 if knee.kind == "PinJoint" else ""))
     t1, t2 = ax["translation1"], ax["translation2"]
+    th = np.atleast_1d(np.asarray(theta, dtype=float))
+    dom = [d for d in (_knot_domain(t1.function), _knot_domain(t2.function)) if d is not None]
+    if dom and th.size:
+        # the knots' span in knee_angle_r = -flexion: beyond it the splines are extrapolated
+        lo = -math.degrees(min(d[1] for d in dom))
+        hi = -math.degrees(max(d[0] for d in dom))
+        deg = np.degrees(th)
+        if deg.min() < lo - 1e-6 or deg.max() > hi + 1e-6:
+            raise InputError(
+                f"flexion {deg.min():g}..{deg.max():g} deg is outside the knee's functions in "
+                f"{osim.path}: their knots span flexion {lo:g}..{hi:g} deg (knee_angle_r "
+                "negative in flexion), beyond which they are extrapolated; fit within it "
+                "(default 0:120:1)")
     if t1.axis != (1.0, 0.0, 0.0) or t2.axis != (0.0, 1.0, 0.0):
         raise ModelFileError(f"joint {knee.name}: translations must be along x (1, 0, 0) "
                              "and y (0, 1, 0), got "
@@ -65,6 +90,29 @@ def fit_knee_to_osim(osim: OsimModel, lo_deg: float = 0.0, hi_deg: float = 120.0
     # closer to gait2392 (to ~1 mm RMS) but drives the links to near-vertical, 45 mm
     # solutions whose cruciate forces are ill-conditioned; the anatomical fit is the default.
     return fit_fourbar(th, knee_reference(osim, th))
+
+
+FOURBAR_MAX_RMS_MM = 2.0
+"""The largest RMS departure [mm] of a given four-bar's tibia path from the .osim's knee over
+0-120 deg that :func:`build_model` accepts (the shipped gait2392 fit: 0.95 mm; a fit over
+0-200 deg, beyond the knee's functions: 3.3 mm, its ACL 45.5 mm against 24.6 mm, the squat's
+knee contact 30 % lower)."""
+
+
+def check_fourbar_fits(osim: OsimModel, fourbar: FourBar) -> None:
+    """Refuse a four-bar whose tibia path departs from ``osim``'s knee translations over
+    0-120 deg by more than :data:`FOURBAR_MAX_RMS_MM` RMS (or cannot close there): a four-bar
+    fitted to another knee or range, whose cruciates are not this knee's."""
+    th = np.radians(np.arange(0.0, 120.5, 1.0))
+    err = np.linalg.norm(fourbar.positions(th) - knee_reference(osim, th), axis=1) * 1e3
+    rms = float(np.sqrt(np.mean(err ** 2))) if np.all(np.isfinite(err)) else math.inf
+    if rms > FOURBAR_MAX_RMS_MM:
+        raise InputError(
+            f"the four-bar given: its tibia path departs from {osim.path}'s knee over 0-120 deg "
+            f"by RMS {rms:.2f} mm (max {float(np.nanmax(err)):.2f} mm; limit RMS "
+            f"{FOURBAR_MAX_RMS_MM:g} mm; a fit to the model's own knee: about 1 mm): a four-bar "
+            "fitted to another knee or range, whose cruciates are not this knee's; fit it to "
+            "this model (limb fit-knee --osim ...), or leave it out (fitted here)")
 
 
 KNEE_KINEMATICS = ("fourbar", "osim")
@@ -360,6 +408,8 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     if fourbar is None:
         knee_fit = fit_knee_to_osim(osim)
         fourbar = knee_fit.fourbar
+    else:
+        check_fourbar_fits(osim, fourbar)
     if knee == "osim":
         kj = osim.joint_of_body("tibia_r")
         ax = {a.name: a for a in kj.axes}

@@ -200,15 +200,6 @@ def pre(q, F, P, M, lo, hi, knee_index, fb, q_cols, iq_tx, iq_ty, q_full, pose):
 
 
 @_jit_inline
-def finite_all(x):  # type: ignore[no-untyped-def]
-    """Whether every entry of the 1-D ``x`` is finite."""
-    for k in range(x.shape[0]):
-        if not math.isfinite(x[k]):
-            return False
-    return True
-
-
-@_jit_inline
 def tau_full_flags(tf, iv_tx, iv_ty):  # type: ignore[no-untyped-def]
     """The flags of precomputed generalized forces ``tf`` (nv,), in one pass: ``NONFINITE``
     for a non-finite entry; ``IMPLAUSIBLE`` for one beyond what a foot load can give: a

@@ -383,16 +383,14 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
             from limb.errors import InputError
 
             raise InputError("an EMG model needs the trial's EMG (--emg emg.sto)")
-        from limb.emgmodel import calibration_notes, envelopes_on, silent_channels
+        from limb.emgmodel import calibration_notes, envelopes_on, limb_identity, silent_channels
 
         cols = emg_model.channel_columns(emg.labels)
         E, env_notes, raw = envelopes_on(emg.time, emg.data[:, cols], emg_model.channels,
                                          prep.time, emg.source or "the EMG")
         emg_notes += env_notes
         emg_silent = bool(raw)  # (raw EMG: every target is noise, every sample flagged)
-        emg_notes += calibration_notes(emg_model, {
-            "folder": str(leg.description.folder), "urdf_sha256": leg.urdf_sha256,
-            "muscle_set_sha256": leg.muscle_set_sha256}, E)
+        emg_notes += calibration_notes(emg_model, limb_identity(leg), E)
 
         silent, top = silent_channels(E, emg_model.channels)
         if silent and len(silent) == len(emg_model.channels):

@@ -92,3 +92,17 @@ def test_a_knee_fit_beyond_the_knee_or_a_four_bar_of_another_knee_is_refused(cap
     assert re.search(r"its tibia path departs from .* by RMS \d\.\d\d mm \(max \d\.\d\d mm; "
                      r"limit RMS 2 mm", err), err
     assert not (tmp_path / "m").exists()
+
+
+def test_the_knee_functions_are_not_read_beyond_their_knots():
+    """The Python path of the same fit (fit_knee_to_osim over 0-200 deg) extrapolated the
+    knee's splines past their last knot (-120 deg of knee_angle_r) without a word."""
+    from limb.errors import InputError
+    from limb.osim import load_osim
+    from offline_tables.model_build import fit_knee_to_osim
+
+    osim = load_osim("urdf/source/gait2392_thelen2003muscle.osim")
+    with pytest.raises(InputError, match=r"^flexion 0\.\.200 deg is outside the knee's functions "
+                       r"in .*: their knots span flexion -120\.\.120 deg"):
+        fit_knee_to_osim(osim, 0.0, 200.0)
+    assert fit_knee_to_osim(osim, -10.0, 120.0).rms_error < 2e-3

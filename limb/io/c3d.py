@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb.errors import DataFileError
-from limb.io.trc import MarkerData, unit_scale
+from limb.io.trc import MarkerData, lost_as_missing, unit_scale
 from limb.optional import require
 
 __all__ = ["C3DData", "ForcePlate", "read_c3d"]
@@ -229,9 +229,7 @@ def read_c3d(path: str | os.PathLike[str], *, point_units: str | None = None) ->
         )
     scale = unit_scale(units, str(p)) if (keep and n_frames) else 1.0
     positions = np.transpose(pts[:3, keep, :], (2, 1, 0)) * scale
-    # (ezc3d gives NaN for a residual < 0); a marker at exactly (0, 0, 0) is missing too: how
-    # many exporters write a marker they lost
-    positions[np.all(positions == 0.0, axis=2)] = math.nan
+    lost_as_missing(positions)  # (ezc3d gives NaN for a residual < 0; (0, 0, 0) too now)
     if point_rate <= 0.0 and n_frames > 1:
         raise DataFileError(f"{p}: POINT:RATE = {point_rate} must be > 0")
     t_points = (first + np.arange(n_frames)) / point_rate if n_frames else np.zeros(0)

@@ -31,7 +31,8 @@ from limb.errors import DataFileError, InputError, UnknownNameError
 from limb.io.atomic import atomic_open
 from limb.io.storage import check_time, read_text
 
-__all__ = ["UNIT_SCALE", "MarkerData", "check_marker_units", "read_trc", "write_trc"]
+__all__ = ["UNIT_SCALE", "MarkerData", "check_marker_units", "lost_as_missing", "read_trc",
+           "write_trc"]
 
 UNIT_SCALE: dict[str, float] = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 """Length unit name -> metres per unit."""
@@ -164,6 +165,14 @@ def _float(field: str) -> float:
     return float(field) if field else math.nan
 
 
+def lost_as_missing(positions: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``positions`` (n, k, 3) with every marker at exactly (0, 0, 0) set to NaN (in place):
+    how many exporters (.trc, C3D) write a marker they lost; read as a position, it put IK
+    angles up to 23 deg off."""
+    positions[np.all(positions == 0.0, axis=2)] = np.nan
+    return positions
+
+
 def read_trc(path: str | os.PathLike[str]) -> MarkerData:
     """Read a ``.trc`` file into :class:`MarkerData` (positions in metres).
 
@@ -249,8 +258,7 @@ def read_trc(path: str | os.PathLike[str]) -> MarkerData:
                 f"{1.0 / rate:.6g} s: a Time column in milliseconds or frame numbers, or a "
                 "wrong DataRate; give the Time in seconds and DataRate in Hz")
     pos = np.array(rows, dtype=np.float64).reshape(len(rows), n_markers, 3) * scale
-    pos[np.all(pos == 0.0, axis=2)] = np.nan  # (0, 0, 0): how exporters write a missing marker
-    return MarkerData(tuple(names), time, pos, units, rate, str(p))
+    return MarkerData(tuple(names), time, lost_as_missing(pos), units, rate, str(p))
 
 
 def _isnum(s: str) -> bool:

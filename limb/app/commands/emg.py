@@ -80,7 +80,7 @@ def register(subparsers: Any) -> None:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from limb.emgmodel import DEFAULT_CHANNELS, EmgModel
+    from limb.emgmodel import DEFAULT_CHANNELS, EmgModel, limb_identity
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table
     from limb.model import LimbModel
@@ -112,9 +112,7 @@ def _calibrate(args: argparse.Namespace) -> int:
                     kappa=args.prior_weight,
                     info={"emg": str(args.emg), "kinematics": str(args.kinematics),
                           "window_s": list(args.window) if args.window else None,
-                          "limb_model": {"folder": str(leg.description.folder),
-                                         "urdf_sha256": leg.urdf_sha256,
-                                         "muscle_set_sha256": leg.muscle_set_sha256},
+                          "limb_model": limb_identity(leg),
                           "emg_p95": {c: float(np.percentile(data.envelope[:, j], 95))
                                       for j, c in enumerate(model.channels)}})
     res.model.save(Path(args.output))
@@ -148,10 +146,8 @@ def _held_out(model: Any, leg: Any, emg: Any, kin: Any, loads: Any,
     """The open-loop torque RMSE [N m] of the calibrated ``model`` on the longer part of the
     trial outside ``window`` (at least 1 s, at most 30 s), or ``None`` (no window, too short a
     rest, or data there it cannot use)."""
-    import numpy as np
-
     from limb.errors import LimbError
-    from offline_tables.emg_calibration import predict_torques, trial_data
+    from offline_tables.emg_calibration import predict_torques, torque_rmse, trial_data
 
     if window is None:
         return None
@@ -165,9 +161,7 @@ def _held_out(model: Any, leg: Any, emg: Any, kin: Any, loads: Any,
         d = trial_data(model, leg, emg, kin, loads, window=span, dof_weights=dof_weights)
     except LimbError:
         return None
-    tau = predict_torques(model, d)
-    return span, {n: float(np.sqrt(np.mean((tau[:, j] - d.torques[:, j]) ** 2)))
-                  for j, n in enumerate(d.coordinates)}
+    return span, torque_rmse(predict_torques(model, d), d.torques, d.coordinates)
 
 
 def _from_ankle(args: argparse.Namespace) -> int:

@@ -200,16 +200,19 @@ def _fit_knee(args: argparse.Namespace) -> int:
                                      "gait2392_thelen2003muscle.osim")
         om = load_osim(osim_path)
         knee_c = om.coordinates.get("knee_angle_r")
-        if knee_c is not None:
+        if knee_c is not None:  # the four-bar serves the knee coordinate's range
             lo, hi = -math.degrees(knee_c.range[1]), -math.degrees(knee_c.range[0])
             deg = np.degrees(th)
             if deg.min() < lo - 1e-6 or deg.max() > hi + 1e-6:
                 raise OptionError(
                     f"--range {args.range}: flexion {deg.min():g}..{deg.max():g} deg is outside "
                     f"the knee's range in {osim_path} [{lo:g}, {hi:g}] deg (knee_angle_r "
-                    "negative in flexion): its knee functions are not defined beyond it; fit "
-                    "within it (default 0:120:1)")
-        p_ref = knee_reference(om, th)
+                    "negative in flexion): the model's knee moves only within it; fit within it "
+                    "(default 0:120:1)")
+        try:
+            p_ref = knee_reference(om, th)
+        except InputError as exc:  # (a flexion beyond the knee functions' knots)
+            raise OptionError(f"--range {args.range}: {exc}") from None
         src = osim_path
     fit = fit_fourbar(th, p_ref)
     print(f"{src}: {fit.report()}")
@@ -219,13 +222,6 @@ def _fit_knee(args: argparse.Namespace) -> int:
             "max_error_mm": fit.max_error * 1e3, "source": str(src)}, indent=1) + "\n")
         print(f"wrote {args.output}")
     return 0
-
-
-FOURBAR_MAX_RMS_MM = 2.0
-"""The largest RMS departure [mm] of a given four-bar's tibia path from the .osim's knee over
-0-120 deg that ``build-model --fourbar`` accepts (the shipped gait2392 fit: 0.95 mm; a fit over
-0-200 deg, beyond the knee's functions: 3.3 mm, its ACL 45.5 mm against 24.6 mm, the squat's
-knee contact 30 % lower)."""
 
 
 def _build_model(args: argparse.Namespace) -> int:
@@ -245,27 +241,6 @@ def _build_model(args: argparse.Namespace) -> int:
         if not isinstance(d, dict) or not isinstance(d.get("fourbar"), dict):
             raise DataFileError(f"--fourbar {args.fourbar}: no 'fourbar' object; {hint}")
         fb = FourBar.from_dict(d["fourbar"])
-        import numpy as np
-
-        from limb.osim import load_osim
-        from offline_tables.model_build import knee_reference
-
-        th = np.radians(np.arange(0.0, 120.5, 1.0))
-        try:
-            ref = knee_reference(load_osim(args.osim), th)
-        except Exception:  # noqa: BLE001 - (build_model below says what is wrong)
-            ref = None
-        if ref is not None:
-            err = np.linalg.norm(fb.positions(th) - ref, axis=1) * 1e3
-            rms = float(np.sqrt(np.mean(err ** 2))) if np.all(np.isfinite(err)) else math.inf
-            if rms > FOURBAR_MAX_RMS_MM:
-                raise DataFileError(
-                    f"--fourbar {args.fourbar}: its tibia path departs from {args.osim}'s knee "
-                    f"over 0-120 deg by RMS {rms:.2f} mm (max {float(np.nanmax(err)):.2f} mm; "
-                    f"limit RMS {FOURBAR_MAX_RMS_MM:g} mm; a fit to the model's own knee: about "
-                    "1 mm): a four-bar fitted to another knee or range, whose cruciates are "
-                    "not this knee's; fit it to this model (limb fit-knee --osim ...), or "
-                    "leave --fourbar out (fitted here)")
     desc = build_model(args.osim, args.output, fourbar=fb, knee=args.knee)
     fit = desc.get("knee_fit")
     if isinstance(fit, dict):
