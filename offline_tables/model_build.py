@@ -94,7 +94,7 @@ def fit_knee_to_osim(osim: OsimModel, lo_deg: float = 0.0, hi_deg: float = 120.0
 
 FOURBAR_MAX_RMS_MM = 2.0
 """The largest RMS departure [mm] of a given four-bar's tibia path from the .osim's knee over
-0-120 deg that :func:`build_model` accepts (the shipped gait2392 fit: 0.95 mm; a fit over
+0-120 deg that ``limb build-model --fourbar`` accepts (the shipped gait2392 fit: 0.95 mm; a fit over
 0-200 deg, beyond the knee's functions: 3.3 mm, its ACL 45.5 mm against 24.6 mm, the squat's
 knee contact 30 % lower)."""
 
@@ -102,7 +102,10 @@ knee contact 30 % lower)."""
 def check_fourbar_fits(osim: OsimModel, fourbar: FourBar) -> None:
     """Refuse a four-bar whose tibia path departs from ``osim``'s knee translations over
     0-120 deg by more than :data:`FOURBAR_MAX_RMS_MM` RMS (or cannot close there): a four-bar
-    fitted to another knee or range, whose cruciates are not this knee's."""
+    fitted to another knee or range, whose cruciates are not this knee's. (Not inside
+    :func:`build_model`: a subject's functionally calibrated four-bar,
+    :func:`offline_tables.calibration.calibrate`, departs from the scaled .osim's knee by
+    design.)"""
     th = np.radians(np.arange(0.0, 120.5, 1.0))
     err = np.linalg.norm(fourbar.positions(th) - knee_reference(osim, th), axis=1) * 1e3
     rms = float(np.sqrt(np.mean(err ** 2))) if np.all(np.isfinite(err)) else math.inf
@@ -408,8 +411,6 @@ def build_model(osim_path: str | Path | OsimModel, out: str | Path, *,
     if fourbar is None:
         knee_fit = fit_knee_to_osim(osim)
         fourbar = knee_fit.fourbar
-    else:
-        check_fourbar_fits(osim, fourbar)
     if knee == "osim":
         kj = osim.joint_of_body("tibia_r")
         ax = {a.name: a for a in kj.axes}

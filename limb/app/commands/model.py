@@ -241,6 +241,10 @@ def _build_model(args: argparse.Namespace) -> int:
         if not isinstance(d, dict) or not isinstance(d.get("fourbar"), dict):
             raise DataFileError(f"--fourbar {args.fourbar}: no 'fourbar' object; {hint}")
         fb = FourBar.from_dict(d["fourbar"])
+        from limb.osim import load_osim
+        from offline_tables.model_build import check_fourbar_fits
+
+        check_fourbar_fits(load_osim(args.osim), fb)
     desc = build_model(args.osim, args.output, fourbar=fb, knee=args.knee)
     fit = desc.get("knee_fit")
     if isinstance(fit, dict):
