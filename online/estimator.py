@@ -69,7 +69,7 @@ from online.reference import ReferenceTick
 from online.results import BatchResult, StepResult
 from online.solvers import make_solver
 from online.tick import NEED_DIRECT, PRE_FAILED, SOLVE_NONE
-from online.tick_packed import tick_packed, tick_self
+from online.tick_packed import tick_self
 
 if TYPE_CHECKING:  # pragma: no cover
     from limb.emgmodel import EmgModel
@@ -257,7 +257,7 @@ class ForceEstimator:
         self.result = StepResult(b.forces, b.act, b.tau, b.res, b.knee, 0, 0.0)
         # the hot path's constants, bound once
         pk = self.engine.pack
-        self._addr, self._shape, self._sc = pk.addr, pk.shape, pk.scalars
+        self._sc = pk.scalars
         self._tf_slot, self._dyn_slot = self.engine.tf_slot, self.engine.dyn_slot
         self._vel_slot = self.engine.vel_slot
         self._emg_slot = self.engine.emg_slot
@@ -279,6 +279,11 @@ class ForceEstimator:
         """The input buffers of :meth:`step_inputs`: ``q`` (n,) [rad], ``Fe``, ``Pe``, ``Me``
         (3,) [N, m, N m] (fill them in place)."""
         self._table = pk.table
+        # step()'s own input buffers (not the session's: a Session's sample keeps its values)
+        # and the pack table that points the self-contained tick at them
+        self._step_in = {nm: np.zeros_like(a) for nm, a in self.inputs.items()}
+        self._sq, self._sF, self._sP, self._sM = self._step_in.values()
+        self._step_table = pk.table_with(self._step_in)
         self._fast = self._compiled and self._in_tick
         self.fast_tick = (pk.table, self._mode) if self._fast else None
         """``(table, mode)`` when :meth:`step_inputs` runs in one compiled call: ``fl =
@@ -414,8 +419,14 @@ class ForceEstimator:
             mode = self._mode
             if eg and self._in_tick:
                 mode = SOLVE_NONE  # precomputed targets: solved below
+            # the caller's arrays (any layout: read-only rows of a Storage, strided columns)
+            # copied into step's own C buffers: one compiled signature for every layout
+            self._sq[...] = qa  # ([...] = : half the time of [:] = for these sizes)
+            self._sF[...] = Fe
+            self._sP[...] = Pe
+            self._sM[...] = Me
             try:
-                fl = tick_packed(qa, Fe, Pe, Me, mode, self._addr, self._shape, sc)
+                fl = self._tick(mode, self._step_table)
             finally:
                 if slot >= 0:
                     sc[slot] = 0.0
@@ -492,18 +503,16 @@ class ForceEstimator:
 
     def warmup(self, batch: bool = True) -> float:
         """Run every path a tick can take once, so that no later tick loads or compiles a
-        kernel: the compiled tick on its own inputs and on caller arrays (C-contiguous,
-        read-only and strided float64 arrays: numba compiles each layout once), in and out of
-        the table's band and the model's range, with a non-finite input, a load no muscle
-        forces can meet (the least-residual fallback), ``tau_full`` and the dynamic model, and
-        with ``batch`` the compiled trial batch. The array layouts warmed for :meth:`step`:
-        all C-contiguous and writeable; read-only ``q`` (rows of a :class:`limb.io.storage.
-        Storage`) or strided ``q`` with writeable loads; all read-only; all strided. Another
-        mix compiles on its first call (~10 s, once: numba caches it on disk); other dtypes
-        (float32, int, lists) are converted to float64 on each call. The solver's warm start
-        and the buffers are restored or left as after a reset. Kernels come from numba's
-        on-disk cache when it has them (about a second), else they are compiled (minutes,
-        once).
+        kernel: the compiled tick on its own inputs and on caller arrays, in and out of the
+        table's band and the model's range, with a non-finite input, a load no muscle forces
+        can meet (the least-residual fallback), ``tau_full`` and the dynamic model, and with
+        ``batch`` the compiled trial batch. :meth:`step` copies the caller's ``q``, ``force``,
+        ``point`` and ``moment`` into its own C-contiguous buffers (four copies, ~1 us on the
+        development VM), so one compiled signature serves every layout (read-only rows of a
+        :class:`limb.io.storage.Storage`, strided columns); other dtypes (float32, int,
+        lists) are converted to float64 on each call. The solver's warm start and the buffers
+        are restored or left as after a reset. Kernels come from numba's on-disk cache when it
+        has them (about a second), else they are compiled (minutes, once).
 
         Parameters
         ----------

@@ -82,6 +82,29 @@ class Pack:
             self.table[j, 0] = a.ctypes.data
             self.table[j, 1:1 + a.ndim] = a.shape
 
+    def table_with(self, inputs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """A copy of :attr:`table` whose per-call inputs are the arrays ``inputs`` instead
+        (the same names, C-contiguous float64 arrays of the same shapes, kept alive by the
+        caller): a second caller of the self-contained wrapper with buffers of its own.
+
+        Raises
+        ------
+        InputError : another name, shape or layout.
+        """
+        if list(inputs) != list(self.inputs):
+            raise InputError(f"Pack.table_with: inputs {', '.join(inputs)}, expected "
+                             f"{', '.join(self.inputs)}")
+        table = self.table.copy()
+        first = table.shape[0] - len(self.inputs)
+        for j, (nm, a) in enumerate(inputs.items()):
+            own = self.inputs[nm]
+            if (not isinstance(a, np.ndarray) or a.dtype != np.float64
+                    or a.shape != own.shape or not a.flags["C_CONTIGUOUS"]):
+                raise InputError(f"Pack.table_with: {nm} must be a C-contiguous float64 "
+                                 f"array of shape {own.shape}")
+            table[first + j, 0] = a.ctypes.data
+        return table
+
     def slot(self, name: str) -> int:
         """The position of scalar ``name`` in :attr:`scalars`."""
         return self._slots[name]

@@ -101,3 +101,44 @@ def test_compiled_batch_equals_streaming_steps(limb_model):
         assert np.abs(out.forces[i] - r.forces).max() < 1e-8
         assert np.abs(out.knee[i] - r.knee).max() < 1e-8
         assert np.abs(out.residual[i] - r.residual).max() < 1e-8
+
+
+def test_step_serves_every_layout_with_one_signature_and_its_own_buffers(limb_model):
+    """step copies the caller's arrays into its own C buffers: read-only rows, strided
+    columns, float32 and lists give the same forces, compile no new signature of the tick and
+    leave the inputs a Session fills (the engine's) as they were."""
+    from online.tick_packed import tick_self
+
+    est = ForceEstimator(limb_model)
+    q = np.radians([30, 0, 0, 60, 10, 0])
+    F, P, M = foot_load(limb_model, q, 200.0)
+    ref = est.step(q, F, P, M).forces.copy()
+    ins = est.inputs
+    ins["q"][:] = 0.25
+    signatures = len(tick_self.overloads)
+    ro = [np.array(x) for x in (q, F, P, M)]
+    for x in ro:
+        x.flags.writeable = False
+    strided = [np.repeat(x, 2)[::2] for x in (q, F, P, M)]
+    for args in (ro, strided, [x.astype(np.float32) for x in (q, F, P, M)],
+                 [list(x) for x in (q, F, P, M)]):
+        r = est.step(*args)
+        tol = 1e-3 if isinstance(args[0], np.ndarray) and args[0].dtype == np.float32 else 0.0
+        assert np.abs(r.forces - ref).max() <= tol * np.abs(ref).max()
+    assert len(tick_self.overloads) == signatures
+    assert np.all(ins["q"] == 0.25)
+    with pytest.raises(InputError, match=r"step needs q \(6,\)"):
+        est.step(np.zeros(1), F, P, M)  # no broadcast of a (1,) array into the buffer
+
+
+def test_pack_table_with_checks_its_inputs(limb_model):
+    pk = ForceEstimator(limb_model).engine.pack
+    own = {nm: np.zeros_like(a) for nm, a in pk.inputs.items()}
+    table = pk.table_with(own)
+    assert table[-4, 0] == own["q"].ctypes.data and table[-1, 0] == own["Me"].ctypes.data
+    assert np.array_equal(table[:-4], pk.table[:-4])
+    with pytest.raises(InputError, match=r"^Pack.table_with: q must be a C-contiguous float64 "
+                       r"array of shape \(6,\)$"):
+        pk.table_with(dict(own, q=np.zeros(7)))
+    with pytest.raises(InputError, match="^Pack.table_with: inputs q, Fe, Pe, expected "):
+        pk.table_with({k: own[k] for k in ("q", "Fe", "Pe")})
