@@ -331,18 +331,26 @@ def trial_data(model: EmgModel, leg: LimbModel, emg: object, kinematics: object,
     """:class:`CalibrationData` of a trial's files: the EMG (:class:`limb.io.storage.Storage`
     with the model's channels; linearly interpolated onto the kinematics' times), the
     kinematics and the foot loads (:func:`limb.trial.prepare_trial`, the full dynamic model
-    low-passed at ``cutoff_hz``; limb's own inverse dynamics), cut to ``window`` [s].
+    low-passed at ``cutoff_hz``; limb's own inverse dynamics, compiled for a floating-base
+    trial: :class:`online.dynamics.FloatingDynamicsKernel`), cut to ``window`` [s].
 
     Raises
     ------
     InputError : a window outside the data, or too few samples in it.
     UnknownNameError : an EMG channel the file lacks.
     """
-    from limb.trial import prepare_trial
+    from limb.model import LimbModel
+    from limb.trial import has_pelvis, prepare_trial
+    from online.dynamics import FloatingDynamicsKernel
     from online.estimator import ForceEstimator
 
+    floating = idyn = None
+    if has_pelvis(kinematics):  # type: ignore[arg-type]  # compiled (as limb estimate)
+        floating = LimbModel(leg.description.folder, lock=leg.locked, floating_base=True,
+                             gravity=leg.gravity, muscle_set=leg.muscles)
+        idyn = FloatingDynamicsKernel(floating, leg)
     prep = prepare_trial(kinematics, loads, leg, dynamic=True,  # type: ignore[arg-type]
-                         cutoff_hz=cutoff_hz)
+                         cutoff_hz=cutoff_hz, floating=floating, inverse_dynamics=idyn)
     est = ForceEstimator(leg)
     if prep.tau_full is not None:
         tau = est.run(prep.Q, tau_full=prep.tau_full).tau

@@ -428,4 +428,37 @@ def test_warmup_says_it_is_compiling_while_a_step_runs(monkeypatch) -> None:  # 
     rep = wu.warmup(report=lines.append)
     assert any(x.startswith("limb warmup: closed-form tick and batch: compiling, ") for x in lines)
     assert lines[-1] == f"limb warmup: done in {rep.seconds:.1f} s"
-    assert set(rep.steps) >= {"closed-form tick and batch", "dual QP tick and batch"}
+    assert set(rep.steps) >= {"closed-form tick and batch", "dual QP tick and batch",
+                              "floating-base inverse dynamics", "EMG-driven ankle model"}
+
+
+def test_after_warmup_no_kernel_of_a_session_step_or_gait_trial_compiles(limb_model) -> None:
+    """After limb warmup, a closed-form and a dual tick, step() with read-only and strided
+    arrays, and the floating-base inverse dynamics add no compiled signature (no tick pays a
+    compilation: issue 11)."""
+    import online.dynamics as od
+    import online.tick_packed as tp
+    from limb.app.warmup import warmup
+    from limb.model import LimbModel
+    from online.dynamics import FloatingDynamicsKernel
+    from online.estimator import ForceEstimator
+
+    warmup(limb_model, report=lambda s: None)
+    def count() -> tuple[int, int, int]:
+        return (len(tp.tick_self.overloads), len(tp.tick_packed.overloads),
+                len(od.floating_batch.overloads))
+
+    before = count()
+    for solver in ("closed-form", "dual"):
+        est = ForceEstimator(limb_model, solver=solver)
+        q = np.radians([30, 0, 0, 60, 10, 0])
+        ro = np.array(q)
+        ro.flags.writeable = False
+        est.step(ro, [0.0, 200.0, 0.0], [0.05, -0.85, 0.0])
+        est.step(np.repeat(q, 2)[::2])
+    fl = LimbModel(limb_model.description.folder, floating_base=True)
+    Q = np.zeros((3, fl.n))
+    Q[:, fl.knee_index] = 0.4
+    z = np.zeros((3, 3))
+    FloatingDynamicsKernel(fl, limb_model)(fl, limb_model, Q, Q, Q, z, z, z)
+    assert count() == before

@@ -44,7 +44,8 @@ class WarmupReport:
 
 def warmup(model: LimbModel | None = None, table: Any | None = None, *,
            report: Report = print) -> WarmupReport:
-    """Run every kernel path of the online loop, the trial batch and the ankle model once.
+    """Run every kernel path of the online loop, the trial batch, the floating-base inverse
+    dynamics of gait trials and the ankle model once.
 
     Parameters
     ----------
@@ -58,7 +59,7 @@ def warmup(model: LimbModel | None = None, table: Any | None = None, *,
     """
     import numpy as np
 
-    from limb.ankle.geometry import limb_geometry
+    from limb.ankle.geometry import gait2392_geometry
     from limb.ankle.params import named_set
     from limb.ankle.predictor import AnklePredictor
     from online.session import Session
@@ -94,12 +95,26 @@ def warmup(model: LimbModel | None = None, table: Any | None = None, *,
 
     def ankle() -> None:
         params = named_set("table1")
-        pred = AnklePredictor(params, limb_geometry(model, muscles=params.muscle_names), 100.0)
+        # (the shipped gait2392 fits: the kernels' types are those of any geometry, and
+        # fitting the limb's own lengths, limb_geometry, takes a second or two)
+        pred = AnklePredictor(params, gait2392_geometry(muscles=params.muscle_names), 100.0)
         q = np.zeros((20, len(pred.coordinates)))
         emg = np.full((20, len(params.muscles)), 0.2)
         pred.predict(emg, q)
         pred.stream(emg, q)
 
+    def floating() -> None:  # limb estimate's and the EMG calibration's gait trials
+        from online.dynamics import FloatingDynamicsKernel
+
+        fl = LimbModel(model.description.folder, lock=model.locked, floating_base=True,
+                       gravity=model.gravity, muscle_set=model.muscles)
+        k = FloatingDynamicsKernel(fl, model)
+        Q = np.zeros((4, fl.n))
+        Q[:, fl.knee_index] = 0.5
+        z = np.zeros((4, 3))
+        k(fl, model, Q, np.zeros_like(Q), np.zeros_like(Q), z, z, z)
+
+    step("floating-base inverse dynamics", floating)
     step("EMG-driven ankle model", ankle)
     total = time.perf_counter() - t_all
     compiled = tuple(k for k, v in steps.items() if v > FIRST_RUN_S)
