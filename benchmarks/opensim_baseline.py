@@ -10,7 +10,9 @@ model) and the gait2392 model given to ``tools/opensim_reference.py``.
 
 All timings are wall-clock ``time.perf_counter`` in milliseconds per frame. Run with
 ``OPENBLAS_NUM_THREADS=1`` like every other benchmark. OpenSim's console logging is set to
-``warn`` while timing (``log_level``), so that printing is not what is measured.
+``error`` while timing (``log_level``), so that printing is not what is measured and a
+benchmark's ``--json`` output stays JSON (at ``warn`` OpenSim prints a line per missing
+``.vtp`` mesh to standard output).
 
 Example::
 
@@ -77,7 +79,7 @@ def _opensim(log_level: str) -> Any:
 
 
 def compute_moment_arm_times_ms(
-    osim_path: str | Path, n_frames: int = 20, seed: int = 0, log_level: str = "warn"
+    osim_path: str | Path, n_frames: int = 20, seed: int = 0, log_level: str = "error"
 ) -> list[float]:
     """Per-frame times [ms] of OpenSim's full right-leg moment-arm matrix.
 
@@ -149,7 +151,7 @@ def static_optimization_ms_per_frame(
     t0: float = 0.5,
     t1: float = 1.6,
     use_muscle_physiology: bool = True,
-    log_level: str = "warn",
+    log_level: str = "error",
 ) -> float:
     """Time [ms] per frame of OpenSim's AnalyzeTool + StaticOptimization on subject01 walk1.
 
@@ -171,7 +173,7 @@ def static_optimization_ms_per_frame(
     return 1e3 * float(elapsed) / int(n)
 
 
-def inverse_kinematics_ms_per_frame(data_dir: str | Path, log_level: str = "warn") -> float:
+def inverse_kinematics_ms_per_frame(data_dir: str | Path, log_level: str = "error") -> float:
     """Time [ms] per frame of OpenSim's InverseKinematicsTool with ``subject01_Setup_IK.xml`` on
     ``subject01_walk1.trc`` (time range of the setup, 0.5-2.5 s, 121 frames) from ``data_dir``.
     Measured: wall time of ``InverseKinematicsTool.run()`` divided by the frames written."""
