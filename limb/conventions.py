@@ -339,3 +339,13 @@ def describe_alarms(reasons: int) -> list[str]:
 def alarm_legend() -> str:
     """``"1 knee_contact, 2 acl, ... (0: none)"`` for file headers."""
     return ", ".join(f"{b} {n}" for n, b in ALARMS.items()) + " (0: none)"
+EMG_LEAD_RANGE_S: Final[tuple[float, float]] = (0.0, 0.25)
+"""[s] how far an EMG envelope may lead the joint torques it explains (the electromechanical
+delay and the activation dynamics; a causal envelope filter takes some 0.05 s off: the bundled
+walk36's envelopes explain its inverse-dynamics torques best 0.12 s ahead). An EMG whose
+envelopes explain the torques clearly better at a lead outside this range
+(:func:`limb.emgmodel.emg_timing`) is likely out of sync with the kinematics and loads (a
+trigger offset, another start time): warned about (walk36 shifted by 0.2 s either way is;
+by 0.1 s it is not)."""
+EMG_TIMING_SEARCH_S: Final[float] = 0.6
+"""[s] the leads :func:`limb.emgmodel.emg_timing` tries, either way (about half a stride)."""

@@ -98,9 +98,9 @@ if TYPE_CHECKING:  # pragma: no cover
     from limb.ankle.params import AnkleParams
     from limb.artefact import Artefact
 
-__all__ = ["DEFAULT_CHANNELS", "EmgModel", "HILL_MODELS", "KIND", "emg_model_from_artefact",
-           "calibration_notes", "envelopes_on", "identical_runs", "limb_identity",
-           "load_emg_model"]
+__all__ = ["DEFAULT_CHANNELS", "EmgModel", "EmgTiming", "HILL_MODELS", "KIND",
+           "calibration_notes", "emg_model_from_artefact", "emg_timing", "emg_timing_note",
+           "envelopes_on", "identical_runs", "limb_identity", "load_emg_model"]
 
 FloatArray = NDArray[np.float64]
 
@@ -180,6 +180,131 @@ def limb_identity(leg: Any) -> dict[str, str]:
 EMG_SCALE_RATIO = 3.0
 """A channel whose 95th percentile differs from the calibration window's by more than this
 factor (either way) is warned about: another normalisation (gain, MVC, unit) or another task."""
+
+
+@dataclass(frozen=True)
+class EmgTiming:
+    """How well the EMG envelopes explain the joint torques at each lead (:func:`emg_timing`).
+
+    Attributes
+    ----------
+    leads : (L,) the leads tried [s] (positive: the envelope at ``t - lead`` explains the
+        torque at ``t``).
+    r2 : (L,) the share of the torques' variance explained at each lead [-].
+    best : the lead of the largest ``r2`` [s].
+    best_in_range : the lead of the largest ``r2`` inside
+        :data:`~limb.conventions.EMG_LEAD_RANGE_S` [s].
+    """
+
+    leads: FloatArray
+    r2: FloatArray
+    best: float
+    best_in_range: float
+
+    def r2_at(self, lead: float) -> float:
+        """``r2`` at the tried lead nearest ``lead``."""
+        return float(self.r2[int(np.argmin(np.abs(self.leads - lead)))])
+
+
+def emg_timing(rate_hz: float, envelope: ArrayLike, rows: ArrayLike, arms: ArrayLike,
+               torques: ArrayLike, channel_of: Sequence[int]) -> EmgTiming | None:
+    """The lead at which the envelopes best explain the joint torques.
+
+    At each lead ``L`` (every sample within :data:`~limb.conventions.EMG_TIMING_SEARCH_S`)
+    the torques at the sample ``rows`` are fitted as non-negative muscle scales ``a_k``
+    (non-negative least squares) times moment arm times envelope ``L`` earlier::
+
+        tau_j(t) ~= sum_k a_k r_kj(t) e_c(k)(t - L)
+
+    and ``r2(L) = 1 - |residual|^2 / |tau - mean|^2`` over the coordinates. The lead of the
+    best fit is the EMG's timing against the kinematics and loads: physiologically 0 to
+    0.2 s (:data:`~limb.conventions.EMG_LEAD_RANGE_S`).
+
+    Parameters
+    ----------
+    rate_hz : the envelopes' rate (the rows' time base) [Hz].
+    envelope : (T, channels) the normalised envelopes.
+    rows : (R,) the samples fitted (indices into ``envelope``).
+    arms : (R, k, J) the driven muscles' moment arms about J coordinates at those rows [m].
+    torques : (R, J) the generalized muscle forces there [N m].
+    channel_of : (k,) each muscle's channel.
+
+    Returns
+    -------
+    :class:`EmgTiming`, or ``None`` when too few finite rows (under 50) leave nothing to fit.
+    """
+    from scipy.optimize import nnls
+
+    from limb.conventions import EMG_LEAD_RANGE_S, EMG_TIMING_SEARCH_S
+
+    E = np.asarray(envelope, dtype=float)
+    R = np.asarray(rows, dtype=np.int64)
+    A = np.asarray(arms, dtype=float)
+    tau = np.asarray(torques, dtype=float)
+    ch = np.asarray(channel_of, dtype=np.int64)
+    T = E.shape[0]
+    K = int(round(EMG_TIMING_SEARCH_S * rate_hz))
+    ks = np.arange(-K, K + 1)
+    leads = ks / rate_hz
+    r2 = np.full(ks.size, np.nan)
+    for i, k in enumerate(ks):
+        src = R - k
+        ok = (src >= 0) & (src < T)
+        if ok.sum() < 50:
+            continue
+        e = E[src[ok]][:, ch]  # (r, k)
+        X = (A[ok] * e[:, :, None]).transpose(0, 2, 1).reshape(-1, ch.size)
+        y = tau[ok].reshape(-1)
+        fin = np.isfinite(X).all(axis=1) & np.isfinite(y)
+        if fin.sum() < 50:
+            continue
+        ss = float(np.sum((y[fin] - y[fin].mean()) ** 2))
+        if ss <= 0.0:
+            continue
+        _, res = nnls(X[fin], y[fin])
+        r2[i] = 1.0 - res * res / ss
+    if not np.isfinite(r2).any():
+        return None
+    inside = (leads >= EMG_LEAD_RANGE_S[0] - 1e-9) & (leads <= EMG_LEAD_RANGE_S[1] + 1e-9)
+    rr = np.where(np.isfinite(r2), r2, -np.inf)
+    best = float(leads[int(np.argmax(rr))])
+    rin = np.where(inside, rr, -np.inf)
+    best_in = float(leads[int(np.argmax(rin))]) if np.isfinite(rin).any() else math.nan
+    return EmgTiming(leads, r2, best, best_in)
+
+
+EMG_TIMING_MIN_R2 = 0.3
+"""The share of the torques' variance the envelopes must explain at their best lead for
+:func:`emg_timing_note` to judge their timing."""
+EMG_TIMING_MIN_GAIN = 0.1
+"""How much more of it the best lead must explain than the best physiological one for
+:func:`emg_timing_note` to warn (the bundled walk36 shifted by 0.2 s: 0.83 against 0.67)."""
+
+
+def emg_timing_note(timing: EmgTiming | None, source: str = "the EMG") -> str | None:
+    """A warning when the envelopes explain the joint torques clearly better at a lead
+    outside :data:`~limb.conventions.EMG_LEAD_RANGE_S` (:func:`emg_timing`): the EMG is
+    likely out of sync with the kinematics and loads. ``None`` otherwise."""
+    from limb.conventions import EMG_LEAD_RANGE_S
+
+    if timing is None:
+        return None
+    lo, hi = EMG_LEAD_RANGE_S
+    if lo - 1e-9 <= timing.best <= hi + 1e-9:
+        return None
+    rb = timing.r2_at(timing.best)
+    ri = timing.r2_at(timing.best_in_range) if math.isfinite(timing.best_in_range) else -1.0
+    if rb < EMG_TIMING_MIN_R2 or rb - ri < EMG_TIMING_MIN_GAIN:
+        return None
+    mid = 0.5 * (lo + hi)
+    shift = timing.best - mid
+    return (f"warning: {source} looks out of sync with the kinematics and loads: its "
+            f"envelopes explain the joint torques best when they "
+            f"{'lead' if timing.best > 0 else 'lag'} them by {abs(timing.best):.2f} s "
+            f"(R^2 {rb:.2f}; {max(ri, 0.0):.2f} at most with the physiological lead of "
+            f"{lo:g} to {hi:g} s); check the synchronisation (a trigger offset, "
+            f"another start time; shifting the EMG's time by about {shift:+.2f} s would "
+            "bring it in range)")
 
 
 def calibration_notes(model: EmgModel, leg_identity: Mapping[str, str], E: ArrayLike

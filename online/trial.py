@@ -38,6 +38,7 @@ from limb.conventions import (
     check_body_mass,
     flag_legend,
 )
+from limb.errors import InputError
 from limb.io.coordinates import check_angle_units
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
@@ -420,6 +421,11 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     out = session.run(prep, targets=tg)
     if emg_silent:
         out.flags |= FLAG_EMG
+    if emg_model is not None and E is not None and not emg_silent:
+        sync = _emg_sync_note(session.estimator, emg_model, prep.Q, E, out.tau, rate,
+                              emg.source or "the EMG")  # type: ignore[union-attr]
+        if sync:
+            emg_notes.append(sync)
     t2 = time.perf_counter()
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
@@ -458,6 +464,38 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                        kl, bd, ligaments,
                        tuple(emg_model.muscles) if emg_model is not None else (), acts, note,
                        tibial_slope, emg_forces, emg_mode if emg_model is not None else "")
+
+
+def _emg_sync_note(est: ForceEstimator, emg_model: EmgModel, Q: FloatArray, E: FloatArray,
+                   tau: FloatArray, rate: float, source: str, max_rows: int = 600
+                   ) -> str | None:
+    """:func:`limb.emgmodel.emg_timing_note` of a trial at coordinates ``Q`` (N, n): the
+    envelopes ``E`` (N, channels)
+    against the solved generalized muscle forces ``tau`` (N, n) of hip flexion, knee flexion
+    and ankle dorsiflexion, the driven muscles' moment arms computed at most ``max_rows``
+    evenly spread finite samples (:meth:`limb.paths.MusclePaths.at`)."""
+    from limb.emgmodel import emg_timing, emg_timing_note
+
+    names = est.names
+    model = est.model
+    cols = [model.coordinates.index(c) for c in
+            ("hip_flexion", "knee_flexion", "ankle_dorsiflexion") if c in model.coordinates]
+    if not cols or any(m not in names for m in emg_model.muscles):
+        return None
+    mus = [names.index(m) for m in emg_model.muscles]
+    ok = np.flatnonzero(np.isfinite(tau[:, cols]).all(axis=1) & np.isfinite(Q).all(axis=1))
+    if ok.size < 50:
+        return None
+    rows = ok[np.unique(np.linspace(0, ok.size - 1, min(max_rows, ok.size)).astype(int))]
+    arms = np.full((rows.size, len(mus), len(cols)), np.nan)
+    for r, i in enumerate(rows):
+        try:
+            C = est.paths.at(Q[i], check=False).C
+        except InputError:
+            continue
+        arms[r] = C[np.ix_(cols, mus)].T
+    return emg_timing_note(emg_timing(rate, E, rows, arms, tau[rows][:, cols],
+                                      emg_model.channel_of), source)
 
 
 @dataclass(frozen=True, eq=False)
