@@ -28,6 +28,7 @@ piecewise cubic). The online tick uses it when the table cannot serve a sample.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -425,3 +426,15 @@ def trial_lengths(paths: MusclePaths, Q: NDArray[np.float64],
         if R is not None:
             R[t] = Ct[rows][:, idx].T
     return L, S, R
+
+
+def lengths_function(paths: MusclePaths
+                     ) -> Callable[[NDArray[np.float64], list[int]], NDArray[np.float64]]:
+    """``(Q, muscles) -> L``: the musculotendon lengths (N, k) [m] of the muscle indices
+    ``muscles`` at the rows of ``Q`` (N, n) by :func:`trial_lengths` (compiled where the paths
+    allow), for :func:`limb.ankle.geometry.limb_geometry`'s ``lengths``."""
+
+    def lengths(Q: NDArray[np.float64], muscles: list[int]) -> NDArray[np.float64]:
+        return trial_lengths(paths, np.ascontiguousarray(Q, dtype=float), muscles=muscles)[0]
+
+    return lengths

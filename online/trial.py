@@ -38,7 +38,6 @@ from limb.conventions import (
     check_body_mass,
     flag_legend,
 )
-from limb.errors import InputError
 from limb.io.coordinates import check_angle_units
 from limb.io.loads import FootLoads
 from limb.io.storage import Storage
@@ -53,6 +52,7 @@ from limb.trial import (
 )
 from online.dynamics import FloatingDynamicsKernel
 from online.estimator import ForceEstimator
+from online.geometry import trial_lengths
 from online.knee import (
     KNEE_COLUMNS,
     KNEE_LOAD_COLUMNS,
@@ -473,7 +473,7 @@ def _emg_sync_note(est: ForceEstimator, emg_model: EmgModel, Q: FloatArray, E: F
     envelopes ``E`` (N, channels)
     against the solved generalized muscle forces ``tau`` (N, n) of hip flexion, knee flexion
     and ankle dorsiflexion, the driven muscles' moment arms computed at most ``max_rows``
-    evenly spread finite samples (:meth:`limb.paths.MusclePaths.at`)."""
+    evenly spread finite samples (:func:`online.geometry.trial_lengths`)."""
     from limb.emgmodel import emg_timing, emg_timing_note
 
     names = est.names
@@ -487,13 +487,10 @@ def _emg_sync_note(est: ForceEstimator, emg_model: EmgModel, Q: FloatArray, E: F
     if ok.size < 50:
         return None
     rows = ok[np.unique(np.linspace(0, ok.size - 1, min(max_rows, ok.size)).astype(int))]
-    arms = np.full((rows.size, len(mus), len(cols)), np.nan)
-    for r, i in enumerate(rows):
-        try:
-            C = est.paths.at(Q[i], check=False).C
-        except InputError:
-            continue
-        arms[r] = C[np.ix_(cols, mus)].T
+    _, _, arms = trial_lengths(est.paths, np.ascontiguousarray(Q[rows]), muscles=mus,
+                               rows=cols)
+    if arms is None:  # pragma: no cover - rows given: always returned
+        return None
     return emg_timing_note(emg_timing(rate, E, rows, arms, tau[rows][:, cols],
                                       emg_model.channel_of), source)
 

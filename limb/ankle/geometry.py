@@ -30,7 +30,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -440,7 +440,9 @@ def gait2392_geometry(subtalar: bool = True,
 
 def limb_geometry(model: Any = None, subtalar: bool = True,
                   muscles: Sequence[str] = ("tib_ant_r", "soleus_r", "med_gas_r", "lat_gas_r"),
-                  degree: int = 4) -> AnkleGeometry:
+                  degree: int = 4,
+                  lengths: Callable[[NDArray[np.float64], list[int]], NDArray[np.float64]]
+                  | None = None) -> AnkleGeometry:
     """Eq. 24's polynomials, generalised, fitted to the limb model's own musculotendon lengths
     (:class:`limb.paths.MusclePaths` on ``model``, default: the shipped limb) over the model's
     whole coordinate ranges, so that no angle the model accepts is outside the fit: a
@@ -455,7 +457,12 @@ def limb_geometry(model: Any = None, subtalar: bool = True,
     configurations) the lengths are within 0.31 mm and the ankle moment arms within 1.7 mm of
     the model's; the former cubic with an additive subtalar term, fitted over ankle -40..30,
     knee 0..90 and subtalar -20..20 deg, was within 1.5 mm and 3.8 mm inside that range only.
-    Same layout as :func:`geometry_from_csv` (which fits OpenSim's curves)."""
+    Same layout as :func:`geometry_from_csv` (which fits OpenSim's curves).
+
+    ``lengths(Q, muscles)``: the musculotendon lengths (N, k) [m] of the muscle indices
+    ``muscles`` at the rows of ``Q`` (N, n) (default :meth:`limb.paths.MusclePaths.at` row by
+    row; the apps pass the compiled geometry, :func:`online.geometry.trial_lengths`, the same
+    lengths about 20 times faster)."""
     from limb.model import LimbModel
     from limb.paths import MusclePaths
 
@@ -478,6 +485,8 @@ def limb_geometry(model: Any = None, subtalar: bool = True,
         Q = np.zeros((mesh[0].size, m.n))
         for (k, _), x in zip(axes, mesh, strict=True):
             Q[:, k] = x.ravel()
+        if lengths is not None:
+            return Q, np.asarray(lengths(Q, idx), dtype=float)
         return Q, np.array([mp.at(q).lengths[idx] for q in Q])
 
     two = [(ka, grid(2.0, ka))] + ([(ks, grid(2.5, ks))] if ks is not None else [])

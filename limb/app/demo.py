@@ -306,9 +306,14 @@ def ankle_identification(settings: DemoSettings, progress: bool = True) -> dict[
     from limb.ankle.params import named_set, standard_space
     from limb.ankle.predictor import AnklePredictor
     from limb.ankle.trial import bundled_walk36, load_trial, lowpass, phase_scores
+    from limb.model import LimbModel
+    from limb.paths import MusclePaths
+    from online.geometry import lengths_function
 
     base = named_set("table1")
-    geo = limb_geometry(muscles=base.muscle_names)
+    limb = LimbModel()
+    geo = limb_geometry(limb, muscles=base.muscle_names,
+                        lengths=lengths_function(MusclePaths(limb)))  # (compiled)
     f = bundled_walk36()
     trial = load_trial(f["emg"], f["kinematics"], geo.coordinates, base.muscle_names,
                        f["moments"], f["grf"])

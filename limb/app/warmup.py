@@ -115,6 +115,16 @@ def warmup(model: LimbModel | None = None, table: Any | None = None, *,
         k(fl, model, Q, np.zeros_like(Q), np.zeros_like(Q), z, z, z)
 
     step("floating-base inverse dynamics", floating)
+
+    def lengths() -> None:  # muscle lengths along a trial (EMG models, the ankle geometry)
+        from limb.paths import MusclePaths
+        from online.geometry import trial_lengths
+
+        Q = np.zeros((2, model.n))
+        Q[:, model.knee_index] = 0.5
+        trial_lengths(MusclePaths(model), Q, np.zeros_like(Q), rows=[model.knee_index])
+
+    step("compiled muscle geometry along a trial", lengths)
     step("EMG-driven ankle model", ankle)
     total = time.perf_counter() - t_all
     compiled = tuple(k for k, v in steps.items() if v > FIRST_RUN_S)

@@ -151,8 +151,13 @@ def _identify(args: argparse.Namespace) -> int:
         base = replace(base, hill=HillConstants(tendon=args.tendon))
     if args.geometry in (None, "limb"):
         from limb.ankle.geometry import limb_geometry
+        from limb.model import LimbModel
+        from limb.paths import MusclePaths
+        from online.geometry import lengths_function
 
-        geo = limb_geometry(subtalar=not args.no_subtalar, muscles=base.muscle_names)
+        limb = LimbModel()
+        geo = limb_geometry(limb, subtalar=not args.no_subtalar, muscles=base.muscle_names,
+                            lengths=lengths_function(MusclePaths(limb)))  # (compiled)
     elif args.geometry == "gait2392":
         geo = gait2392_geometry(subtalar=not args.no_subtalar, muscles=base.muscle_names)
     else:
