@@ -241,6 +241,18 @@ MAX_HOLD_S: Final[float] = 10.0
 seconds: every alarm held for 50 s)."""
 
 
+PROFILE_KEYS: Final[frozenset[str]] = frozenset({
+    "format", "format_version", "patient", "units", "body_mass_kg", "hysteresis", "hold_s",
+    "sample_period_s", "tick_budget_us", "on_overrun", "on_flag", "limits", "note"})
+"""The keys of a profile file (another is refused: a misspelt ``tick_budget_ms`` turned the
+overrun check off)."""
+MAX_SAMPLE_PERIOD_S: Final[float] = 1.0
+"""Longest ``sample_period_s`` a profile takes [s] (1000 was a period in milliseconds)."""
+MAX_LEVEL: Final[dict[str, float]] = {"BW": 20.0, "F/F_max": 5.0, "N m": 2000.0}
+"""The highest level a limit takes in its unit (a knee contact of 2100 "BW" was meant in N, an
+F/F_max of 80 in percent: the monitor never alarmed)."""
+
+
 def _fail(where: str, msg: str) -> DataFileError:
     return DataFileError(f"{where}: {msg}")
 
@@ -255,9 +267,10 @@ def _check_profile(p: PatientProfile, where: str) -> None:
     if not (0.0 <= p.hold_s <= MAX_HOLD_S):
         raise _fail(where, f"hold_s {p.hold_s!r} must be a time in [0, {MAX_HOLD_S:g}] s (e.g. "
                     "0.05; a time in milliseconds? give seconds)")
-    if not (0.0 < p.sample_period_s < math.inf):
-        raise _fail(where, f"sample_period_s {p.sample_period_s!r} must be > 0 [s] (e.g. "
-                    "0.001 for 1 kHz)")
+    if not (0.0 < p.sample_period_s <= MAX_SAMPLE_PERIOD_S):
+        raise _fail(where, f"sample_period_s {p.sample_period_s!r} must be in (0, "
+                    f"{MAX_SAMPLE_PERIOD_S:g}] s (e.g. 0.001 for 1 kHz; a period in "
+                    "milliseconds? give seconds)")
     if not (p.tick_budget_us > 0.0):
         raise _fail(where, f"tick_budget_us {p.tick_budget_us!r} must be > 0 [us] (leave it "
                     "out for no budget)")
@@ -292,6 +305,14 @@ def _check_profile(p: PatientProfile, where: str) -> None:
         if any(not (v > 0.0) for v in levels):
             raise _fail(where, f"{at}: levels warning, stop, rate_warning, rate_stop "
                         f"{[v for v in levels]} must be > 0 (leave a level out for none)")
+        top = MAX_LEVEL.get(lim.unit)
+        high = [v for v in (lim.warning, lim.stop) if math.isfinite(v)]
+        if top is not None and high and max(high) > top:
+            hint = {"BW": "a level in N? give \"unit\": \"N\"",
+                    "F/F_max": "a percentage? give the fraction, e.g. 0.8",
+                    "N m": "a torque in N mm? give N m"}[lim.unit]
+            raise _fail(where, f"{at}: {lim.quantity} level {max(high):g} {lim.unit} is above "
+                        f"the {top:g} {lim.unit} a {lim.unit} limit takes ({hint})")
         if all(math.isinf(v) for v in levels):
             raise _fail(where, f"{at}: {lim.quantity} has no level; give warning, stop, "
                         "rate_warning or rate_stop")
@@ -321,10 +342,21 @@ def profile_from_dict(d: Mapping[str, Any], where: str = "profile") -> PatientPr
                             f"(expected \"format\": \"{PROFILE_FORMAT}\"); start from 'limb "
                             "monitor --example-profile FILE'", "mismatch")
     version = d.get("format_version")
+    if isinstance(version, str) and version.strip() == str(PROFILE_FORMAT_VERSION):
+        raise _fail(where, f"format_version {version!r} is a string; write the number: "
+                    f"\"format_version\": {PROFILE_FORMAT_VERSION}")
     if version != PROFILE_FORMAT_VERSION:
         raise ArtefactError(f"{where}: format_version {version!r} is not supported (this limb "
                             f"reads {PROFILE_FORMAT_VERSION}); rewrite it from 'limb monitor "
                             "--example-profile FILE'", "version")
+    extra = sorted(set(d) - PROFILE_KEYS)
+    if extra:
+        import difflib
+
+        near = difflib.get_close_matches(extra[0], sorted(PROFILE_KEYS), n=1)
+        raise _fail(where, f"unknown key {extra[0]!r}"
+                    + (f" (did you mean {near[0]!r}?)" if near else "")
+                    + f"; valid keys are: {', '.join(sorted(PROFILE_KEYS))}")
     raw = d.get("limits")
     if not isinstance(raw, list):
         raise _fail(where, "'limits' must be a list of limits")

@@ -451,7 +451,11 @@ class Session:
         self._table: np.ndarray | None = self._fast[0] if self._fast is not None else None
         # the compiled tick for exactly these two objects, bound at its first call
         self._tick: Callable[[int, np.ndarray | None], int] = self._bind_tick
-        state = getattr(monitor, "state", None) if monitor is not None else None
+        # the safety monitor's state: monitor=, else the first safety Monitor of monitors=
+        # (alarm_level read 0 during a stop when it came in the list)
+        safety = monitor if monitor is not None else next(
+            (m for m in self.monitors if getattr(m, "state", None) is not None), None)
+        state = getattr(safety, "state", None) if safety is not None else None
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
                                     self._no_emg, safety=state)
         if emg_model is not None:
@@ -499,6 +503,7 @@ class Session:
             if not fl & slow:
                 st.flags = fl
                 if watched:  # the monitors and sinks see the tick (as the method)
+                    st.time_us = (clock() - t0) * 1e6  # (the monitor's overrun check)
                     return finish(r, sample, t0, False)
                 r.alarms = 0
                 r.time = sample.time
@@ -593,6 +598,7 @@ class Session:
             st = r.step
             st.flags = fl
             if self.monitors or self.sinks:
+                st.time_us = (_clock() - t0) * 1e6  # (the monitor's overrun check)
                 return self._finish(r, sample, t0, False)
             r.alarms = 0
             r.time = sample.time

@@ -487,3 +487,55 @@ def test_stamps_bunched_after_a_stall_do_not_raise_a_rate_alarm() -> None:
     fast[40] += 10.0  # a real jump: 10 N in 1 ms, 10 kN/s
     levels, reasons = _run(Monitor(mon.profile, muscles=MUSCLES, coordinates=COORDS), t, fast)
     assert levels[40] == 2 and reasons[40] == ALARM_RATE
+
+
+# ---------------------------------------------------------------- ux12 (session 13)
+def test_a_profile_refuses_misspelt_keys_and_levels_in_the_wrong_unit() -> None:
+    """ux12 7, 8, 5, 14: a misspelt top-level key (tick_budget_ms turned the overrun check
+    off), a BW level meant in N, an F/F_max meant in percent, a period in milliseconds and a
+    version written as a string were taken; each is one line naming the fix now."""
+    d = example_profile().to_dict()
+    with pytest.raises(DataFileError, match=r"^profile: unknown key 'tick_budget_ms' \(did you "
+                       r"mean 'tick_budget_us'\?\); valid keys are: body_mass_kg, format, "):
+        profile_from_dict(dict(d, tick_budget_ms=100))
+    knee = dict(d["limits"][0], warning=2000.0, stop=2100.0)
+    with pytest.raises(DataFileError, match=r"^profile: limits\[0\]: knee_contact_normal level "
+                       r"2100 BW is above the 20 BW a BW limit takes \(a level in N\? give "
+                       r"\"unit\": \"N\"\)$"):
+        profile_from_dict(dict(d, limits=[knee]))
+    mus = {"quantity": "muscle", "muscle": "*", "unit": "F/F_max", "warning": 80, "stop": 100}
+    with pytest.raises(DataFileError, match=r"level 100 F/F_max is above the 5 F/F_max a "
+                       r"F/F_max limit takes \(a percentage\? give the fraction, e.g. 0.8\)$"):
+        profile_from_dict(dict(d, limits=[mus]))
+    with pytest.raises(DataFileError, match=r"^profile: sample_period_s 1000.0 must be in "
+                       r"\(0, 1\] s \(e.g. 0.001 for 1 kHz; a period in milliseconds\? give "
+                       r"seconds\)$"):
+        profile_from_dict(dict(d, sample_period_s=1000))
+    with pytest.raises(DataFileError, match=r"^profile: format_version '1' is a string; write "
+                       r"the number: \"format_version\": 1$"):
+        profile_from_dict(dict(d, format_version="1"))
+    assert profile_from_dict(dict(d, note="patient P01, week 3")).limits  # notes are fine
+
+
+@pytest.mark.parametrize("how", ["monitor", "monitors"])
+def test_a_session_reports_overruns_and_the_alarm_level_on_its_compiled_tick(how: str) -> None:
+    """ux12 6, 11: on the session's one-call tick the monitor read a tick time of 0 (no
+    overrun was ever raised), and a monitor given in monitors=[...] left alarm_level 0 during
+    a stop."""
+    from limb.model import LimbModel
+    from online.session import Session
+
+    d = example_profile().to_dict()
+    d.update(tick_budget_us=1.0, on_overrun="stop")
+    mon = Monitor(profile_from_dict(d))
+    s = (Session(LimbModel(), monitor=mon) if how == "monitor"
+         else Session(LimbModel(), monitors=[mon]))
+    smp = s.sample()
+    smp.q[:] = np.radians([30, 0, 0, 60, 10, 0])
+    smp.force[:] = [0.0, 200.0, 0.0]
+    smp.point[:] = [0.05, -0.85, 0.0]
+    for i in range(5):
+        smp.time = i * 0.001
+        r = s.tick(smp)
+        assert r.step.time_us > 1.0 and r.alarms & ALARM_OVERRUN
+        assert r.alarm_level == 2 == mon.level
