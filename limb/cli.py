@@ -60,6 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except LimbError as exc:
         print(f"limb: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: one line, no traceback
+        print("\nlimb: interrupted; every file limb writes is written whole or not at all "
+              "(an output of this run is either complete or left as it was)", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # stdout closed early (`limb moment-arms -o - | head`): no traceback
         devnull = os.open(os.devnull, os.O_WRONLY)  # Python flushes stdout again at exit
         os.dup2(devnull, sys.stdout.fileno())

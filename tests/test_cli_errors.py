@@ -195,3 +195,36 @@ def test_a_closed_stdout_is_no_traceback(argv: list[str]) -> None:
     err = p.stderr.read().decode()
     assert p.wait(timeout=300) == 1
     assert err == ""
+
+
+def test_ctrl_c_is_one_line_and_exit_130(monkeypatch: pytest.MonkeyPatch,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """ux14 8: Ctrl-C printed a KeyboardInterrupt traceback."""
+    import limb.cli as cli
+
+    def parser() -> argparse.ArgumentParser:
+        p = argparse.ArgumentParser()
+        p.set_defaults(func=lambda args: (_ for _ in ()).throw(KeyboardInterrupt()))
+        return p
+
+    monkeypatch.setattr(cli, "build_parser", parser)
+    assert cli.main([]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["limb: interrupted; every file limb writes is written whole or not at all "
+                   "(an output of this run is either complete or left as it was)"]
+
+
+def test_estimate_refuses_to_write_over_its_input(tmp_path: Path,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """ux14 7: -o naming the --kinematics file overwrote the trial."""
+    import shutil
+    from importlib import resources
+
+    kin = tmp_path / "in_ik.mot"
+    shutil.copy(str(resources.files("limb") / "data" / "squat" / "squat_0kg_ik.mot"), kin)
+    before = kin.read_bytes()
+    assert main(["estimate", "--kinematics", str(kin), "-o", str(kin)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"limb: error: -o {kin} is the --kinematics file: writing the forces there would "
+        "overwrite the input; give another -o")
+    assert kin.read_bytes() == before

@@ -301,3 +301,17 @@ def test_in_degrees_key_any_case(tmp_path: Path, key: str) -> None:
     assert st.in_degrees and st.header["inDegrees"] == "yes"
     p = _write(tmp_path, f"x\n{key}=no\nendheader\ntime\ta\n0\t1\n", "d.mot")
     assert not read_storage(p).in_degrees
+
+
+def test_times_are_written_exactly(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """ux14 2: times written with 10 significant digits collapsed a lab clock's epoch times
+    (1001 rows to 26 distinct times) and rounded an LSL clock's to 10 ms."""
+    import numpy as np
+
+    from limb.io.storage import read_csv, write_csv, write_storage
+
+    for t in (1.7e9 + np.arange(1001) * 1e-3, 1e7 + np.arange(200) * 1e-3 + 1.234567e-4):
+        for w, r, name in ((write_storage, read_storage, "a.sto"), (write_csv, read_csv, "a.csv")):
+            p = tmp_path / name
+            w(p, ["x"], t, np.zeros((t.size, 1)))
+            assert np.array_equal(r(p).time, t)

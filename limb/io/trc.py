@@ -310,4 +310,4 @@ def write_trc(
         fh.write("\n")
         for r in range(n):
             vals = [f(x) for x in pos[r].reshape(-1)]
-            fh.write("\t".join([str(r + 1), f"{md.time[r]:.10g}", *vals]) + "\n")
+            fh.write("\t".join([str(r + 1), repr(float(md.time[r])), *vals]) + "\n")

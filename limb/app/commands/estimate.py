@@ -284,6 +284,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.mass is not None:
         check_body_mass(args.mass, "--mass")
     out_path = Path(args.output)
+    for opt, given in (("--kinematics", args.kinematics), ("--external-loads",
+                       args.external_loads), ("--loads-xml", args.loads_xml),
+                       ("--emg", args.emg), ("--emg-model", args.emg_model)):
+        if given and Path(given).resolve() == out_path.resolve():
+            raise InputError(f"-o {args.output} is the {opt} file: writing the forces there "
+                             "would overwrite the input; give another -o")
     ext = out_path.suffix.lower()
     if ext not in (".sto", ".mot", ".csv"):
         raise DataFileError(f"{out_path}: unsupported output extension '{ext}'; supported "
