@@ -143,6 +143,34 @@ def test_input_layout_reads_labels_and_units() -> None:
     assert lay.marker_scale == 1e-3 and lay.marker_cols.tolist() == [[0, 1, 2], [-1, -1, -1]]
 
 
+def test_input_layout_reads_opensim_load_labels_and_units_and_refuses_other_loads() -> None:
+    """ux12 1, 2: load channels labelled as OpenSim's .mot (ground_force_vx, ...) or as an F/T
+    sensor's (Fx..Tz) were read as zero load (knee contact -69 %), and a load channel's unit
+    (kN, mm, N mm) was ignored."""
+    from limb.app.stream import input_layout
+    from limb.conventions import COORDINATES
+
+    q = [(c, "rad", "Angle") for c in COORDINATES]
+    osim = [*(f"ground_force_v{a}" for a in "xyz"), *(f"ground_force_p{a}" for a in "xyz"),
+            *(f"ground_torque_{a}" for a in "xyz")]
+    units = ["kN"] * 3 + ["mm"] * 3 + ["N mm"] * 3
+    lay = input_layout([*q, *((c, u, "Load") for c, u in zip(osim, units, strict=True))],
+                       COORDINATES)
+    assert lay.load_cols.tolist() == list(range(6, 15))
+    assert lay.load_scale.tolist() == [1e3] * 3 + [1e-3] * 6
+    with pytest.raises(DataFileError) as err:
+        input_layout([*q, ("Fx", "N", ""), ("Fy", "N", ""), ("Tz", "N m", "")], COORDINATES,
+                     where="input stream 'robot'")
+    assert str(err.value) == (
+        "input stream 'robot': channels 'Fx', 'Fy', 'Tz' look like a foot load but limb reads "
+        "the load from force_vx, force_vy, force_vz, force_px, force_py, force_pz, torque_x, "
+        "torque_y, torque_z (or OpenSim's ground_force_vx, ...): label them so (a load read "
+        "as zero would be a wrong force)")
+    with pytest.raises(DataFileError, match=r"^input stream: load channel 'force_vx' has "
+                       r"unit 'lbf'; forces must be in N, newton, kN \(or state none: N\)$"):
+        input_layout([*q, ("force_vx", "lbf", "")], COORDINATES)
+
+
 def test_limb_stream_without_pylsl_is_one_line(monkeypatch, capsys) -> None:
     from limb.cli import main
 

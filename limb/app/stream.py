@@ -22,7 +22,10 @@ OpenSim name (``knee_angle_r``)
                                            the fixed-base limb); unit ``m`` or ``mm`` (default
                                            ``m``); used when no coordinate channel is present
 ``force_vx/vy/vz``, ``force_px/py/pz``,    the foot load in the world (pelvis) frame [N], [m],
-``torque_x/y/z``                           [N m]; absent: zero
+``torque_x/y/z`` (or OpenSim's             [N m] (the units a channel states: ``kN``, ``mm``,
+``ground_force_vx``, ...)                  ``cm``, ``N mm`` converted; others refused); absent:
+                                           zero, warned at start-up; another label that looks
+                                           like a load (``Fx``, ``Tz``, ``cop_x``) refused
 type ``EMG``, label = a channel of the     the EMG envelope of that channel (or label
 EMG model (``emg_<name>`` too)             ``emg_<name>``); the names the ``--emg-model``
                                            reads: an ankle parameter file's muscles
@@ -63,6 +66,7 @@ IPv4 only): for replays and tests.
 from __future__ import annotations
 
 import math
+import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -89,6 +93,20 @@ LOAD_CHANNELS: Final[tuple[str, ...]] = (
     "torque_x", "torque_y", "torque_z")
 """The foot-load channel labels: force [N], point [m], moment [N m]."""
 _LOAD_UNITS: Final[tuple[str, ...]] = ("N",) * 3 + ("m",) * 3 + ("N m",) * 3
+LOAD_ALIASES: Final[dict[str, str]] = {
+    **{f"ground_force_{a}": f"force_{a}" for a in ("vx", "vy", "vz", "px", "py", "pz")},
+    **{f"ground_torque_{a}": f"torque_{a}" for a in "xyz"}}
+"""OpenSim's external-loads labels (a .mot's ``ground_force_vx``, ...) read as the load
+channels."""
+LOAD_UNIT_SCALE: Final[tuple[dict[str, float], ...]] = (
+    {"": 1.0, "N": 1.0, "newton": 1.0, "kN": 1e3},
+    {"": 1.0, "m": 1.0, "mm": 1e-3, "cm": 1e-2},
+    {"": 1.0, "N m": 1.0, "Nm": 1.0, "N.m": 1.0, "N*m": 1.0, "N mm": 1e-3, "Nmm": 1e-3,
+     "N.mm": 1e-3})
+"""The units a load channel may state (force, point, moment) and their factors to N, m,
+N m (none stated: N, m, N m)."""
+_LOADISH = re.compile(r"(?i)^(?:\d+_)?(?:ground_)?(?:f[xyz]|[mt][xyz]|cop_?[xyz]|"
+                      r"(?:force|torque|moment|cop|grf)(?:_.*)?)$")
 
 LOCAL_CONFIG: Final[str] = """[ports]
 IPv6 = disable
@@ -130,6 +148,7 @@ class InputLayout:
     markers : the marker names (order of ``marker_cols``).
     load_cols : (9,) channels of :data:`LOAD_CHANNELS` (-1: absent, zero).
     emg_cols : (e,) channels of the EMG model's muscles.
+    load_scale : (9,) each load channel's factor to N, m, N m (its stated unit).
     """
 
     q_cols: NDArray[np.intp]
@@ -139,6 +158,7 @@ class InputLayout:
     markers: tuple[str, ...]
     load_cols: NDArray[np.intp]
     emg_cols: NDArray[np.intp]
+    load_scale: FloatArray = field(default_factory=lambda: np.ones(9))
 
 
 def _channels(info: Any) -> list[tuple[str, str, str]]:
@@ -211,7 +231,27 @@ def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence
         if units - {"", "m", "mm"}:
             raise DataFileError(f"{where}: marker units {sorted(units)} must be m or mm")
         mscale = 1e-3 if "mm" in units else 1.0
-    load_cols = [index.get(lab, -1) for lab in LOAD_CHANNELS]
+    alias = {LOAD_ALIASES.get(lab, lab): i for i, lab in enumerate(labels)}
+    load_cols = [alias.get(lab, -1) for lab in LOAD_CHANNELS]
+    load_scale = []
+    for k, j in enumerate(load_cols):
+        unit = channels[j][1].strip() if j >= 0 else ""
+        table = LOAD_UNIT_SCALE[k // 3]
+        if unit not in table:
+            raise DataFileError(f"{where}: load channel {labels[j]!r} has unit {unit!r}; "
+                                f"{('forces', 'points', 'moments')[k // 3]} must be in "
+                                f"{', '.join(u for u in table if u)} (or state none: "
+                                f"{_LOAD_UNITS[k]})")
+        load_scale.append(table[unit])
+    used = set(load_cols)
+    odd = [lab for i, lab in enumerate(labels)
+           if i not in used and i not in q_cols and _LOADISH.match(lab)]
+    if odd:
+        raise DataFileError(f"{where}: channel{'s' if len(odd) > 1 else ''} "
+                            f"{', '.join(repr(x) for x in odd)} look{'' if len(odd) > 1 else 's'}"
+                            " like a foot load but limb reads the load from "
+                            f"{', '.join(LOAD_CHANNELS)} (or OpenSim's ground_force_vx, ...): "
+                            "label them so (a load read as zero would be a wrong force)")
     emg_cols = []
     for m in emg_muscles:
         i = index.get(m, index.get(f"emg_{m}", -1))
@@ -224,7 +264,7 @@ def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence
     return InputLayout(np.array(q_cols, dtype=np.intp), np.array(q_scale, dtype=float),
                        np.array(mcols, dtype=np.intp).reshape(-1, 3), mscale,
                        tuple(markers) if mcols else (), np.array(load_cols, dtype=np.intp),
-                       np.array(emg_cols, dtype=np.intp))
+                       np.array(emg_cols, dtype=np.intp), np.array(load_scale, dtype=float))
 
 
 def output_channels(muscles: Sequence[str]) -> list[tuple[str, str, str]]:
@@ -485,6 +525,14 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
         monitor.reset()
     say(f"limb stream: {in_name} ({full.channel_count()} channels, {rate:g} Hz) -> {out_name} "
         f"({len(chans)} channels); waiting for a consumer of {out_name}")
+    if not (layout.load_cols >= 0).any():
+        say("limb stream: warning: the input stream has no foot-load channel ("
+            f"{', '.join(LOAD_CHANNELS)}): every tick runs with zero foot load")
+    elif not (layout.load_cols[:3] >= 0).all():
+        say("limb stream: warning: the input stream lacks force channel"
+            f"{'s' if (layout.load_cols[:3] < 0).sum() > 1 else ''} "
+            + ", ".join(c for c, j in zip(LOAD_CHANNELS[:3], layout.load_cols[:3], strict=True)
+                        if j < 0) + ": read as zero")
     if not outlet.wait_for_consumers(wait_s):
         raise InputError(f"no consumer of the output stream {out_name!r} within {wait_s:g} s; "
                          "open an inlet on it (or raise --wait)")
@@ -495,6 +543,7 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
     q_cols, q_scale, load_cols = layout.q_cols, layout.q_scale, layout.load_cols
     has_load = load_cols >= 0
     lc = np.where(has_load, load_cols, 0)
+    load_scale = layout.load_scale
     load = np.zeros(9)
     emg = np.zeros(layout.emg_cols.size) if layout.emg_cols.size else None
     emg_cols = layout.emg_cols
@@ -523,7 +572,7 @@ def run_stream(in_name: str, out_name: str, *, model_dir: str | None = None,
                 y = x[marker_cols] * layout.marker_scale
                 y[missing_marker] = np.nan
                 s.q[:] = ik.solve_frame(y).q
-            np.copyto(load, np.where(has_load, x[lc], 0.0))
+            np.copyto(load, np.where(has_load, x[lc] * load_scale, 0.0))
             s.force[:] = load[0:3]
             s.point[:] = load[3:6]
             s.moment[:] = load[6:9]

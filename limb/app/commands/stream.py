@@ -167,7 +167,9 @@ def _run(args: argparse.Namespace) -> int:
                             say=lambda line: print(line, flush=True))
     print(f"limb stream: answered {rep.samples} samples ({rep.stopped}); alarm levels ok "
           f"{rep.levels[0]}, warning {rep.levels[1]}, stop {rep.levels[2]}; flagged "
-          f"{rep.flagged} (bounds, informational, not counted)", flush=True)
+          f"{rep.flagged}" + (" (the closed form's bounds flag, informational, not counted)"
+                              if args.solver in (None, "closed-form") and not args.emg_model
+                              else ""), flush=True)
     if rep.samples:
         lat = rep.latency_s * 1e3
         print(f"  tick median {np.median(rep.tick_us):.1f} us, p99 "
