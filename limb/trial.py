@@ -56,6 +56,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -91,6 +92,8 @@ __all__ = [
     "burg",
     "floating_inverse_dynamics",
     "has_pelvis",
+    "ik_model_hash",
+    "ik_model_note",
     "implausible_load",
     "prepare_trial",
     "resample",
@@ -197,6 +200,9 @@ WALK_STANCE_MAX_S = 1.5
 WALK_PEAK_BW = 1.8
 """The largest plausible median of a walk's stance peaks of the vertical ground reaction
 [body weights] (walking gives 1.0-1.5)."""
+WALK_PEAK_MIN_BW = 0.85
+"""The smallest (the slowest walks give about 0.9-1.0; walk36 1.05 of its 58 kg, 0.81 of the
+model's 75 kg; a mass in lb about 0.5)."""
 
 
 def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArray, bw: float,
@@ -211,7 +217,8 @@ def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArra
       stances (walking brakes, then propels: the force's sign along the walking direction is
       reversed, a plate's or the file's x polarity);
     - the stances' vertical peaks above :data:`WALK_PEAK_BW` body weights ``bw`` [N] (a
-      plate's gain, or another subject's mass).
+      plate's gain, or another subject's mass), or below :data:`WALK_PEAK_MIN_BW` (a mass in
+      lb, the model's mass for a lighter subject).
 
     ``F`` (N, 3) [N] the load at ``time``, ``up`` the vertical unit vector."""
     notes: list[str] = []
@@ -249,7 +256,60 @@ def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArra
         notes.append(f"warning: the vertical ground force peaks at {med:.2f} body weights "
                      f"(median over {len(runs)} walking stances): walking gives 1.0-1.5; "
                      "check the plates' gain (their scale) or the subject's mass (--mass)")
+    elif med < WALK_PEAK_MIN_BW:
+        notes.append(f"warning: the vertical ground force peaks at only {med:.2f} body weights "
+                     f"of {bw / GRAVITY:.4g} kg (median over {len(runs)} walking stances): "
+                     "walking gives 1.0-1.5; the body mass is too high (in lb? give kg with "
+                     "--mass; without --mass the model's) or the plates' gain too low")
     return notes
+
+
+IK_MODEL_HASH = "model sha256: "
+"""The header line ``limb ik`` writes after ``markers: ...; model: FOLDER``:
+``model sha256: urdf <16 hex> muscles <16 hex>`` (the solving model's URDF and muscle-set
+hashes, which :func:`ik_model_note` compares; a folder path is not enough: two subjects
+keep their models in ``model/``)."""
+
+
+def ik_model_hash(model: LimbModel) -> str:
+    """The :data:`IK_MODEL_HASH` line of ``model``."""
+    return f"{IK_MODEL_HASH}urdf {model.urdf_sha256[:16]} muscles {model.muscle_set_sha256[:16]}"
+
+
+def ik_model_note(kinematics: Storage, model: LimbModel, model_name: str = "") -> str | None:
+    """A warning when ``limb ik`` solved ``kinematics`` on another model than ``model``: its
+    header's :data:`IK_MODEL_HASH` line against the model's hashes; a header of an earlier
+    limb without it (its ``model: FOLDER`` only): judged by the folder when it is absolute
+    (a relative one was relative to the IK's working directory, unknown here). The
+    coordinates of one model on another's geometry give other forces (walking2's knee peak
+    with dual: 2433 N on the default limb, 2696 N on its own model). ``None``: the same
+    model, or no such header."""
+    folder = ""
+    digest = ""
+    for c in kinematics.comments:
+        head, sep, rest = c.rpartition("model: ")
+        if sep and head.startswith("markers: "):
+            folder = rest.strip()
+        if c.startswith(IK_MODEL_HASH):
+            digest = c.strip()
+    runs = model_name or "the default limb"
+    if digest:
+        if digest == ik_model_hash(model):
+            return None
+        return (f"warning: the kinematics were solved by 'limb ik' on another model "
+                f"({folder or 'its header names no folder'}: its URDF or muscle set differs "
+                f"from that of the model this estimate runs, {runs}): give --model "
+                f"{folder or 'FOLDER'} (the model the IK solved on) for its geometry")
+    if folder and Path(folder).is_absolute():
+        try:
+            if Path(folder).resolve() == Path(model.description.folder).resolve():
+                return None
+        except OSError:
+            return None
+        return (f"warning: the kinematics were solved by 'limb ik' on the model {folder} "
+                f"(their header), this estimate runs {runs}: give --model {folder} for its "
+                "geometry")
+    return None
 
 
 def sync_note(time: FloatArray, Qf: FloatArray, fl: LimbModel, loads: FootLoads,

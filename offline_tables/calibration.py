@@ -693,8 +693,13 @@ class CalibrationReport:
                          else "Four-bar of the model folder: from the knee trial")
         notes = self.steps.get("notes", [])
         for n in notes if isinstance(notes, list) else []:
-            lines.append(f"Note: {n}")
+            lines.append(n[0].upper() + n[1:] if n.startswith("warning: ") else f"Note: {n}")
         return "\n".join(lines) + "\n"
+
+
+MASS_RATIO_MAX = 1.6
+"""A subject mass more than this many times the scaled segments' (or less than its inverse)
+is warned about (a mass in lb is 2.2 times; subject01's 72.6 kg is 0.91 times its 79.9 kg)."""
 
 
 def _mm(v: Sequence[float]) -> str:
@@ -802,6 +807,13 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
             f"{', '.join(unscaled)}")
     total = sum(b.mass for b in generic.bodies.values())
     scaled = scale_osim(generic, factors, mass)
+    volume_mass = sum(b.mass for b in scale_osim(generic, factors, None).bodies.values())
+    if mass is not None and not (1.0 / MASS_RATIO_MAX <= mass / volume_mass <= MASS_RATIO_MAX):
+        steps["notes"].append(  # type: ignore[attr-defined]
+            f"warning: the subject mass {mass:g} kg is {mass / volume_mass:.2f} times the "
+            f"{volume_mass:.1f} kg the scaled segments give (the generic model's masses times "
+            "each body's volume ratio): a mass in lb (1 kg = 2.205 lb) or of another "
+            "subject? give the subject's mass in kg")
     limb_mass = sum(scaled.bodies[b].mass for b in ("pelvis", "femur_r", "tibia_r", "talus_r",
                                                      "calcn_r", "toes_r") if b in scaled.bodies)
     steps["scaling"] = {
@@ -818,6 +830,7 @@ def calibrate(generic: OsimModel, marker_set: MarkerSet, static: MarkerData, out
         "mass_rule": (f"subject mass {mass:g} kg / generic {total:.2f} kg" if mass is not None
                       else "volume ratio per body"),
         "limb_mass_kg": limb_mass,
+        "volume_mass_kg": volume_mass,
     }
     ms = marker_set.scaled(factors, "scaled with the segments")
     if hip_trial is not None:

@@ -45,6 +45,7 @@ from limb.model import FLOATING_COORDINATES, LimbModel
 from limb.trial import (
     floating_inverse_dynamics,
     has_pelvis,
+    ik_model_note,
     prepare_trial,
     resample_loads,
     smooth_derivatives,
@@ -378,6 +379,9 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     E = None
     rate = 100.0
     emg_notes: list[str] = [unit_note] if unit_note else []
+    ik_note = ik_model_note(kinematics, leg, str(model_dir) if model_dir else "")
+    if ik_note:
+        emg_notes.append(ik_note)
     emg_silent = False
     if emg_model is not None:
         if emg is None:

@@ -148,6 +148,14 @@ def test_calibrate_subject01(generic, static, tmp_path):
     assert "rejected (needs >= 30 deg range" in text  # walking is not a hip star-arc trial
     js = json.loads((tmp_path / "calibration_report.json").read_text())
     assert js["scaling"]["factors"]["femur_r"] == [1.14724] * 3
+    # the segments' own mass (79.9 kg here): 72.6 kg is near it; a mass in lb is warned about
+    assert 75.0 < js["scaling"]["volume_mass_kg"] < 85.0 and "Warning:" not in text
+    lb = calibrate(generic, default_marker_set(), static, tmp_path / "lb", mass=160.0,
+                   static_time_range=(1.0, 2.0),
+                   manual_factors={"femur_r": 1.14724, "tibia_r": 0.988523})
+    assert [n for n in lb.steps["notes"] if n.startswith("warning: the subject mass 160 kg is "
+                                                          "1.98 times the 80.9 kg")]
+    assert "Warning: the subject mass 160 kg" in lb.text()
     assert js["marker_placement"]["max_mm"] < 80.0
     model = LimbModel(tmp_path, floating_base=True)
     assert model.description.meta["calibration"]["subject_mass_kg"] == 72.6

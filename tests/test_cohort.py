@@ -148,6 +148,8 @@ def test_a_rerun_skips_the_finished_trials(cohort) -> None:
     ("subject,trial,kinematics,colour\ns1,t,a.mot,red\n", "unknown column 'colour'"),
     ("subject,trial,kinematics\ns 1,t,a.mot\n", "subject 's 1' must be letters"),
     ("subject,trial,kinematics\ns1,t,a.mot\ns1,t,b.mot\n", "listed twice"),
+    ("subject,trial,kinematics\ns1,t,a.mot\ns1,u,a.mot\n", "trial 'u' of subject 's1' "
+     "repeats trial 't' (the same files and options): it would count twice"),  # ux13 5
     ("subject,trial,kinematics,model\ns1,t,a.mot,\ns1,u,b.mot,folder\n", "one subject, one "
      "model"),
     ("subject,trial,kinematics,mass_kg,static\ns1,t,a.mot,-3,s.trc\n",

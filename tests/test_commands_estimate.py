@@ -190,21 +190,37 @@ def test_tibial_slope_changes_only_the_knee_split(tmp_path, capsys):
 
 
 def test_kinematics_solved_on_another_model_are_warned_about(tmp_path, capsys):
-    """``limb ik`` writes the model folder it solved on into the header; an estimate on
-    another model (the default limb here) says so and names the --model to give; on the
-    same model, or kinematics without that line, nothing is said."""
+    """``limb ik`` writes the model folder (absolute) and the model's URDF and muscle-set
+    hashes into the header; an estimate on another model (the default limb here) says so and
+    names the --model to give; on the same model, or kinematics without those lines, nothing
+    is said. ux13 3, 7: two subjects with their models in ``model/`` passed (the folder was
+    resolved against the estimate's working directory), and the right model from another
+    directory was warned about; now the hashes decide, and a relative folder of an older
+    header is not judged."""
     from dataclasses import replace
 
-    from limb.app.commands.estimate import _model_mismatch
     from limb.model import LimbModel
+    from limb.trial import ik_model_hash, ik_model_note
 
+    leg = LimbModel()
     kin = read_storage(IK)
     other = replace(kin, comments=(*kin.comments, "markers: walk.trc; model: /data/s01"))
-    mine = replace(kin, comments=(f"markers: walk.trc; model: {LimbModel().description.folder}",))
-    assert _model_mismatch(kin, None) == [] and _model_mismatch(mine, None) == []
-    assert _model_mismatch(other, None) == [
+    mine = replace(kin, comments=(f"markers: walk.trc; model: {leg.description.folder}",))
+    hashed = replace(kin, comments=("markers: walk.trc; model: /elsewhere/model",
+                                    ik_model_hash(leg)))
+    relative = replace(kin, comments=("markers: walk.trc; model: model",))
+    for k in (kin, mine, hashed, relative):
+        assert ik_model_note(k, leg) is None
+    assert ik_model_note(other, leg) == (
         "warning: the kinematics were solved by 'limb ik' on the model /data/s01 (their "
-        "header), this estimate runs the default limb: give --model /data/s01 for its geometry"]
+        "header), this estimate runs the default limb: give --model /data/s01 for its geometry")
+    bad_hash = replace(kin, comments=("markers: walk.trc; model: /data/s02",
+                                      "model sha256: urdf 0123456789abcdef muscles "
+                                      "0123456789abcdef"))
+    assert ik_model_note(bad_hash, leg, "subjB/model") == (
+        "warning: the kinematics were solved by 'limb ik' on another model (/data/s02: its "
+        "URDF or muscle set differs from that of the model this estimate runs, subjB/model): "
+        "give --model /data/s02 (the model the IK solved on) for its geometry")
     write_storage(tmp_path / "k.mot", kin.labels, kin.time, kin.data, in_degrees=True,
                   comments=other.comments)
     rc, out, _ = _run(capsys, "--kinematics", tmp_path / "k.mot", "--external-loads", LOADS,

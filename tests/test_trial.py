@@ -177,6 +177,12 @@ def test_a_walks_ground_force_that_no_walk_gives_is_warned_about() -> None:
     (note,) = gait_load_notes(t, H, T, 2 * F, bw, up)
     assert note.startswith("warning: the vertical ground force peaks at 2.20 body weights "
                            "(median over 2 walking stances): walking gives 1.0-1.5")
+    # ux13 1: a mass in lb (x2.2): the walk's stances peak at half a body weight
+    (note,) = gait_load_notes(t, H, T, F, bw * 2.205, up)
+    assert note == ("warning: the vertical ground force peaks at only 0.50 body weights of "
+                    "157.4 kg (median over 2 walking stances): walking gives 1.0-1.5; the body "
+                    "mass is too high (in lb? give kg with --mass; without --mass the model's) "
+                    "or the plates' gain too low")
     long = F.copy()
     long[:, 1] = 0.5 * bw  # one loaded run of 3 s (standing, a squat): not judged
     assert gait_load_notes(t, H, T, long * np.array([-1.0, 1.0, 1.0]), bw, up) == []

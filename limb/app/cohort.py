@@ -75,7 +75,7 @@ import re
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -206,8 +206,14 @@ def read_manifest(path: str | Path) -> tuple[list[SubjectSpec], list[TrialSpec]]
                                 "the EMG model file that reads them: an ankle parameter file "
                                 "or an emg_model.json)")
         mode, weight = _emg_options(r, where, emg_model)
-        trials.append(TrialSpec(sid, tid, path_of(r["kinematics"]) or "",
-                                path_of(r.get("loads")), emg, emg_model, mode, weight))
+        t = TrialSpec(sid, tid, path_of(r["kinematics"]) or "", path_of(r.get("loads")), emg,
+                      emg_model, mode, weight)
+        same = next((o for o in trials if replace(o, trial=tid) == t), None)
+        if same is not None:
+            raise DataFileError(f"{where}: trial {tid!r} of subject {sid!r} repeats trial "
+                                f"{same.trial!r} (the same files and options): it would count "
+                                "twice in the subject's means and plots; drop one of the rows")
+        trials.append(t)
     return list(subjects.values()), trials
 
 

@@ -204,30 +204,6 @@ def _lock_notes(kin: Any, lock: list[tuple[str, float]]) -> list[str]:
     return out
 
 
-def _model_mismatch(kin: Any, model: str | None) -> list[str]:
-    """A warning when ``limb ik`` solved the kinematics on another model folder than this
-    estimate's (its header's ``model:``): the coordinates of one model on another's geometry
-    give other forces (walking2's knee peak with dual: 2433 N on the default limb, 2696 N on
-    its own model)."""
-    from limb.model import default_model_dir
-
-    for c in kin.comments:
-        head, sep, folder = c.rpartition("model: ")
-        if not sep or not head.startswith("markers: "):
-            continue
-        folder = folder.strip()
-        try:
-            mine = str(Path(model).resolve() if model else default_model_dir().resolve())
-            theirs = str(Path(folder).resolve())
-        except OSError:
-            return []
-        if mine != theirs:
-            return [f"warning: the kinematics were solved by 'limb ik' on the model {folder} "
-                    f"(their header), this estimate runs {model or 'the default limb'}: give "
-                    f"--model {folder} for its geometry"]
-    return []
-
-
 CUTOFF_HZ_DEFAULT: Final[float] = 6.0
 """``--cutoff-hz`` with ``--dynamic`` when not given [Hz] (OpenSim's ID setup)."""
 
@@ -298,8 +274,7 @@ def _run(args: argparse.Namespace) -> int:
     if kin.n_rows == 0:
         raise DataFileError(f"{args.kinematics}: no data rows")
     loads, load_notes = select_foot_loads(args.external_loads, args.loads_xml, args.body)
-    load_notes = (*load_notes, *_model_mismatch(kin, args.model),
-                  *_lock_notes(kin, args.lock or []))
+    load_notes = (*load_notes, *_lock_notes(kin, args.lock or []))
     table, table_text = _table(args)
     res = estimate_trial(kin, loads, model_dir=args.model, lock=dict(args.lock or []),
                          table=table, solver=args.solver, dynamic=args.dynamic,

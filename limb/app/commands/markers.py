@@ -187,8 +187,11 @@ def _ik(args: argparse.Namespace) -> int:
             f"marker set's markers ({len(used)} of its {len(ik.marker_names)} are in the file; "
             f"the file's: {shown}): rename them to the set's, or make a marker set for them "
             "(limb markers template)")
+    from limb.trial import ik_model_hash
+
     res.write_mot(args.output, comments=[f"markers: {Path(args.markers).name}; model: "
-                                         f"{model.description.folder}"])
+                                         f"{Path(model.description.folder).resolve()}",
+                                         ik_model_hash(model)])
     miss = int(np.count_nonzero(res.flags & IKFlags.MISSING_MARKERS))
     nc = int(np.count_nonzero(res.flags & IKFlags.NOT_CONVERGED))
     lim = int(np.count_nonzero(res.flags & IKFlags.AT_LIMIT))
