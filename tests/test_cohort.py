@@ -359,3 +359,27 @@ def test_a_body_the_leg_lacks_lists_the_valid_ones(tmp_path, capsys) -> None:
         "pelvis, femur_r, tibia_r, talus_r, calcn_r, toes_r (the limb is a right leg: mirror "
         "a left leg's trial onto it and give its foot's load as calcn_r's; README, "
         "Conventions)\n")
+
+
+def test_summary_knee_means_leave_out_the_rows_that_are_not_a_contact_force() -> None:
+    """ux14 3: the summary's mean knee contact included the closed form's tension rows (flag
+    1024, a negative "contact"): 37-46 % low on the bundled walks."""
+    from types import SimpleNamespace
+
+    from limb.app.cohort import TrialSpec, _summary
+    from limb.conventions import FLAG_TENSION
+    from online.results import BatchResult
+
+    b = BatchResult.empty(4, 1, 6, ("m",), nan=False)
+    b.forces[:] = 1.0
+    b.knee[:] = np.array([[1000.0, 0, 0, 0], [2000.0, 0, 0, 0], [-900.0, 0, 0, 0],
+                          [1500.0, 0, 0, 0]])
+    b.flags[2] = FLAG_TENSION
+    kl = SimpleNamespace(mass=60.0, normal_bw=b.knee[:, 0] / (60.0 * 9.80665))
+    res = SimpleNamespace(batch=b, mode="quasi-static, fixed base", solver="closed-form",
+                          emg_mode="", loads=kl)
+    out = _summary(TrialSpec("s", "t", "k.mot"), res)
+    assert out["mean_knee_contact_normal_N"] == pytest.approx(1500.0)
+    assert out["peak_knee_contact_normal_N"] == 2000.0
+    assert out["mean_knee_contact_normal_BW"] == pytest.approx(1500.0 / (60.0 * 9.80665))
+    assert out["flags_tension"] == 1

@@ -227,3 +227,20 @@ def test_kinematics_solved_on_another_model_are_warned_about(tmp_path, capsys):
                       "-o", tmp_path / "o.sto")
     assert rc == 0 and "  warning: the kinematics were solved by 'limb ik' on the model " \
         "/data/s01" in out
+
+
+def test_a_sto_with_nan_rows_says_how_opensim_reads_it(tmp_path, capsys):
+    """ux14 1: OpenSim's legacy Storage stops at the first NaN row (it read 89 of subject01
+    walk1's 211 rows, the NaN one as zeros): a .sto written with NaN rows says so."""
+    rc, out, _ = _run(capsys, "--table", "default", "--kinematics",
+                      S01 / "subject01_walk1_ik.mot", "--external-loads",
+                      S01 / "subject01_walk1_grf.mot", "--loads-xml",
+                      S01 / "subject01_walk1_grf.xml", "-o", tmp_path / "w.sto")
+    assert rc == 0
+    assert ("  warning: 90 rows of w.sto hold NaN (flagged, first at t = 2.51667 s): OpenSim's "
+            "TimeSeriesTable reads them, its legacy Storage (the GUI's plots, opensim.Storage) "
+            "stops at the first and reads it as zeros; read it with TimeSeriesTable, or write "
+            ".csv") in out.splitlines()
+    rc, out, _ = _run(capsys, "--table", "default", "--kinematics", IK, "--external-loads",
+                      LOADS, "-o", tmp_path / "s.sto")
+    assert rc == 0 and "hold NaN" not in out

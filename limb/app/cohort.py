@@ -53,7 +53,8 @@ Results (``-o results/``)
   mode, empty without) that ran, peaks (the largest value, signed: a tension or a pushing
   muscle is negative, never a peak) and means of every force, the knee contact's also in
   body weights (``mass_kg``, ``peak_knee_contact_normal_BW``,
-  ``mean_knee_contact_normal_BW``), flag counts;
+  ``mean_knee_contact_normal_BW``; the knee's over the rows without flag ``tension``, which
+  are not a contact force), flag counts;
 - ``plots/<subject>.png``: knee contact and cruciate forces of the subject's trials.
 
 Schedulers: ``local`` (a :class:`distributed.LocalCluster` of ``workers`` processes on this
@@ -598,12 +599,19 @@ def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
     # form)
     out: dict[str, Any] = {"samples": int(b.flags.size), "mode": res.mode,
                            "solver": res.solver, "emg_mode": res.emg_mode}
+    from limb.conventions import FLAG_TENSION
+
+    # the knee's peaks and means over the rows with a contact force (flag tension: the
+    # closed form's antagonists pull the joint apart, "not a contact force": a mean over
+    # them read 37-46 % low)
+    pull = (b.flags & FLAG_TENSION) != 0
     for name, col in zip(KNEE_COLUMNS, b.knee.T, strict=True):
-        out[f"peak_{name}"], out[f"mean_{name}"] = _peak_mean(col)
+        out[f"peak_{name}"], out[f"mean_{name}"] = _peak_mean(np.where(pull, np.nan, col))
     kl = res.loads  # in body weights of the subject's mass (the manifest's, or the model's)
     out["mass_kg"] = kl.mass if kl is not None else math.nan
     out["peak_knee_contact_normal_BW"], out["mean_knee_contact_normal_BW"] = (
-        _peak_mean(kl.normal_bw) if kl is not None else (math.nan, math.nan))
+        _peak_mean(np.where(pull, np.nan, kl.normal_bw)) if kl is not None
+        else (math.nan, math.nan))
     for name, col in zip(b.names, b.forces.T, strict=True):
         out[f"peak_{name}_force_N"], out[f"mean_{name}_force_N"] = _peak_mean(col)
     for name, n in flag_counts(b.flags).items():
@@ -623,6 +631,10 @@ def _warnings(res: Any, subject: SubjectResult) -> list[str]:
                    "skipped; check the loads' units, columns and the subject's mass_kg")
     if subject.warning:
         out.append(subject.warning)
+    elif subject.mass_kg is None and res.loads is not None:  # (ux14 4: BW 23 % low, unsaid)
+        out.append(f"warning: no mass_kg for subject {subject.subject}: the _BW columns and "
+                   f"peaks are in body weights of the model's {res.loads.mass:.4g} kg; give "
+                   "the subject's mass_kg in the manifest")
     return out
 
 

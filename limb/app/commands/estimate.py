@@ -34,8 +34,10 @@ floating-base trial such as gait, the six ``ground_pelvis`` columns. The loads a
 first ``<prefix>force_v[xyz]`` column set (``ground_force_v*`` first). The loads are resampled
 onto the kinematics times by linear interpolation.
 
-Output by extension: ``.sto`` (OpenSim storage, opens in OpenSim) or ``.csv``; one row per
-kinematics sample (rows that cannot be computed are NaN with their flags).
+Output by extension: ``.sto`` (OpenSim storage) or ``.csv``; one row per kinematics sample
+(rows that cannot be computed are NaN with their flags). OpenSim 4's ``TimeSeriesTable``
+reads every row; its legacy ``Storage`` (the GUI's plots, ``opensim.Storage`` in scripts)
+stops at the first NaN row and reads that row as zeros, so a run with NaN rows says so.
 """
 
 from __future__ import annotations
@@ -300,6 +302,13 @@ def _run(args: argparse.Namespace) -> int:
     labels, data = res.columns()
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))
+    nan_rows = np.flatnonzero(np.isnan(data).any(axis=1))
+    if nan_rows.size and ext in (".sto", ".mot"):  # (ux14 1: 122 of 211 rows lost unsaid)
+        load_notes = (*load_notes, (
+            f"warning: {nan_rows.size} rows of {out_path.name} hold NaN (flagged, first at "
+            f"t = {res.time[nan_rows[0]]:.6g} s): OpenSim's TimeSeriesTable reads them, its "
+            "legacy Storage (the GUI's plots, opensim.Storage) stops at the first and reads it "
+            "as zeros; read it with TimeSeriesTable, or write .csv"))
     # skipped rows (non-finite or implausible inputs) cost ~0
     computed = (res.batch.flags & (FLAGS["nonfinite"] | FLAGS["implausible"])) == 0
     tu = res.batch.time_us[computed & np.isfinite(res.batch.time_us)]
