@@ -322,12 +322,19 @@ ALARM_OVERRUN: Final[int] = 256
 """The tick took longer than the profile's budget (a clock overrun)."""
 ALARM_UNATTACHED: Final[int] = 512
 """The monitor was not attached to a model's muscle and coordinate names (always stop)."""
+ALARM_CLOCK: Final[int] = 1024
+"""The samples' time stamps advance by more than :data:`CLOCK_GAP_PERIODS` sample periods
+(the profile's ``sample_period_s``) on three ticks in a row: time in milliseconds, or the
+wrong period; rate limits and hold times cannot be judged (always stop)."""
+CLOCK_GAP_PERIODS: Final[float] = 100.0
+"""A tick whose time stamp is more than this many sample periods after the previous one is a
+gap (one, after a stall, is not an alarm; three in a row are: :data:`ALARM_CLOCK`)."""
 
 ALARMS: Final[dict[str, int]] = {
     "knee_contact": ALARM_KNEE_CONTACT, "acl": ALARM_ACL, "pcl": ALARM_PCL,
     "muscle": ALARM_MUSCLE, "torque": ALARM_TORQUE, "rate": ALARM_RATE,
     "flagged": ALARM_FLAGGED, "nonfinite": ALARM_NONFINITE, "overrun": ALARM_OVERRUN,
-    "unattached": ALARM_UNATTACHED}
+    "unattached": ALARM_UNATTACHED, "clock": ALARM_CLOCK}
 """Alarm reason names and their bits."""
 
 

@@ -26,7 +26,10 @@ limit to its stop level (else its warning level) in the limit's unit (negative: 
 Bounded time: all limits are checked in one compiled call (:func:`check_kernel`) on arrays
 allocated when the monitor is attached (no allocation, no branch on the data's size, no loop
 but over the profile's channels); it never raises. A monitored value that is not a number
-raises a stop alarm (``nonfinite``): a force that is not known cannot be judged safe.
+raises a stop alarm (``nonfinite``): a force that is not known cannot be judged safe. Time
+stamps that advance by over :data:`~limb.conventions.CLOCK_GAP_PERIODS` sample periods on
+three ticks in a row (time in milliseconds against a period in seconds: every rate limit
+1000 times too lenient, every hold time 1000 times too short) raise a stop alarm (``clock``).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from numpy.typing import NDArray
 
 from limb.conventions import (
     ALARM_ACL,
+    ALARM_CLOCK,
     ALARM_FLAGGED,
     ALARM_KNEE_CONTACT,
     ALARM_MUSCLE,
@@ -59,6 +63,7 @@ from limb.conventions import (
     ALARM_TORQUE,
     ALARM_UNATTACHED,
     ALARM_WARNING,
+    CLOCK_GAP_PERIODS,
     FLAGS,
     GRAVITY,
 )
@@ -528,6 +533,11 @@ def check_kernel(a, t, flags, time_us):  # type: ignore[no-untyped-def]
     res = _v1(a, 10)
     hold = par[_P_HOLD]
     dt = t - res[_R_LAST_T]
+    # stamps far slower than the period, tick after tick (time in ms): the clock alarm
+    if dt > CLOCK_GAP_PERIODS * par[_P_PERIOD]:
+        sp[4, 0] += 1.0
+    else:
+        sp[4, 0] = 0.0
     if not dt >= 0.5 * par[_P_PERIOD]:
         dt = par[_P_PERIOD]  # (stamps that did not advance, or bunched after a stall)
     res[_R_LAST_T] = t
@@ -601,6 +611,9 @@ def check_kernel(a, t, flags, time_us):  # type: ignore[no-untyped-def]
     if par[_P_ATTACHED] == 0.0:
         level = 2
         reasons |= ALARM_UNATTACHED
+    if sp[4, 0] >= 3.0:
+        level = 2
+        reasons |= ALARM_CLOCK
     res[_R_LEVEL] = level
     res[_R_REASONS] = reasons
     return reasons
@@ -677,7 +690,7 @@ class Monitor:
         self.state = MonitorState(np.zeros(3), np.zeros(0), np.zeros(0), (), ())
         self._attached = False
         self._par = np.zeros(7)
-        self._sp = np.zeros((4, 2))
+        self._sp = np.zeros((5, 2))
         self._st = np.zeros((0, _NST))
         self._src = [np.zeros(1)] * 4
         self._pack(self._src)
@@ -739,7 +752,7 @@ class Monitor:
         n = self._cfg.shape[0]
         self._st = np.zeros((n, _NST))
         self._st[:, _S_PREV] = np.nan
-        self._sp = np.zeros((4, 2))
+        self._sp = np.zeros((5, 2))
         warn = stop = 0
         for name, bit in FLAGS.items():
             act = p.flag_action(name)

@@ -539,3 +539,29 @@ def test_a_session_reports_overruns_and_the_alarm_level_on_its_compiled_tick(how
         r = s.tick(smp)
         assert r.step.time_us > 1.0 and r.alarms & ALARM_OVERRUN
         assert r.alarm_level == 2 == mon.level
+
+
+def test_time_stamps_in_milliseconds_raise_the_clock_alarm() -> None:
+    """ux12 5: Sample.time in ms (a 40 Hz squat's stamps 25 apart against a period of 0.025 s)
+    turned every rate limit off (89 rate alarms in s, 0 in ms). Now three ticks in a row over
+    100 periods apart raise a stop (clock); one gap (a stall) does not."""
+    from limb.conventions import ALARM_CLOCK
+    from limb.model import LimbModel
+    from online.session import Session
+
+    d = example_profile().to_dict()
+    d["sample_period_s"] = 0.025
+    for scale, expect in ((1.0, False), (1000.0, True)):
+        mon = Monitor(profile_from_dict(d))
+        s = Session(LimbModel(), monitor=mon)
+        smp = s.sample()
+        smp.q[:] = np.radians([30, 0, 0, 60, 10, 0])
+        clock = []
+        for i in range(6):
+            smp.time = i * 0.025 * scale + (5.0 if i == 4 and not expect else 0.0)
+            r = s.tick(smp)
+            clock.append(bool(r.alarms & ALARM_CLOCK))
+        if expect:
+            assert clock == [False, False, True, True, True, True] and r.alarm_level == 2
+        else:
+            assert not any(clock)  # a 5 s gap at tick 4: one gap, no alarm
