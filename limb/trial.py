@@ -94,6 +94,7 @@ __all__ = [
     "has_pelvis",
     "ik_model_hash",
     "ik_model_note",
+    "ik_notes",
     "implausible_load",
     "prepare_trial",
     "resample",
@@ -269,6 +270,21 @@ IK_MODEL_HASH = "model sha256: "
 ``model sha256: urdf <16 hex> muscles <16 hex>`` (the solving model's URDF and muscle-set
 hashes, which :func:`ik_model_note` compares; a folder path is not enough: two subjects
 keep their models in ``model/``)."""
+
+
+IK_WARNING = "ik warning: "
+"""A header line of ``limb ik``'s output that repeats one of its warnings (frames with a
+marker far off the model, frames that did not converge, marker errors of a model that does
+not fit): :func:`ik_notes` passes them on to the estimate."""
+
+
+def ik_notes(kinematics: Storage) -> list[str]:
+    """The warnings ``limb ik`` wrote into the kinematics' header (:data:`IK_WARNING`), as
+    the estimate's (its forces rest on those angles: 137 of 151 frames not converged, then
+    "ok 151 of 151")."""
+    return [f"warning: limb ik said of {kinematics.where or 'the kinematics'}: "
+            f"{c[len(IK_WARNING):].strip()}" for c in kinematics.comments
+            if c.startswith(IK_WARNING)]
 
 
 def ik_model_hash(model: LimbModel) -> str:

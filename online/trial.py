@@ -46,6 +46,7 @@ from limb.trial import (
     floating_inverse_dynamics,
     has_pelvis,
     ik_model_note,
+    ik_notes,
     prepare_trial,
     resample_loads,
     smooth_derivatives,
@@ -382,6 +383,7 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     ik_note = ik_model_note(kinematics, leg, str(model_dir) if model_dir else "")
     if ik_note:
         emg_notes.append(ik_note)
+    emg_notes += ik_notes(kinematics)
     emg_silent = False
     if emg_model is not None:
         if emg is None:

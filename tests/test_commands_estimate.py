@@ -244,3 +244,22 @@ def test_a_sto_with_nan_rows_says_how_opensim_reads_it(tmp_path, capsys):
     rc, out, _ = _run(capsys, "--table", "default", "--kinematics", IK, "--external-loads",
                       LOADS, "-o", tmp_path / "s.sto")
     assert rc == 0 and "hold NaN" not in out
+
+
+def test_the_ik_warnings_in_the_kinematics_header_reach_the_estimate(tmp_path, capsys):
+    """ux13 6: limb ik warned of 137 of 151 frames not converged, then the estimate said "ok
+    151 of 151"; the IK's warnings are in its output's header and the estimate repeats them."""
+    from dataclasses import replace
+
+    from limb.trial import IK_WARNING
+
+    kin = read_storage(IK)
+    warned = replace(kin, comments=(*kin.comments, f"{IK_WARNING}137 of 151 frames did not "
+                                    "converge: their angles are suspect"))
+    write_storage(tmp_path / "k.mot", kin.labels, kin.time, kin.data, in_degrees=True,
+                  comments=warned.comments)
+    rc, out, _ = _run(capsys, "--table", "default", "--kinematics", tmp_path / "k.mot",
+                      "--external-loads", LOADS, "-o", tmp_path / "o.sto")
+    assert rc == 0
+    assert (f"  warning: limb ik said of {tmp_path / 'k.mot'}: 137 of 151 frames did not "
+            "converge: their angles are suspect") in out.splitlines()

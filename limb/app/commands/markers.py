@@ -187,11 +187,8 @@ def _ik(args: argparse.Namespace) -> int:
             f"marker set's markers ({len(used)} of its {len(ik.marker_names)} are in the file; "
             f"the file's: {shown}): rename them to the set's, or make a marker set for them "
             "(limb markers template)")
-    from limb.trial import ik_model_hash
+    from limb.trial import IK_WARNING, ik_model_hash
 
-    res.write_mot(args.output, comments=[f"markers: {Path(args.markers).name}; model: "
-                                         f"{Path(model.description.folder).resolve()}",
-                                         ik_model_hash(model)])
     miss = int(np.count_nonzero(res.flags & IKFlags.MISSING_MARKERS))
     nc = int(np.count_nonzero(res.flags & IKFlags.NOT_CONVERGED))
     lim = int(np.count_nonzero(res.flags & IKFlags.AT_LIMIT))
@@ -203,24 +200,37 @@ def _ik(args: argparse.Namespace) -> int:
     print(f"marker errors: RMS {rms:.1f} mm, max {mx:.1f} mm")
     print(f"frames with missing markers: {miss}; not solved (too few markers): {few}; "
           f"not converged: {nc}; at a joint limit: {lim}")
+    warns: list[str] = []  # printed, and kept in the file's header for limb estimate
     up = res.pelvis_up_angle()
     if up > 25.0:
         print(f"WARNING: the pelvis's up axis is {up:.0f} deg from Y (median): is the lab's "
               "vertical OpenSim's Y? (limb estimate applies gravity along -Y; --lab-axes)")
+        warns.append(f"the pelvis's up axis is {up:.0f} deg from Y (median): the lab's "
+                     "vertical is probably not OpenSim's Y (--lab-axes)")
     worst = np.nanmax(np.where(np.isfinite(me), me, -np.inf), axis=1) if me.size else me
     worst = np.where(np.isfinite(worst), worst, np.nan)
     if np.isfinite(worst).any():
         med = float(np.nanmedian(worst))
         bad = np.flatnonzero(worst > max(BAD_FRAME_M, 3.0 * med))
         if bad.size:
-            print(f"warning: {bad.size} frames have a marker {BAD_FRAME_M * 1e3:.0f} mm or more "
-                  f"off the model, over 3 times the trial's median worst ({med * 1e3:.0f} mm), "
-                  f"the first at t = {res.time[bad[0]]:.6g} s: a mislabelled or glitched "
-                  "marker there; those frames' angles are suspect (check the markers; leave "
-                  "the frames out with --time-range)")
+            warns.append(f"{bad.size} frames have a marker {BAD_FRAME_M * 1e3:.0f} mm or more "
+                         f"off the model, over 3 times the trial's median worst "
+                         f"({med * 1e3:.0f} mm), the first at t = {res.time[bad[0]]:.6g} s: a "
+                         "mislabelled or glitched marker there; those frames' angles are "
+                         "suspect (check the markers; leave the frames out with --time-range)")
+            print(f"warning: {warns[-1]}")
+    if nc > n // 10:
+        warns.append(f"{nc} of {n} frames did not converge: their angles are suspect")
+        print(f"warning: {warns[-1]}")
     if rms > 20.0:
-        print(f"warning: marker errors of {rms:.0f} mm RMS mean the model does not fit this "
-              "subject: scale it first (limb scale --static ...) and give --model subject/")
+        warns.append(f"marker errors of {rms:.0f} mm RMS mean the model does not fit this "
+                     "subject: scale it first (limb scale --static ...) and give --model "
+                     "subject/")
+        print(f"warning: {warns[-1]}")
+    res.write_mot(args.output, comments=[f"markers: {Path(args.markers).name}; model: "
+                                         f"{Path(model.description.folder).resolve()}",
+                                         ik_model_hash(model),
+                                         *(f"{IK_WARNING}{w}" for w in warns)])
     print(f"written {args.output} (OpenSim names and signs, degrees)")
     return 0
 
