@@ -380,6 +380,16 @@ def test_cli_kinematics_and_forces_files(model: LimbModel, tmp_path: Path) -> No
     np.testing.assert_allclose([v["value"] for v in col[".material.color"]["keys"]], expected,
                                atol=1e-6)
     assert clips["/meshcat/limb_scene/fourbar/acl"]["fps"] == pytest.approx(100.0)
+    # ux14 6: the .csv limb estimate also writes (it was refused as "not a results file")
+    from limb.io.storage import write_csv
+
+    write_csv(tmp_path / "forces.csv", [f"{n}_force_N" for n in names], t, F)
+    out2 = tmp_path / "v2.html"
+    assert main(["view", "--kinematics", str(tmp_path / "ik.mot"), "--forces",
+                 str(tmp_path / "forces.csv"), "--html", str(out2)]) == 0
+    clips2 = {a["path"]: a["clip"] for a in _commands(out2.read_text())[-1]["animations"]}
+    assert clips2[f"/meshcat/limb_scene/muscles/{k:03d}_vas_med_r/s00/<object>"] == \
+        clips[f"/meshcat/limb_scene/muscles/{k:03d}_vas_med_r/s00/<object>"]
 
 
 def test_cli_forces_of_another_trial_or_model_are_said(model: LimbModel, tmp_path: Path,

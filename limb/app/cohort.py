@@ -38,7 +38,7 @@ Results (``-o results/``)
 - ``forces/<subject>__<trial>.parquet``: one Parquet dataset (read it with
   :func:`read_forces`): per sample ``subject``, ``trial``, ``time``
   and the columns of ``limb estimate`` (``<muscle>_force_N``, the knee columns,
-  ``tau_*``, ``residual_*``, the pelvis loads (NaN for a fixed base), ``flags``); a trial with
+  ``tau_*``, ``residual_*``, the pelvis loads (floating base only), ``flags``); a trial with
   an ``emg_model.json`` adds that command's ``<muscle>_emg_activation`` (and, ``qiu2024``,
   ``<muscle>_emg_force_N``) columns. :func:`read_forces` reads every file's columns (the
   union of their schemas; a column a file lacks is null in its rows), where a plain
@@ -491,9 +491,9 @@ def _estimate(trial: TrialSpec, subject: SubjectResult, options: CohortOptions) 
 
 
 def _frame(trial: TrialSpec, res: Any) -> Any:
-    """A pyarrow table of the trial's rows: subject, trial, time, the result's columns, the
-    pelvis loads (NaN for a fixed base: one schema for every file)."""
-    from limb.model import FLOATING_COORDINATES
+    """A pyarrow table of the trial's rows: subject, trial, time, the result's columns (the
+    pelvis loads for a floating base only: a fixed-base trial has none, and
+    :func:`read_forces` gives its rows null there, not an unflagged NaN)."""
     from limb.optional import require
 
     pa = require("pyarrow", "cohort", "limb cohort")
@@ -504,10 +504,6 @@ def _frame(trial: TrialSpec, res: Any) -> Any:
                             "time": pa.array(res.time)}
     for j, lab in enumerate(labels):
         cols[lab] = pa.array(data[:, j])
-    for c in FLOATING_COORDINATES:
-        lab = f"{c}_load_{'N' if c.endswith(('tx', 'ty', 'tz')) else 'Nm'}"
-        if lab not in cols:
-            cols[lab] = pa.array(np.full(data.shape[0], np.nan))
     if "flags" in cols:
         cols["flags"] = pa.array(data[:, labels.index("flags")].astype(np.int64))
     # what ran, in the file's own metadata (a folder's files from runs with other options

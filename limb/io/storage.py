@@ -530,11 +530,13 @@ def _fmt(x: float) -> str:
     return f"{x:.10g}"
 
 
-def _fmt_time(x: float) -> str:
-    """A time exactly (the shortest text that reads back as the same float): ten significant
-    digits rounded a lab clock's epoch times (1001 rows to 26 distinct times) and an LSL
-    clock's of a machine up for months (to 10 ms)."""
-    return repr(float(x))
+def format_time(x: float) -> str:
+    """A time to 1 ns whatever its size: ten significant digits below 10 s (as the values),
+    more above (ten digits rounded a lab clock's epoch times, 1001 rows to 26 distinct times,
+    and an LSL clock's of a machine up for months to 10 ms), at most 17 (every float)."""
+    a = abs(x)
+    digits = 10 if not (a >= 10.0 and math.isfinite(a)) else min(17, 10 + int(math.log10(a)))
+    return f"{x:.{digits}g}"
 
 
 def write_storage(
@@ -550,8 +552,8 @@ def write_storage(
     """Write an OpenSim version-1 storage file atomically (readable by OpenSim 4).
 
     ``labels`` are the m data columns (time excluded), ``time`` (n,) [s] increasing strictly,
-    ``data`` (n, m) written with ``%.10g`` and ``time`` exactly (the shortest text that reads
-    back as the same float) (NaN as ``nan``: OpenSim 4's ``TimeSeriesTable``
+    ``data`` (n, m) written with ``%.10g`` and ``time`` to 1 ns (:func:`format_time`) (NaN as
+    ``nan``: OpenSim 4's ``TimeSeriesTable``
     reads it, the legacy ``opensim.Storage`` stops reading at the first ``nan``).
     ``in_degrees`` is only recorded in the header (``inDegrees=yes|no``): the values are written
     as given. ``comments`` are free header lines (one line each, not starting with an OpenSim
@@ -581,7 +583,7 @@ def write_storage(
         fh.write("endheader\n")
         fh.write("\t".join(("time", *labs)) + "\n")
         for i in range(t.shape[0]):
-            fh.write("\t".join([_fmt_time(t[i]), *(_fmt(x) for x in d[i])]) + "\n")
+            fh.write("\t".join([format_time(t[i]), *(_fmt(x) for x in d[i])]) + "\n")
 
 
 def read_table(path: str | os.PathLike[str]) -> Storage:
@@ -718,7 +720,7 @@ def write_csv(
         fh.write(f"# inDegrees={'yes' if in_degrees else 'no'}\n")
         fh.write(",".join(("time", *labs)) + "\n")
         for i in range(t.shape[0]):
-            fh.write(",".join([_fmt_time(t[i]), *(_fmt(x) for x in d[i])]) + "\n")
+            fh.write(",".join([format_time(t[i]), *(_fmt(x) for x in d[i])]) + "\n")
 
 
 def write_table(path: str | os.PathLike[str], labels: Sequence[str], time: ArrayLike,

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from limb.errors import DataFileError, InputError, UnknownNameError
 from limb.io.atomic import atomic_open
-from limb.io.storage import check_time, read_text
+from limb.io.storage import check_time, format_time, read_text
 
 __all__ = ["UNIT_SCALE", "MarkerData", "check_marker_units", "lost_as_missing", "read_trc",
            "write_trc"]
@@ -310,4 +310,4 @@ def write_trc(
         fh.write("\n")
         for r in range(n):
             vals = [f(x) for x in pos[r].reshape(-1)]
-            fh.write("\t".join([str(r + 1), repr(float(md.time[r])), *vals]) + "\n")
+            fh.write("\t".join([str(r + 1), format_time(md.time[r]), *vals]) + "\n")

@@ -71,10 +71,10 @@ def register(sub: Any) -> None:
 
 
 def _read(path: str, what: str, fix: str) -> Any:
-    from limb.io.storage import read_storage
+    from limb.io.storage import read_table
 
     try:
-        return read_storage(path)
+        return read_table(path)  # .sto, .mot or .csv (limb estimate writes either)
     except DataFileError as exc:
         raise DataFileError(f"{what}: {exc}; {fix}") from None
 
