@@ -346,6 +346,8 @@ def describe_alarms(reasons: int) -> list[str]:
 def alarm_legend() -> str:
     """``"1 knee_contact, 2 acl, ... (0: none)"`` for file headers."""
     return ", ".join(f"{b} {n}" for n, b in ALARMS.items()) + " (0: none)"
+
+
 EMG_LEAD_RANGE_S: Final[tuple[float, float]] = (0.0, 0.25)
 """[s] how far an EMG envelope may lead the joint torques it explains (the electromechanical
 delay and the activation dynamics; a causal envelope filter takes some 0.05 s off: the bundled

@@ -218,7 +218,8 @@ def emg_timing(rate_hz: float, envelope: ArrayLike, rows: ArrayLike, arms: Array
 
     and ``r2(L) = 1 - |residual|^2 / |tau - mean|^2`` over the coordinates. The lead of the
     best fit is the EMG's timing against the kinematics and loads: physiologically 0 to
-    0.2 s (:data:`~limb.conventions.EMG_LEAD_RANGE_S`).
+    0.25 s (:data:`~limb.conventions.EMG_LEAD_RANGE_S`). ``rows`` index ``envelope`` on its
+    own uniform time base (a row ``k`` samples earlier is ``k / rate_hz`` earlier).
 
     Parameters
     ----------

@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from limb.ankle.params import ActivationParams
 from limb.conventions import EMG_NEGATIVE_TOLERANCE
-from limb.emgmodel import EmgModel
+from limb.emgmodel import EmgModel, EmgTiming
 from limb.errors import InputError
 from limb.model import LimbModel
 from online.objective import (
@@ -62,7 +62,7 @@ from online.objective import (
 )
 
 __all__ = ["CalibrationData", "CalibrationResult", "DEFAULT_DOF_WEIGHTS", "calibrate",
-           "predict_torques"]
+           "calibration_timing", "predict_torques"]
 
 FloatArray = NDArray[np.float64]
 
@@ -383,6 +383,20 @@ def trial_data(model: EmgModel, leg: LimbModel, emg: object, kinematics: object,
         1.0 / float(np.median(np.diff(prep.time)))))
     return prepare_calibration(model, leg, prep.time[keep], E[keep], prep.Q[keep], V[keep],
                                tau[keep], dof_weights)
+
+
+def calibration_timing(data: CalibrationData, channel_of: Sequence[int]) -> EmgTiming | None:
+    """:func:`limb.emgmodel.emg_timing` of a calibration window: its envelopes against its
+    inverse-dynamics torques, on the window's own time grid (the samples dropped for a
+    non-finite input leave gaps: a lead of ``k`` rows is ``k / rate_hz`` seconds)."""
+    from limb.emgmodel import emg_timing
+
+    if data.time.size == 0:
+        return None
+    grid = np.rint((data.time - data.time[0]) * data.rate_hz).astype(np.int64)
+    env = np.full((int(grid[-1]) + 1, data.envelope.shape[1]), np.nan)
+    env[grid] = data.envelope
+    return emg_timing(data.rate_hz, env, grid, data.arms, data.torques, channel_of)
 
 
 MIN_WINDOW_S = 1.0

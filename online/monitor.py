@@ -164,7 +164,10 @@ class PatientProfile:
     hysteresis : release fraction of every level, ``R = L (1 - hysteresis)`` [-], in [0, 1).
     hold_s : hold time [s] >= 0: an alarm lasts at least this long after its quantity fell
         below the release level.
-    sample_period_s : the rate's time step [s] when the ticks' time stamps do not advance
+    sample_period_s : the samples' period [s]: stamps over 100 periods apart on three
+        ticks in a row raise the clock alarm (give the stream's or file's own period: a
+        5 Hz file against the default 0.001 s is a clock stop); and the rate's time step
+        when the ticks' time stamps do not advance
         or advance by less than half of it (stamps bunched after a stall of the sender: a rate
         over microseconds would be the delivery's jitter, not the load's; at 1 kHz 372 of 5000
         replayed samples stopped on rate alone). Set it to the stream's period.

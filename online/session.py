@@ -313,6 +313,8 @@ class SessionResult:
     time_us: float = 0.0
     safety: MonitorState | None = None
     emg_activations: FloatArray = field(default_factory=lambda: np.zeros(0))
+    safeties: tuple[MonitorState, ...] = ()
+    """Every safety monitor's state (``monitor=`` and those in ``monitors=``)."""
 
     @property
     def flags(self) -> int:
@@ -320,8 +322,10 @@ class SessionResult:
 
     @property
     def alarm_level(self) -> int:
-        """The safety monitor's alarm level this tick (0 ok, 1 warning, 2 stop; 0 without
-        one)."""
+        """The safety monitors' alarm level this tick, the highest of them (0 ok, 1 warning,
+        2 stop; 0 without one)."""
+        if len(self.safeties) > 1:
+            return max(s.level for s in self.safeties)
         return 0 if self.safety is None else self.safety.level
 
 
@@ -453,11 +457,14 @@ class Session:
         self._tick: Callable[[int, np.ndarray | None], int] = self._bind_tick
         # the safety monitor's state: monitor=, else the first safety Monitor of monitors=
         # (alarm_level read 0 during a stop when it came in the list)
-        safety = monitor if monitor is not None else next(
-            (m for m in self.monitors if getattr(m, "state", None) is not None), None)
+        from online.monitor import Monitor as SafetyMonitor
+
+        safeties = [m for m in self.monitors if isinstance(m, SafetyMonitor)]
+        safety = monitor if monitor is not None else (safeties[0] if safeties else None)
         state = getattr(safety, "state", None) if safety is not None else None
         self.result = SessionResult(self.estimator.result, np.zeros(len(emg_muscles)),
-                                    self._no_emg, safety=state)
+                                    self._no_emg, safety=state,
+                                    safeties=tuple(m.state for m in safeties))
         if emg_model is not None:
             self.result.emg_activations = self.estimator.emg_targets
 

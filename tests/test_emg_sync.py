@@ -24,14 +24,18 @@ def walk36(limb_model):  # type: ignore[no-untyped-def]
     return emg, kin, loads, EmgModel.default(limb_model.muscles, emg.labels)
 
 
-def _timing(limb_model, walk36, shift):  # type: ignore[no-untyped-def]
-    from offline_tables.emg_calibration import trial_data
+def _timing(limb_model, walk36, shift, gap=False):  # type: ignore[no-untyped-def]
+    from offline_tables.emg_calibration import calibration_timing, trial_data
 
     emg, kin, loads, m0 = walk36
-    data = trial_data(m0, limb_model, dataclasses.replace(emg, time=emg.time + shift), kin,
-                      loads, window=(19.0, 24.0))
-    return emg_timing(data.rate_hz, data.envelope, np.arange(data.time.size), data.arms,
-                      data.torques, m0.channel_of)
+    e = dataclasses.replace(emg, time=emg.time + shift)
+    if gap:  # 0.3 s of the window's EMG lost (NaN): its samples are dropped, leaving a gap
+        data = e.data.copy()
+        data[(e.time > 21.0) & (e.time < 21.3)] = np.nan
+        e = dataclasses.replace(e, data=data)
+    data = trial_data(m0, limb_model, e, kin, loads, window=(19.0, 24.0))
+    assert not gap or data.dropped > 20
+    return calibration_timing(data, m0.channel_of)
 
 
 def test_walk36_envelopes_lead_its_torques_physiologically(limb_model, walk36) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
@@ -40,12 +44,15 @@ def test_walk36_envelopes_lead_its_torques_physiologically(limb_model, walk36) -
     assert 0.08 <= tm.best <= 0.16 and EMG_LEAD_RANGE_S[0] <= tm.best <= EMG_LEAD_RANGE_S[1]
     assert tm.r2_at(tm.best) > 0.7 and tm.r2_at(tm.best) - tm.r2_at(0.0) > 0.2
     assert emg_timing_note(tm) is None
+    gapped = _timing(limb_model, walk36, 0.0, gap=True)  # the leads on the window's time grid
+    assert gapped is not None and abs(gapped.best - tm.best) <= 0.02
+    assert emg_timing_note(gapped) is None
 
 
-@pytest.mark.parametrize("shift", [0.3, -0.3])
+@pytest.mark.parametrize("shift,gap", [(0.3, False), (-0.3, False), (0.3, True)])
 def test_a_shifted_emg_is_warned_about_with_the_shift_to_apply(limb_model, walk36,  # type: ignore[no-untyped-def]  # noqa: E501
-                                                                shift) -> None:
-    tm = _timing(limb_model, walk36, shift)
+                                                                shift, gap) -> None:
+    tm = _timing(limb_model, walk36, shift, gap)
     assert tm is not None and abs(tm.best - (0.12 - shift)) <= 0.04
     note = emg_timing_note(tm, "emg.sto")
     assert note is not None and note.startswith(

@@ -107,7 +107,7 @@ def test_step_serves_every_layout_with_one_signature_and_its_own_buffers(limb_mo
     """step copies the caller's arrays into its own C buffers: read-only rows, strided
     columns, float32 and lists give the same forces, compile no new signature of the tick and
     leave the inputs a Session fills (the engine's) as they were."""
-    from online.tick_packed import tick_self
+    from online.tick_packed import tick_packed, tick_self
 
     est = ForceEstimator(limb_model)
     q = np.radians([30, 0, 0, 60, 10, 0])
@@ -115,7 +115,7 @@ def test_step_serves_every_layout_with_one_signature_and_its_own_buffers(limb_mo
     ref = est.step(q, F, P, M).forces.copy()
     ins = est.inputs
     ins["q"][:] = 0.25
-    signatures = len(tick_self.overloads)
+    signatures = (len(tick_self.overloads), len(tick_packed.overloads))
     ro = [np.array(x) for x in (q, F, P, M)]
     for x in ro:
         x.flags.writeable = False
@@ -125,7 +125,7 @@ def test_step_serves_every_layout_with_one_signature_and_its_own_buffers(limb_mo
         r = est.step(*args)
         tol = 1e-3 if isinstance(args[0], np.ndarray) and args[0].dtype == np.float32 else 0.0
         assert np.abs(r.forces - ref).max() <= tol * np.abs(ref).max()
-    assert len(tick_self.overloads) == signatures
+    assert (len(tick_self.overloads), len(tick_packed.overloads)) == signatures
     assert np.all(ins["q"] == 0.25)
     with pytest.raises(InputError, match=r"step needs q \(6,\)"):
         est.step(np.zeros(1), F, P, M)  # no broadcast of a (1,) array into the buffer

@@ -517,6 +517,24 @@ def test_a_profile_refuses_misspelt_keys_and_levels_in_the_wrong_unit() -> None:
     assert profile_from_dict(dict(d, note="patient P01, week 3")).limits  # notes are fine
 
 
+def test_alarm_level_is_the_highest_of_every_safety_monitor() -> None:
+    """review: with monitors=[ok, stop] alarm_level read the first monitor's level alone."""
+    from limb.model import LimbModel
+    from online.session import Session
+
+    d = example_profile().to_dict()
+    calm = Monitor(profile_from_dict(d))
+    knee = {"quantity": "knee_contact_normal", "unit": "N", "stop": 20.0}
+    strict = Monitor(profile_from_dict(dict(d, limits=[knee])))
+    s = Session(LimbModel(), monitors=[calm, strict])
+    smp = s.sample()
+    smp.q[:] = np.radians([30, 0, 0, 60, 10, 0])
+    smp.force[:] = [0.0, 200.0, 0.0]
+    smp.point[:] = [0.05, -0.85, 0.0]
+    r = s.tick(smp)
+    assert calm.level < 2 and strict.level == 2 and r.alarm_level == 2  # the highest
+
+
 @pytest.mark.parametrize("how", ["monitor", "monitors"])
 def test_a_session_reports_overruns_and_the_alarm_level_on_its_compiled_tick(how: str) -> None:
     """ux12 6, 11: on the session's one-call tick the monitor read a tick time of 0 (no

@@ -119,11 +119,11 @@ def test_input_layout_reads_labels_and_units() -> None:
     chans = [("knee_angle_r", "deg", "Angle"), ("hip_flexion", "rad", "Angle")]
     chans += [(c, "deg", "Angle") for c in COORDINATES if c not in ("knee_flexion",
                                                                    "hip_flexion")]
-    chans += [(c, "N", "Load") for c in LOAD_CHANNELS[:3]]
+    chans += [(c, "N" if c.startswith("force_v") else "m", "Load") for c in LOAD_CHANNELS[:6]]
     lay = input_layout(chans, COORDINATES)
     k = COORDINATES.index("knee_flexion")
     assert lay.q_cols[k] == 0 and np.isclose(lay.q_scale[k], -np.pi / 180)  # OpenSim sign
-    assert lay.q_scale[0] == 1.0 and list(lay.load_cols[3:]) == [-1] * 6
+    assert lay.q_scale[0] == 1.0 and list(lay.load_cols[6:]) == [-1] * 3  # no moment: zero
     with pytest.raises(DataFileError, match="no channel for coordinate 'knee_flexion'"):
         input_layout(chans[1:], COORDINATES)
     with pytest.raises(DataFileError, match="neither coordinate channels"):
@@ -163,12 +163,28 @@ def test_input_layout_reads_opensim_load_labels_and_units_and_refuses_other_load
                      where="input stream 'robot'")
     assert str(err.value) == (
         "input stream 'robot': channels 'Fx', 'Fy', 'Tz' look like a foot load but limb reads "
-        "the load from force_vx, force_vy, force_vz, force_px, force_py, force_pz, torque_x, "
-        "torque_y, torque_z (or OpenSim's ground_force_vx, ...): label them so (a load read "
-        "as zero would be a wrong force)")
+        "the leg's foot load from force_vx, force_vy, force_vz, force_px, force_py, force_pz, "
+        "torque_x, torque_y, torque_z (or OpenSim's ground_force_vx, ...), one foot's: label "
+        "the leg's so and leave the others out of the stream (a load read as zero would be a "
+        "wrong force)")
     with pytest.raises(DataFileError, match=r"^input stream: load channel 'force_vx' has "
                        r"unit 'lbf'; forces must be in N, newton, kN \(or state none: N\)$"):
-        input_layout([*q, ("force_vx", "lbf", "")], COORDINATES)
+        input_layout([*q, *((f"force_v{a}", "lbf", "") for a in "xyz")], COORDINATES)
+    # review: a force without its point acted at the pelvis origin; a partial triple read 0
+    forces = [(f"force_v{a}", "N", "") for a in "xyz"]
+    with pytest.raises(DataFileError, match=r"^input stream: the foot force comes without its "
+                       r"point of application \(force_px, force_py, force_pz \[m\], world "
+                       r"frame\)"):
+        input_layout([*q, *forces], COORDINATES)
+    with pytest.raises(DataFileError, match=r"^input stream: the foot load's force has "
+                       r"force_vx, force_vy but not force_vz: give all three"):
+        input_layout([*q, *forces[:2]], COORDINATES)
+    # labels that are not a foot load pass: a pose's translations, an actuator's torque
+    other = [("tx", "m", ""), ("tz", "m", ""), ("torque_knee", "N m", ""),
+             ("force_sensor", "N", ""), ("cop_l", "", "")]
+    assert input_layout([*q, *other], COORDINATES).load_cols.tolist() == [-1] * 9
+    with pytest.raises(DataFileError, match=r"^input stream: channels 'FP1_Fx', 'tz' look "):
+        input_layout([*q, ("FP1_Fx", "N", ""), ("tz", "m", "")], COORDINATES)
 
 
 def test_limb_stream_without_pylsl_is_one_line(monkeypatch, capsys) -> None:

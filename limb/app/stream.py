@@ -105,8 +105,13 @@ LOAD_UNIT_SCALE: Final[tuple[dict[str, float], ...]] = (
      "N.mm": 1e-3})
 """The units a load channel may state (force, point, moment) and their factors to N, m,
 N m (none stated: N, m, N m)."""
-_LOADISH = re.compile(r"(?i)^(?:\d+_)?(?:ground_)?(?:f[xyz]|[mt][xyz]|cop_?[xyz]|"
-                      r"(?:force|torque|moment|cop|grf)(?:_.*)?)$")
+_LOAD_PREFIX = r"(?i)^(?:\d+_|[lr]_|fp\d+_)?(?:ground_)?"
+_FORCEISH = re.compile(_LOAD_PREFIX + r"(?:f|force|grf|cop|force_p)_?v?[xyz]\d*$")
+"""Labels that look like a foot force or centre of pressure component (``Fx``, ``FP1_Fy``,
+``1_ground_force_vx``, ``cop_x``) but are not limb's: refused (read as zero: a wrong force)."""
+_TORQUEISH = re.compile(_LOAD_PREFIX + r"(?:t|m|torque|moment)_?[xyz]\d*$")
+"""Torque-like labels (``Tz``, ``Mx``): refused with force-like ones only (alone they may be a
+pose's translations or an actuator's torques)."""
 
 LOCAL_CONFIG: Final[str] = """[ports]
 IPv6 = disable
@@ -244,14 +249,28 @@ def input_layout(channels: Sequence[tuple[str, str, str]], coordinates: Sequence
                                 f"{_LOAD_UNITS[k]})")
         load_scale.append(table[unit])
     used = set(load_cols)
-    odd = [lab for i, lab in enumerate(labels)
-           if i not in used and i not in q_cols and _LOADISH.match(lab)]
+    taken = used | set(q_cols) | {j for row in mcols for j in row}
+    rest = [(i, lab) for i, lab in enumerate(labels) if i not in taken]
+    odd = [lab for _, lab in rest if _FORCEISH.match(lab)]
     if odd:
+        odd += [lab for _, lab in rest if _TORQUEISH.match(lab)]
         raise DataFileError(f"{where}: channel{'s' if len(odd) > 1 else ''} "
                             f"{', '.join(repr(x) for x in odd)} look{'' if len(odd) > 1 else 's'}"
-                            " like a foot load but limb reads the load from "
-                            f"{', '.join(LOAD_CHANNELS)} (or OpenSim's ground_force_vx, ...): "
-                            "label them so (a load read as zero would be a wrong force)")
+                            " like a foot load but limb reads the leg's foot load from "
+                            f"{', '.join(LOAD_CHANNELS)} (or OpenSim's ground_force_vx, ...), "
+                            "one foot's: label the leg's so and leave the others out of the "
+                            "stream (a load read as zero would be a wrong force)")
+    for k, what in enumerate(("force", "point", "moment")):
+        have = [LOAD_CHANNELS[3 * k + a] for a in range(3) if load_cols[3 * k + a] >= 0]
+        lack = [LOAD_CHANNELS[3 * k + a] for a in range(3) if load_cols[3 * k + a] < 0]
+        if have and lack:
+            raise DataFileError(f"{where}: the foot load's {what} has {', '.join(have)} but "
+                                f"not {', '.join(lack)}: give all three (a missing one would "
+                                "read as zero)")
+    if load_cols[0] >= 0 and load_cols[3] < 0:
+        raise DataFileError(f"{where}: the foot force comes without its point of application "
+                            "(force_px, force_py, force_pz [m], world frame): the force would "
+                            "act at the pelvis origin; give the point (the centre of pressure)")
     emg_cols = []
     for m in emg_muscles:
         i = index.get(m, index.get(f"emg_{m}", -1))

@@ -108,12 +108,11 @@ def _calibrate(args: argparse.Namespace) -> int:
                       dof_weights=args.dof_weights)
     import numpy as np
 
-    from limb.emgmodel import emg_timing, emg_timing_note
+    from limb.emgmodel import emg_timing_note
+    from offline_tables.emg_calibration import calibration_timing
 
     # an EMG out of sync with the kinematics would be fitted all the same (to other torques)
-    sync = emg_timing_note(emg_timing(data.rate_hz, data.envelope, np.arange(data.time.size),
-                                      data.arms, data.torques, model.channel_of),
-                           str(args.emg))
+    sync = emg_timing_note(calibration_timing(data, model.channel_of), str(args.emg))
     if sync:
         print(f"limb emg calibrate: {sync}")
 
