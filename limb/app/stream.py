@@ -24,8 +24,10 @@ OpenSim name (``knee_angle_r``)
 ``force_vx/vy/vz``, ``force_px/py/pz``,    the foot load in the world (pelvis) frame [N], [m],
 ``torque_x/y/z`` (or OpenSim's             [N m] (the units a channel states: ``kN``, ``mm``,
 ``ground_force_vx``, ...)                  ``cm``, ``N mm`` converted; others refused); absent:
-                                           zero, warned at start-up; another label that looks
-                                           like a load (``Fx``, ``Tz``, ``cop_x``) refused
+                                           zero, warned at start-up; a force without its
+                                           point, or a partial triple, refused; another label
+                                           that looks like a load (``Fx``, ``FP1_Fy``,
+                                           ``cop_x``) refused
 type ``EMG``, label = a channel of the     the EMG envelope of that channel (or label
 EMG model (``emg_<name>`` too)             ``emg_<name>``); the names the ``--emg-model``
                                            reads: an ankle parameter file's muscles
