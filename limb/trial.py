@@ -91,6 +91,7 @@ __all__ = [
     "PreparedTrial",
     "burg",
     "floating_inverse_dynamics",
+    "floating_model",
     "has_pelvis",
     "ik_model_hash",
     "ik_model_note",
@@ -365,6 +366,13 @@ def sync_note(time: FloatArray, Qf: FloatArray, fl: LimbModel, loads: FootLoads,
             f"{abs(best):.2f} s {'earlier' if best < 0 else 'later'} it lies {d_best:.3f} m: "
             "the loads look out of sync with the kinematics (check the analog and video "
             "synchronisation, or the loads' time column)")
+
+
+def floating_model(leg: LimbModel) -> LimbModel:
+    """The floating-base limb of ``leg``'s folder, with its locks, gravity and muscle set (a
+    gait trial's inverse dynamics run on it)."""
+    return LimbModel(leg.description.folder, lock=leg.locked, floating_base=True,
+                     gravity=leg.gravity, muscle_set=leg.muscles)
 
 
 def has_pelvis(st: Storage) -> bool:
@@ -952,9 +960,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         F, P, M = (np.where(scale_bad[:, None], np.nan, x) for x in (F, P, M))
     kind = "full dynamic model" if dynamic else "quasi-static"
     if floating_trial:
-        fl = floating if floating is not None else LimbModel(
-            leg.description.folder, lock=leg.locked, floating_base=True, gravity=leg.gravity,
-            muscle_set=leg.muscles)
+        fl = floating if floating is not None else floating_model(leg)
         idyn = inverse_dynamics or floating_inverse_dynamics
         Qf = trial_coordinates(kinematics, fl.coordinates)
         if loads is not None:

@@ -339,15 +339,13 @@ def trial_data(model: EmgModel, leg: LimbModel, emg: object, kinematics: object,
     InputError : a window outside the data, or too few samples in it.
     UnknownNameError : an EMG channel the file lacks.
     """
-    from limb.model import LimbModel
-    from limb.trial import has_pelvis, prepare_trial
+    from limb.trial import floating_model, has_pelvis, prepare_trial
     from online.dynamics import FloatingDynamicsKernel
     from online.estimator import ForceEstimator
 
     floating = idyn = None
     if has_pelvis(kinematics):  # type: ignore[arg-type]  # compiled (as limb estimate)
-        floating = LimbModel(leg.description.folder, lock=leg.locked, floating_base=True,
-                             gravity=leg.gravity, muscle_set=leg.muscles)
+        floating = floating_model(leg)
         idyn = FloatingDynamicsKernel(floating, leg)
     prep = prepare_trial(kinematics, loads, leg, dynamic=True,  # type: ignore[arg-type]
                          cutoff_hz=cutoff_hz, floating=floating, inverse_dynamics=idyn)

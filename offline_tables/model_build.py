@@ -43,6 +43,15 @@ def _knot_domain(fn: object) -> tuple[float, float] | None:
     return _knot_domain(inner) if inner is not None else None
 
 
+def flexion_outside(theta: np.ndarray, lo_deg: float, hi_deg: float) -> tuple[float, float] | None:
+    """``(min, max)`` of the flexions ``theta`` [rad] in degrees when they leave
+    ``[lo_deg, hi_deg]`` (1e-6 deg of slack), else ``None`` (also for no flexion)."""
+    deg = np.degrees(np.atleast_1d(np.asarray(theta, dtype=float)))
+    if deg.size and (deg.min() < lo_deg - 1e-6 or deg.max() > hi_deg + 1e-6):
+        return float(deg.min()), float(deg.max())
+    return None
+
+
 def knee_reference(osim: OsimModel, theta: np.ndarray, derivative: bool = False) -> np.ndarray:
     """Tibia origin in the femur frame [m] from the knee ``CustomJoint`` at flexion ``theta``
     [rad] (``knee_angle_r = -theta``), shape (n, 2); with ``derivative``, its derivative with
@@ -65,10 +74,10 @@ def knee_reference(osim: OsimModel, theta: np.ndarray, derivative: bool = False)
         # the knots' span in knee_angle_r = -flexion: beyond it the splines are extrapolated
         lo = -math.degrees(min(d[1] for d in dom))
         hi = -math.degrees(max(d[0] for d in dom))
-        deg = np.degrees(th)
-        if deg.min() < lo - 1e-6 or deg.max() > hi + 1e-6:
+        out = flexion_outside(th, lo, hi)
+        if out is not None:
             raise InputError(
-                f"flexion {deg.min():g}..{deg.max():g} deg is outside the knee's functions in "
+                f"flexion {out[0]:g}..{out[1]:g} deg is outside the knee's functions in "
                 f"{osim.path}: their knots span flexion {lo:g}..{hi:g} deg (knee_angle_r "
                 "negative in flexion), beyond which they are extrapolated; fit within it "
                 "(default 0:120:1)")

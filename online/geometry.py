@@ -44,6 +44,7 @@ from online.kernel import KNEE, NONFINITE, SKIP, fourbar_vector, pre
 from online.wrap_kernels import wrap_frames, wrapped_muscle
 
 if TYPE_CHECKING:  # pragma: no cover
+    from limb.model import LimbModel
     from limb.paths import MusclePaths
 
 FloatArray = NDArray[np.float64]
@@ -428,11 +429,14 @@ def trial_lengths(paths: MusclePaths, Q: NDArray[np.float64],
     return L, S, R
 
 
-def lengths_function(paths: MusclePaths
+def lengths_function(model: LimbModel
                      ) -> Callable[[NDArray[np.float64], list[int]], NDArray[np.float64]]:
-    """``(Q, muscles) -> L``: the musculotendon lengths (N, k) [m] of the muscle indices
-    ``muscles`` at the rows of ``Q`` (N, n) by :func:`trial_lengths` (compiled where the paths
-    allow), for :func:`limb.ankle.geometry.limb_geometry`'s ``lengths``."""
+    """``(Q, muscles) -> L``: the musculotendon lengths (N, k) [m] of ``model``'s muscle
+    indices ``muscles`` at the rows of ``Q`` (N, n) by :func:`trial_lengths` (compiled where
+    the paths allow), for :func:`limb.ankle.geometry.limb_geometry`'s ``lengths``."""
+    from limb.paths import MusclePaths
+
+    paths = MusclePaths(model)
 
     def lengths(Q: NDArray[np.float64], muscles: list[int]) -> NDArray[np.float64]:
         return trial_lengths(paths, np.ascontiguousarray(Q, dtype=float), muscles=muscles)[0]

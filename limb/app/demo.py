@@ -307,13 +307,12 @@ def ankle_identification(settings: DemoSettings, progress: bool = True) -> dict[
     from limb.ankle.predictor import AnklePredictor
     from limb.ankle.trial import bundled_walk36, load_trial, lowpass, phase_scores
     from limb.model import LimbModel
-    from limb.paths import MusclePaths
     from online.geometry import lengths_function
 
     base = named_set("table1")
     limb = LimbModel()
     geo = limb_geometry(limb, muscles=base.muscle_names,
-                        lengths=lengths_function(MusclePaths(limb)))  # (compiled)
+                        lengths=lengths_function(limb))  # (compiled)
     f = bundled_walk36()
     trial = load_trial(f["emg"], f["kinematics"], geo.coordinates, base.muscle_names,
                        f["moments"], f["grf"])

@@ -104,10 +104,10 @@ def warmup(model: LimbModel | None = None, table: Any | None = None, *,
         pred.stream(emg, q)
 
     def floating() -> None:  # limb estimate's and the EMG calibration's gait trials
+        from limb.trial import floating_model
         from online.dynamics import FloatingDynamicsKernel
 
-        fl = LimbModel(model.description.folder, lock=model.locked, floating_base=True,
-                       gravity=model.gravity, muscle_set=model.muscles)
+        fl = floating_model(model)
         k = FloatingDynamicsKernel(fl, model)
         Q = np.zeros((4, fl.n))
         Q[:, fl.knee_index] = 0.5

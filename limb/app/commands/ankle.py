@@ -152,12 +152,11 @@ def _identify(args: argparse.Namespace) -> int:
     if args.geometry in (None, "limb"):
         from limb.ankle.geometry import limb_geometry
         from limb.model import LimbModel
-        from limb.paths import MusclePaths
         from online.geometry import lengths_function
 
         limb = LimbModel()
         geo = limb_geometry(limb, subtalar=not args.no_subtalar, muscles=base.muscle_names,
-                            lengths=lengths_function(MusclePaths(limb)))  # (compiled)
+                            lengths=lengths_function(limb))  # (compiled)
     elif args.geometry == "gait2392":
         geo = gait2392_geometry(subtalar=not args.no_subtalar, muscles=base.muscle_names)
     else:

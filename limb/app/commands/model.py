@@ -166,7 +166,7 @@ def _fit_knee(args: argparse.Namespace) -> int:
     from limb.model import default_model_dir
     from limb.osim import load_osim
     from offline_tables.knee_fit import fit_fourbar
-    from offline_tables.model_build import knee_reference
+    from offline_tables.model_build import flexion_outside, knee_reference
 
     th = np.radians(parse_range(args.range))
     if args.trial:
@@ -202,10 +202,10 @@ def _fit_knee(args: argparse.Namespace) -> int:
         knee_c = om.coordinates.get("knee_angle_r")
         if knee_c is not None:  # the four-bar serves the knee coordinate's range
             lo, hi = -math.degrees(knee_c.range[1]), -math.degrees(knee_c.range[0])
-            deg = np.degrees(th)
-            if deg.min() < lo - 1e-6 or deg.max() > hi + 1e-6:
+            out = flexion_outside(th, lo, hi)
+            if out is not None:
                 raise OptionError(
-                    f"--range {args.range}: flexion {deg.min():g}..{deg.max():g} deg is outside "
+                    f"--range {args.range}: flexion {out[0]:g}..{out[1]:g} deg is outside "
                     f"the knee's range in {osim_path} [{lo:g}, {hi:g}] deg (knee_angle_r "
                     "negative in flexion): the model's knee moves only within it; fit within it "
                     "(default 0:120:1)")
