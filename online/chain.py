@@ -153,9 +153,50 @@ def forward(q, parent, R0, p0, axis, revolute, Rw, ow):  # type: ignore[no-untyp
 @_jit_inline
 def tau_full(q, F, P, M, parent, R0, p0, axis, revolute, mass, com, supports, foot, gravity,
              Rw, ow, out):  # type: ignore[no-untyped-def]
-    """Open-chain ``tau_G + tau_Ext`` at ``q`` (see the module documentation)."""
+    """Open-chain ``tau_G + tau_Ext`` at ``q`` (see the module documentation). On a serial
+    chain (``parent[j] = j - 1``, a leg's) the gravity term is summed from the foot up, in
+    O(nj): ``tau_G,k = s_k . ((S_k - m_k o_k) x g)``, ``S_k = sum_{j >= k} m_j c_j`` and
+    ``m_k = sum_{j >= k} m_j`` (each body's centre of mass transformed once instead of once per
+    joint that moves it: 0.15 us of the closed-form tick on the development VM)."""
     forward(q, parent, R0, p0, axis, revolute, Rw, ow)
     nj = q.shape[0]
+    serial = True
+    for j in range(nj):
+        if parent[j] != j - 1:
+            serial = False
+    if serial:
+        g0, g1, g2 = gravity[0], gravity[1], gravity[2]
+        S0 = S1 = S2 = Mt = 0.0
+        for k in range(nj - 1, -1, -1):
+            m = mass[k]
+            if m != 0.0:
+                S0 += m * (ow[k, 0] + Rw[k, 0, 0] * com[k, 0] + Rw[k, 0, 1] * com[k, 1]
+                           + Rw[k, 0, 2] * com[k, 2])
+                S1 += m * (ow[k, 1] + Rw[k, 1, 0] * com[k, 0] + Rw[k, 1, 1] * com[k, 1]
+                           + Rw[k, 1, 2] * com[k, 2])
+                S2 += m * (ow[k, 2] + Rw[k, 2, 0] * com[k, 0] + Rw[k, 2, 1] * com[k, 1]
+                           + Rw[k, 2, 2] * com[k, 2])
+                Mt += m
+            s0 = Rw[k, 0, 0] * axis[k, 0] + Rw[k, 0, 1] * axis[k, 1] + Rw[k, 0, 2] * axis[k, 2]
+            s1 = Rw[k, 1, 0] * axis[k, 0] + Rw[k, 1, 1] * axis[k, 1] + Rw[k, 1, 2] * axis[k, 2]
+            s2 = Rw[k, 2, 0] * axis[k, 0] + Rw[k, 2, 1] * axis[k, 1] + Rw[k, 2, 2] * axis[k, 2]
+            o0, o1, o2 = ow[k, 0], ow[k, 1], ow[k, 2]
+            if revolute[k]:
+                x0, x1, x2 = S0 - Mt * o0, S1 - Mt * o1, S2 - Mt * o2
+                t = (s0 * (x1 * g2 - x2 * g1) + s1 * (x2 * g0 - x0 * g2)
+                     + s2 * (x0 * g1 - x1 * g0))
+            else:
+                t = Mt * (s0 * g0 + s1 * g1 + s2 * g2)
+            if supports[k, foot]:
+                if revolute[k]:
+                    x0, x1, x2 = P[0] - o0, P[1] - o1, P[2] - o2
+                    t += (s0 * (x1 * F[2] - x2 * F[1] + M[0])
+                          + s1 * (x2 * F[0] - x0 * F[2] + M[1])
+                          + s2 * (x0 * F[1] - x1 * F[0] + M[2]))
+                else:
+                    t += s0 * F[0] + s1 * F[1] + s2 * F[2]
+            out[k] = t
+        return
     for k in range(nj):
         s0 = Rw[k, 0, 0] * axis[k, 0] + Rw[k, 0, 1] * axis[k, 1] + Rw[k, 0, 2] * axis[k, 2]
         s1 = Rw[k, 1, 0] * axis[k, 0] + Rw[k, 1, 1] * axis[k, 1] + Rw[k, 1, 2] * axis[k, 2]

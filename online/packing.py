@@ -28,7 +28,7 @@ from numba.extending import intrinsic
 from limb.errors import InputError
 from limb.layout import Layout
 
-__all__ = ["Pack", "render_packed", "view1", "view2", "view3"]
+__all__ = ["Pack", "render_packed", "table_at", "view1", "view2", "view3"]
 
 ArgSpec = Sequence[tuple[str, Layout]]
 
@@ -155,6 +155,13 @@ def tview3(p, j, dt):  # type: ignore[no-untyped-def]
     """Row ``j`` of a pack's ``table`` as a 3-d array of ``dt``."""
     return numba.carray(_ptr(p[j, 0]), (p[j, 1], p[j, 2], p[j, 3]),  # type: ignore[call-arg]
                         dt)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def table_at(addr):  # type: ignore[no-untyped-def]
+    """A pack's ``table`` (int64, 4 columns) from its address (:mod:`online.tick_call`); its
+    rows are indexed, never bounded, so the row count is nominal."""
+    return numba.carray(_ptr(addr), (1 << 16, 4), np.int64)  # type: ignore[call-arg]
 
 
 @numba.njit(cache=True, nogil=True, inline="always")

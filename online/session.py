@@ -43,6 +43,7 @@ from online.results import BatchResult, StepResult
 if TYPE_CHECKING:  # pragma: no cover
     from limb.emgmodel import EmgModel
 from online.tick import NEED_DIRECT, PRE_FAILED
+from online.tick_call import tick_call
 from online.tick_packed import tick_self
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -455,6 +456,7 @@ class Session:
         self._table: np.ndarray | None = self._fast[0] if self._fast is not None else None
         # the compiled tick for exactly these two objects, bound at its first call
         self._tick: Callable[[int, np.ndarray | None], int] = self._bind_tick
+        self._call: Callable[[], int] | None = None  # the quick tick's no-argument call
         # the safety monitor's state: monitor=, else the first safety Monitor of monitors=
         # (alarm_level read 0 during a stop when it came in the list)
         from online.monitor import Monitor as SafetyMonitor
@@ -473,6 +475,9 @@ class Session:
         code and pack (:func:`online.jit.bound_entry`: no per-call typing), then runs it."""
         self._tick = bound_entry(tick_self, code, table)
         if self._quick:
+            # the same tick as a built-in of no arguments (online.tick_call: 0.07 against
+            # 0.3 us a call on the development VM), held by the closure with the table
+            self._call = tick_call(code, table) if table is not None else None
             self.tick = self._quick_tick()  # type: ignore[method-assign,assignment]
         return int(self._tick(code, table))
 
@@ -484,7 +489,8 @@ class Session:
         closed-form squat tick on the development VM); a sample of the user's own takes the
         method, and a tick the compiled call cannot finish the estimator's step, as the
         method does."""
-        entry, code, table, own, r = self._tick, self._code, self._table, self._own, self.result
+        code, table, own, r = self._code, self._table, self._own, self.result
+        entry = self._call if self._call is not None else (lambda: self._tick(code, table))
         tf_own, dyn_own, sc = self._tf_own, self._dyn_own, self._sc
         tf_slot, dyn_slot = self._tf_slot, self._dyn_slot
         st = r.step
@@ -496,14 +502,14 @@ class Session:
         def tick(sample: Sample) -> SessionResult:
             t0 = clock()
             if sample is own:
-                fl = entry(code, table)
+                fl = entry()
             elif sample is tf_own:  # (the precomputed tau_full in the tick's buffer)
                 sc[tf_slot] = 1.0
-                fl = entry(code, table)
+                fl = entry()
                 sc[tf_slot] = 0.0
             elif sample is dyn_own:  # (v and a in the tick's buffers)
                 sc[dyn_slot] = 1.0
-                fl = entry(code, table)
+                fl = entry()
                 sc[dyn_slot] = 0.0
             else:
                 return general(sample)

@@ -1076,7 +1076,11 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono, fresh):  # type: ignore[n
     """``buf[group positions] += w[monomials] @ M_g[row]`` for the groups ``ga:gb`` (with
     ``fresh``: ``=``, the first side of a block, so ``buf`` needs no zeroing), four monomials
     per pass over the positions (``(w_a M_a + w_b M_b) + (w_c M_c + w_d M_d)``: a quarter of
-    the loads and stores of ``buf``; the sum's order changes its last bit only)."""
+    the loads and stores of ``buf``; the sum's order changes its last bit only). The four
+    products and their sum are float32, as ``M_g`` is (8 lanes per AVX2 instruction instead
+    of 4, no conversion per coefficient: 0.27 us of a 2.9 us closed-form tick on the
+    development VM), added to ``buf`` in float64: the pass's rounding is below 1e-7 of its
+    largest term, under 1e-8 m on a moment arm or a length against the table's 0.1 mm."""
     for g in range(ga, gb):
         c0 = grp[g, 0]
         Pg = grp[g + 1, 0] - c0
@@ -1086,14 +1090,14 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono, fresh):  # type: ignore[n
         kk = 0
         if fresh:  # the first pass writes (every group keeps its constant term: Kg >= 1)
             if Kg >= 4:
-                wa, wb = w[gmono[g, 0]], w[gmono[g, 1]]
-                wc, wd = w[gmono[g, 2]], w[gmono[g, 3]]
+                wa, wb = np.float32(w[gmono[g, 0]]), np.float32(w[gmono[g, 1]])
+                wc, wd = np.float32(w[gmono[g, 2]]), np.float32(w[gmono[g, 3]])
                 Ma = Mg[base:base + Pg]
                 Mb = Mg[base + Pg:base + 2 * Pg]
                 Mc = Mg[base + 2 * Pg:base + 3 * Pg]
                 Md = Mg[base + 3 * Pg:base + 4 * Pg]
                 for c in range(Pg):
-                    bg[c] = (wa * Ma[c] + wb * Mb[c]) + (wc * Mc[c] + wd * Md[c])
+                    bg[c] = np.float64((wa * Ma[c] + wb * Mb[c]) + (wc * Mc[c] + wd * Md[c]))
                 kk = 4
             else:
                 wk = w[gmono[g, 0]]
@@ -1102,15 +1106,15 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono, fresh):  # type: ignore[n
                     bg[c] = wk * Mk[c]
                 kk = 1
         while kk + 3 < Kg:
-            wa, wb = w[gmono[g, kk]], w[gmono[g, kk + 1]]
-            wc, wd = w[gmono[g, kk + 2]], w[gmono[g, kk + 3]]
+            wa, wb = np.float32(w[gmono[g, kk]]), np.float32(w[gmono[g, kk + 1]])
+            wc, wd = np.float32(w[gmono[g, kk + 2]]), np.float32(w[gmono[g, kk + 3]])
             o = base + kk * Pg
             Ma = Mg[o:o + Pg]
             Mb = Mg[o + Pg:o + 2 * Pg]
             Mc = Mg[o + 2 * Pg:o + 3 * Pg]
             Md = Mg[o + 3 * Pg:o + 4 * Pg]
             for c in range(Pg):
-                bg[c] += (wa * Ma[c] + wb * Mb[c]) + (wc * Mc[c] + wd * Md[c])
+                bg[c] += np.float64((wa * Ma[c] + wb * Mb[c]) + (wc * Mc[c] + wd * Md[c]))
             kk += 4
         while kk < Kg:
             wk = w[gmono[g, kk]]
