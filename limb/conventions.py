@@ -111,7 +111,8 @@ FLAG_INFEASIBLE: Final[int] = 8
 FLAG_SOLVER: Final[int] = 16
 """The solver failed (singular C W C^T, or the QP did not converge)."""
 FLAG_BOUNDS: Final[int] = 32
-"""Closed form only: some force is negative or above F_max (the unbounded solution)."""
+"""Closed form only: some force is negative or above F_max (the unbounded solution; above
+F_max sets ``FLAG_OVERLOAD`` too)."""
 FLAG_KNEE: Final[int] = 64
 """The knee reaction could not be split into compressive contact and cruciate tension, or the
 four-bar could not close at this flexion."""
@@ -153,11 +154,18 @@ EMG_NEGATIVE_TOLERANCE: Final[float] = 0.01
 are clipped to 0 unflagged; below it, above 1 or NaN the substitution is flagged ``FLAG_EMG``
 (:meth:`limb.emgmodel.EmgModel.sanitise`, :func:`online.emg.emg_step`)."""
 
+FLAG_OVERLOAD: Final[int] = 2048
+"""Closed form only: a muscle force above its maximum (``F_max``, or with physiology its
+force-length-velocity maximum): the muscles cannot carry this load as the model has them (a
+bounded solver would need reserves: ``FLAG_INFEASIBLE``). ``FLAG_BOUNDS`` is set too; unlike
+it, this one counts against ``ok``. The forces stand (the unbounded solution)."""
+
 FLAGS: Final[dict[str, int]] = {
     "nonfinite": FLAG_NONFINITE, "out_of_range": FLAG_OUT_OF_RANGE,
     "out_of_band": FLAG_OUT_OF_BAND, "infeasible": FLAG_INFEASIBLE, "solver": FLAG_SOLVER,
     "bounds": FLAG_BOUNDS, "knee": FLAG_KNEE, "capped": FLAG_CAPPED,
-    "implausible": FLAG_IMPLAUSIBLE, "emg": FLAG_EMG, "tension": FLAG_TENSION}
+    "implausible": FLAG_IMPLAUSIBLE, "emg": FLAG_EMG, "tension": FLAG_TENSION,
+    "overload": FLAG_OVERLOAD}
 """Flag names (as in summaries and file headers) and their bits."""
 
 FLAGS_INFORMATIONAL: Final[int] = FLAG_BOUNDS

@@ -30,6 +30,7 @@ from limb.conventions import (
     FLAG_NONFINITE,
     FLAG_OUT_OF_BAND,
     FLAG_OUT_OF_RANGE,
+    FLAG_OVERLOAD,
     FLAG_SOLVER,
     FLAG_TENSION,
     LOADED_FOOT_FORCE,
@@ -63,6 +64,7 @@ _M2 = MAX_FOOT_TORQUE * MAX_FOOT_TORQUE
 _D2 = MAX_POINT_DISTANCE * MAX_POINT_DISTANCE
 _L2 = LOADED_FOOT_FORCE * LOADED_FOOT_FORCE
 TENSION = FLAG_TENSION
+OVERLOAD = FLAG_OVERLOAD
 
 
 @_jit
@@ -374,6 +376,8 @@ def finish(C, Ctxy, Fm, f_max, tau, tau_full, iv_tx, iv_ty, theta, pose, fb, act
         act[k] = Fm[k] / f_max[k]
         if check_bounds and (Fm[k] < -1e-9 or act[k] > 1.0 + 1e-9):
             flags |= BOUNDS
+            if act[k] > 1.0 + 1e-9:  # (not a NaN: a non-finite force is SOLVER's below)
+                flags |= OVERLOAD
     for i in range(n):
         s = -tau[i]
         for k in range(m):

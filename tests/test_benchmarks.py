@@ -125,3 +125,24 @@ def test_tick_kernel_benchmark_keys() -> None:
     for key in ("closed_form", "dual"):
         assert 0 < d[f"{key}_kernel_mean_us"] and 0 < d[f"{key}_session_p50_us"] \
             <= d[f"{key}_session_p99_us"], key
+
+
+def test_tick_parts_benchmark_keys() -> None:
+    """A part left out of the tick's source is found and timed (the edits still match)."""
+    d = _run("tick_parts.py", "--samples", "100", "--parts", "no_checks")
+    assert d["samples"] > 50 and d["full_us"] > 0 and d["no_checks_us"] > 0
+    assert d["no_checks_cost_us"] == d["full_us"] - d["no_checks_us"]
+
+
+def test_tick_parts_edits_all_match() -> None:
+    """Every part's edit still finds its text in the package's source (a renamed line would
+    make the benchmark stop with a message, not time the wrong thing)."""
+    import inspect
+
+    sys.path.insert(0, str(ROOT))
+    from benchmarks.tick_parts import PARTS
+
+    for part, (module, name, edits) in PARTS.items():
+        src = inspect.getsource(getattr(module, name).py_func)
+        for old, _ in edits:
+            assert old in src, (part, old[:40])

@@ -321,6 +321,33 @@ def test_hazard_infeasible_torque(limb_model, squat) -> None:
     assert out.alarm_level == 2 and out.alarms & ALARM_FLAGGED
 
 
+@pytest.mark.parametrize("scale", [3.0, 5.0])
+def test_hazard_closed_form_overload(limb_model, squat, scale: float) -> None:
+    """The closed form's muscles beyond their maximum force (a load the model's muscles
+    cannot carry, ux12 finding 12: vas_lat at 1.3-3.7 F_max flagged only `bounds`, counted
+    ok) carry `overload`, which counts against ok and stops the example profile; the
+    squat's own load does not."""
+    from limb.conventions import FLAG_BOUNDS, FLAG_OVERLOAD
+    from online.session import Session
+    from online.trial import flag_counts
+
+    _, table, trial = squat
+    session = Session(limb_model, table, monitor=Monitor(example_profile()))
+    sample = session.sample()
+    k = int(np.argmax(trial.Q[:, limb_model.coordinate_index("knee_flexion")]))
+    sample.q[:], sample.point[:], sample.moment[:] = trial.Q[k], trial.point[k], trial.moment[k]
+    sample.force[:] = trial.force[k]
+    out = session.tick(sample)
+    assert not out.flags & FLAG_OVERLOAD and out.step.activations.max() <= 1.0
+    sample.force[:] = scale * trial.force[k]
+    out = session.tick(sample)
+    assert out.step.activations.max() > 1.0
+    assert out.flags & FLAG_OVERLOAD and out.flags & FLAG_BOUNDS
+    assert out.alarm_level == 2 and out.alarms & ALARM_FLAGGED
+    counts = flag_counts(np.array([out.flags, FLAG_BOUNDS]))
+    assert counts["ok"] == 1 and counts["overload"] == 1 and counts["bounds"] == 2
+
+
 def test_session_monitor_equals_the_record_and_monitors_still_work(limb_model, squat) -> None:
     from online.monitor import monitor_record
     from online.session import Session
