@@ -21,7 +21,8 @@ in between; the best of five passes). The part's cost is ``full`` minus its copy
 
 A skipped part leaves stale values that the parts after it read, and the flags can then
 differ, so the differences are estimates (they need not add up to ``full``). Each copy
-compiles for ~20 s (not cached). Keys: ``<part>_us`` and ``<part>_cost_us`` (``full_us``
+compiles for ~20 s (not cached), with the shipped kernels' numba options (the loop
+around it is this script's). Keys: ``<part>_us`` and ``<part>_cost_us`` (``full_us``
 minus it), ``samples``.
 """
 
@@ -54,6 +55,7 @@ from benchmarks.online_step import squat  # noqa: E402
 from limb.model import LimbModel  # noqa: E402
 from offline_tables.cache import default_table  # noqa: E402
 from online.estimator import ForceEstimator  # noqa: E402
+from online.jit import FASTMATH  # noqa: E402
 from online.table import CoefficientTable  # noqa: E402
 
 # part: (module whose function is edited, function, [(text, replacement)])
@@ -88,7 +90,10 @@ def _edited(module: Any, name: str, edits: list[tuple[str, str]], **over: Any) -
     ns = dict(vars(module))
     ns.update(over)
     exec(src, ns)  # noqa: S102 - the package's own source, edited here
-    return numba.njit(forceinline=True, nogil=True, fastmath={"reassoc", "contract"})(ns[name])
+    # the options of the shipped kernel (online.jit.kernel_jit): no reference counting,
+    # inlined; fast-math for the lookup and the chain, not for the tick's own lines
+    fast: Any = False if module is otick else set(FASTMATH)
+    return numba.njit(forceinline=True, nogil=True, _nrt=False, fastmath=fast)(ns[name])
 
 
 def _tick_copy(part: str) -> Any:

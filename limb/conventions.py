@@ -322,8 +322,8 @@ ALARM_TORQUE: Final[int] = 16
 ALARM_RATE: Final[int] = 32
 """A rate-of-change limit of any monitored quantity [unit/s]."""
 ALARM_FLAGGED: Final[int] = 64
-"""The estimator flagged the sample (:data:`FLAGS`: NaN input, out of range, out of band,
-infeasible, solver failure or cap, bounds, knee split), at the profile's level for that flag."""
+"""The estimator flagged the sample (any bit of :data:`FLAGS`), at the profile's level for
+that flag (``on_flag``; a flag it does not name stops)."""
 ALARM_NONFINITE: Final[int] = 128
 """A monitored output is not a number: it cannot be judged safe (always stop level)."""
 ALARM_OVERRUN: Final[int] = 256

@@ -154,10 +154,16 @@ def forward(q, parent, R0, p0, axis, revolute, Rw, ow):  # type: ignore[no-untyp
 def tau_full(q, F, P, M, parent, R0, p0, axis, revolute, mass, com, supports, foot, gravity,
              Rw, ow, out):  # type: ignore[no-untyped-def]
     """Open-chain ``tau_G + tau_Ext`` at ``q`` (see the module documentation). On a serial
-    chain (``parent[j] = j - 1``, a leg's) the gravity term is summed from the foot up, in
-    O(nj): ``tau_G,k = s_k . ((S_k - m_k o_k) x g)``, ``S_k = sum_{j >= k} m_j c_j`` and
-    ``m_k = sum_{j >= k} m_j`` (each body's centre of mass transformed once instead of once per
-    joint that moves it: 0.15 us of the closed-form tick on the development VM)."""
+    chain (``parent[j] = j - 1``, a leg's; then joint ``k`` moves the bodies ``j >= k``,
+    ``supports[k, j] = j >= k`` as :meth:`ChainArrays.from_model` builds it) the gravity
+    term is summed from the foot up, in O(nj)::
+
+        revolute:   tau_G,k = s_k . ((S_k - M_k o_k) x g)
+        prismatic:  tau_G,k = M_k (s_k . g)
+        S_k = sum_{j >= k} m_j c_j,   M_k = sum_{j >= k} m_j
+
+    (each body's centre of mass transformed once instead of once per joint that moves it:
+    0.15 us of the closed-form tick on the development VM); otherwise joint by joint."""
     forward(q, parent, R0, p0, axis, revolute, Rw, ow)
     nj = q.shape[0]
     serial = True

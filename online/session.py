@@ -27,6 +27,7 @@ import numbers
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
@@ -490,7 +491,7 @@ class Session:
         method, and a tick the compiled call cannot finish the estimator's step, as the
         method does."""
         code, table, own, r = self._code, self._table, self._own, self.result
-        entry = self._call if self._call is not None else (lambda: self._tick(code, table))
+        entry = self._call if self._call is not None else partial(self._tick, code, table)
         tf_own, dyn_own, sc = self._tf_own, self._dyn_own, self._sc
         tf_slot, dyn_slot = self._tf_slot, self._dyn_slot
         st = r.step

@@ -2,17 +2,21 @@
 
 A session's tick calls :func:`online.tick_packed.tick_self` with the same two objects every
 time: its solve code and its pack's table. Through numba's entry point
-(:func:`online.jit.bound_entry`) that call costs about 0.3 us on the development VM before the
-tick starts: the argument tuple, unboxing an int and an array, boxing the flags. Here the two
+(:func:`online.jit.bound_entry`) that call cost about 0.3 us on the development VM before the
+tick started: the argument tuple, unboxing an int and an array, boxing the flags. Here the two
 are folded into one Python int (the table's address, 8-byte aligned, with the code in its low
 three bits), bound as ``self`` of a built-in function of CPython's ``METH_NOARGS`` convention
-whose C body is the compiled :func:`_tick_noargs`: the call is then a plain C call (about
-0.07 us), and the result the same flags.
+whose C body is the compiled :func:`_tick_noargs`: the call is then a plain C call, and the
+result the same flags. Like numba's entry point of a ``nogil`` kernel, the body releases the
+GIL for the tick (``PyEval_SaveThread`` / ``PyEval_RestoreThread``): sessions in separate
+threads tick in parallel.
 
 The built-in is made with CPython's stable C API (``PyCFunction_NewEx``, one static
-``PyMethodDef``) through :mod:`ctypes`; where that is missing :func:`tick_call` falls back to the
-entry point. An error inside the compiled tick (none is expected: the kernels flag bad values
-instead of raising) is printed by numba and raised as ``SystemError``, never swallowed.
+``PyMethodDef`` kept for the process) through :mod:`ctypes`; where that is missing
+:func:`tick_call` falls back to the entry point. An exception inside the compiled tick (the
+kernels flag bad values instead of raising; numba's Python error model would raise on a float
+division by zero) is printed by numba and raised as ``SystemError`` (a NULL return), never
+swallowed.
 
 The caller keeps the table alive: the int does not reference it (the session's tick closure
 holds both).
@@ -21,8 +25,9 @@ holds both).
 from __future__ import annotations
 
 import ctypes
+import threading
 from collections.abc import Callable
-from typing import Any
+from functools import partial
 
 import numba
 import numpy as np
@@ -34,6 +39,7 @@ from online.packing import table_at
 from online.tick_packed import tick_self
 
 __all__ = ["tick_call"]
+
 
 @intrinsic
 def _long_value(typingctx, obj):  # type: ignore[no-untyped-def]
@@ -53,23 +59,33 @@ def _long_new(typingctx, value):  # type: ignore[no-untyped-def]
     return types.voidptr(types.int64), codegen
 
 
+@intrinsic
+def _release_gil(typingctx):  # type: ignore[no-untyped-def]
+    """``PyEval_SaveThread()``: the GIL released, the thread state returned."""
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        return context.get_python_api(builder).save_thread()
+
+    return types.voidptr(), codegen
+
+
+@intrinsic
+def _take_gil(typingctx, state):  # type: ignore[no-untyped-def]
+    """``PyEval_RestoreThread(state)``: the GIL taken back."""
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        context.get_python_api(builder).restore_thread(args[0])
+        return context.get_dummy_value()
+
+    return types.none(types.voidptr), codegen
+
+
 def _tick_noargs(self, _unused):  # type: ignore[no-untyped-def]
     """``METH_NOARGS`` body: ``self`` is ``table address | solve code``. Compiled on first
     use (:func:`_address`: numba compiles a ``cfunc`` when it is decorated, so not at import)."""
     v = _long_value(self)  # type: ignore[call-arg,var-annotated]
-    return _long_new(tick_self(v & 7, table_at(v & ~7)))  # type: ignore[call-arg]
-
-
-_COMPILED: list[Any] = []
-
-
-def _address() -> int:
-    """The address of the compiled :func:`_tick_noargs` (compiled, or loaded from numba's
-    cache, at the first call; ``limb warmup`` makes that call)."""
-    if not _COMPILED:
-        _COMPILED.append(numba.cfunc(types.voidptr(types.voidptr, types.voidptr),
-                                     cache=True)(_tick_noargs))
-    return int(_COMPILED[0].address)
+    state = _release_gil()  # type: ignore[call-arg]
+    fl = tick_self(v & 7, table_at(v & ~7))
+    _take_gil(state)
+    return _long_new(fl)  # type: ignore[call-arg]
 
 
 class _PyMethodDef(ctypes.Structure):
@@ -78,31 +94,48 @@ class _PyMethodDef(ctypes.Structure):
 
 
 _METH_NOARGS = 0x0004
-_DEF: _PyMethodDef | None = None  # one static definition for every session (kept for good)
+_LOCK = threading.Lock()
+_STATE: dict[str, object] = {}  # "def": the one PyMethodDef, "new": PyCFunction_NewEx (kept)
 
 
-def _new_function(value: int) -> Callable[[], int]:
-    global _DEF
-    if _DEF is None:
-        _DEF = _PyMethodDef(b"tick", _address(), _METH_NOARGS,
-                            b"The session's compiled tick (online.tick_call).")
-    new = ctypes.pythonapi.PyCFunction_NewEx
-    new.restype = ctypes.py_object
-    new.argtypes = [ctypes.POINTER(_PyMethodDef), ctypes.py_object, ctypes.c_void_p]
-    return new(ctypes.byref(_DEF), value, None)  # type: ignore[no-any-return]
+def _make(value: int) -> Callable[[], int]:
+    """A built-in of :func:`_tick_noargs` with ``self`` = ``value`` (the definition and the
+    compiled body made once per process, under a lock: a definition freed while a built-in
+    points at it would be read after free)."""
+    with _LOCK:
+        if "def" not in _STATE:
+            body = numba.cfunc(types.voidptr(types.voidptr, types.voidptr),
+                               cache=True)(_tick_noargs)
+            proto = ctypes.PYFUNCTYPE(ctypes.py_object, ctypes.POINTER(_PyMethodDef),
+                                      ctypes.py_object, ctypes.c_void_p)
+            _STATE["body"] = body
+            _STATE["new"] = proto(("PyCFunction_NewEx", ctypes.pythonapi))
+            _STATE["def"] = _PyMethodDef(b"tick", body.address, _METH_NOARGS,
+                                         b"The session's compiled tick (online.tick_call).")
+    new = _STATE["new"]
+    return new(ctypes.byref(_STATE["def"]), value, None)  # type: ignore[operator,arg-type,no-any-return]  # noqa: E501
 
 
-def tick_call(code: int, table: np.ndarray) -> Callable[[], Any]:
-    """``f()`` equal to ``tick_self(code, table)`` (the flags), for the caller to keep with
-    ``table``. ``code`` is a solve code (0-7) and ``table`` a pack's C-contiguous int64
-    ``(k, 4)`` table; otherwise, or without CPython's C API, the numba entry point is bound
-    to the two instead (:func:`online.jit.bound_entry`)."""
+def tick_call(code: int, table: np.ndarray) -> Callable[[], int]:
+    """The compiled tick of ``code`` on ``table`` as a call of no arguments.
+
+    Parameters
+    ----------
+    code : the solve code (:data:`online.tick.SOLVE_CLOSED_FORM`, ...; 0-7).
+    table : a pack's table (:attr:`online.packing.Pack.table`: C-contiguous int64 ``(k, 4)``),
+        kept alive by the caller as long as the call.
+
+    Returns
+    -------
+    ``f`` with ``f() == tick_self(code, table)`` (the flags): a CPython built-in; for another
+    ``code`` or ``table`` layout, or without CPython's C API, the numba entry point bound to
+    the two (:func:`online.jit.bound_entry`).
+    """
     addr = int(table.ctypes.data)
     if (0 <= code < 8 and addr % 8 == 0 and table.dtype == np.int64 and table.ndim == 2
             and table.shape[1] == 4 and table.flags["C_CONTIGUOUS"]):
         try:
-            return _new_function(addr | code)
+            return _make(addr | code)
         except (AttributeError, OSError, ctypes.ArgumentError):  # pragma: no cover
             pass
-    entry = bound_entry(tick_self, code, table)
-    return lambda: entry(code, table)
+    return partial(bound_entry(tick_self, code, table), code, table)

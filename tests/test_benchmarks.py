@@ -134,12 +134,13 @@ def test_tick_parts_benchmark_keys() -> None:
     assert d["no_checks_cost_us"] == d["full_us"] - d["no_checks_us"]
 
 
-def test_tick_parts_edits_all_match() -> None:
+def test_tick_parts_edits_all_match(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """Every part's edit still finds its text in the package's source (a renamed line would
     make the benchmark stop with a message, not time the wrong thing)."""
     import inspect
 
-    sys.path.insert(0, str(ROOT))
+    monkeypatch.syspath_prepend(str(ROOT))
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", os.environ.get("OPENBLAS_NUM_THREADS", "1"))
     from benchmarks.tick_parts import PARTS
 
     for part, (module, name, edits) in PARTS.items():

@@ -346,6 +346,19 @@ def test_hazard_closed_form_overload(limb_model, squat, scale: float) -> None:
     assert out.alarm_level == 2 and out.alarms & ALARM_FLAGGED
     counts = flag_counts(np.array([out.flags, FLAG_BOUNDS]))
     assert counts["ok"] == 1 and counts["overload"] == 1 and counts["bounds"] == 2
+    # the flag alone raises the stop: every other flag ignored, a limit far above the load;
+    # then it too
+    others = {n: "ignore" for n in FLAGS if n != "overload"}
+    for on_flag, stopped in ((others, True), ({**others, "overload": "ignore"}, False)):
+        s2 = Session(limb_model, table, monitor=Monitor(PatientProfile(
+            (Limit("knee_contact_normal", "N", warning=9e4, stop=1e5),), on_flag=on_flag)))
+        smp = s2.sample()
+        smp.q[:], smp.point[:], smp.moment[:] = trial.Q[k], trial.point[k], trial.moment[k]
+        smp.force[:] = scale * trial.force[k]
+        o2 = s2.tick(smp)
+        assert o2.flags == out.flags
+        assert bool(o2.alarms & ALARM_FLAGGED) == stopped
+        assert o2.alarm_level == (2 if stopped else 0)
 
 
 def test_session_monitor_equals_the_record_and_monitors_still_work(limb_model, squat) -> None:

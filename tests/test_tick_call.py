@@ -36,7 +36,51 @@ def test_the_built_in_is_the_compiled_tick(limb_model) -> None:  # type: ignore[
         ref = est.step_inputs()
         assert fl == ref.flags and np.isfinite(forces).all()
         assert np.array_equal(forces, ref.forces, equal_nan=True)
-    fallback = tick_call(code, np.asfortranarray(table))
+    _inputs(est, q)
+    fl = call()
+    # no C API (monkeypatched): the entry point, the same flags
+    import online.tick_call as tc
+
+    def _no_api(value: int) -> None:
+        raise AttributeError("no PyCFunction_NewEx")
+
+    real = tc._make
+    tc._make = _no_api  # type: ignore[assignment]
+    try:
+        fallback = tick_call(code, table)
+    finally:
+        tc._make = real
     assert not isinstance(fallback, types.BuiltinFunctionType)
     _inputs(est, q)
-    assert fallback() == ref.flags
+    assert fallback() == fl == ref.flags
+
+
+def test_the_built_in_releases_the_gil(limb_model) -> None:  # type: ignore[no-untyped-def]
+    """The built-in's body releases the GIL around the tick (as numba's entry point of the
+    nogil kernel does: sessions in separate threads tick in parallel), and two sessions'
+    built-ins called from two threads at once give the flags of a lone call."""
+    import threading
+
+    import online.tick_call as tc
+
+    ests = [ForceEstimator(limb_model) for _ in range(2)]
+    calls = [tick_call(e.fast_tick[1], e.fast_tick[0]) for e in ests]  # type: ignore[index]
+    q = 0.5 * (limb_model.ranges[:, 0] + limb_model.ranges[:, 1])
+    for e in ests:
+        _inputs(e, q)
+    lone = calls[0]()
+    got: list[int] = []
+
+    def work(c) -> None:  # type: ignore[no-untyped-def]
+        for _ in range(2000):
+            f = c()
+        got.append(f)
+
+    th = [threading.Thread(target=work, args=(c,)) for c in calls]
+    for t in th:
+        t.start()
+    for t in th:
+        t.join()
+    assert got == [lone, lone]
+    ir = tc._STATE["body"].inspect_llvm()  # type: ignore[attr-defined]
+    assert "PyEval_SaveThread" in ir and "PyEval_RestoreThread" in ir
