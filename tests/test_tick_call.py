@@ -82,5 +82,10 @@ def test_the_built_in_releases_the_gil(limb_model) -> None:  # type: ignore[no-u
     for t in th:
         t.join()
     assert got == [lone, lone]
-    ir = tc._STATE["body"].inspect_llvm()  # type: ignore[attr-defined]
+    # (the body compiled again, uncached: numba cannot show cached code's IR)
+    import numba
+    from numba import types as nt
+
+    fresh = numba.cfunc(nt.voidptr(nt.voidptr, nt.voidptr), cache=False)(tc._tick_noargs)
+    ir = fresh.inspect_llvm()
     assert "PyEval_SaveThread" in ir and "PyEval_RestoreThread" in ir
