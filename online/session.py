@@ -27,7 +27,6 @@ import numbers
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import partial
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
@@ -478,7 +477,7 @@ class Session:
         if self._quick:
             # the same tick as a built-in of no arguments (online.tick_call: 0.07 against
             # 0.3 us a call on the development VM), held by the closure with the table
-            self._call = tick_call(code, table) if table is not None else None
+            self._call = tick_call(code, table)  # type: ignore[arg-type]
             self.tick = self._quick_tick()  # type: ignore[method-assign,assignment]
         return int(self._tick(code, table))
 
@@ -490,8 +489,9 @@ class Session:
         closed-form squat tick on the development VM); a sample of the user's own takes the
         method, and a tick the compiled call cannot finish the estimator's step, as the
         method does."""
-        code, table, own, r = self._code, self._table, self._own, self.result
-        entry = self._call if self._call is not None else partial(self._tick, code, table)
+        own, r = self._own, self.result
+        entry = self._call  # (bound by _bind_tick before this closure is made; the table it
+        assert entry is not None  # points at is the session's, held by general and finish)
         tf_own, dyn_own, sc = self._tf_own, self._dyn_own, self._sc
         tf_slot, dyn_slot = self._tf_slot, self._dyn_slot
         st = r.step

@@ -1078,7 +1078,7 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono, fresh):  # type: ignore[n
     per pass over the positions (``(w_a M_a + w_b M_b) + (w_c M_c + w_d M_d)``: a quarter of
     the loads and stores of ``buf``; the sum's order changes its last bit only). The four
     products and their sum are float32, as ``M_g`` is (8 lanes per AVX2 instruction instead
-    of 4, no conversion per coefficient: 0.27 us of a 2.9 us closed-form tick on the
+    of 4, no conversion per coefficient: ~0.25 us of a 2.9 us closed-form tick on the
     development VM), added to ``buf`` in float64: a pass rounds at about 1e-6 of its largest
     term at worst (the weight's conversion, four products, three sums at 6e-8 each), so under
     1e-7 m on a moment arm (<= 0.1 m) and under 5e-7 m on a length (<= 0.5 m; its float32

@@ -14,12 +14,12 @@ threads tick in parallel.
 The built-in is made with CPython's stable C API (``PyCFunction_NewEx``, one static
 ``PyMethodDef`` kept for the process) through :mod:`ctypes`; where that is missing
 :func:`tick_call` falls back to the entry point. An exception inside the compiled tick (the
-kernels flag bad values instead of raising; numba's Python error model would raise on a float
-division by zero) is printed by numba and raised as ``SystemError`` (a NULL return), never
-swallowed.
+kernels flag bad values instead of raising, but numba's Python error model raises on a float
+division by zero, e.g. a muscle maximum of 0) is caught in the body and returned as
+:data:`FAILED`; the session then runs the estimator's step, which raises it: never swallowed.
 
-The caller keeps the table alive: the int does not reference it (the session's tick closure
-holds both).
+The caller keeps the table alive: the int does not reference it (the session holds its pack's
+table, and its tick closure the session).
 """
 
 from __future__ import annotations
@@ -38,7 +38,12 @@ from online.jit import bound_entry
 from online.packing import table_at
 from online.tick_packed import tick_self
 
-__all__ = ["tick_call"]
+__all__ = ["FAILED", "tick_call"]
+
+FAILED = -1
+"""The built-in's result when the compiled tick raised: every bit set, so the caller's test
+for a tick the compiled call could not finish (``NEED_DIRECT | PRE_FAILED``) holds and it runs
+the estimator's step, whose entry point raises the exception itself."""
 
 
 @intrinsic
@@ -80,10 +85,15 @@ def _take_gil(typingctx, state):  # type: ignore[no-untyped-def]
 
 def _tick_noargs(self, _unused):  # type: ignore[no-untyped-def]
     """``METH_NOARGS`` body: ``self`` is ``table address | solve code``. Compiled on first
-    use (:func:`_address`: numba compiles a ``cfunc`` when it is decorated, so not at import)."""
+    use (:func:`_make`: numba compiles a ``cfunc`` when it is decorated, so not at import).
+    An exception of the tick is caught here, with the GIL released (leaving the body by it
+    would return to CPython without the GIL): the result is then :data:`FAILED`."""
     v = _long_value(self)  # type: ignore[call-arg,var-annotated]
     state = _release_gil()  # type: ignore[call-arg]
-    fl = tick_self(v & 7, table_at(v & ~7))
+    try:
+        fl = tick_self(v & 7, table_at(v & ~7))
+    except Exception:  # noqa: BLE001
+        fl = FAILED
     _take_gil(state)
     return _long_new(fl)  # type: ignore[call-arg]
 
@@ -95,7 +105,7 @@ class _PyMethodDef(ctypes.Structure):
 
 _METH_NOARGS = 0x0004
 _LOCK = threading.Lock()
-_STATE: dict[str, object] = {}  # "def": the one PyMethodDef, "new": PyCFunction_NewEx (kept)
+_STATE: dict[str, object] = {}  # the compiled "body", its "def" (PyMethodDef), "new" (kept)
 
 
 def _make(value: int) -> Callable[[], int]:

@@ -89,3 +89,26 @@ def test_the_built_in_releases_the_gil(limb_model) -> None:  # type: ignore[no-u
     fresh = numba.cfunc(nt.voidptr(nt.voidptr, nt.voidptr), cache=False)(tc._tick_noargs)
     ir = fresh.inspect_llvm()
     assert "PyEval_SaveThread" in ir and "PyEval_RestoreThread" in ir
+
+
+def test_an_exception_in_the_tick_reaches_the_caller(limb_model) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """A tick that raises (a muscle maximum of 0: numba's division by zero) returns FAILED
+    from the built-in, with the GIL taken back, and the session's tick raises the exception
+    itself through the estimator's step (before: a NULL return without the GIL)."""
+    import pytest
+
+    from online.session import Session
+    from online.tick_call import FAILED
+
+    session = Session(limb_model)
+    sample = session.sample()
+    q = 0.5 * (limb_model.ranges[:, 0] + limb_model.ranges[:, 1])
+    sample.q[:], sample.force[:], sample.point[:] = q, (0.0, 300.0, 0.0), under_foot(
+        limb_model, q)
+    assert session.tick(sample).flags >= 0  # (binds the built-in)
+    est = session.estimator
+    est.engine.pack.array("fo")[:] = 0.0
+    table, code = est.fast_tick  # type: ignore[misc]
+    assert tick_call(code, table)() == FAILED
+    with pytest.raises(ZeroDivisionError):
+        session.tick(sample)
