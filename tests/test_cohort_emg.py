@@ -135,9 +135,11 @@ def test_an_ankle_parameter_file_runs_the_fusion_solver_as_before(cohort) -> Non
     E = np.column_stack([np.interp(prep.time, e.time, e.column(m)) for m in hill.muscles])
     ref = Session(leg, None, hill=hill).run(prep, emg=E)
     got = _parquet(tmp, "ankle")
-    # (ProxSuite's fusion QP, eps_abs 1e-9: two processes agree to ~1e-7 N, not bit for bit)
+    # (ProxSuite's fusion QP, eps_abs 1e-9, is not bit for bit across processes: the same
+    # script run four times in fresh processes gave two answers, 5.4e-5 N apart at most, from
+    # sample 600 on; a different path or input would move them by newtons. 1 mN bounds it.)
     for k, name in enumerate(leg.muscles.names):
-        assert np.allclose(got[f"{name}_force_N"], ref.forces[:, k], rtol=1e-7, atol=1e-5,
+        assert np.allclose(got[f"{name}_force_N"], ref.forces[:, k], rtol=0.0, atol=1e-3,
                            equal_nan=True), name
     assert np.array_equal(got["flags"], ref.flags)
 
