@@ -22,7 +22,7 @@ __all__ = ["DISTRIBUTIONS", "EXTRAS", "install_hint", "require"]
 
 #: extra -> the top-level modules it provides (kept equal to ``pyproject.toml`` by a test)
 EXTRAS: dict[str, tuple[str, ...]] = {
-    "viz": ("meshcat", "umsgpack", "zmq"),  # the last two come with meshcat
+    "viz": ("meshcat", "msgpack", "umsgpack", "zmq"),  # the last two come with meshcat
     "c3d": ("ezc3d",),
     "plots": ("matplotlib",),
     "qp": ("qpsolvers", "daqp", "quadprog"),

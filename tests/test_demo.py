@@ -179,8 +179,11 @@ def test_browserless_machine_still_writes_the_html(tmp_path, monkeypatch, limb_m
     sq = {"Q": Q, "force": np.tile([0.0, 300.0, 0.0], (3, 1)),
           "point": np.tile([0.0, -0.9, 0.1], (3, 1)), "qp": {"batch": b}}
     notes: list[str] = []
-    html, png = demo._html(tmp_path, limb_model, sq, demo.DemoSettings.make(True), notes)
-    assert png is None and html == tmp_path / "limb_squat.html" and html.stat().st_size > 1000
+    settings = demo.DemoSettings.make(True)
+    png, seconds = demo._screenshot(tmp_path, limb_model, sq, settings, notes)
+    html = demo._html(tmp_path, limb_model, sq, settings)
+    assert png is None and seconds >= 0.0 and not (tmp_path / "limb_squat.png").exists()
+    assert html == tmp_path / "limb_squat.html" and html.stat().st_size > 1000
     assert len(notes) == 1 and notes[0].startswith("no screenshot: ")
     assert notes[0].endswith(f"; the HTML page is {html}")
 

@@ -90,6 +90,49 @@ def test_colormap_palette_and_hex() -> None:
     assert math.isnan(scene.Polyline(np.zeros((2, 3)), float("nan"), "vm").value)
 
 
+_COMMAND = {"type": "set_object", "path": "/meshcat/a", "n": [0, 1, -1, 127, 128, 65536, -40000],
+            "x": [0.1, -2.5e-7, 1e30, 3.0], "flag": True, "none": None,
+            "blob": b"\x00\x01", "nested": {"deep": [[1.5, "s" * 40], ("t", 2)]}}
+
+
+@pytest.mark.parametrize("single", [False, True])
+def test_packb_writes_umsgpacks_bytes(single: bool) -> None:
+    """The C msgpack path writes the bytes Meshcat's umsgpack writes: ints, floats (double,
+    or all float 32), bools, None, bytes, strings of every length, maps, arrays and a typed
+    array (``umsgpack.Ext``, as meshcat packs numpy arrays)."""
+    pytest.importorskip("msgpack")
+    data = dict(_COMMAND, arr=umsgpack.Ext(0x17, np.arange(5, dtype=np.float32).tobytes()),
+                long="x" * 300)
+    opts = {"force_float_precision": "single"} if single else {}
+    assert scene.packb(data, single=single) == umsgpack.packb(data, **opts)
+    # a value neither packs is refused by name
+    with pytest.raises(TypeError, match="cannot pack object into a Meshcat command"):
+        scene.packb({"bad": object()})
+
+
+def test_packb_without_msgpack_is_umsgpack(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "msgpack", None)  # (import msgpack raises ImportError)
+    assert scene.packb(_COMMAND, single=True) == umsgpack.packb(
+        _COMMAND, force_float_precision="single")
+    assert scene.packb(_COMMAND) == umsgpack.packb(_COMMAND)
+
+
+def test_segment_pose_turns_the_unit_cylinder_onto_the_segment() -> None:
+    """The pose maps the cylinder's ends (0, -1/2, 0) and (0, 1/2, 0) onto a and b; points
+    straight down take the 180 deg turn; coincident points are hidden."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        if rng.random() < 0.1:
+            b = a - np.array([0.0, abs(rng.normal()) + 0.1, 0.0])
+        T = scene.segment_pose(a, b).matrix()
+        assert np.allclose(T @ [0.0, -0.5, 0.0, 1.0], [*a, 1.0], atol=1e-12)
+        assert np.allclose(T @ [0.0, 0.5, 0.0, 1.0], [*b, 1.0], atol=1e-12)
+    assert not scene.segment_pose(np.ones(3), np.ones(3)).visible
+
+
 def test_value_validation() -> None:
     with pytest.raises(InputError) as e:
         scene.Polyline(np.zeros((1, 3)), 0.5, "vm")

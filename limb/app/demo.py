@@ -57,6 +57,7 @@ import os
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -692,38 +693,53 @@ def _fusion_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     atomic_write(path, text.getvalue())
 
 
-def _html(out: Path, model: Any, sq: dict[str, Any], settings: DemoSettings,
-          notes: list[str]) -> tuple[Path, Path | None]:
-    from limb.viz import browser, limb_scene
+def _page_inputs(sq: dict[str, Any], settings: DemoSettings
+                 ) -> tuple[NDArray[np.float64], dict[str, Any]]:
+    """The squat's activations (QP) and the Meshcat page's options."""
+    act = np.nan_to_num(sq["qp"]["batch"].activations)
+    return act, {"fps": 40.0, "max_frames": settings.html_frames, "color_max": 0.5}
 
-    b = sq["qp"]["batch"]
-    act = np.nan_to_num(b.activations)
-    opts: dict[str, Any] = {"fps": 40.0, "max_frames": settings.html_frames,
-                            "color_max": 0.5}
-    html = limb_scene.write_limb_html(out / "limb_squat.html", model, sq["Q"], act,
+
+def _html(out: Path, model: Any, sq: dict[str, Any], settings: DemoSettings) -> Path:
+    """The Meshcat page of the squat (``limb_squat.html``)."""
+    from limb.viz import limb_scene
+
+    act, opts = _page_inputs(sq, settings)
+    return limb_scene.write_limb_html(out / "limb_squat.html", model, sq["Q"], act,
                                       sq["force"], sq["point"], **opts)
-    png: Path | None = None
+
+
+def _screenshot(out: Path, model: Any, sq: dict[str, Any], settings: DemoSettings,
+                notes: list[str]) -> tuple[Path | None, float]:
+    """A headless-Chromium picture of the squat's deepest frame (``limb_squat.png``), or
+    ``None`` with a note, and its duration [s]. It runs in a thread alongside steps 4-7: the
+    browser is another process, so the thread mostly waits."""
+    t0 = time.perf_counter()
     if not settings.browser:
         notes.append("no screenshot (--no-browser)")
-        return html, None
-    if browser.find_chromium() is None:
-        notes.append("no screenshot: " + browser.NO_CHROMIUM_MESSAGE.format(
-            names=", ".join(browser.CHROMIUM_NAMES)) + f"; the HTML page is {html}")
-        return html, None
+        return None, time.perf_counter() - t0
     import tempfile
 
-    k = int(np.argmax(sq["Q"][:, model.knee_index]))
-    with tempfile.TemporaryDirectory(prefix="limb-demo-") as tmp:
-        page = limb_scene.write_limb_html(
-            Path(tmp) / "still.html", model, sq["Q"][k:k + 1], act[k:k + 1],
-            sq["force"][k:k + 1], sq["point"][k:k + 1], show_controls=False,
-            **dict(opts, max_frames=1))
-        try:
+    try:
+        from limb.viz import browser, limb_scene
+
+        if browser.find_chromium() is None:
+            notes.append("no screenshot: " + browser.NO_CHROMIUM_MESSAGE.format(
+                names=", ".join(browser.CHROMIUM_NAMES)) + "; the HTML page is "
+                f"{out / 'limb_squat.html'}")
+            return None, time.perf_counter() - t0
+        act, opts = _page_inputs(sq, settings)
+        k = int(np.argmax(sq["Q"][:, model.knee_index]))
+        with tempfile.TemporaryDirectory(prefix="limb-demo-") as tmp:
+            page = limb_scene.write_limb_html(
+                Path(tmp) / "still.html", model, sq["Q"][k:k + 1], act[k:k + 1],
+                sq["force"][k:k + 1], sq["point"][k:k + 1], show_controls=False,
+                **dict(opts, max_frames=1))
             png = browser.screenshot_html(page, out / "limb_squat.png", width=800, height=800)
-        except DependencyError as exc:
-            notes.append(f"no screenshot: {exc}; the HTML page is {html}")
-            png = None
-    return html, png
+    except DependencyError as exc:
+        notes.append(f"no screenshot: {exc}; the HTML page is {out / 'limb_squat.html'}")
+        png = None
+    return png, time.perf_counter() - t0
 
 
 # ---------------------------------------------------------------------------------- summary
@@ -860,6 +876,23 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
     step_s["online loop"] = time.perf_counter() - t0
     # (the load next to the loop's timings: sampled as it ends)
     load1 = float(os.getloadavg()[0]) if hasattr(os, "getloadavg") else float("nan")
+    # the screenshot of the Meshcat page needs only the squat: taken in a thread alongside
+    # steps 4-7 (headless Chromium is another process: the thread waits on it)
+    html_notes: list[str] = []
+    pool = ThreadPoolExecutor(1, thread_name_prefix="limb-demo-screenshot")
+    try:
+        shot = pool.submit(_screenshot, out, model, sq, settings, html_notes)
+        return _run_rest(out, model, table, tinfo, sq, settings, warm, step_s, notes,
+                         html_notes, shot, load1, quick, t_start, report)
+    finally:
+        pool.shutdown(wait=True)
+
+
+def _run_rest(out: Path, model: Any, table: Any, tinfo: dict[str, Any], sq: dict[str, Any],
+              settings: DemoSettings, warm: Any, step_s: dict[str, float], notes: list[str],
+              html_notes: list[str], shot: Future[tuple[Path | None, float]],
+              load1: float, quick: bool, t_start: float, report: Report) -> DemoResult:
+    """Steps 4-8 of :func:`run_demo` (the page's screenshot is taken by ``shot`` meanwhile)."""
     t0 = time.perf_counter()
     report("limb demo: step 4/8: FDM vs SGM (the 2022 paper's Table 3)")
     agree = model_agreement()
@@ -896,14 +929,17 @@ def run_demo(out_dir: str | os.PathLike[str] = "limb-demo", *, quick: bool = Fal
     step_s["files and plots"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     try:
-        html, png = _html(out, model, sq, settings, notes)
+        files.append(_html(out, model, sq, settings))
     except DependencyError as exc:
         notes.append(f"no Meshcat page: {exc}")
-    else:
-        files.append(html)
-        if png is not None:
-            files.append(png)
     step_s["html"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    png, step_s["screenshot"] = shot.result()
+    # (taken alongside steps 4-7: its own time above, the wait for it here)
+    step_s["screenshot wait"] = time.perf_counter() - t0
+    notes += html_notes
+    if png is not None:
+        files.append(png)
     # summary
     b = sq["qp"]["batch"]
     ms = model.muscles

@@ -61,6 +61,7 @@ from limb.viz.scene import (
     StaticWindow,
     build_scene,
     hex_color,
+    packb,
     segment_pose,
 )
 
@@ -273,8 +274,7 @@ class _SinglePrecisionWindow(StaticWindow):
     def send(self, command: Any) -> None:
         data = command.lower()
         if data.get("type") == "set_animation":
-            umsgpack = require("umsgpack", "viz", "the Meshcat view")
-            self.animation = umsgpack.packb(data, force_float_precision="single")
+            self.animation = packb(data, single=True)
         else:
             super().send(command)
 

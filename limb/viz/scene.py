@@ -252,7 +252,7 @@ class StaticWindow:
         data = command.lower()
         kind = str(data["type"])
         path = [p for p in str(data["path"]).split("/") if p]
-        packed = require("umsgpack", "viz", "the Meshcat view").packb(data)
+        packed = packb(data)
         if kind == "set_animation":
             self.animation = packed
         elif kind == "delete":
@@ -339,17 +339,37 @@ def static_visualizer(show_controls: bool = True) -> Any:
     return meshcat.Visualizer(window=StaticWindow(show_controls=show_controls))
 
 
+def packb(data: Any, single: bool = False) -> bytes:
+    """MessagePack bytes of a lowered Meshcat command, as Meshcat's own ``umsgpack.packb``
+    writes them (its numpy arrays are ``umsgpack.Ext`` typed arrays); ``single`` writes every
+    float as ``float 32``. Packed by the C ``msgpack`` where it is installed (``limb[viz]``
+    brings it; ~10x faster on an animation of 200 frames), else by ``umsgpack``."""
+    umsgpack = require("umsgpack", "viz", "the Meshcat view")
+    opts = {"force_float_precision": "single"} if single else {}
+    try:
+        msgpack = require("msgpack", "viz", "the quick Meshcat page")
+    except DependencyError:
+        return bytes(umsgpack.packb(data, **opts))
+
+    def ext(obj: Any) -> Any:
+        if isinstance(obj, umsgpack.Ext):
+            return msgpack.ExtType(obj.type, obj.data)
+        raise TypeError(f"cannot pack {type(obj).__name__} into a Meshcat command")
+
+    return bytes(msgpack.packb(data, default=ext, use_bin_type=True, use_single_float=single))
+
+
 # --------------------------------------------------------------------------- geometry helpers
-def _quat_y_to(direction: NDArray[np.float64]) -> list[float]:
-    """Quaternion [x, y, z, w] rotating +y onto the unit vector ``direction``."""
-    y = np.array([0.0, 1.0, 0.0])
-    c = float(np.dot(y, direction))
-    if c < -1.0 + 1e-12:
+def _quat_y_to(direction: NDArray[np.float64] | Sequence[float]) -> list[float]:
+    """Quaternion [x, y, z, w] rotating +y onto the unit vector ``direction``:
+    ``q = [y x d, 1 + y . d] / |.|`` with ``y x d = (d_z, 0, -d_x)`` (floats, not numpy: a
+    page of 200 frames calls it ~18,000 times)."""
+    dx, dy, dz = (float(v) for v in direction)
+    if dy < -1.0 + 1e-12:
         return [1.0, 0.0, 0.0, 0.0]  # 180 deg about x
-    axis = np.cross(y, direction)
-    w = 1.0 + c
-    q = np.array([axis[0], axis[1], axis[2], w])
-    return (q / np.linalg.norm(q)).tolist()
+    w = 1.0 + dy
+    n = math.sqrt(dz * dz + dx * dx + w * w)
+    return [dz / n, 0.0, -dx / n, w / n]
 
 
 def _quat_from_rotation(r: NDArray[np.float64]) -> list[float]:
@@ -397,11 +417,17 @@ _HIDDEN = SegmentPose([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], [1.0, 1.0, 1.0], vi
 
 
 def segment_pose(a: NDArray[np.float64], b: NDArray[np.float64]) -> SegmentPose:
-    d = b - a
-    length = float(np.linalg.norm(d))
+    """The pose of the unit cylinder (along +y) drawn from ``a`` to ``b`` [m]: centred at
+    their midpoint, +y turned onto ``b - a``, scaled by ``|b - a|`` along y; hidden when the
+    points coincide (below 1 nm)."""
+    ax, ay, az = a.tolist()
+    bx, by, bz = b.tolist()
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
     if length < 1e-9:
         return _HIDDEN
-    return SegmentPose(((a + b) / 2).tolist(), _quat_y_to(d / length), [1.0, length, 1.0])
+    return SegmentPose([(ax + bx) / 2, (ay + by) / 2, (az + bz) / 2],
+                       _quat_y_to((dx / length, dy / length, dz / length)), [1.0, length, 1.0])
 
 
 def _arrow_poses(arrow: Arrow | None) -> tuple[SegmentPose, SegmentPose]:
