@@ -288,8 +288,30 @@ def ik_notes(kinematics: Storage) -> list[str]:
             if c.startswith(IK_WARNING)]
 
 
+def _ik_model_hashes(model: LimbModel) -> tuple[str, ...]:
+    """The :data:`IK_MODEL_HASH` lines of ``model``'s folder: its fixed-base URDF's, then its
+    floating-base URDF's (``limb ik`` solves on the floating-base model, the estimate runs the
+    fixed-base leg: one model; a header of an earlier limb holds the floating-base URDF's)."""
+    import hashlib
+
+    desc = model.description
+    lines = []
+    for name in dict.fromkeys((desc.urdf, desc.urdf_floating)):
+        path = desc.folder / name
+        if path.is_file():
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+            lines.append(f"{IK_MODEL_HASH}urdf {digest} muscles "
+                         f"{model.muscle_set_sha256[:16]}")
+    return tuple(lines)
+
+
 def ik_model_hash(model: LimbModel) -> str:
-    """The :data:`IK_MODEL_HASH` line of ``model``."""
+    """The :data:`IK_MODEL_HASH` line of ``model``: its folder's fixed-base URDF and its muscle
+    set (the same line for the floating-base model of the folder, which ``limb ik`` solves
+    on)."""
+    lines = _ik_model_hashes(model)
+    if lines:
+        return lines[0]
     return f"{IK_MODEL_HASH}urdf {model.urdf_sha256[:16]} muscles {model.muscle_set_sha256[:16]}"
 
 
@@ -311,7 +333,7 @@ def ik_model_note(kinematics: Storage, model: LimbModel, model_name: str = "") -
             digest = c.strip()
     runs = model_name or "the default limb"
     if digest:
-        if digest == ik_model_hash(model):
+        if digest in (*_ik_model_hashes(model), ik_model_hash(model)):
             return None
         return (f"warning: the kinematics were solved by 'limb ik' on another model "
                 f"({folder or 'its header names no folder'}: its URDF or muscle set differs "

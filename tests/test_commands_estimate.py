@@ -209,7 +209,18 @@ def test_kinematics_solved_on_another_model_are_warned_about(tmp_path, capsys):
     hashed = replace(kin, comments=("markers: walk.trc; model: /elsewhere/model",
                                     ik_model_hash(leg)))
     relative = replace(kin, comments=("markers: walk.trc; model: model",))
-    for k in (kin, mine, hashed, relative):
+    # ux15 5: 'limb ik' solves on the folder's floating-base model, the estimate runs its
+    # fixed-base leg: the same model (every lab trial was warned about); an older header's
+    # floating-base URDF hash is the same model too
+    floating = LimbModel(floating_base=True)
+    by_ik = replace(kin, comments=("markers: walk.trc; model: /elsewhere/model",
+                                   ik_model_hash(floating)))
+    older = replace(kin, comments=("markers: walk.trc; model: /elsewhere/model",
+                                   f"model sha256: urdf {floating.urdf_sha256[:16]} muscles "
+                                   f"{floating.muscle_set_sha256[:16]}"))
+    assert ik_model_hash(floating) == ik_model_hash(leg)
+    assert floating.urdf_sha256 != leg.urdf_sha256
+    for k in (kin, mine, hashed, relative, by_ik, older):
         assert ik_model_note(k, leg) is None
     assert ik_model_note(other, leg) == (
         "warning: the kinematics were solved by 'limb ik' on the model /data/s01 (their "

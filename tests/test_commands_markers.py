@@ -62,6 +62,14 @@ def test_ik_trc_and_c3d_agree_and_match_opensim(subject, tmp_path, capsys):
                                                 "subject01_walk1_ik_opensim46.mot"))
     rms = np.degrees(np.sqrt(np.mean((q - ref) ** 2, axis=0)))
     assert rms[3] < 1.5, rms  # knee
+    # the estimate on the model the IK solved on is not told it is another (ux15 5: the IK's
+    # floating-base URDF was compared with the estimate's fixed-base one), another model is
+    from limb.model import LimbModel
+    from limb.trial import ik_model_note
+
+    assert ik_model_note(st, LimbModel(subject), str(subject)) is None
+    assert ik_model_note(st, LimbModel()).startswith(
+        "warning: the kinematics were solved by 'limb ik' on another model")
     c3d = tmp_path / "walk.c3d"
     _walk_c3d(c3d)
     mot2 = tmp_path / "ik2.mot"
