@@ -55,7 +55,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -98,6 +98,7 @@ __all__ = [
     "ik_notes",
     "implausible_load",
     "prepare_trial",
+    "reexpress_far_loads",
     "resample",
     "resample_loads",
     "smooth_derivatives",
@@ -171,6 +172,67 @@ def _heel_toe(fl: LimbModel, Qf: FloatArray) -> tuple[FloatArray, FloatArray]:
         H[i] = data.oMf[hid].translation
         T[i] = data.oMf[tid].translation
     return H, T
+
+
+def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
+                        up: FloatArray, body: str = "calcn_r") -> tuple[FootLoads, str | None]:
+    """The same loads, those given with their torque about a far point re-expressed at their
+    centre of pressure.
+
+    A foot's load is its force at the centre of pressure with a free moment about the
+    vertical. Given about another point (a plate's centre, the lab's origin), the torque has a
+    large horizontal component (above :data:`MAX_HORIZONTAL_FREE_MOMENT`), and the point may
+    lie farther than :data:`~limb.conventions.MAX_POINT_DISTANCE` from the foot (then the
+    estimate flags the sample implausible): yet it is a valid load. The same wrench acts along
+    its line of action, the central axis ``r(l) = P + (F x M) / |F|^2 + l F`` (where the
+    torque about ``r`` is parallel to ``F``). A loaded sample (``|F|`` at least
+    :data:`~limb.conventions.LOADED_FOOT_FORCE`) with a far point or a horizontal torque whose
+    line passes within that distance of the foot is re-expressed at the line's point ``P*``
+    nearest the foot, with the torque about it ``M* = M - (P* - P) x F``: the same force and
+    moment about every point, so the same estimate, without the warning of a horizontal
+    torque. A point in mm with a free moment, or a centre of pressure zeroed, keeps a line far
+    from the foot and stays flagged.
+
+    Parameters
+    ----------
+    loads : the loads on their own time base.
+    time : (N,) the kinematics times [s] of ``foot``.
+    foot : (N, 3) the foot body's origin in the world [m] (NaN rows: left out), interpolated
+        onto the loads' times (held at the ends: any point of the line is the same load).
+    up : (3,) the world's unit up vector (against gravity).
+    body : the foot body's name, for the note.
+
+    Returns
+    -------
+    ``(loads, note)``: ``loads`` itself and ``None`` when no sample is re-expressed.
+    """
+    ok = np.isfinite(foot).all(axis=1)
+    if not ok.any():
+        return loads, None
+    Hl = np.column_stack([np.interp(loads.time, time[ok], foot[ok, k]) for k in range(3)])
+    F, P, M = loads.force, loads.point, loads.moment
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f2 = np.einsum("ij,ij->i", F, F)
+        r0 = P + np.cross(F, M) / f2[:, None]
+        lam = np.einsum("ij,ij->i", Hl - r0, F) / f2
+        Ps = r0 + lam[:, None] * F
+        dist = np.linalg.norm(P - Hl, axis=1)
+        horiz = np.linalg.norm(M - np.outer(M @ up, up), axis=1)
+        given = (np.isfinite(F).all(axis=1) & np.isfinite(P).all(axis=1)
+                 & np.isfinite(M).all(axis=1) & (np.sqrt(f2) >= LOADED_FOOT_FORCE)
+                 & ((dist > MAX_POINT_DISTANCE) | (horiz > MAX_HORIZONTAL_FREE_MOMENT)))
+        near = given & (np.linalg.norm(Ps - Hl, axis=1) <= MAX_POINT_DISTANCE)
+    n = int(np.count_nonzero(near))
+    if not n:
+        return loads, None
+    P2 = np.where(near[:, None], Ps, P)
+    M2 = np.where(near[:, None], M - np.cross(Ps - P, F), M)
+    note = (f"{n} loaded samples of the loads hold their torque about another point than "
+            f"their centre of pressure (points up to {float(dist[near].max()):.3g} m from "
+            f"{body}, horizontal torques up to {float(horiz[near].max()):.3g} N m: a plate's "
+            f"centre or the lab's origin?): each is the same load at the point of its line of "
+            f"action nearest {body}, with the torque about that point, and is estimated there")
+    return replace(loads, point=P2, moment=M2), note
 
 
 def _cop_distance(F: FloatArray, P: FloatArray, H: FloatArray, T: FloatArray,
@@ -953,6 +1015,16 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     t = kinematics.time
     N = t.shape[0]
     notes: list[str] = []
+    floating_trial = has_pelvis(kinematics)
+    fl = Qf = ht = None
+    if floating_trial:
+        fl = floating if floating is not None else floating_model(leg)
+        Qf = trial_coordinates(kinematics, fl.coordinates)
+        if loads is not None and body == "calcn_r" and loads.body in ("", "calcn_r"):
+            ht = _heel_toe(fl, Qf)
+            loads, far_note = reexpress_far_loads(loads, t, ht[0], _up(fl), body)
+            if far_note:
+                notes.append(far_note)
     if loads is None:
         F = P = M = np.zeros((N, 3))
         notes.append("no external load")
@@ -964,7 +1036,6 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         if outside:
             notes.append(f"{outside} kinematics samples lie outside the loads' time span "
                          f"[{loads.time[0]:.6g}, {loads.time[-1]:.6g}] s (flagged nonfinite)")
-    floating_trial = has_pelvis(kinematics)
     if loads is not None and floating_trial:
         fin = np.isfinite(F).all(axis=1)
         if fin.any() and not np.any(F[fin]):
@@ -982,13 +1053,13 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         F, P, M = (np.where(scale_bad[:, None], np.nan, x) for x in (F, P, M))
     kind = "full dynamic model" if dynamic else "quasi-static"
     if floating_trial:
-        fl = floating if floating is not None else floating_model(leg)
+        assert fl is not None and Qf is not None
         idyn = inverse_dynamics or floating_inverse_dynamics
-        Qf = trial_coordinates(kinematics, fl.coordinates)
         if loads is not None:
             body_kg = mass if mass is not None else leg.body_mass
             if body_kg and loads.body in ("", "calcn_r"):
-                ht = _heel_toe(fl, Qf)
+                if ht is None:
+                    ht = _heel_toe(fl, Qf)
                 sync = sync_note(t, Qf, fl, loads, body_kg * GRAVITY, ht)
                 if sync:
                     notes.append(sync)

@@ -237,8 +237,8 @@ class ForceEstimator:
         if not (lo_s <= tibial_slope <= hi_s):  # also NaN
             raise InputError(f"tibial slope {math.degrees(tibial_slope):g} deg is outside "
                              f"[{math.degrees(lo_s):g}, {math.degrees(hi_s):g}] deg: pass the "
-                             "plateau's posterior slope in degrees (--tibial-slope; radians in "
-                             "Python), e.g. 5.7")
+                             "plateau's posterior slope in radians (tibial_slope=0.0995 for "
+                             "5.7 deg; --tibial-slope takes degrees)")
         self.tibial_slope = float(tibial_slope)
         fb = kernel.knee_vector(model.fourbar, self.patella, ligaments, self.tibial_slope)
         self.objective_arrays = ObjectiveArrays.build(ms, self.areas, ms.specific_tension, ob,

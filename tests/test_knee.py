@@ -149,9 +149,25 @@ def test_tibial_slope_outside_its_range_is_refused(limb_model, deg):
     from limb.errors import InputError
 
     with pytest.raises(InputError, match=r"^tibial slope .* deg is outside \[-5, 20\] deg: "
-                                         r"pass the plateau's posterior slope in degrees "
-                                         r"\(--tibial-slope; radians in Python\), e\.g\. 5\.7$"):
+                                         r"pass the plateau's posterior slope in radians "
+                                         r"\(tibial_slope=0\.0995 for 5\.7 deg; "
+                                         r"--tibial-slope takes degrees\)$"):
         ForceEstimator(limb_model, tibial_slope=math.radians(deg))
+
+
+@pytest.mark.parametrize("deg", [0.0995, -0.1, 0.3])
+def test_a_tibial_slope_in_radians_on_the_command_line_is_refused(tmp_path, capsys, deg):
+    """ux16 2: --tibial-slope 0.0995 (5.7 deg in radians) ran as 0.0995 deg (the ACL's 614 N
+    became 120 N): under half a degree is refused, naming the degrees to give."""
+    from limb.cli import main
+
+    rc = main(["estimate", "--kinematics", "k.mot", "--tibial-slope", str(deg), "-o",
+               str(tmp_path / "o.sto")])
+    err = capsys.readouterr().err
+    assert rc != 0
+    assert (f"--tibial-slope {deg:g}: a plateau sloping by under half a degree is a slope in "
+            f"radians ({deg:g} rad = {math.degrees(deg):.3g} deg); give it in degrees, e.g. "
+            f"--tibial-slope {math.degrees(deg):.3g} (0: no slope)") in err
 
 
 def test_pcl_mode_is_the_cruciates_without_the_acl(limb_model):

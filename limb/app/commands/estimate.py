@@ -261,6 +261,12 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.mass is not None:
         check_body_mass(args.mass, "--mass")
+    slope = args.tibial_slope
+    if slope != 0.0 and abs(slope) < 0.5:  # (ux16 2: 0.0995 was run as 0.0995 deg)
+        raise InputError(f"--tibial-slope {slope:g}: a plateau sloping by under half a degree "
+                         f"is a slope in radians ({slope:g} rad = {math.degrees(slope):.3g} "
+                         f"deg); give it in degrees, e.g. --tibial-slope "
+                         f"{math.degrees(slope):.3g} (0: no slope)")
     out_path = Path(args.output)
     for opt, given in (("--kinematics", args.kinematics), ("--external-loads",
                        args.external_loads), ("--loads-xml", args.loads_xml),

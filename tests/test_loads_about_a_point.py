@@ -1,0 +1,98 @@
+"""A foot load given with its torque about another point than its centre of pressure (a plate's
+centre, the lab's origin) is the same load: :func:`limb.trial.reexpress_far_loads` moves it
+onto its line of action nearest the foot, so the estimate equals that of the centre of pressure
+with the free moment (ux15 6: subject01's loads about the lab's origin had 41 of 121 loaded
+samples refused as implausible and a false out-of-sync warning). A load the foot cannot carry
+this way (a point in mm, a zeroed centre of pressure, a centre of pressure with the moment
+about the origin) is not re-expressed: it is flagged or warned about as before."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import FIXTURES
+
+from limb.conventions import FLAG_IMPLAUSIBLE
+from limb.io.loads import FootLoads, select_foot_loads
+from limb.io.storage import read_storage
+from limb.model import LimbModel
+from limb.trial import prepare_trial, reexpress_far_loads
+
+S01 = FIXTURES / "subject01"
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def walk() -> tuple[object, FootLoads, LimbModel]:
+    kin = read_storage(S01 / "subject01_walk1_ik.mot")
+    loads, _ = select_foot_loads(S01 / "subject01_walk1_grf.mot", S01 / "subject01_walk1_grf.xml")
+    assert loads is not None
+    return kin, loads, LimbModel()
+
+
+def _about_origin(loads: FootLoads) -> FootLoads:
+    """The same wrench as its force at the origin with the moment about the origin."""
+    return replace(loads, point=np.zeros_like(loads.point),
+                   moment=loads.moment_about_origin())
+
+
+def test_the_line_of_action_point_keeps_the_wrench() -> None:
+    """P* lies on the line of action nearest the foot, the moment about every point is kept,
+    and the torque about P* is parallel to the force (the free moment)."""
+    rng = np.random.default_rng(7)
+    n = 200
+    F = np.column_stack([rng.normal(0, 80, n), rng.uniform(300, 900, n), rng.normal(0, 40, n)])
+    cop = np.column_stack([rng.uniform(-1, 2, n), np.zeros(n), rng.uniform(-0.5, 0.5, n)])
+    T = np.column_stack([np.zeros(n), rng.normal(0, 5, n), np.zeros(n)])
+    foot = cop + np.column_stack([rng.normal(0, 0.05, n), np.full(n, 0.05),
+                                  rng.normal(0, 0.05, n)])
+    t = np.arange(n) * 0.01
+    given = FootLoads(t, F, np.zeros((n, 3)), np.cross(cop, F) + T)
+    got, note = reexpress_far_loads(given, t, foot, UP)
+    assert note is not None and note.startswith(f"{n} loaded samples of the loads hold")
+    assert np.allclose(got.moment_about_origin(), given.moment_about_origin(), atol=1e-9)
+    assert np.array_equal(got.force, F)
+    assert np.allclose(np.cross(got.moment, F), 0.0, atol=1e-6)
+    # nearest the foot on the central axis, the line through cop + F x T / |F|^2 along F
+    d = got.point - foot
+    assert np.allclose(np.einsum("ij,ij->i", d, F), 0.0, atol=1e-8)
+    axis = cop + np.cross(F, T) / np.einsum("ij,ij->i", F, F)[:, None]
+    assert np.allclose(np.cross(got.point - axis, F), 0.0, atol=1e-8)
+    # a load already at its centre of pressure is itself
+    same, none = reexpress_far_loads(FootLoads(t, F, cop, T), t, foot, UP)
+    assert none is None and same.point is cop
+
+
+def test_loads_about_the_origin_estimate_as_at_the_centre_of_pressure(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    kin, loads, leg = walk
+    ref = prepare_trial(kin, loads, leg)
+    got = prepare_trial(kin, _about_origin(loads), leg)
+    assert np.array_equal(got.flags, ref.flags)
+    assert not np.any(ref.flags & FLAG_IMPLAUSIBLE)
+    ok = np.isfinite(ref.tau_full).all(axis=1)
+    assert ok.sum() == 121
+    # (the loads are resampled onto the kinematics' times: point and torque interpolated
+    # linearly in either form, so the two differ by 7e-4 N m at most, against 10-740 N m)
+    assert np.allclose(got.tau_full[ok], ref.tau_full[ok], rtol=0, atol=1e-2)
+    said = [n for n in got.notes if "hold their torque about another point" in n]
+    assert len(said) == 1 and not any("warning" in n for n in got.notes)
+    assert not any("hold their torque about another point" in n for n in ref.notes)
+
+
+@pytest.mark.parametrize("mistake", ["point in mm", "point zeroed", "cop with origin moment"])
+def test_loads_the_foot_cannot_carry_are_not_moved(walk, mistake: str) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    kin, loads, leg = walk
+    if mistake == "point in mm":
+        bad = replace(loads, point=loads.point * 1000.0)
+    elif mistake == "point zeroed":
+        bad = replace(loads, point=np.zeros_like(loads.point))
+    else:
+        bad = replace(loads, moment=loads.moment_about_origin())
+    got = prepare_trial(kin, bad, leg)
+    if mistake == "cop with origin moment":
+        assert any(n.startswith("warning: the foot torque has a horizontal component")
+                   for n in got.notes)
+    else:
+        assert np.count_nonzero(got.flags & FLAG_IMPLAUSIBLE) >= 40
