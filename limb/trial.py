@@ -280,6 +280,11 @@ def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArra
     - the fore-aft force pushing forward in early stance and back in late stance in most
       stances (walking brakes, then propels: the force's sign along the walking direction is
       reversed, a plate's or the file's x polarity);
+    - the side-to-side force pushing the foot outward over most stances (its integral along
+      the foot's lateral ``d x up``, ``d`` the heel-toe direction; a walking foot is pushed
+      toward the midline: inward over each of the 51 stances of subject01 walk1, walk36 and
+      the C3D walking2; reversed, it moved subject01's hip adduction moment by up to 89 N m
+      and gluteus medius 1 from 555 to 188 N, ux15 2);
     - the stances' vertical peaks above :data:`WALK_PEAK_BW` body weights ``bw`` [N] (a
       plate's gain, or another subject's mass), or below :data:`WALK_PEAK_MIN_BW` (a mass in
       lb, the model's mass for a lighter subject).
@@ -296,25 +301,38 @@ def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArra
             if WALK_STANCE_S <= time[b - 1] - time[a] <= WALK_STANCE_MAX_S]
     if not runs:
         return notes
-    reversed_ = normal = 0
+    reversed_ = normal = outward = inward = 0
     for a, b in runs:
         d = np.nanmean(T[a:b] - H[a:b], axis=0)
         d = d - (d @ up) * up
         if not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-3:
             continue
-        fa = F[a:b] @ (d / np.linalg.norm(d))
+        d = d / np.linalg.norm(d)
+        fa = F[a:b] @ d
         m = (b - a) // 2
         i1, i2 = float(np.nansum(fa[:m])), float(np.nansum(fa[m:]))
         if i1 > 0 > i2:
             reversed_ += 1
         elif i1 < 0 < i2:
             normal += 1
+        ml = float(np.nansum(F[a:b] @ np.cross(d, up)))  # (+: lateral, the right foot's)
+        if ml > 0:
+            outward += 1
+        elif ml < 0:
+            inward += 1
     if reversed_ >= 1 and reversed_ > 2 * normal:
         notes.append(f"warning: the fore-aft ground force pushes forward in early stance and "
                      f"back in late stance in {reversed_} of {len(runs)} walking stances: a "
                      "walk brakes, then propels; its sign along the walking direction is "
                      "probably reversed (negate the loads' x force, e.g. ground_force_vx, or "
                      "check the plate's x channel)")
+    if outward >= 1 and outward > 2 * inward:
+        notes.append(f"warning: the side-to-side ground force pushes the right foot outward "
+                     f"(laterally) over {outward} of {len(runs)} walking stances: a walking "
+                     "foot's is mostly inward, toward the body's midline (every stance of "
+                     "the bundled walks); its sign is probably reversed (negate the loads' z "
+                     "force, e.g. ground_force_vz, or check the plate's channel), or the loads "
+                     "are the left foot's")
     med = float(np.median([float(v[a:b].max()) / bw for a, b in runs]))
     if med > WALK_PEAK_BW:
         notes.append(f"warning: the vertical ground force peaks at {med:.2f} body weights "
@@ -1031,11 +1049,19 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     else:
         rl = resample_loads(loads, t)
         F, P, M = rl.force, rl.point, rl.moment
-        outside = int(np.count_nonzero(~np.isfinite(F).all(axis=1)))
+        gone = ~(np.isfinite(F).all(axis=1) & np.isfinite(P).all(axis=1)
+                 & np.isfinite(M).all(axis=1))
+        span = (t >= loads.time[0]) & (t <= loads.time[-1])
+        outside = int(np.count_nonzero(gone & ~span))
+        inside = np.flatnonzero(gone & span)
         notes.append(f"loads on {body}: {rl.description}")
         if outside:
             notes.append(f"{outside} kinematics samples lie outside the loads' time span "
                          f"[{loads.time[0]:.6g}, {loads.time[-1]:.6g}] s (flagged nonfinite)")
+        if inside.size:  # (ux16 9: a NaN in the loads was said to lie outside their span)
+            notes.append(f"{inside.size} kinematics samples fall where the loads hold NaN or "
+                         f"inf (the first at t = {t[inside[0]]:.6g} s; flagged nonfinite): "
+                         "a gap in the loads file")
     if loads is not None and floating_trial:
         fin = np.isfinite(F).all(axis=1)
         if fin.any() and not np.any(F[fin]):

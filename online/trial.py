@@ -74,8 +74,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm", "flag_counts",
-           "summarise_flags"]
+__all__ = ["MODEL_MASS_RATIO", "TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm",
+           "flag_counts", "model_mass_note", "summarise_flags"]
 
 
 def emg_solver(solver: str) -> str:
@@ -307,6 +307,35 @@ class TrialResult:
         return lines
 
 
+MODEL_MASS_RATIO = 1.6
+"""A subject's mass this many times the model's body mass (or under its inverse) is warned
+about (:func:`model_mass_note`), as ``limb scale`` warns of a mass 1.6 times off the scaled
+segments': a mass in lb is 2.2 times the kg."""
+
+
+def model_mass_note(mass: float | None, model_mass: float | None) -> str | None:
+    """What a subject's ``mass`` [kg] means on a model of ``model_mass`` [kg]: the model's
+    segments give the gravity and inertial terms of the forces, the mass only the ``_BW``
+    columns' body weight. A warning beyond :data:`MODEL_MASS_RATIO` (ux16 1: a squat's 60 kg
+    given as 132.3, its pounds, put the knee peak at 2.54 instead of 5.61 body weights, in the
+    in vivo band, and nothing said so), a note beyond 10 %; ``None`` otherwise or without
+    either mass."""
+    if mass is None or not model_mass:
+        return None
+    r = mass / model_mass
+    if r > MODEL_MASS_RATIO or r < 1.0 / MODEL_MASS_RATIO:
+        return (f"warning: the subject's mass {mass:.4g} kg is {r:.2f} times the model's body "
+                f"mass ({model_mass:.4g} kg): a mass in lb ({mass:.4g} lb = "
+                f"{mass * 0.45359237:.4g} kg)? The model's segments give the forces' gravity "
+                "and inertial terms, the subject's mass only the _BW columns; give the mass "
+                "in kg, or a model of this subject (limb scale ... --mass KG, then --model)")
+    if abs(r - 1.0) > 0.1:
+        return (f"the model's segments ({model_mass:.4g} kg body mass) give the forces' "
+                f"gravity and inertial terms; the subject's {mass:.4g} kg scales the _BW "
+                "columns only (limb scale makes a model of the subject)")
+    return None
+
+
 def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    model_dir: str | Path | None = None, lock: Mapping[str, float] | None = None,
                    table: CoefficientTable | None = None, solver: str = "closed-form",
@@ -380,6 +409,9 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     E = None
     rate = 100.0
     emg_notes: list[str] = [unit_note] if unit_note else []
+    mass_note = model_mass_note(mass, leg.body_mass)
+    if mass_note:
+        emg_notes.append(mass_note)
     ik_note = ik_model_note(kinematics, leg, str(model_dir) if model_dir else "")
     if ik_note:
         emg_notes.append(ik_note)

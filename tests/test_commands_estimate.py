@@ -274,3 +274,24 @@ def test_the_ik_warnings_in_the_kinematics_header_reach_the_estimate(tmp_path, c
     assert rc == 0
     assert (f"  warning: limb ik said of {tmp_path / 'k.mot'}: 137 of 151 frames did not "
             "converge: their angles are suspect") in out.splitlines()
+
+
+@pytest.mark.parametrize("mass,said", [(132.3, "warning"), (60.0, "note"), (75.0, None),
+                                       (40.0, "warning")])
+def test_a_mass_far_from_the_models_is_said(tmp_path, capsys, mass, said):
+    """ux16 1, 5: a squat's 60 kg given in lb (132.3) put the knee peak in the in vivo band
+    (2.54 instead of 5.61 body weights) and nothing was said; and --mass scales the _BW
+    columns only, the model's segments (75.16 kg) giving the gravity and inertial terms."""
+    rc, out, _ = _run(capsys, "--kinematics", IK, "--external-loads", LOADS, "--mass", mass,
+                      "-o", tmp_path / "o.sto")
+    assert rc == 0
+    warn = (f"  warning: the subject's mass {mass:.4g} kg is {mass / 75.16:.2f} times the "
+            f"model's body mass (75.16 kg): a mass in lb ({mass:.4g} lb = "
+            f"{mass * 0.45359237:.4g} kg)? The model's segments give the forces' gravity and "
+            "inertial terms, the subject's mass only the _BW columns; give the mass in kg, or "
+            "a model of this subject (limb scale ... --mass KG, then --model)")
+    note = ("  note: the model's segments (75.16 kg body mass) give the forces' gravity and "
+            f"inertial terms; the subject's {mass:.4g} kg scales the _BW columns only (limb "
+            "scale makes a model of the subject)")
+    assert (warn in out) == (said == "warning")
+    assert (note in out) == (said == "note")

@@ -96,3 +96,18 @@ def test_loads_the_foot_cannot_carry_are_not_moved(walk, mistake: str) -> None: 
                    for n in got.notes)
     else:
         assert np.count_nonzero(got.flags & FLAG_IMPLAUSIBLE) >= 40
+
+
+def test_a_gap_in_the_loads_is_not_said_to_lie_outside_their_span(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """ux16 9: a NaN inside the loads' time span was said to lie outside it."""
+    kin, loads, leg = walk
+    F = loads.force.copy()
+    k = np.flatnonzero((loads.time > 1.0) & (loads.time < 1.05))
+    F[k] = np.nan
+    got = prepare_trial(kin, replace(loads, force=F), leg)
+    gap = [n for n in got.notes if "where the loads hold NaN or inf" in n]
+    assert len(gap) == 1 and gap[0].startswith("2 kinematics samples fall where the loads ")
+    assert "(the first at t = 1.01667 s; flagged nonfinite): a gap in the loads file" in gap[0]
+    # the 90 samples after the loads' end are still said to lie outside their span
+    assert "90 kinematics samples lie outside the loads' time span [0, 2.5] s (flagged " \
+        "nonfinite)" in got.notes

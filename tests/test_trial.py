@@ -186,3 +186,35 @@ def test_a_walks_ground_force_that_no_walk_gives_is_warned_about() -> None:
     long = F.copy()
     long[:, 1] = 0.5 * bw  # one loaded run of 3 s (standing, a squat): not judged
     assert gait_load_notes(t, H, T, long * np.array([-1.0, 1.0, 1.0]), bw, up) == []
+
+
+def test_a_walks_side_to_side_force_pushing_the_foot_outward_is_warned_about() -> None:
+    """ux15 2: a reversed mediolateral force (ground_force_vz negated) moved subject01's hip
+    adduction moment by up to 89 N m, no warning. A walking right foot is pushed inward (-z
+    walking along +x, +z walking along -x); every stance of the bundled walks is."""
+    from limb.trial import gait_load_notes
+
+    t = np.arange(0, 3.0, 0.01)
+    bw = 700.0
+    F = np.zeros((t.size, 3))
+    for t0 in (0.2, 1.4):
+        s = (t >= t0) & (t < t0 + 0.6)
+        ph = (t[s] - t0) / 0.6
+        F[s, 1] = 1.1 * bw * np.sin(np.pi * ph)
+        F[s, 0] = -0.2 * bw * np.sin(2 * np.pi * ph)
+        F[s, 2] = -0.05 * bw * np.sin(np.pi * ph) + 0.01 * bw  # inward, outward at the ends
+    H = np.zeros((t.size, 3))
+    T = np.tile([0.2, 0.0, 0.0], (t.size, 1))
+    up = np.array([0.0, 1.0, 0.0])
+    warning = ("warning: the side-to-side ground force pushes the right foot outward "
+               "(laterally) over 2 of 2 walking stances: a walking foot's is mostly inward, "
+               "toward the body's midline (every stance of the bundled walks); its sign is "
+               "probably reversed (negate the loads' z force, e.g. ground_force_vz, or check "
+               "the plate's channel), or the loads are the left foot's")
+    assert gait_load_notes(t, H, T, F, bw, up) == []
+    out = F * np.array([1.0, 1.0, -1.0])
+    assert gait_load_notes(t, H, T, out, bw, up) == [warning]
+    # walking along -x (the fore-aft force turned with the walk): inward is +z
+    back = F * np.array([-1.0, 1.0, 1.0])
+    assert gait_load_notes(t, -H, -T, back * np.array([1.0, 1.0, -1.0]), bw, up) == []
+    assert gait_load_notes(t, -H, -T, back, bw, up) == [warning]
