@@ -103,6 +103,7 @@ __all__ = [
     "resample_loads",
     "smooth_derivatives",
     "trial_coordinates",
+    "unloaded_stance_note",
 ]
 
 _PELVIS_ROTATIONS = ("pelvis_tilt", "pelvis_list", "pelvis_rotation")
@@ -174,6 +175,13 @@ def _heel_toe(fl: LimbModel, Qf: FloatArray) -> tuple[FloatArray, FloatArray]:
     return H, T
 
 
+TORQUE_LINE_OFFSET = 0.1
+"""[m] a torque that puts a load's line of action, ``|F x M| / |F|^2``, this far from its
+given point holds the moment about another point (:func:`reexpress_far_loads`): a free
+moment about a centre of pressure moves it by millimetres (walk36's far crosstalk samples: at
+most 4 mm), subject01's loads about the lab's origin by 0.27-0.82 m."""
+
+
 def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
                         up: FloatArray, body: str = "calcn_r") -> tuple[FootLoads, str | None]:
     """The same loads, those given with their torque about a far point re-expressed at their
@@ -186,12 +194,15 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
     estimate flags the sample implausible): yet it is a valid load. The same wrench acts along
     its line of action, the central axis ``r(l) = P + (F x M) / |F|^2 + l F`` (where the
     torque about ``r`` is parallel to ``F``). A loaded sample (``|F|`` at least
-    :data:`~limb.conventions.LOADED_FOOT_FORCE`) with a far point or a horizontal torque whose
-    line passes within that distance of the foot is re-expressed at the line's point ``P*``
-    nearest the foot, with the torque about it ``M* = M - (P* - P) x F``: the same force and
-    moment about every point, so the same estimate, without the warning of a horizontal
-    torque. A point in mm with a free moment, or a centre of pressure zeroed, keeps a line far
-    from the foot and stays flagged.
+    :data:`~limb.conventions.LOADED_FOOT_FORCE`) with a horizontal torque whose line passes
+    within that distance of the foot is re-expressed at the line's point ``P*`` nearest the
+    foot, with the torque about it ``M* = M - (P* - P) x F``: the same force and moment about
+    every point, so the same estimate, without the warning of a horizontal torque. So is a
+    far point whose torque puts the line more than :data:`TORQUE_LINE_OFFSET` from it (a light
+    load about the origin, its horizontal torque under the limit). A far centre of pressure
+    with its free moment (walk36's plate crosstalk in swing, 0.51-0.61 m from the foot: its
+    line within 4 mm of the point), a point in mm with a free moment, or a centre of pressure
+    zeroed is not moved and stays flagged.
 
     Parameters
     ----------
@@ -220,7 +231,9 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
         horiz = np.linalg.norm(M - np.outer(M @ up, up), axis=1)
         given = (np.isfinite(F).all(axis=1) & np.isfinite(P).all(axis=1)
                  & np.isfinite(M).all(axis=1) & (np.sqrt(f2) >= LOADED_FOOT_FORCE)
-                 & ((dist > MAX_POINT_DISTANCE) | (horiz > MAX_HORIZONTAL_FREE_MOMENT)))
+                 & ((horiz > MAX_HORIZONTAL_FREE_MOMENT)
+                    | ((dist > MAX_POINT_DISTANCE)
+                       & (np.linalg.norm(r0 - P, axis=1) > TORQUE_LINE_OFFSET))))
         near = given & (np.linalg.norm(Ps - Hl, axis=1) <= MAX_POINT_DISTANCE)
     n = int(np.count_nonzero(near))
     if not n:
@@ -344,6 +357,49 @@ def gait_load_notes(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArra
                      "walking gives 1.0-1.5; the body mass is too high (in lb? give kg with "
                      "--mass; without --mass the model's) or the plates' gain too low")
     return notes
+
+
+STILL_FOOT_SPEED = 0.2
+"""[m/s] below this speed of its heel or toe a foot near the ground stands on it
+(:func:`unloaded_stance_note`; a stance foot rolls over its heel and toe at under 0.2 m/s,
+a swinging foot moves at 1-5 m/s)."""
+
+
+def unloaded_stance_note(time: FloatArray, H: FloatArray, T: FloatArray, F: FloatArray,
+                         bw: float, up: FloatArray) -> str | None:
+    """A warning when the right foot stands on the ground without a load for 0.15 s or more:
+    its heel or toe within 3 cm of their heights in the loaded stances (``F . up`` above 0.2
+    body weights ``bw`` [N]) and moving under :data:`STILL_FOOT_SPEED`, while its load is
+    under :data:`~limb.conventions.LOADED_FOOT_FORCE` (a step beside the plates: walking2's
+    right foot stands 1.8-2.2 s off the plates, its knee contact 3-266 N there against
+    534-2693 N on the plate, every row ok; ux15 1). On a treadmill the stance foot moves with
+    the belt: not judged. ``H``, ``T`` (N, 3) the heel and toe frames' world positions [m]
+    (``calcn_r``, ``toes_r``), ``F`` (N, 3) the load [N] at ``time``. ``None``: no such
+    time, or fewer than 10 loaded samples to tell the ground's height."""
+    v = F @ up
+    loaded = np.isfinite(v) & (v > 0.2 * bw)
+    if time.size < 10 or loaded.sum() < 10:
+        return None
+    hH, hT = H @ up, T @ up
+    with np.errstate(invalid="ignore"):
+        sH = np.linalg.norm(np.gradient(H, time, axis=0), axis=1)
+        sT = np.linalg.norm(np.gradient(T, time, axis=0), axis=1)
+        low = np.minimum(hH - np.nanmedian(hH[loaded]), hT - np.nanmedian(hT[loaded])) < 0.03
+        still = ((np.minimum(sH, sT) < STILL_FOOT_SPEED) & low & np.isfinite(v)
+                 & (np.linalg.norm(F, axis=1) < LOADED_FOOT_FORCE))
+    edges = np.diff(np.r_[0, still.astype(np.int8), 0])
+    runs = [(int(a), int(b)) for a, b in zip(np.flatnonzero(edges == 1),
+                                             np.flatnonzero(edges == -1), strict=True)
+            if time[b - 1] - time[a] >= 0.15]
+    if not runs:
+        return None
+    when = ", ".join(f"{time[a]:.6g}-{time[b - 1]:.6g} s" for a, b in runs[:3])
+    more = f" and {len(runs) - 3} more" if len(runs) > 3 else ""
+    return (f"warning: the right foot stands still on the ground at {when}{more} (its heel or "
+            f"toe at their loaded stances' height, moving under {STILL_FOOT_SPEED:g} m/s) but "
+            "carries no load: a step beside the plates? There its forces are those of a foot "
+            "in the air; leave those times out (--time-range), or take a trial whose steps "
+            "land on the plates")
 
 
 IK_MODEL_HASH = "model sha256: "
@@ -1090,6 +1146,9 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                 if sync:
                     notes.append(sync)
                 notes += gait_load_notes(t, *ht, F, body_kg * GRAVITY, _up(fl))
+                still = unloaded_stance_note(t, *ht, F, body_kg * GRAVITY, _up(fl))
+                if still:
+                    notes.append(still)
         if dynamic:
             glitch, gnote = glitch_rows(t, Qf, cutoff_hz)
             if glitch.any():

@@ -218,3 +218,41 @@ def test_a_walks_side_to_side_force_pushing_the_foot_outward_is_warned_about() -
     back = F * np.array([-1.0, 1.0, 1.0])
     assert gait_load_notes(t, -H, -T, back * np.array([1.0, 1.0, -1.0]), bw, up) == []
     assert gait_load_notes(t, -H, -T, back, bw, up) == [warning]
+
+
+def test_a_foot_standing_without_a_load_is_warned_about() -> None:
+    """ux15 1: walking2's right foot stands beside the plates at 1.8-2.2 s, its load 0 N and
+    every row ok. Synthetic: a stance on a plate (loaded, the foot still), a swing (1-4 m/s),
+    a stance beside it (still at the ground, no load), a swing; on a treadmill (the stance
+    foot moving with the belt) nothing is said."""
+    from limb.trial import unloaded_stance_note
+
+    t = np.arange(0, 2.4, 0.01)
+    up = np.array([0.0, 1.0, 0.0])
+    bw = 700.0
+    x = np.zeros(t.size)
+    h = np.full(t.size, 0.05)
+    F = np.zeros((t.size, 3))
+    on_plate = t < 0.6
+    F[on_plate, 1] = 1.1 * bw * np.sin(np.pi * t[on_plate] / 0.6)
+    for t0 in (0.6, 1.8):  # swings: forward 1.4 m in 0.6 s, lifted
+        s = (t >= t0) & (t < t0 + 0.6)
+        ph = (t[s] - t0) / 0.6
+        x[s] = 1.4 * (ph - np.sin(2 * np.pi * ph) / (2 * np.pi))
+        h[s] = 0.05 + 0.1 * np.sin(np.pi * ph)
+    x = np.maximum.accumulate(x + 1.4 * (t >= 1.2) + 1.4 * (t >= 2.4))
+    H = np.column_stack([x, h, np.zeros(t.size)])
+    T = H + [0.2, 0.0, 0.0]
+    note = unloaded_stance_note(t, H, T, F, bw, up)
+    assert note is not None and note.startswith(
+        "warning: the right foot stands still on the ground at 1.2")
+    assert "-1.79 s (its heel or toe at their loaded stances' height, moving under 0.2 m/s) " \
+        "but carries no load: a step beside the plates?" in note
+    loaded = F.copy()
+    still = (t >= 1.2) & (t < 1.8)
+    loaded[still, 1] = 1.1 * bw * np.sin(np.pi * (t[still] - 1.2) / 0.6)
+    assert unloaded_stance_note(t, H, T, loaded, bw, up) is None
+    # a treadmill: the stance foot goes back with the belt at 1.2 m/s
+    belt = H.copy()
+    belt[:, 0] = np.where(h == 0.05, -1.2 * t, 0.0)
+    assert unloaded_stance_note(t, belt, belt + [0.2, 0.0, 0.0], F, bw, up) is None
