@@ -141,6 +141,17 @@ def test_real_vicon_file(tmp_path) -> None:
     # raw ezc3d values during right support point up (the sign note of limb.io.c3d)
     fz = read_c3d(REAL).force_plates[1].force[:, 2]
     assert fz.max() > 900.0 and fz.min() > -30.0
+    # ux15 4: the partial contact reaches the loads file's header and the estimate's notes
+    from limb.io.loads import select_foot_loads
+
+    paths = t.write(tmp_path / "w", plots=False)
+    _, left = select_foot_loads(paths["loads"], paths["loads_xml"], "calcn_l")
+    said = [n for n in left if n.startswith("warning: the left foot is only partly on plate 1 ")]
+    assert len(said) == 1 and "(LCAL lies 0.14 m outside plate 1" in said[0]
+    assert said[0].endswith("its load there is the plate's share only (limb lab import) (the "
+                            "loads file's header)")
+    _, right = select_foot_loads(paths["loads"], paths["loads_xml"], "calcn_r")
+    assert not [n for n in right if n.startswith("warning: ")]
 
 
 def test_a_centre_of_pressure_off_its_plate_is_said_so(tmp_path) -> None:

@@ -27,6 +27,7 @@ from limb.errors import DataFileError, InputError
 from limb.io.storage import Storage, read_table
 
 __all__ = [
+    "LOADS_WARNING",
     "select_foot_loads",
     "ExternalForceSpec",
     "ExternalLoadsSpec",
@@ -384,6 +385,24 @@ def loads_from_columns(st: Storage, cols: LoadColumns | None = None, body: str =
     )
 
 
+LOADS_WARNING = "loads warning: "
+"""A header line of a loads file that states what its values cannot show, for the estimate
+to repeat: ``loads warning: <body>: <text>`` (``limb lab import`` writes one per partial
+contact: a foot overhanging its plate, whose load there is only the plate's share)."""
+
+
+def _header_warnings(st: object, body: str) -> list[str]:
+    """The :data:`LOADS_WARNING` lines of a loads table's header about ``body``, as
+    warnings."""
+    out = []
+    for c in getattr(st, "comments", ()) or ():
+        if c.startswith(LOADS_WARNING):
+            who, sep, text = c[len(LOADS_WARNING):].partition(": ")
+            if sep and who.strip() == body:
+                out.append(f"warning: {text.strip()} (the loads file's header)")
+    return out
+
+
 def select_foot_loads(external_loads: str | os.PathLike[str] | None,
                       loads_xml: str | os.PathLike[str] | None = None, body: str = "calcn_r"
                       ) -> tuple[FootLoads | None, tuple[str, ...]]:
@@ -426,6 +445,7 @@ def select_foot_loads(external_loads: str | os.PathLike[str] | None,
                   if not f.is_disabled and f.applied_to_body != body]
         if others:
             notes.append(f"ignored external forces not on {body}: {', '.join(others)}")
+        notes += _header_warnings(st, loads.body or body)
         return loads, tuple(notes)
     if not external_loads:
         return None, ()
@@ -435,4 +455,5 @@ def select_foot_loads(external_loads: str | os.PathLike[str] | None,
     if len(sets) > 1:
         notes.append("ignored load column sets: " + "; ".join(
             c.describe() for c in sets if c.force_identifier != loads.columns[0][:-1]))
+    notes += _header_warnings(st, body)
     return loads, tuple(notes)

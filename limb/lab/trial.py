@@ -27,7 +27,7 @@ import numpy as np
 from limb.errors import InputError
 from limb.io.atomic import atomic_write
 from limb.io.c3d import C3DData, read_c3d
-from limb.io.loads import ExternalForceSpec, write_external_loads
+from limb.io.loads import LOADS_WARNING, ExternalForceSpec, write_external_loads
 from limb.io.storage import write_storage
 from limb.io.trc import MarkerData, check_marker_units, write_trc
 from limb.lab.axes import LabAxes, detect_lab_axes, parse_lab_axes
@@ -149,10 +149,18 @@ class LabTrial:
         if self.loads is not None:
             labels, data = self.loads.columns()
             p = out / f"{stem}_loads.mot"
+            # a partial contact in the header, for limb estimate to repeat (ux15 4: the
+            # report said it, the loads file and the estimate did not: knee peak -36 %)
+            partial = [f"{LOADS_WARNING}{FOOT_BODIES[c.foot]}: the {c.foot} foot is only "
+                       f"partly on plate {c.plate} at {c.start:.3f}-{c.stop:.3f} s "
+                       f"({c.partial}): its load there is the plate's share only (limb lab "
+                       "import)"
+                       for pl in self.loads.plates for c in pl.contacts
+                       if c.partial and c.foot in FOOT_BODIES]
             write_storage(p, labels, self.loads.time, data, name=f"{stem}_loads",
                           comments=[f"limb lab import of {src}: ground reaction on each foot, "
                                     f"OpenSim axes ({self.axes.describe()}), N, m, N m",
-                                    "right foot: ground_*, left foot: 1_ground_*"])
+                                    "right foot: ground_*, left foot: 1_ground_*", *partial])
             paths["loads"] = p
             x = out / f"{stem}_loads.xml"
             forces = [ExternalForceSpec(f"{foot}_foot", FOOT_BODIES[foot], "ground", "ground",
