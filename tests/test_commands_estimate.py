@@ -295,3 +295,15 @@ def test_a_mass_far_from_the_models_is_said(tmp_path, capsys, mass, said):
             "scale makes a model of the subject)")
     assert (warn in out) == (said == "warning")
     assert (note in out) == (said == "note")
+
+
+def test_implausible_samples_are_said_once(tmp_path, capsys):
+    """ux16 11: walk36_knee's 13 implausible samples (a plate's crosstalk in swing) were said
+    twice, as a note and as a warning with other causes: the warning alone says it now."""
+    w = Path(__file__).resolve().parents[1] / "limb" / "data" / "ceinmsrt_subj06" / "walk36_knee"
+    rc, out, _ = _run(capsys, "--kinematics", w / "ik.sto", "--external-loads", w / "XLD.mot",
+                      "--mass", 58, "-o", tmp_path / "w.sto")
+    assert rc == 0
+    said = [ln for ln in out.splitlines() if "samples have an implausible foot load" in ln]
+    assert len(said) == 1 and said[0].startswith(
+        "  warning: 13 samples have an implausible foot load or motion (")

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from pathlib import Path
 from typing import Any, Final
 
@@ -320,14 +321,16 @@ def _run(args: argparse.Namespace) -> int:
     tu = res.batch.time_us[computed & np.isfinite(res.batch.time_us)]
     print(f"limb estimate: {res.time.shape[0]} samples, {res.mode}, solver {args.solver}, "
           f"table {table_text}")
+    n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
     for n in (*res.notes, *load_notes):
+        if n_bad and re.match(r"\d+ samples have an implausible foot load \(", n):
+            continue  # (the warning below says it, with every cause: ux16 11)
         print(f"  {n}" if n.startswith("warning: ") else f"  note: {n}")
     print("  flags: " + summarise_flags(res.batch.flags))
     if res.loads is not None:
         print(f"  note: the _BW columns are in body weights of {res.loads.mass:.4g} kg ("
               + ("--mass)" if args.mass is not None else
                  "the model's body mass; give the subject's with --mass)"))
-    n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
     if n_bad:
         why = (f"a foot force above {MAX_FOOT_FORCE:g} N or {MAX_FOOT_LOAD_BW:g} body weights, "
                f"a torque above {MAX_FOOT_TORQUE:g} N m, the point more than "
