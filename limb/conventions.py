@@ -168,10 +168,13 @@ FLAGS: Final[dict[str, int]] = {
     "overload": FLAG_OVERLOAD}
 """Flag names (as in summaries and file headers) and their bits."""
 
-FLAGS_INFORMATIONAL: Final[int] = FLAG_BOUNDS
+FLAGS_INFORMATIONAL: Final[int] = FLAG_BOUNDS | FLAG_OUT_OF_BAND
 """Bits that describe a valid result rather than doubt it: ``bounds`` says the closed form's
-(unbounded) forces leave [0, F_max], where a bounded solver would differ. A row whose flags
-are only these counts as ``ok`` in summaries (:func:`online.trial.flag_counts`)."""
+(unbounded) forces leave [0, F_max], where a bounded solver would differ; ``out_of_band``
+that the table did not serve the sample, whose coefficients were computed from the exact
+geometry instead (slower, not less true). A row whose flags are only these counts as ``ok``
+in summaries (:func:`online.trial.flag_counts`), as ``--strict`` accepts it (ux16 6: the
+summary counted ``out_of_band`` against ``ok``, ``--strict`` passed it)."""
 
 # ----------------------------------------------------------------------------- physical limits
 # What a human foot can carry; beyond them the input is wrong (units, a bad channel), not a

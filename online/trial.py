@@ -103,8 +103,9 @@ def flag_counts(flags: NDArray[np.int64]) -> dict[str, int]:
 
     Returns
     -------
-    dict : ``{"ok": rows without flags other than the informational ``bounds``
-        (:data:`~limb.conventions.FLAGS_INFORMATIONAL`), <flag name>: rows with that bit}``,
+    dict : ``{"ok": rows without flags other than the informational ``bounds`` and
+        ``out_of_band`` (:data:`~limb.conventions.FLAGS_INFORMATIONAL`), <flag name>: rows
+        with that bit}``,
         every name of :data:`~limb.conventions.FLAGS` present (0 when no row has it). So
         ``bounds``, which every closed-form row of a loaded trial may carry, hides no other
         flag: ``ok`` drops only for rows that carry one.
@@ -130,7 +131,10 @@ def summarise_flags(flags: NDArray[np.int64]) -> str:
     """
     counts = flag_counts(flags)
     parts = [f"ok {counts.pop('ok')} of {flags.shape[0]}"]
-    parts += [f"{k} {v}" for k, v in counts.items() if v and k != "bounds"]
+    parts += [f"{k} {v}" for k, v in counts.items() if v and k not in ("bounds", "out_of_band")]
+    if counts["out_of_band"]:
+        parts.append(f"out_of_band {counts['out_of_band']} (informational: computed from the "
+                     "exact geometry, off the table's band)")
     if counts["bounds"]:
         parts.append(f"bounds {counts['bounds']} (informational: the closed form's unbounded "
                      "forces leave [0, F_max]; a bounded solver, e.g. --solver dual, keeps "
