@@ -272,12 +272,16 @@ def test_hazard_clock_overrun() -> None:
 def test_hazard_bad_input_through_the_session(limb_model, squat) -> None:
     from online.session import Session
 
+    from dataclasses import replace
+
     _, _, trial = squat
-    mon = Monitor(example_profile())
+    # (a budget no tick reaches: on a loaded machine the example's 1 ms was overrun, and this
+    # test is about the input's alarms; the overrun has tests of its own)
+    mon = Monitor(replace(example_profile(), tick_budget_us=1e6))
     session = Session(limb_model, monitor=mon)
     sample = session.sample()
     sample.q[:] = trial.Q[10]
-    session.tick(sample)  # the first tick loads the compiled code: an overrun of its own
+    session.tick(sample)  # the first tick loads the compiled code
     sample.q[3] = np.nan
     sample.time = 1.0
     out = session.tick(sample)
