@@ -181,11 +181,31 @@ given point holds the moment about another point (:func:`reexpress_far_loads`): 
 moment about a centre of pressure moves it by millimetres (walk36's far crosstalk samples: at
 most 4 mm), subject01's loads about the lab's origin by 0.27-0.82 m."""
 
+UNDER_FOOT = 0.1
+"""[m] a point this close to the foot's heel-toe segment, horizontally, lies under the foot
+(:func:`reexpress_far_loads`; a foot's centre of pressure: 0.02 m on average, see
+:data:`SYNC_COP_DISTANCE`)."""
 
-def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
-                        up: FloatArray, body: str = "calcn_r") -> tuple[FootLoads, str | None]:
-    """The same loads, those given with their torque about a far point re-expressed at their
-    centre of pressure.
+
+def _horizontal_segment_distance(X: FloatArray, A: FloatArray, B: FloatArray,
+                                 up: FloatArray) -> FloatArray:
+    """Row by row, the horizontal distance [m] of the points ``X`` from the segments
+    ``A``-``B`` (N, 3)."""
+    def flat(v: FloatArray) -> FloatArray:
+        return v - np.outer(v @ up, up)
+
+    x, a, ab = flat(X), flat(A), flat(B - A)
+    L2 = np.einsum("ij,ij->i", ab, ab)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.clip(np.where(L2 > 0, np.einsum("ij,ij->i", x - a, ab) / L2, 0.0), 0.0, 1.0)
+    return np.linalg.norm(x - a - s[:, None] * ab, axis=1)
+
+
+def reexpress_far_loads(loads: FootLoads, time: FloatArray, heel: FloatArray,
+                        toe: FloatArray, up: FloatArray, body: str = "calcn_r"
+                        ) -> tuple[FootLoads, str | None]:
+    """The same loads, those given with their torque about another point than the centre of
+    pressure re-expressed at it.
 
     A foot's load is its force at the centre of pressure with a free moment about the
     vertical. Given about another point (a plate's centre, the lab's origin), the torque has a
@@ -194,22 +214,27 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
     estimate flags the sample implausible): yet it is a valid load. The same wrench acts along
     its line of action, the central axis ``r(l) = P + (F x M) / |F|^2 + l F`` (where the
     torque about ``r`` is parallel to ``F``). A loaded sample (``|F|`` at least
-    :data:`~limb.conventions.LOADED_FOOT_FORCE`) with a horizontal torque whose line passes
-    within that distance of the foot is re-expressed at the line's point ``P*`` nearest the
-    foot, with the torque about it ``M* = M - (P* - P) x F``: the same force and moment about
-    every point, so the same estimate, without the warning of a horizontal torque. So is a
-    far point whose torque puts the line more than :data:`TORQUE_LINE_OFFSET` from it (a light
-    load about the origin, its horizontal torque under the limit). A far centre of pressure
-    with its free moment (walk36's plate crosstalk in swing, 0.51-0.61 m from the foot: its
-    line within 4 mm of the point), a point in mm with a free moment, or a centre of pressure
-    zeroed is not moved and stays flagged.
+    :data:`~limb.conventions.LOADED_FOOT_FORCE`, mostly upward) is re-expressed at the line's
+    point ``P*`` at the heel's height, with the torque about it ``M* = M - (P* - P) x F`` (the
+    same force and moment about every point, so the same estimate, without the warning of a
+    horizontal torque) when
+
+    - its torque is about another point: horizontal, or a far point's torque puts the line
+      more than :data:`TORQUE_LINE_OFFSET` from it (a light load about the origin);
+    - ``P*`` lies under the foot (within :data:`UNDER_FOOT` of the heel-toe segment,
+      horizontally) and ``P`` does not: a centre of pressure with the torque about another
+      point (the line then passes beside the foot) stays as it is and is warned about.
+
+    A far centre of pressure with its free moment (walk36's plate crosstalk in swing, 0.51-0.61
+    m from the foot: its line within 4 mm of the point), a point in mm with a free moment, or a
+    centre of pressure zeroed is not moved and stays flagged.
 
     Parameters
     ----------
     loads : the loads on their own time base.
-    time : (N,) the kinematics times [s] of ``foot``.
-    foot : (N, 3) the foot body's origin in the world [m] (NaN rows: left out), interpolated
-        onto the loads' times (held at the ends: any point of the line is the same load).
+    time : (N,) the kinematics times [s] of ``heel`` and ``toe``.
+    heel, toe : (N, 3) the ``calcn_r`` and ``toes_r`` frames' world positions [m] (NaN rows:
+        left out), interpolated onto the loads' times (held at the ends).
     up : (3,) the world's unit up vector (against gravity).
     body : the foot body's name, for the note.
 
@@ -217,24 +242,27 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
     -------
     ``(loads, note)``: ``loads`` itself and ``None`` when no sample is re-expressed.
     """
-    ok = np.isfinite(foot).all(axis=1)
+    ok = np.isfinite(heel).all(axis=1) & np.isfinite(toe).all(axis=1)
     if not ok.any():
         return loads, None
-    Hl = np.column_stack([np.interp(loads.time, time[ok], foot[ok, k]) for k in range(3)])
+    Hl, Tl = (np.column_stack([np.interp(loads.time, time[ok], X[ok, k]) for k in range(3)])
+              for X in (heel, toe))
     F, P, M = loads.force, loads.point, loads.moment
     with np.errstate(invalid="ignore", divide="ignore"):
         f2 = np.einsum("ij,ij->i", F, F)
+        fu = F @ up
         r0 = P + np.cross(F, M) / f2[:, None]
-        lam = np.einsum("ij,ij->i", Hl - r0, F) / f2
-        Ps = r0 + lam[:, None] * F
+        Ps = r0 + (np.einsum("ij,j->i", Hl - r0, up) / fu)[:, None] * F
         dist = np.linalg.norm(P - Hl, axis=1)
         horiz = np.linalg.norm(M - np.outer(M @ up, up), axis=1)
-        given = (np.isfinite(F).all(axis=1) & np.isfinite(P).all(axis=1)
-                 & np.isfinite(M).all(axis=1) & (np.sqrt(f2) >= LOADED_FOOT_FORCE)
-                 & ((horiz > MAX_HORIZONTAL_FREE_MOMENT)
-                    | ((dist > MAX_POINT_DISTANCE)
-                       & (np.linalg.norm(r0 - P, axis=1) > TORQUE_LINE_OFFSET))))
-        near = given & (np.linalg.norm(Ps - Hl, axis=1) <= MAX_POINT_DISTANCE)
+        elsewhere = ((horiz > MAX_HORIZONTAL_FREE_MOMENT)
+                     | ((dist > MAX_POINT_DISTANCE)
+                        & (np.linalg.norm(r0 - P, axis=1) > TORQUE_LINE_OFFSET)))
+        near = (np.isfinite(F).all(axis=1) & np.isfinite(P).all(axis=1)
+                & np.isfinite(M).all(axis=1) & (np.sqrt(f2) >= LOADED_FOOT_FORCE)
+                & (fu > 0.5 * np.sqrt(f2)) & elsewhere
+                & (_horizontal_segment_distance(Ps, Hl, Tl, up) <= UNDER_FOOT)
+                & (_horizontal_segment_distance(P, Hl, Tl, up) > UNDER_FOOT))
     n = int(np.count_nonzero(near))
     if not n:
         return loads, None
@@ -243,8 +271,9 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, foot: FloatArray,
     note = (f"{n} loaded samples of the loads hold their torque about another point than "
             f"their centre of pressure (points up to {float(dist[near].max()):.3g} m from "
             f"{body}, horizontal torques up to {float(horiz[near].max()):.3g} N m: a plate's "
-            f"centre or the lab's origin?): each is the same load at the point of its line of "
-            f"action nearest {body}, with the torque about that point, and is estimated there")
+            f"centre or the lab's origin?): each is the same load at its centre of pressure "
+            "(its line of action at the heel's height, under the foot), with the torque about "
+            "that point, and is estimated there")
     return replace(loads, point=P2, moment=M2), note
 
 
@@ -1096,7 +1125,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         Qf = trial_coordinates(kinematics, fl.coordinates)
         if loads is not None and body == "calcn_r" and loads.body in ("", "calcn_r"):
             ht = _heel_toe(fl, Qf)
-            loads, far_note = reexpress_far_loads(loads, t, ht[0], _up(fl), body)
+            loads, far_note = reexpress_far_loads(loads, t, *ht, _up(fl), body)
             if far_note:
                 notes.append(far_note)
     if loads is None:

@@ -39,30 +39,34 @@ def _about_origin(loads: FootLoads) -> FootLoads:
 
 
 def test_the_line_of_action_point_keeps_the_wrench() -> None:
-    """P* lies on the line of action nearest the foot, the moment about every point is kept,
-    and the torque about P* is parallel to the force (the free moment)."""
+    """P* lies on the line of action at the heel's height, the moment about every point is
+    kept, and the torque about P* is parallel to the force (the free moment). A centre of
+    pressure with its free moment, or with the torque about another point (its line then
+    passes beside the foot), is not moved."""
     rng = np.random.default_rng(7)
     n = 200
     F = np.column_stack([rng.normal(0, 80, n), rng.uniform(300, 900, n), rng.normal(0, 40, n)])
     cop = np.column_stack([rng.uniform(-1, 2, n), np.zeros(n), rng.uniform(-0.5, 0.5, n)])
     T = np.column_stack([np.zeros(n), rng.normal(0, 5, n), np.zeros(n)])
-    foot = cop + np.column_stack([rng.normal(0, 0.05, n), np.full(n, 0.05),
-                                  rng.normal(0, 0.05, n)])
+    heel = cop + np.column_stack([np.full(n, -0.1), np.full(n, 0.05), np.zeros(n)])
+    toe = heel + [0.18, 0.0, 0.0]
     t = np.arange(n) * 0.01
     given = FootLoads(t, F, np.zeros((n, 3)), np.cross(cop, F) + T)
-    got, note = reexpress_far_loads(given, t, foot, UP)
-    assert note is not None and note.startswith(f"{n} loaded samples of the loads hold")
+    got, note = reexpress_far_loads(given, t, heel, toe, UP)
+    far = np.hypot(cop[:, 0], cop[:, 2]) > 0.15  # (the origin itself not under the foot)
+    assert note is not None and note.startswith(f"{far.sum()} loaded samples of the loads hold")
+    assert np.array_equal(got.point[~far], given.point[~far])
     assert np.allclose(got.moment_about_origin(), given.moment_about_origin(), atol=1e-9)
     assert np.array_equal(got.force, F)
-    assert np.allclose(np.cross(got.moment, F), 0.0, atol=1e-6)
-    # nearest the foot on the central axis, the line through cop + F x T / |F|^2 along F
-    d = got.point - foot
-    assert np.allclose(np.einsum("ij,ij->i", d, F), 0.0, atol=1e-8)
+    assert np.allclose(np.cross(got.moment[far], F[far]), 0.0, atol=1e-6)
+    # at the heel's height on the central axis, the line through cop + F x T / |F|^2 along F
+    assert np.allclose(got.point[far, 1], heel[far, 1], atol=1e-12)
     axis = cop + np.cross(F, T) / np.einsum("ij,ij->i", F, F)[:, None]
-    assert np.allclose(np.cross(got.point - axis, F), 0.0, atol=1e-8)
-    # a load already at its centre of pressure is itself
-    same, none = reexpress_far_loads(FootLoads(t, F, cop, T), t, foot, UP)
-    assert none is None and same.point is cop
+    assert np.allclose(np.cross(got.point[far] - axis[far], F[far]), 0.0, atol=1e-8)
+    # a load at its centre of pressure, with its free moment or the torque about the origin
+    for M in (T, np.cross(cop, F) + T):
+        same, none = reexpress_far_loads(FootLoads(t, F, cop, M), t, heel, toe, UP)
+        assert none is None and same.point is cop
 
 
 def test_loads_about_the_origin_estimate_as_at_the_centre_of_pressure(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
@@ -77,7 +81,12 @@ def test_loads_about_the_origin_estimate_as_at_the_centre_of_pressure(walk) -> N
     # linearly in either form, so the two differ by 7e-4 N m at most, against 10-740 N m)
     assert np.allclose(got.tau_full[ok], ref.tau_full[ok], rtol=0, atol=1e-2)
     said = [n for n in got.notes if "hold their torque about another point" in n]
-    assert len(said) == 1 and not any("warning" in n for n in got.notes)
+    assert len(said) == 1 and said[0].startswith("836 loaded samples of the loads hold")
+    # where the origin itself lies under the foot, a centre of pressure with the torque about
+    # another point reads the same: left as given, and warned about (2 samples)
+    (warned,) = [n for n in got.notes if n.startswith("warning")]
+    assert warned.startswith("warning: the foot torque has a horizontal component above 20 N "
+                             "m in 2 loaded samples")
     assert not any("hold their torque about another point" in n for n in ref.notes)
 
 

@@ -270,9 +270,9 @@ def test_hazard_clock_overrun() -> None:
 
 
 def test_hazard_bad_input_through_the_session(limb_model, squat) -> None:
-    from online.session import Session
-
     from dataclasses import replace
+
+    from online.session import Session
 
     _, _, trial = squat
     # (a budget no tick reaches: on a loaded machine the example's 1 ms was overrun, and this

@@ -106,7 +106,9 @@ def test_packb_writes_umsgpacks_bytes(single: bool) -> None:
     opts = {"force_float_precision": "single"} if single else {}
     assert scene.packb(data, single=single) == umsgpack.packb(data, **opts)
     # a value neither packs is refused by name
-    with pytest.raises(TypeError, match="cannot pack object into a Meshcat command"):
+    with pytest.raises(InputError, match=r"^cannot pack a 'object' into a Meshcat command "
+                       r"\(numbers, strings, bytes, lists, dicts and meshcat's typed arrays "
+                       r"pack\)$"):
         scene.packb({"bad": object()})
 
 

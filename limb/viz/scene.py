@@ -354,7 +354,8 @@ def packb(data: Any, single: bool = False) -> bytes:
     def ext(obj: Any) -> Any:
         if isinstance(obj, umsgpack.Ext):
             return msgpack.ExtType(obj.type, obj.data)
-        raise TypeError(f"cannot pack {type(obj).__name__} into a Meshcat command")
+        raise InputError(f"cannot pack a {type(obj).__name__!r} into a Meshcat command (numbers, "
+                         "strings, bytes, lists, dicts and meshcat's typed arrays pack)")
 
     return bytes(msgpack.packb(data, default=ext, use_bin_type=True, use_single_float=single))
 
