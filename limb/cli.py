@@ -11,8 +11,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from typing import Any
 
 from limb import __version__
 from limb.errors import LimbError
@@ -53,6 +56,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
+    # SIGTERM (a job scheduler's stop, `kill`) ends a command as Ctrl-C does: its files
+    # written whole or not at all, the temporary ones removed (ux17 6: it left a 62-68 MB
+    # temporary file), a cohort's summary of what finished
+    term = _on_sigterm_interrupt()
     try:
         rc = int(args.func(args) or 0)
         sys.stdout.flush()  # a closed pipe shows here, not at the interpreter's exit
@@ -68,6 +75,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)  # Python flushes stdout again at exit
         os.dup2(devnull, sys.stdout.fileno())
         return 1
+    finally:
+        if term is not None:
+            signal.signal(signal.SIGTERM, term)
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _on_sigterm_interrupt() -> Any:
+    """Make SIGTERM raise :class:`KeyboardInterrupt` (in the main thread only); the previous
+    handler, to restore, or ``None``."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    try:
+        return signal.signal(signal.SIGTERM, _raise_interrupt)
+    except (ValueError, OSError):  # pragma: no cover - no signals here
+        return None
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -71,6 +71,11 @@ class DataFileError(LimbError):
     """A data file (.sto, .mot, .trc, .c3d, .csv, .mat) is malformed or lacks a column."""
 
 
+class WriteError(LimbError, OSError):
+    """A file cannot be written: its path is a directory, the disk is full or read-only, no
+    permission. The message names the destination (not a temporary file) and the fix."""
+
+
 class ArtefactError(LimbError):
     """An offline artefact (table, parameter set) cannot be used.
 

@@ -214,6 +214,38 @@ def test_ctrl_c_is_one_line_and_exit_130(monkeypatch: pytest.MonkeyPatch,
                    "(an output of this run is either complete or left as it was)"]
 
 
+def test_sigterm_ends_a_command_as_ctrl_c_does(monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture[str],
+                                              tmp_path: Path) -> None:
+    """ux17 6: SIGTERM (kill, a job scheduler's stop) mid-write left a 62-68 MB temporary
+    file: it now raises KeyboardInterrupt inside the command, so the write is abandoned and
+    its temporary file removed, one line said, exit 130, the previous handler restored."""
+    import os
+    import signal
+
+    import limb.cli as cli
+    from limb.io.atomic import atomic_open
+
+    def killed_mid_write(args: argparse.Namespace) -> int:
+        with atomic_open(tmp_path / "out.sto") as fh:
+            fh.write("half")
+            os.kill(os.getpid(), signal.SIGTERM)
+            fh.write(" never")
+        return 0
+
+    def parser() -> argparse.ArgumentParser:
+        p = argparse.ArgumentParser()
+        p.set_defaults(func=killed_mid_write)
+        return p
+
+    before = signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr(cli, "build_parser", parser)
+    assert cli.main([]) == 130
+    assert capsys.readouterr().err.strip().startswith("limb: interrupted; every file limb ")
+    assert list(tmp_path.iterdir()) == []
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
 def test_estimate_refuses_to_write_over_its_input(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     """ux14 7: -o naming the --kinematics file overwrote the trial."""
