@@ -66,6 +66,7 @@ others.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import io
@@ -73,9 +74,10 @@ import json
 import math
 import os
 import re
+import socket
 import time
 import traceback
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final
@@ -399,6 +401,10 @@ def trial_key(trial: TrialSpec, subject: SubjectSpec, options: CohortOptions) ->
     from limb.artefact import canonical_hash
 
     files = {k: _sha(getattr(trial, k)) for k in ("kinematics", "loads", "emg", "emg_model")}
+    if options.table not in ("default", "quick", "none"):
+        # the table file's contents, not its path (ux17 3: a table rebuilt in place with
+        # other settings left every trial "finished before")
+        files["table"] = _sha(options.table)
     what: dict[str, Any] = {
         "files": files, "model": subject.model, "model_files": _model_hash(subject.model),
         "static": _sha(subject.static), "mass_kg": subject.mass_kg,
@@ -574,14 +580,26 @@ def read_forces(out_dir: str | Path, columns: Sequence[str] | None = None, *,
             if not files:
                 raise DataFileError(f"{folder}: none of the Parquet files is a trial of "
                                     f"{summary}; read_forces(..., every_file=True) reads them")
-    schema = pa.unify_schemas([pq.read_schema(f) for f in files])
+    schemas = []
+    for f in files:
+        try:
+            schemas.append(pq.read_schema(f))
+        except Exception as exc:  # (pyarrow's ArrowInvalid, OSError)
+            raise DataFileError(
+                f"{f}: not a whole Parquet file ({_one_line(exc)}); run the cohort's command "
+                "again: it runs such a trial again") from None
+    schema = pa.unify_schemas(schemas)
     if columns is not None:
         lacking = [c for c in columns if c not in schema.names]
         if lacking:
             raise DataFileError(f"{folder}: no file has the column(s) {', '.join(lacking)}; "
                                 f"the columns are: {', '.join(schema.names)}")
-    return ds.dataset(files, schema=schema, format="parquet").to_table(
-        columns=list(columns) if columns is not None else None)
+    try:
+        return ds.dataset(files, schema=schema, format="parquet").to_table(
+            columns=list(columns) if columns is not None else None)
+    except (OSError, ValueError) as exc:  # (ArrowInvalid is a ValueError)
+        raise DataFileError(f"{folder}: a Parquet file is not whole ({_one_line(exc)}); run "
+                            "the cohort's command again: it runs such a trial again") from None
 
 
 def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
@@ -707,9 +725,24 @@ def _finished(out: Path, trial: TrialSpec, key: str) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None
     if d.get("status") == "ok" and d.get("key") == key and \
-            (out / "forces" / f"{trial.stem}.parquet").is_file():
+            _whole_parquet(out / "forces" / f"{trial.stem}.parquet",
+                           d.get("summary", {}).get("samples")):
         return d
     return None
+
+
+def _whole_parquet(path: Path, rows: Any) -> bool:
+    """Whether ``path`` is a readable Parquet file of ``rows`` rows (its footer read; ux17 4:
+    a truncated file was counted as finished, then crashed the plots)."""
+    if not path.is_file():
+        return False
+    try:
+        from limb.optional import require
+
+        n = require("pyarrow.parquet", "cohort", "limb cohort").read_metadata(path).num_rows
+    except Exception:  # (pyarrow's ArrowInvalid, OSError: not a whole file)
+        return False
+    return rows is None or n == rows
 
 
 def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "local",
@@ -745,6 +778,51 @@ def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "l
     out = Path(out_dir)
     for sub in ("forces", "status", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
+    with _run_lock(out):
+        return _run_locked(dask, out, subjects, trials, opts, scheduler, n_workers, workers,
+                           plots, timeout_s, say)
+
+
+LOCK_NAME = ".limb-cohort.lock"
+"""The results folder's lock file: one run writes a folder at a time (ux17 1: two runs into
+one folder, closed form and dual, each said "108 trials ok"; 48 files held the other's
+forces)."""
+
+
+@contextlib.contextmanager
+def _run_lock(out: Path) -> Iterator[None]:
+    """Hold ``out``'s :data:`LOCK_NAME` (``flock``: released when the process ends, even
+    killed) for the run; another run's holding it is an :class:`InputError` naming it."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - no flock (Windows): not locked
+        yield
+        return
+    path = out / LOCK_NAME
+    fh = open(path, "a+")  # noqa: SIM115 (held for the run)
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            who = fh.read().strip() or "another process"
+            raise InputError(f"{out}: another limb cohort run ({who}) is writing this "
+                             "results folder; wait for it to end, or give another -o") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {socket.gethostname()}, started "
+                 f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        fh.flush()
+        yield
+    finally:
+        fh.close()
+
+
+def _run_locked(dask: Any, out: Path, subjects: Sequence[SubjectSpec],
+                trials: Sequence[TrialSpec], opts: CohortOptions, scheduler: str,
+                n_workers: int, workers: int | None, plots: bool, timeout_s: float | None,
+                say: Callable[[str], None]) -> CohortReport:
+    """:func:`run_cohort` holding the folder's lock."""
     t0 = time.perf_counter()
     by_id = {s.subject: s for s in subjects}
     report = CohortReport()
@@ -757,6 +835,14 @@ def run_cohort(manifest: str | Path, out_dir: str | Path, *, scheduler: str = "l
             report.statuses.append(done)
         else:
             pending.append((tr, key))
+    if pending:
+        # the summary lists the trials to run as pending before any of their files is
+        # rewritten: a run killed outright (kill -9) leaves no summary calling a file ok that
+        # it does not describe (ux17 2); read_forces leaves the pending trials' files out
+        _write_summary(out / "summary.csv", report.statuses + [
+            {"subject": tr.subject, "trial": tr.trial, "status": "pending",
+             "error": "not run yet (a run of this folder was stopped before it)",
+             "summary": {}} for tr, _ in pending], trials)
     need = sorted({tr.subject for tr, _ in pending})
     say(f"limb cohort: {len(trials)} trials of {len(subjects)} subjects; {report.skipped} "
         f"finished before, {len(pending)} to run on {scheduler}"
