@@ -96,6 +96,7 @@ __all__ = [
     "ik_model_hash",
     "ik_model_note",
     "ik_notes",
+    "kinematics_gaps",
     "implausible_load",
     "prepare_trial",
     "reexpress_far_loads",
@@ -574,6 +575,29 @@ def has_pelvis(st: Storage) -> bool:
             "floating-base (gait) trial needs all six, a fixed-base trial (a leg press, a "
             "robot) none; add the missing ones (the IK's full output) or drop these")
     return len(have) == len(FLOATING_COORDINATES)
+
+
+def kinematics_gaps(st: Storage, time: FloatArray, Q: FloatArray,
+                    coordinates: Sequence[str]) -> str | None:
+    """The note of the rows of ``Q`` (a trial's coordinates, :func:`trial_coordinates`) that
+    hold NaN or inf, naming the coordinates and the first time (those rows are flagged
+    nonfinite); ``None`` when there are none. A coordinate with no number in any row is a
+    :class:`DataFileError` (ux17 7: an all-NaN column gave exit 0, a file of NaN, "ok 0 of
+    1001" and no column named)."""
+    bad = ~np.isfinite(Q)
+    if not bad.any():
+        return None
+    empty = [c for j, c in enumerate(coordinates) if bad[:, j].all()]
+    if empty:
+        raise DataFileError(f"{st.where}: no number in any row for coordinate"
+                            f"{'s' if len(empty) > 1 else ''} {', '.join(empty)} (NaN or "
+                            "empty): fill the column, or hold the coordinate with --lock "
+                            "NAME=DEG")
+    rows = np.flatnonzero(bad.any(axis=1))
+    names = [c for j, c in enumerate(coordinates) if bad[:, j].any()]
+    return (f"{rows.size} kinematics rows hold NaN or inf (coordinate"
+            f"{'s' if len(names) > 1 else ''} {', '.join(names)}; the first at t = "
+            f"{time[rows[0]]:.6g} s): flagged nonfinite")
 
 
 def trial_coordinates(st: Storage, coordinates: Sequence[str]) -> FloatArray:
@@ -1123,6 +1147,9 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     if floating_trial:
         fl = floating if floating is not None else floating_model(leg)
         Qf = trial_coordinates(kinematics, fl.coordinates)
+        gaps = kinematics_gaps(kinematics, t, Qf, fl.coordinates)
+        if gaps:
+            notes.append(gaps)
         if loads is not None and body == "calcn_r" and loads.body in ("", "calcn_r"):
             ht = _heel_toe(fl, Qf)
             loads, far_note = reexpress_far_loads(loads, t, *ht, _up(fl), body)
@@ -1206,6 +1233,9 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                              fd.tau_full, fd.pelvis_load, leg.coordinates, tuple(notes),
                              f"{kind}, floating base", flags=flags, floating_Q=Qf)
     Q = trial_coordinates(kinematics, leg.coordinates)
+    gaps = kinematics_gaps(kinematics, t, Q, leg.coordinates)
+    if gaps:
+        notes.append(gaps)
     V = A = None
     if dynamic:
         glitch, gnote = glitch_rows(t, Q, cutoff_hz)

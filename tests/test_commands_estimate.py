@@ -307,3 +307,26 @@ def test_implausible_samples_are_said_once(tmp_path, capsys):
     said = [ln for ln in out.splitlines() if "samples have an implausible foot load" in ln]
     assert len(said) == 1 and said[0].startswith(
         "  warning: 13 samples have an implausible foot load or motion (")
+
+
+def test_kinematics_without_numbers_are_named(tmp_path, capsys):
+    """ux17 7: an all-NaN kinematics column gave exit 0, a file of NaN and "ok 0 of 1001"
+    with no column named: refused, naming the coordinate; a few NaN rows are flagged and the
+    note names the coordinate and the first time."""
+    kin = read_storage(IK)
+    j = kin.labels.index("knee_angle_r")
+    for rows, name in ((slice(None), "all"), (slice(100, 103), "some")):
+        d = kin.data.copy()
+        d[rows, j] = np.nan
+        f = tmp_path / f"{name}.mot"
+        write_storage(f, kin.labels, kin.time, d, in_degrees=kin.in_degrees)
+        rc, out, err = _run(capsys, "--kinematics", f, "--external-loads", LOADS, "-o",
+                            tmp_path / f"{name}.sto")
+        if name == "all":
+            assert rc == 2 and err.strip().endswith(
+                "no number in any row for coordinate knee_flexion (NaN or empty): fill the "
+                "column, or hold the coordinate with --lock NAME=DEG")
+        else:
+            assert rc == 0
+            assert (f"  note: 3 kinematics rows hold NaN or inf (coordinate knee_flexion; the "
+                    f"first at t = {kin.time[100]:.6g} s): flagged nonfinite") in out
