@@ -803,11 +803,14 @@ def _run_lock(out: Path) -> Iterator[None]:
     try:
         try:
             fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except BlockingIOError:
             fh.seek(0)
             who = fh.read().strip() or "another process"
             raise InputError(f"{out}: another limb cohort run ({who}) is writing this "
                              "results folder; wait for it to end, or give another -o") from None
+        except OSError:  # pragma: no cover - a file system without locks (some NFS): unlocked
+            yield
+            return
         fh.seek(0)
         fh.truncate()
         fh.write(f"pid {os.getpid()} on {socket.gethostname()}, started "
