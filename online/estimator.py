@@ -69,6 +69,7 @@ from online.reference import ReferenceTick
 from online.results import BatchResult, StepResult
 from online.solvers import make_solver
 from online.tick import NEED_DIRECT, PRE_FAILED, SOLVE_NONE
+from online.tick_call import FAILED, tick_call
 from online.tick_packed import tick_self
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -291,6 +292,21 @@ class ForceEstimator:
         :attr:`result`'s arrays; ``fl & (NEED_DIRECT | PRE_FAILED)``: call
         :meth:`step_inputs` instead). ``None`` otherwise."""
         self._tick: Callable[[int, NDArray[np.int64]], int] = self._bind_tick
+        # step()'s compiled tick on its own buffers, per solve code: a built-in of no
+        # arguments (online.tick_call, ~0.2 us less than the entry point), made on first use
+        self._step_calls: list[Callable[[], int] | None] = [None] * 8
+
+    def _step_call(self, mode: int) -> int:
+        """``tick_self(mode, step_table)`` through its built-in (made now if need be); an
+        exception inside the tick comes back as :data:`online.tick_call.FAILED`, and the entry
+        point then runs the tick again to raise it."""
+        f = self._step_calls[mode]
+        if f is None:
+            f = self._step_calls[mode] = tick_call(mode, self._step_table)
+        fl = f()
+        if fl == FAILED:
+            return int(self._tick(mode, self._step_table))
+        return fl
 
     def _bind_tick(self, mode: int, table: NDArray[np.int64]) -> int:
         """The first compiled tick: binds :attr:`_tick` to its entry point for this mode and
@@ -415,7 +431,8 @@ class ForceEstimator:
                 b.v_in[:] = sp
                 sc[self._vel_slot] = 1.0
             # this call's EMG only (a Session's own tick leaves the slot set: its buffer)
-            sc[self._emg_slot] = 1.0 if emg_given and self._in_tick else 0.0
+            emg_on = emg_given and self._in_tick
+            sc[self._emg_slot] = 1.0 if emg_on else 0.0
             mode = self._mode
             if eg and self._in_tick:
                 mode = SOLVE_NONE  # precomputed targets: solved below
@@ -426,12 +443,14 @@ class ForceEstimator:
             self._sP[...] = Pe
             self._sM[...] = Me
             try:
-                fl = self._tick(mode, self._step_table)
-            finally:
+                fl = self._step_call(mode)
+            finally:  # (each slot set above back to 0)
                 if slot >= 0:
                     sc[slot] = 0.0
-                sc[self._vel_slot] = 0.0
-                sc[self._emg_slot] = 0.0
+                if sp is not None:
+                    sc[self._vel_slot] = 0.0
+                if emg_on:
+                    sc[self._emg_slot] = 0.0
             if fl & PRE_FAILED:
                 return self._fail(fl & ~PRE_FAILED, t0)
             if not fl & NEED_DIRECT and self._in_tick and mode != SOLVE_NONE:
