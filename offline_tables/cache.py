@@ -42,6 +42,7 @@ import dataclasses
 import hashlib
 import os
 import re
+import shutil
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -343,17 +344,20 @@ def _exists(path: Path) -> Path:
 
 @overload
 def artefact(key: str, build: Callable[[Path], object], load: None = None, *,
-             what: str = ..., note: str = ..., report: Report | None = ...) -> Cached[Path]: ...
+             what: str = ..., note: str = ..., report: Report | None = ...,
+             need_bytes: int = ...) -> Cached[Path]: ...
 
 
 @overload
 def artefact(key: str, build: Callable[[Path], object], load: Callable[[Path], T], *,
-             what: str = ..., note: str = ..., report: Report | None = ...) -> Cached[T]: ...
+             what: str = ..., note: str = ..., report: Report | None = ...,
+             need_bytes: int = ...) -> Cached[T]: ...
 
 
 def artefact(key: str, build: Callable[[Path], object],
              load: Callable[[Path], Any] | None = None, *, what: str = "artefact",
-             note: str = "", report: Report | None = None) -> Cached[Any]:
+             note: str = "", report: Report | None = None,
+             need_bytes: int = 0) -> Cached[Any]:
     """Find the cached artefact ``key``, or build it once (under its lock) when it is missing
     or damaged.
 
@@ -377,6 +381,10 @@ def artefact(key: str, build: Callable[[Path], object],
     report : callable, optional
         Receives the one-line messages (building, waiting for another process, damaged file
         rebuilt); default: printed to stderr.
+    need_bytes : int
+        About the artefact's size [bytes]: a cache folder with less free space (twice it, for
+        the temporary file beside the old one) is refused before the build (a full cache was
+        found only after the table's ~20 s build, ux17 9); 0: not checked.
 
     Returns
     -------
@@ -424,6 +432,16 @@ def artefact(key: str, build: Callable[[Path], object],
             damaged = None
             extra = f", {note}" if note else ""
             say(f"limb: note: building the {what} (first use{extra}); it is cached as {path}")
+        if need_bytes:
+            try:
+                free = shutil.disk_usage(folder).free
+            except OSError:
+                free = None
+            if free is not None and free < 2 * need_bytes:
+                raise ArtefactError(
+                    f"the cache folder '{folder}' has {free / 1e6:.1f} MB free, and the {what} "
+                    f"needs about {need_bytes / 1e6:.0f} MB (twice, while it is written): free "
+                    "space there, or set LIMB_CACHE to another folder", "missing")
         try:
             build(path)
         except OSError as exc:
@@ -436,6 +454,10 @@ def artefact(key: str, build: Callable[[Path], object],
 
 
 # ------------------------------------------------------------------------------- tables
+TABLE_BYTES = 20_000_000
+"""About a default coefficient table's size [bytes] (18.9 MB for the shipped limb)."""
+
+
 def load_default_table(model: LimbModel | None = None, *,
                        report: Report | None = None) -> Cached[CoefficientTable]:
     """The default coefficient table of ``model``, loaded (built on first use, rebuilt once
@@ -480,7 +502,7 @@ def load_default_table(model: LimbModel | None = None, *,
                     note=("10-20 s and about 19 MB for the shipped limb"
                           if m.description.folder == default_model_dir()
                           else f"for the model {m.description.folder}, 10-30 s"),
-                    report=report)
+                    report=report, need_bytes=TABLE_BYTES)
 
 
 def default_table(model: LimbModel | None = None, *, report: Report | None = None) -> Path:

@@ -317,3 +317,23 @@ def test_an_unwritable_cache_is_one_error_naming_limb_cache(tmp_path, monkeypatc
     assert exc.value.reason == "missing" and len(msg.splitlines()) == 1
     assert msg.startswith(f"cannot create the cache folder '{blocker / 'cache'}' for the test "
                           "artefact (") and msg.endswith("set LIMB_CACHE to a writable folder")
+
+
+def test_a_full_cache_is_refused_before_the_build(tmp_path, monkeypatch, capsys):
+    """ux17 9: a full $LIMB_CACHE was found only after the table's ~20 s build."""
+    import shutil
+    from collections import namedtuple
+
+    monkeypatch.setenv("LIMB_CACHE", str(tmp_path))
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(10**9, 10**9 - 5 * 10**6,
+                                                              5 * 10**6))
+    builds: list[Path] = []
+    with pytest.raises(ArtefactError, match=rf"^the cache folder '{tmp_path}' has 5\.0 MB free, "
+                       r"and the test artefact needs about 20 MB \(twice, while it is "
+                       r"written\): free space there, or set LIMB_CACHE to another folder$"):
+        cache.artefact("a.txt", _counting(builds), _load, what="test artefact",
+                       need_bytes=20_000_000)
+    assert builds == []
+    # with room (or no size given) it builds
+    assert cache.artefact("a.txt", _counting(builds), _load, need_bytes=1000).status == "built"
