@@ -80,17 +80,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, term)
 
 
-def _raise_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
 def _on_sigterm_interrupt() -> Any:
-    """Make SIGTERM raise :class:`KeyboardInterrupt` (in the main thread only); the previous
-    handler, to restore, or ``None``."""
+    """Make SIGTERM raise :class:`KeyboardInterrupt`, as SIGINT does (Python's own
+    ``signal.default_int_handler``; in the main thread only); the previous handler, to
+    restore, or ``None``."""
     if threading.current_thread() is not threading.main_thread():
         return None
     try:
-        return signal.signal(signal.SIGTERM, _raise_interrupt)
+        return signal.signal(signal.SIGTERM, signal.default_int_handler)
     except (ValueError, OSError):  # pragma: no cover - no signals here
         return None
 
