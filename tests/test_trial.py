@@ -150,11 +150,11 @@ def test_end_accelerations_of_a_real_walk_beat_odd_reflection(rate_hz):
     assert max(errs_new) < 0.6 * max(errs_odd)
 
 
-def test_a_walks_ground_force_that_no_walk_gives_is_warned_about() -> None:
-    """ux10: a reversed fore-aft shear raised the knee contact peak 51 % (106 of 121 samples
-    ok, no warning); plates at twice their gain doubled it. Stances of 0.6 s along +x."""
-    from limb.trial import gait_load_notes
-
+def _two_stances(side: float = 0.0) -> tuple[np.ndarray, float, np.ndarray, np.ndarray,
+                                             np.ndarray, np.ndarray]:
+    """``t, bw, F, H, T, up``: two walking stances of 0.6 s along +x (a 700 N body weight):
+    the vertical force, the fore-aft force braking then propelling, and ``side`` body weights
+    of a side-to-side force along +z (the right foot's outside) at mid-stance."""
     t = np.arange(0, 3.0, 0.01)
     bw = 700.0
     F = np.zeros((t.size, 3))
@@ -163,9 +163,18 @@ def test_a_walks_ground_force_that_no_walk_gives_is_warned_about() -> None:
         ph = (t[s] - t0) / 0.6
         F[s, 1] = 1.1 * bw * np.sin(np.pi * ph)
         F[s, 0] = -0.2 * bw * np.sin(2 * np.pi * ph)  # brakes, then propels
+        F[s, 2] = side * bw * np.sin(np.pi * ph)
     H = np.zeros((t.size, 3))
     T = np.tile([0.2, 0.0, 0.0], (t.size, 1))
-    up = np.array([0.0, 1.0, 0.0])
+    return t, bw, F, H, T, np.array([0.0, 1.0, 0.0])
+
+
+def test_a_walks_ground_force_that_no_walk_gives_is_warned_about() -> None:
+    """ux10: a reversed fore-aft shear raised the knee contact peak 51 % (106 of 121 samples
+    ok, no warning); plates at twice their gain doubled it. Stances of 0.6 s along +x."""
+    from limb.trial import gait_load_notes
+
+    t, bw, F, H, T, up = _two_stances()
     assert gait_load_notes(t, H, T, F, bw, up) == []
     rev = F * np.array([-1.0, 1.0, 1.0])
     assert gait_load_notes(t, H, T, rev, bw, up) == [
@@ -194,18 +203,9 @@ def test_a_walks_side_to_side_force_pushing_the_foot_outward_is_warned_about() -
     walking along +x, +z walking along -x); every stance of the bundled walks is."""
     from limb.trial import gait_load_notes
 
-    t = np.arange(0, 3.0, 0.01)
-    bw = 700.0
-    F = np.zeros((t.size, 3))
-    for t0 in (0.2, 1.4):
-        s = (t >= t0) & (t < t0 + 0.6)
-        ph = (t[s] - t0) / 0.6
-        F[s, 1] = 1.1 * bw * np.sin(np.pi * ph)
-        F[s, 0] = -0.2 * bw * np.sin(2 * np.pi * ph)
-        F[s, 2] = -0.05 * bw * np.sin(np.pi * ph) + 0.01 * bw  # inward, outward at the ends
-    H = np.zeros((t.size, 3))
-    T = np.tile([0.2, 0.0, 0.0], (t.size, 1))
-    up = np.array([0.0, 1.0, 0.0])
+    t, bw, F, H, T, up = _two_stances(side=-0.05)
+    loaded = F[:, 1] > 0
+    F[loaded, 2] += 0.01 * bw  # inward, outward at the ends
     warning = ("warning: the side-to-side ground force pushes the right foot outward "
                "(laterally) over 2 of 2 walking stances: a walking foot's is mostly inward, "
                "toward the body's midline (every stance of the bundled walks); its sign is "
