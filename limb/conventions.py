@@ -250,6 +250,12 @@ EMG_MIN_PEAK: Final[float] = 0.01
 signal (a detached electrode, or envelopes not normalised: volts instead of a fraction of the
 maximum): named in a warning; every channel so gives ``FLAG_EMG`` on every sample of an
 estimate and refuses a calibration (:func:`limb.emgmodel.silent_channels`)."""
+MASS_RATIO_MAX: Final[float] = 1.6
+"""A subject's mass more than this many times a model's (or under its inverse) is warned about:
+``limb scale`` against the scaled segments' mass (subject01's 72.6 kg is 0.91 times its 79.9
+kg), ``limb estimate`` and the cohort against the model's body mass
+(:func:`online.trial.model_mass_note`). A mass in lb is 2.2 times the kg."""
+
 BODY_MASS_RANGE: Final[tuple[float, float]] = (10.0, 500.0)
 """Plausible body masses of a subject [kg]: a mass outside (grams, tonnes, a typo) is refused
 by :func:`check_body_mass` wherever one is given (``limb estimate --mass``, ``limb scale

@@ -95,6 +95,7 @@ __all__ = [
     "has_pelvis",
     "ik_model_hash",
     "ik_model_note",
+    "IMPLAUSIBLE_LOAD_NOTE",
     "ik_notes",
     "kinematics_gaps",
     "implausible_load",
@@ -128,8 +129,7 @@ def _torque_notes(F: FloatArray, M: FloatArray, gravity: FloatArray, bw: float) 
     loaded = np.isfinite(f) & np.isfinite(M).all(axis=1) & (f >= MIN_GROUND_LOAD_BW * bw)
     if not loaded.any():
         return []
-    Ml = M[loaded]
-    horiz = np.linalg.norm(Ml - np.outer(Ml @ up, up), axis=1)
+    horiz = np.linalg.norm(_horizontal(M[loaded], up), axis=1)
     n = int(np.count_nonzero(horiz > MAX_HORIZONTAL_FREE_MOMENT))
     if not n:
         return []
@@ -188,14 +188,16 @@ UNDER_FOOT = 0.1
 :data:`SYNC_COP_DISTANCE`)."""
 
 
+def _horizontal(v: FloatArray, up: FloatArray) -> FloatArray:
+    """The rows of ``v`` (N, 3) without their component along the unit vector ``up``."""
+    return v - np.outer(v @ up, up)
+
+
 def _horizontal_segment_distance(X: FloatArray, A: FloatArray, B: FloatArray,
                                  up: FloatArray) -> FloatArray:
     """Row by row, the horizontal distance [m] of the points ``X`` from the segments
     ``A``-``B`` (N, 3)."""
-    def flat(v: FloatArray) -> FloatArray:
-        return v - np.outer(v @ up, up)
-
-    x, a, ab = flat(X), flat(A), flat(B - A)
+    x, a, ab = _horizontal(X, up), _horizontal(A, up), _horizontal(B - A, up)
     L2 = np.einsum("ij,ij->i", ab, ab)
     with np.errstate(invalid="ignore", divide="ignore"):
         s = np.clip(np.where(L2 > 0, np.einsum("ij,ij->i", x - a, ab) / L2, 0.0), 0.0, 1.0)
@@ -255,7 +257,7 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, heel: FloatArray,
         r0 = P + np.cross(F, M) / f2[:, None]
         Ps = r0 + (np.einsum("ij,j->i", Hl - r0, up) / fu)[:, None] * F
         dist = np.linalg.norm(P - Hl, axis=1)
-        horiz = np.linalg.norm(M - np.outer(M @ up, up), axis=1)
+        horiz = np.linalg.norm(_horizontal(M, up), axis=1)
         elsewhere = ((horiz > MAX_HORIZONTAL_FREE_MOMENT)
                      | ((dist > MAX_POINT_DISTANCE)
                         & (np.linalg.norm(r0 - P, axis=1) > TORQUE_LINE_OFFSET)))
@@ -287,15 +289,7 @@ def _cop_distance(F: FloatArray, P: FloatArray, H: FloatArray, T: FloatArray,
         & np.isfinite(P).all(axis=1)
     if ok.sum() < 10:
         return math.nan
-
-    def flat(x: FloatArray) -> FloatArray:
-        return x - np.outer(x @ up, up)
-
-    p, h, e = flat(P[ok]), flat(H[ok]), flat(T[ok])
-    v, w = e - h, p - h
-    s = np.clip(np.einsum("ij,ij->i", w, v) / np.maximum(np.einsum("ij,ij->i", v, v), 1e-12),
-                0.0, 1.0)
-    d = np.linalg.norm(p - (h + s[:, None] * v), axis=1)
+    d = _horizontal_segment_distance(P[ok], H[ok], T[ok], up)
     return float(np.sum(d * f[ok]) / np.sum(f[ok]))
 
 
@@ -1103,6 +1097,11 @@ def _ground_direction(F: FloatArray, f: FloatArray, ok: NDArray[np.bool_], bw: f
     return down
 
 
+IMPLAUSIBLE_LOAD_NOTE = "samples have an implausible foot load ("
+"""How :func:`prepare_trial`'s note of the samples its inverse dynamics flagged implausible
+goes on after their count (``limb estimate`` says them once, in its own warning)."""
+
+
 def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, *,
                   dynamic: bool = False, cutoff_hz: float | None = 6.0,
                   body: str = "calcn_r", floating: LimbModel | None = None,
@@ -1150,11 +1149,12 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         gaps = kinematics_gaps(kinematics, t, Qf, fl.coordinates)
         if gaps:
             notes.append(gaps)
-        if loads is not None and body == "calcn_r" and loads.body in ("", "calcn_r"):
-            ht = _heel_toe(fl, Qf)
-            loads, far_note = reexpress_far_loads(loads, t, *ht, _up(fl), body)
-            if far_note:
-                notes.append(far_note)
+        if loads is not None and loads.body in ("", "calcn_r"):
+            ht = _heel_toe(fl, Qf)  # (the load checks below judge the right foot's)
+            if body == "calcn_r":
+                loads, far_note = reexpress_far_loads(loads, t, *ht, _up(fl), body)
+                if far_note:
+                    notes.append(far_note)
     if loads is None:
         F = P = M = np.zeros((N, 3))
         notes.append("no external load")
@@ -1195,9 +1195,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         idyn = inverse_dynamics or floating_inverse_dynamics
         if loads is not None:
             body_kg = mass if mass is not None else leg.body_mass
-            if body_kg and loads.body in ("", "calcn_r"):
-                if ht is None:
-                    ht = _heel_toe(fl, Qf)
+            if body_kg and ht is not None:
                 sync = sync_note(t, Qf, fl, loads, body_kg * GRAVITY, ht)
                 if sync:
                     notes.append(sync)
@@ -1220,7 +1218,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
         cols = [fl.coordinates.index(c) for c in leg.coordinates]
         bad = 0 if fd.flags is None else int(np.count_nonzero(fd.flags & FLAG_IMPLAUSIBLE))
         if bad:
-            notes.append(f"{bad} samples have an implausible foot load (force above "
+            notes.append(f"{bad} {IMPLAUSIBLE_LOAD_NOTE}force above "
                          f"{MAX_FOOT_FORCE:g} N, torque above {MAX_FOOT_TORQUE:g} N m, or the "
                          f"point more than {MAX_POINT_DISTANCE:g} m from {body}; flagged "
                          "implausible: check the units of the loads file, or whether the load "

@@ -71,6 +71,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from limb import functions as fn
+from limb.conventions import MASS_RATIO_MAX
 from limb.errors import (
     CoordinateRangeError,
     InputError,
@@ -695,11 +696,6 @@ class CalibrationReport:
         for n in notes if isinstance(notes, list) else []:
             lines.append(n[0].upper() + n[1:] if n.startswith("warning: ") else f"Note: {n}")
         return "\n".join(lines) + "\n"
-
-
-MASS_RATIO_MAX = 1.6
-"""A subject mass more than this many times the scaled segments' (or less than its inverse)
-is warned about (a mass in lb is 2.2 times; subject01's 72.6 kg is 0.91 times its 79.9 kg)."""
 
 
 def _mm(v: Sequence[float]) -> str:

@@ -35,6 +35,7 @@ from limb.conventions import (
     FLAG_EMG,
     FLAGS,
     FLAGS_INFORMATIONAL,
+    MASS_RATIO_MAX,
     check_body_mass,
     flag_legend,
 )
@@ -74,7 +75,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["MODEL_MASS_RATIO", "TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm",
+__all__ = ["TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm",
            "flag_counts", "model_mass_note", "summarise_flags"]
 
 
@@ -311,23 +312,18 @@ class TrialResult:
         return lines
 
 
-MODEL_MASS_RATIO = 1.6
-"""A subject's mass this many times the model's body mass (or under its inverse) is warned
-about (:func:`model_mass_note`), as ``limb scale`` warns of a mass 1.6 times off the scaled
-segments': a mass in lb is 2.2 times the kg."""
-
-
 def model_mass_note(mass: float | None, model_mass: float | None) -> str | None:
     """What a subject's ``mass`` [kg] means on a model of ``model_mass`` [kg]: the model's
     segments give the gravity and inertial terms of the forces, the mass only the ``_BW``
-    columns' body weight. A warning beyond :data:`MODEL_MASS_RATIO` (ux16 1: a squat's 60 kg
+    columns' body weight. A warning beyond
+    :data:`~limb.conventions.MASS_RATIO_MAX` (ux16 1: a squat's 60 kg
     given as 132.3, its pounds, put the knee peak at 2.54 instead of 5.61 body weights, in the
     in vivo band, and nothing said so), a note beyond 10 %; ``None`` otherwise or without
     either mass."""
     if mass is None or not model_mass:
         return None
     r = mass / model_mass
-    if r > MODEL_MASS_RATIO or r < 1.0 / MODEL_MASS_RATIO:
+    if r > MASS_RATIO_MAX or r < 1.0 / MASS_RATIO_MAX:
         return (f"warning: the subject's mass {mass:.4g} kg is {r:.2f} times the model's body "
                 f"mass ({model_mass:.4g} kg): a mass in lb ({mass:.4g} lb = "
                 f"{mass * 0.45359237:.4g} kg)? The model's segments give the forces' gravity "

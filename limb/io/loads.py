@@ -391,11 +391,11 @@ to repeat: ``loads warning: <body>: <text>`` (``limb lab import`` writes one per
 contact: a foot overhanging its plate, whose load there is only the plate's share)."""
 
 
-def _header_warnings(st: object, body: str) -> list[str]:
+def _header_warnings(st: Storage, body: str) -> list[str]:
     """The :data:`LOADS_WARNING` lines of a loads table's header about ``body``, as
     warnings."""
     out = []
-    for c in getattr(st, "comments", ()) or ():
+    for c in st.comments:
         if c.startswith(LOADS_WARNING):
             who, sep, text = c[len(LOADS_WARNING):].partition(": ")
             if sep and who.strip() == body:

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 from pathlib import Path
 from typing import Any, Final
 
@@ -214,6 +213,7 @@ CUTOFF_HZ_DEFAULT: Final[float] = 6.0
 def _run(args: argparse.Namespace) -> int:
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
+    from limb.trial import IMPLAUSIBLE_LOAD_NOTE
     from online.objective import Objective
     from online.trial import emg_solver, estimate_trial, summarise_flags
 
@@ -323,7 +323,7 @@ def _run(args: argparse.Namespace) -> int:
           f"table {table_text}")
     n_bad = int(np.count_nonzero(res.batch.flags & FLAGS["implausible"]))
     for n in (*res.notes, *load_notes):
-        if n_bad and re.match(r"\d+ samples have an implausible foot load \(", n):
+        if n_bad and n.split(" ", 1)[-1].startswith(IMPLAUSIBLE_LOAD_NOTE):
             continue  # (the warning below says it, with every cause: ux16 11)
         print(f"  {n}" if n.startswith("warning: ") else f"  note: {n}")
     print("  flags: " + summarise_flags(res.batch.flags))
