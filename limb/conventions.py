@@ -255,6 +255,17 @@ MASS_RATIO_MAX: Final[float] = 1.6
 ``limb scale`` against the scaled segments' mass (subject01's 72.6 kg is 0.91 times its 79.9
 kg), ``limb estimate`` and the cohort against the model's body mass
 (:func:`online.trial.model_mass_note`). A mass in lb is 2.2 times the kg."""
+IN_VIVO_KNEE_PEAK_BW: Final[float] = 3.46
+"""[BW] The highest average peak tibiofemoral force instrumented knees measure in daily
+activities: stair descent, 346 % body weight (Kutzner I, Heinlein B, Graichen F, et al. 2010,
+J Biomech 43:2164-2173, five knee replacements; knee bending 253 %, walking 261 %, stair
+ascent 316 %, standing up 246 %, two-legged stance 107 %). An estimate whose contact peak
+exceeds it is warned about (:func:`online.trial.output_notes`): an estimate above every
+activity's average, not a rule that no knee ever carries more."""
+PUSHING_FORCE_N: Final[float] = 1.0
+"""[N] A muscle force below ``-PUSHING_FORCE_N`` pushes (the unbounded closed form allows
+it): the rows are counted and the most negative named (:func:`online.trial.output_notes`);
+``FLAG_BOUNDS`` marks every row below -1e-9 N."""
 
 BODY_MASS_RANGE: Final[tuple[float, float]] = (10.0, 500.0)
 """Plausible body masses of a subject [kg]: a mass outside (grams, tonnes, a typo) is refused

@@ -35,7 +35,9 @@ from limb.conventions import (
     FLAG_EMG,
     FLAGS,
     FLAGS_INFORMATIONAL,
+    IN_VIVO_KNEE_PEAK_BW,
     MASS_RATIO_MAX,
+    PUSHING_FORCE_N,
     check_body_mass,
     flag_legend,
 )
@@ -76,7 +78,7 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 
 __all__ = ["TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm",
-           "flag_counts", "model_mass_note", "summarise_flags"]
+           "flag_counts", "model_mass_note", "output_notes", "summarise_flags"]
 
 
 def emg_solver(solver: str) -> str:
@@ -174,6 +176,8 @@ class TrialResult:
     emg_forces : (N, k) the EMG model's own Hill forces [N] when they are not the solver's
         (a ``qiu2024`` model: ``<muscle>_emg_force_N`` columns), else ``None``.
     emg_mode : the EMG-informed mode that ran (``hybrid``, ``assisted``), ``""`` without.
+    output_notes : what the outputs say of themselves (:func:`output_notes`: pushing muscles,
+        a knee contact above the in vivo peaks), after :attr:`notes` in the header.
     """
 
     time: FloatArray
@@ -199,6 +203,7 @@ class TrialResult:
     tibial_slope: float = 0.0
     emg_forces: FloatArray | None = None
     emg_mode: str = ""
+    output_notes: tuple[str, ...] = ()
 
     def columns(self) -> tuple[list[str], FloatArray]:
         """Labels and data of the results file.
@@ -288,7 +293,7 @@ class TrialResult:
         ]
         if self.source:
             lines.append(f"kinematics: {self.source}")
-        lines += [*self.notes, *extra]
+        lines += [*self.notes, *extra, *self.output_notes]
         if self.pelvis_load is not None:
             lines.append("pelvis_<coordinate>_load: generalized force the rest of the body "
                          "(absent from the limb) applies on the pelvis [N m or N]")
@@ -334,6 +339,66 @@ def model_mass_note(mass: float | None, model_mass: float | None) -> str | None:
                 f"gravity and inertial terms; the subject's {mass:.4g} kg scales the _BW "
                 "columns only (limb scale makes a model of the subject)")
     return None
+
+
+_UNCOMPUTED = FLAGS["nonfinite"] | FLAGS["implausible"]
+
+
+def output_notes(time: FloatArray, batch: BatchResult, loads: KneeLoads | None,
+                 mass_given: bool) -> list[str]:
+    """What a trial's outputs say of themselves, for the header and the console (ux16 3, 4):
+
+    - pushing muscles (a force below ``-PUSHING_FORCE_N``, the unbounded closed form's):
+      the rows counted, the most negative force named; these rows are ``ok`` (``bounds`` is
+      informational) but their knee contact balances forces no muscle can make;
+    - a knee contact peak above :data:`~limb.conventions.IN_VIVO_KNEE_PEAK_BW`, the highest
+      average peak instrumented knees measure (Kutzner 2010), in body weights of ``loads.mass``
+      (the subject's with ``mass_given``, else the model's).
+
+    Rows the estimator skipped (non-finite or implausible inputs) are left out.
+
+    Parameters
+    ----------
+    time : (N,) [s].
+    batch : the trial's outputs.
+    loads : the body-weight loads (:func:`online.knee.knee_loads`), or ``None`` (no mass).
+    mass_given : the mass is the subject's (``--mass``), not the model's.
+
+    Returns
+    -------
+    list of str : ``warning: ...`` lines (empty when neither holds).
+    """
+    out: list[str] = []
+    done = (batch.flags & _UNCOMPUTED) == 0
+    F = np.where(done[:, None], batch.forces, np.nan)
+    with np.errstate(invalid="ignore"):
+        pushing = np.flatnonzero((F < -PUSHING_FORCE_N).any(axis=1))
+    if pushing.size:
+        i, k = np.unravel_index(int(np.nanargmin(F[pushing])), (pushing.size, F.shape[1]))
+        row = int(pushing[i])
+        out.append(
+            f"warning: muscles push in {pushing.size} of {time.shape[0]} rows (a force below "
+            f"-{PUSHING_FORCE_N:g} N; the most negative {F[row, k]:.1f} N, {batch.names[k]} at "
+            f"t = {time[row]:.6g} s): the unbounded closed form allows it, a muscle cannot; "
+            "those rows count as ok (flag 32 bounds is informational) but their knee contact "
+            "balances forces no muscle makes; --solver dual bounds the forces to [0, F_max]")
+    if loads is not None:
+        bw = np.where(done, loads.normal_bw, np.nan)
+        if np.isfinite(bw).any():
+            j = int(np.nanargmax(bw))
+            if bw[j] > IN_VIVO_KNEE_PEAK_BW:
+                whose = ("the subject's" if mass_given else
+                         "the model's; give the subject's with --mass")
+                out.append(
+                    f"warning: the knee contact peaks at {bw[j]:.2f} BW (t = {time[j]:.6g} s; "
+                    f"body weights of {loads.mass:.4g} kg, {whose}), above the highest "
+                    f"average peak instrumented knees measure ({IN_VIVO_KNEE_PEAK_BW:g} BW, "
+                    "stair descent; knee bending 2.53, walking 2.61: Kutzner 2010, J Biomech "
+                    "43:2164): the model's knee and muscle sharing, not the body, may set it "
+                    "(README, 'Knee loads against in vivo measurements'; python "
+                    "examples/knee_load_plausibility.py compares solvers, --knee-ligaments "
+                    "and --tibial-slope)")
+    return out
 
 
 def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
@@ -468,9 +533,11 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     if table_text is None:
         table_text = ("none (coefficients computed directly)" if table is None
                       else "given (CoefficientTable)")
+    given_mass = mass is not None
     mass = mass if mass is not None else leg.body_mass
     kl = (knee_loads(leg.fourbar, prep.Q[:, leg.knee_index], out.knee, mass, tibial_slope)
           if mass is not None else None)
+    out_notes = output_notes(prep.time, out, kl, given_mass)
     bd = None
     if contributions:
         if floating is not None and prep.floating_Q is not None:
@@ -501,7 +568,8 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                        session.estimator.objective.describe(velocities=prep.V is not None),
                        kl, bd, ligaments,
                        tuple(emg_model.muscles) if emg_model is not None else (), acts, note,
-                       tibial_slope, emg_forces, emg_mode if emg_model is not None else "")
+                       tibial_slope, emg_forces, emg_mode if emg_model is not None else "",
+                       tuple(out_notes))
 
 
 def _emg_sync_note(est: ForceEstimator, emg_model: EmgModel, Q: FloatArray, E: FloatArray,

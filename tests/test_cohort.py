@@ -243,11 +243,15 @@ def test_the_manifest_mass_unit_warnings_and_signed_peaks_reach_the_summary(tmp_
     assert walk["mass_kg"] == 58.0
     assert walk["peak_knee_contact_normal_BW"] == pytest.approx(
         walk["peak_knee_contact_normal_N"] / (58.0 * 9.80665), rel=1e-9)
-    # walk36's 38 swing samples under a plate's crosstalk, as limb estimate warns
-    assert [w[:60] for w in st["walk"]["warnings"]] == [
-        "warning: 38 samples have an implausible foot load or motion: "[:60]]
-    assert len(kn_st["warnings"]) == 1 and kn_st["warnings"][0].startswith(
+    # walk36's 38 swing samples under a plate's crosstalk, as limb estimate warns, then what
+    # the closed form's outputs say (pushing muscles): the inputs' warnings first
+    ws = st["walk"]["warnings"]
+    assert len(ws) == 2, ws
+    assert ws[0].startswith("warning: 38 samples have an implausible foot load or motion: ")
+    assert ws[1].startswith("warning: muscles push in ")
+    assert len(kn_st["warnings"]) == 2 and kn_st["warnings"][0].startswith(
         "warning: the foot force never exceeds")
+    assert kn_st["warnings"][1].startswith("warning: muscles push in ")
     assert "kN" in kn_st["warnings"][0]
     assert any(ln.startswith("  w36/walk_kN: warning: the foot force never exceeds")
                for ln in said)

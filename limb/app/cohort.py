@@ -635,7 +635,8 @@ def _summary(trial: TrialSpec, res: Any) -> dict[str, Any]:
 
 def _warnings(res: Any, subject: SubjectResult) -> list[str]:
     """What ``limb estimate`` would have printed as warnings for the trial (its notes that
-    are warnings, the implausible samples, the subject's mass estimated by the scaling)."""
+    are warnings, the implausible samples, the subject's mass estimated by the scaling, then
+    what the outputs say of themselves: pushing muscles, a knee contact above in vivo)."""
     from limb.conventions import FLAG_IMPLAUSIBLE
 
     out = [n for n in res.notes if n.startswith("warning: ")]
@@ -649,7 +650,7 @@ def _warnings(res: Any, subject: SubjectResult) -> list[str]:
         out.append(f"warning: no mass_kg for subject {subject.subject}: the _BW columns and "
                    f"peaks are in body weights of the model's {res.loads.mass:.4g} kg; give "
                    "the subject's mass_kg in the manifest")
-    return out
+    return out + list(res.output_notes)
 
 
 def _peak_mean(x: np.ndarray) -> tuple[float, float]:

@@ -348,6 +348,8 @@ def _run(args: argparse.Namespace) -> int:
                           "; the kinematics have no pelvis coordinates (pelvis_tx, ...), so "
                           "the pelvis is fixed at the origin: loads in a lab's ground frame "
                           "need the trial's pelvis columns"))
+    for n in res.output_notes:
+        print(f"  {n}")
     if tu.size:
         n_done = int(computed.sum())
         med, slow = float(np.median(tu)), float(np.max(tu))
