@@ -141,6 +141,34 @@ def _reaction(fourbar: object, theta: float, k: NDArray[np.float64], slope: floa
     return -k[0] * nx + T * ux, -k[0] * ny + T * uy, which
 
 
+def _axial(fourbar: object, th: NDArray[np.float64], kn: NDArray[np.float64], slope: float
+           ) -> NDArray[np.float64]:
+    """``-R . n`` of :func:`_reaction` over arrays (N,) and (N, 4) of finite values: the
+    links' tibial points ``C = p + R c``, ``D = p + R d`` from the knee's ``positions``
+    (the four-bar's closure or the spline knee's path) instead of a pose per sample (a
+    million samples: 0.3 against ~20 s)."""
+    fb: Any = fourbar
+    P = fb.positions(th)
+    cs, sn = np.cos(th), np.sin(th)
+    (cx, cy), (dx, dy) = fb.c, fb.d
+    ax, ay = fb.A[0] - (P[:, 0] + cs * cx + sn * cy), fb.A[1] - (P[:, 1] - sn * cx + cs * cy)
+    bx, by = fb.B[0] - (P[:, 0] + cs * dx + sn * dy), fb.B[1] - (P[:, 1] - sn * dx + cs * dy)
+    na, nb = np.hypot(ax, ay), np.hypot(bx, by)
+    pcl = kn[:, 3] != 0.0
+    acl = ~pcl & (kn[:, 2] != 0.0)
+    tp = th - slope
+    c, s = np.cos(tp), np.sin(tp)
+    # R = -N n + (T u for the tensed cruciate, else the shear along t); axial = -R . n
+    T = np.where(pcl, kn[:, 3], kn[:, 2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ux = np.where(pcl, bx / nb, ax / na)
+        uy = np.where(pcl, by / nb, ay / na)
+    lig = pcl | acl
+    Rx = -kn[:, 0] * s + np.where(lig, T * ux, kn[:, 1] * c)
+    Ry = -kn[:, 0] * c + np.where(lig, T * uy, -kn[:, 1] * s)
+    return -(Rx * s + Ry * c)  # type: ignore[no-any-return]
+
+
 def knee_loads(fourbar: object, theta: NDArray[np.float64], knee: NDArray[np.float64],
                mass: float, tibial_slope: float = 0.0) -> KneeLoads:
     """The implant-comparison loads of a trial's knee outputs (:class:`KneeLoads`).
@@ -172,13 +200,10 @@ def knee_loads(fourbar: object, theta: NDArray[np.float64], knee: NDArray[np.flo
     kn = np.asarray(knee, dtype=float)
     if kn.shape != (th.size, 4):
         raise InputError(f"knee outputs {kn.shape} and {th.size} flexion angles do not agree")
-    axial = np.full(th.size, np.nan)
-    for i in range(th.size):
-        if not (np.all(np.isfinite(kn[i])) and math.isfinite(th[i])):
-            continue
-        Rx, Ry, _ = _reaction(fourbar, float(th[i]), kn[i], tibial_slope)
-        tp = float(th[i]) - tibial_slope
-        axial[i] = -(Rx * math.sin(tp) + Ry * math.cos(tp))
+    ok = np.isfinite(kn).all(axis=1) & np.isfinite(th)
+    axial = _axial(fourbar, np.where(ok, th, 0.0), np.where(ok[:, None], kn, 0.0),
+                   tibial_slope)
+    axial[~ok] = np.nan
     shear = kn[:, 1].copy()
     angle = np.degrees(np.arctan2(np.abs(shear), axial))
     return KneeLoads(kn[:, 0] / (mass * GRAVITY), axial, shear, angle, float(mass))

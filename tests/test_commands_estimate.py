@@ -330,3 +330,30 @@ def test_kinematics_without_numbers_are_named(tmp_path, capsys):
             assert rc == 0
             assert (f"  note: 3 kinematics rows hold NaN or inf (coordinate knee_flexion; the "
                     f"first at t = {kin.time[100]:.6g} s): flagged nonfinite") in out
+
+
+def test_a_large_trial_says_what_it_is_doing_before_each_long_step(tmp_path, capsys,
+                                                                    monkeypatch):
+    """ux17 8: a 1e6-row trial ran 1:42 without a word before its summary. Large inputs,
+    trials and results are announced (the thresholds lowered here to the bundled squat)."""
+    import limb.app.commands.estimate as estimate
+
+    monkeypatch.setattr(estimate, "PROGRESS_BYTES", 1)
+    monkeypatch.setattr(estimate, "PROGRESS_ROWS", 1)
+    monkeypatch.setattr(estimate, "PROGRESS_VALUES", 1)
+    out = tmp_path / "f.sto"
+    rc, text, _ = _run(capsys, "--kinematics", IK, "--external-loads", LOADS, "-o", out)
+    assert rc == 0
+    n = read_storage(IK).n_rows
+    said = [ln for ln in text.splitlines() if ln.endswith(" ...")]
+    assert said == [
+        f"limb estimate: reading {IK} ({IK.stat().st_size / 1e6:.0f} MB) ...",
+        f"limb estimate: reading {LOADS} ({LOADS.stat().st_size / 1e6:.0f} MB) ...",
+        f"limb estimate: estimating {n} samples ...",
+        f"limb estimate: writing {out} ({n} rows, {len(read_storage(out).labels) + 1} columns) ...",
+    ]
+    monkeypatch.setattr(estimate, "PROGRESS_BYTES", 10**9)
+    monkeypatch.setattr(estimate, "PROGRESS_ROWS", 10**9)
+    monkeypatch.setattr(estimate, "PROGRESS_VALUES", 10**9)
+    rc, text, _ = _run(capsys, "--kinematics", IK, "--external-loads", LOADS, "-o", out)
+    assert rc == 0 and not [ln for ln in text.splitlines() if ln.endswith(" ...")]

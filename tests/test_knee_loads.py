@@ -109,3 +109,40 @@ def test_cli_writes_the_knee_load_columns(tmp_path, capsys) -> None:  # type: ig
                "-o", str(out)])
     assert rc == 2 and "--mass -3" in capsys.readouterr().err
     assert math.isfinite(float(st.column("knee_resultant_angle_deg").mean()))
+
+
+@pytest.mark.parametrize("spline", [False, True])
+def test_the_vectorised_axial_load_equals_the_per_sample_reaction(spline) -> None:  # type: ignore[no-untyped-def]
+    """knee_loads' arrays (the links' points from the knee's positions) give each sample's
+    -R . n of the scalar _reaction (a pose per sample), with the PCL, the ACL or no
+    cruciate tensed, with and without a plateau slope; non-finite rows stay NaN."""
+    from online.knee import _reaction
+
+    fb = LimbModel().fourbar
+    if spline:  # subject01's own knee functions (limb build-model --knee osim)
+        from limb.fourbar import SplineKnee
+        from limb.osim import load_osim
+
+        kj = load_osim(FIXTURES / "subject01" / "subject01_simbody.osim").joint_of_body("tibia_r")
+        ax = {a.name: a for a in kj.axes}
+        fb = SplineKnee.from_functions(fb, ax["translation1"].function,
+                                       ax["translation2"].function)
+    rng = np.random.default_rng(3)
+    N = 300
+    th = rng.uniform(np.radians(-5.0), np.radians(115.0), N)
+    kn = np.column_stack([rng.uniform(-500, 3000, N), rng.uniform(-600, 600, N),
+                          np.zeros(N), np.zeros(N)])
+    kn[0::3, 2] = rng.uniform(0, 900, N)[0::3]  # ACL
+    kn[1::3, 3] = rng.uniform(0, 900, N)[1::3]  # PCL
+    kn[5, 0] = np.nan
+    th[7] = np.nan
+    for slope in (0.0, np.radians(5.7)):
+        kl = knee_loads(fb, th, kn, 70.0, slope)
+        for i in range(N):
+            if i in (5, 7):
+                assert np.isnan(kl.axial[i])
+                continue
+            Rx, Ry, _ = _reaction(fb, float(th[i]), kn[i], slope)
+            tp = th[i] - slope
+            ref = -(Rx * np.sin(tp) + Ry * np.cos(tp))
+            assert kl.axial[i] == pytest.approx(ref, rel=1e-12, abs=1e-9)

@@ -315,3 +315,46 @@ def test_times_are_written_exactly(tmp_path) -> None:  # type: ignore[no-untyped
             p = tmp_path / name
             w(p, ["x"], t, np.zeros((t.size, 1)))
             assert np.array_equal(r(p).time, t)
+
+
+# ---------------------------------------------------------------- the fast row reader
+
+
+@pytest.mark.parametrize("body", [
+    "0\t1.5\t-2e-3\n0.001\tnan\tinf\n0.002\t-0\t1e300\n",  # tabs, nan, inf, -0
+    "0 1.5 -2e-3\n0.001   nan  inf\n0.002 -0 1e300\n",  # whitespace
+    " 0 \t 1.5\t-2e-3 \n0.001\t+7\t.5\n",  # padded fields
+    "0\t\t2\n0.001\t3\t4\n",  # an empty field: NaN (the loop)
+    "0\t1\t2\t\n0.001\t3\t4\t\n",  # trailing tabs (OpenSim's grf files)
+    "0\t1_0\t2\n0.001\t3\t4\n",  # a number float reads and numpy does not
+    "0\t1\t2\n\n0.001\t3\t4\n",  # a blank line among the rows
+    "0 1 2\n0.001\t3\t4\n",  # tabs after a row without
+])
+def test_the_fast_reader_gives_the_row_loops_table(tmp_path, monkeypatch, body) -> None:  # type: ignore[no-untyped-def]
+    """numpy's reader (a million rows: 1.0 against 6.7 s) serves what it reads exactly as
+    the row loop; what it cannot read goes to the loop, whose results stand."""
+    import limb.io.storage as storage
+
+    p = _write(tmp_path, "x\nendheader\ntime\ta\tb\n" + body)
+    fast = read_storage(p)
+    monkeypatch.setattr(storage, "_fast_rows", lambda *a: None)
+    slow = read_storage(p)
+    assert np.array_equal(fast.data, slow.data, equal_nan=True)
+    assert np.array_equal(np.signbit(fast.data), np.signbit(slow.data))
+    assert fast.labels == slow.labels
+
+
+def test_the_fast_reader_serves_a_plain_file_and_the_errors_stay_the_loops(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import limb.io.storage as storage
+
+    lines = ["x", "endheader", "time\ta\tb", "0\t1\t2", "0.1\t3\t4"]
+    assert storage._fast_rows(lines, 3, 3) is not None
+    assert storage._fast_rows(lines, 3, 4) is None  # another row length: the loop says it
+    assert storage._fast_rows(lines + ["0.2\t1\tabc"], 3, 3) is None
+    # a blank line before a bad time: the loop's line number (7), not the row's index
+    p = _write(tmp_path, "x\nendheader\ntime\ta\n0\t1\n\n0.2\t1\n0.1\t1\n")
+    with pytest.raises(DataFileError) as e:
+        read_storage(p)
+    assert str(e.value) == (
+        f"{p}:7: time 0.1 s does not increase (previous row 0.2 s); times must increase strictly"
+    )

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from pathlib import Path
 from typing import Any, Final
 
@@ -210,6 +211,28 @@ CUTOFF_HZ_DEFAULT: Final[float] = 6.0
 """``--cutoff-hz`` with ``--dynamic`` when not given [Hz] (OpenSim's ID setup)."""
 
 
+PROGRESS_BYTES: Final[int] = 20_000_000
+"""An input file this large [bytes] is announced before it is read (ux17 8: a 1e6-row trial
+ran 1:42 with no output before its summary)."""
+PROGRESS_ROWS: Final[int] = 100_000
+"""A trial of this many samples is announced before its estimate."""
+PROGRESS_VALUES: Final[int] = 10_000_000
+"""A results table of this many values is announced before it is written (1e6 rows of 70
+columns: 780 MB of text, about 30 s)."""
+
+
+def _reading(path: str | None) -> None:
+    """Say that a large input file is being read (a line, flushed: seen in a log too)."""
+    if path is None:
+        return
+    try:
+        size = os.path.getsize(path)
+    except OSError:
+        return  # (the reader names a missing file)
+    if size >= PROGRESS_BYTES:
+        print(f"limb estimate: reading {path} ({size / 1e6:.0f} MB) ...", flush=True)
+
+
 def _run(args: argparse.Namespace) -> int:
     from limb.io.loads import select_foot_loads
     from limb.io.storage import read_table, write_table
@@ -279,10 +302,14 @@ def _run(args: argparse.Namespace) -> int:
     if ext not in (".sto", ".mot", ".csv"):
         raise DataFileError(f"{out_path}: unsupported output extension '{ext}'; supported "
                             "extensions are: .sto, .mot, .csv")
+    _reading(args.kinematics)
     kin = read_table(args.kinematics)
     if kin.n_rows == 0:
         raise DataFileError(f"{args.kinematics}: no data rows")
+    _reading(args.external_loads)
     loads, load_notes = select_foot_loads(args.external_loads, args.loads_xml, args.body)
+    if kin.n_rows >= PROGRESS_ROWS:
+        print(f"limb estimate: estimating {kin.n_rows} samples ...", flush=True)
     load_notes = (*load_notes, *_lock_notes(kin, args.lock or []))
     table, table_text = _table(args)
     res = estimate_trial(kin, loads, model_dir=args.model, lock=dict(args.lock or []),
@@ -307,6 +334,9 @@ def _run(args: argparse.Namespace) -> int:
                 f" (all: {summarise_flags(res.batch.flags)}); drop --strict to write them "
                 "flagged")
     labels, data = res.columns()
+    if data.size >= PROGRESS_VALUES:
+        print(f"limb estimate: writing {out_path} ({data.shape[0]} rows, {data.shape[1] + 1} "
+              "columns) ...", flush=True)
     write_table(out_path, labels, res.time, data, name="limb_estimate",
                 comments=res.header(extra=load_notes))
     nan_rows = np.flatnonzero(np.isnan(data).any(axis=1))
