@@ -98,6 +98,7 @@ __all__ = [
     "IMPLAUSIBLE_LOAD_NOTE",
     "ik_notes",
     "kinematics_gaps",
+    "line_off_foot_note",
     "implausible_load",
     "prepare_trial",
     "reexpress_far_loads",
@@ -291,6 +292,67 @@ def _cop_distance(F: FloatArray, P: FloatArray, H: FloatArray, T: FloatArray,
         return math.nan
     d = _horizontal_segment_distance(P[ok], H[ok], T[ok], up)
     return float(np.sum(d * f[ok]) / np.sum(f[ok]))
+
+
+LINE_OFF_FOOT = 0.08
+"""[m] the median distance between a foot load's line of action (the wrench's central axis)
+and the foot's heel-toe segment (``calcn_r`` to ``toes_r``), over the samples loaded with 0.2
+body weights or more, above which :func:`line_off_foot_note` warns. A foot's own load passes
+through its sole: the bundled leg-press squats 0.001 m, subject01's walk 0.018 m, walk36
+0.012 m. A point 0.2 or 0.3 m off the centre of pressure with its torque unchanged (ux12 4):
+0.12 and 0.22 m; walk36's points mirrored to the left foot (z - 0.24 m): 0.25 m."""
+LINE_CHECK_ROWS = 2000
+"""At most this many loaded samples (evenly spaced) are judged by :func:`line_off_foot_note`
+in a fixed-base trial (the foot's pose is computed for them only)."""
+
+
+def _line_segment_distance(P: FloatArray, F: FloatArray, M: FloatArray, A: FloatArray,
+                           B: FloatArray) -> FloatArray:
+    """Per row, the distance [m] between the line of action of the wrench ``(F, M)`` given
+    about ``P`` (its central axis: through ``P + F x M / |F|^2``, along ``F``) and the
+    segment ``A``-``B``: ``min_t`` of the distance of ``A + t (B - A)`` from the line,
+    ``t`` in [0, 1] (a quadratic in ``t``)."""
+    f2 = np.einsum("ij,ij->i", F, F)
+    u = F / np.sqrt(f2)[:, None]
+    w0 = A - (P + np.cross(F, M) / f2[:, None])
+    v = B - A
+    vu = np.einsum("ij,ij->i", v, u)
+    den = np.einsum("ij,ij->i", v, v) - vu * vu
+    num = vu * np.einsum("ij,ij->i", w0, u) - np.einsum("ij,ij->i", w0, v)
+    safe = den > 1e-12
+    t = np.clip(np.where(safe, num / np.where(safe, den, 1.0), 0.0), 0.0, 1.0)
+    w = w0 + t[:, None] * v
+    return np.sqrt(np.maximum(np.einsum("ij,ij->i", w, w)
+                              - np.einsum("ij,ij->i", w, u) ** 2, 0.0))
+
+
+def line_off_foot_note(F: FloatArray, P: FloatArray, M: FloatArray, H: FloatArray,
+                       T: FloatArray, bw: float) -> str | None:
+    """A warning when a trial's foot load does not act through the foot: the median distance
+    of its line of action from the heel-toe segment ``H``-``T`` (world positions (N, 3) [m]),
+    over the rows loaded with 0.2 body weights ``bw`` [N] or more (at least 10), exceeds
+    :data:`LINE_OFF_FOOT`. The line, not the point: a load given about another point with
+    its torque about that point is the same load (its line passes through the foot); a point
+    moved without its torque (a plate's centre or origin given as the point with the centre
+    of pressure's free moment, points in another frame, the other foot's loads) is another
+    load, whose knee and hip moments are wrong. ``None``: no sign of it."""
+    f = np.linalg.norm(F, axis=1)
+    ok = (np.isfinite(f) & (f >= 0.2 * bw) & np.isfinite(P).all(axis=1)
+          & np.isfinite(M).all(axis=1) & np.isfinite(H).all(axis=1)
+          & np.isfinite(T).all(axis=1))
+    if ok.sum() < 10:
+        return None
+    d = _line_segment_distance(P[ok], F[ok], M[ok], H[ok], T[ok])
+    med = float(np.median(d))
+    if not med > LINE_OFF_FOOT:
+        return None
+    return (f"warning: the foot load's line of action passes {med:.3f} m from the foot (the "
+            f"median over {int(ok.sum())} samples loaded with 0.2 body weights or more, from "
+            "the heel-toe segment; a foot's own load passes through its sole, within about "
+            "0.02 m): a point of application off the foot without the torque about it (a "
+            "plate's centre or origin given as the point, points in another frame), or "
+            "another foot's loads (a left foot on the right leg's model); the knee and hip "
+            "loads follow that line: check the point and torque columns")
 
 
 WALK_STANCE_S = 0.45
@@ -1200,6 +1262,10 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
                 if sync:
                     notes.append(sync)
                 notes += gait_load_notes(t, *ht, F, body_kg * GRAVITY, _up(fl))
+                if not sync:  # (loads out of sync land off the foot too: said there)
+                    off = line_off_foot_note(F, P, M, *ht, body_kg * GRAVITY)
+                    if off:
+                        notes.append(off)
                 still = unloaded_stance_note(t, *ht, F, body_kg * GRAVITY, _up(fl))
                 if still:
                     notes.append(still)
@@ -1234,6 +1300,17 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     gaps = kinematics_gaps(kinematics, t, Q, leg.coordinates)
     if gaps:
         notes.append(gaps)
+    body_kg = mass if mass is not None else leg.body_mass
+    if loads is not None and body == "calcn_r" and body_kg:
+        f = np.linalg.norm(F, axis=1)
+        rows = np.flatnonzero(np.isfinite(f) & (f >= 0.2 * body_kg * GRAVITY))
+        if rows.size > LINE_CHECK_ROWS:
+            rows = rows[np.linspace(0, rows.size - 1, LINE_CHECK_ROWS).astype(int)]
+        if rows.size >= 10:
+            off = line_off_foot_note(F[rows], P[rows], M[rows], *_heel_toe(leg, Q[rows]),
+                                     body_kg * GRAVITY)
+            if off:
+                notes.append(off)
     V = A = None
     if dynamic:
         glitch, gnote = glitch_rows(t, Q, cutoff_hz)
