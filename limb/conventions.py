@@ -186,6 +186,10 @@ MAX_FOOT_FORCE: Final[float] = 15000.0
 MAX_FOOT_TORQUE: Final[float] = 1000.0
 """Largest plausible foot torque about the point of application [N m] (ankle moments stay
 below ~300 N m, a plate's free moment below ~50 N m)."""
+MAX_JOINT_MOMENT: Final[float] = 1000.0
+"""Largest plausible inverse-dynamics moment of a leg's joint [N m] (a sprint's hip and
+ankle moments stay below ~500 N m): a moments file beyond it is in N mm, or not a leg's
+(:func:`limb.ankle.trial.load_trial` refuses it)."""
 MAX_POINT_DISTANCE: Final[float] = 0.5
 """Largest plausible distance [m] from the foot body's origin (the calcaneus, at the heel) to
 the point of application of a foot load (a foot is ~0.25 m long)."""

@@ -109,8 +109,8 @@ def _as_float(x: ArrayLike, what: str) -> FloatArray:
 
 
 _NO_EMG_MODEL = ("{0} was given to an estimator without an EMG model: it would change "
-                 "nothing; build the estimator with emg_model=EmgModel.load(...) (or leave "
-                 "{0} out)")
+                 "nothing; build the estimator with emg_model="
+                 "limb.emgmodel.load_emg_model('emg_model.json') (or leave {0} out)")
 _ONE_OF_VA = ("{0} was given without {1}: the full dynamic model needs both the velocities "
               "and the accelerations (pass both, or neither for the quasi-static model)")
 

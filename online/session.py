@@ -277,8 +277,9 @@ class Sample:
             if value is not None and not self.__dict__.get("_emg_used", True):
                 raise InputError("Sample.emg was given to the own sample of a session "
                                  "without an EMG model, Hill model or envelope: it would "
-                                 "change nothing; give the Session emg_model=EmgModel.load"
-                                 "(...) (or leave emg None)")
+                                 "change nothing; give the Session emg_model="
+                                 "limb.emgmodel.load_emg_model('emg_model.json') (or leave "
+                                 "emg None)")
         object.__setattr__(self, name, value)
 
 
@@ -629,7 +630,8 @@ class Session:
             if self.envelope is None and self.hill is None and self.emg_model is None:
                 raise InputError("Sample.emg was given to a session without an EMG model, "
                                  "Hill model or envelope: it would change nothing; give the "
-                                 "Session emg_model=EmgModel.load(...) (or leave emg None)")
+                                 "Session emg_model=limb.emgmodel.load_emg_model("
+                                 "'emg_model.json') (or leave emg None)")
             env = self.envelope.process(sample.emg)[-1] if self.envelope is not None \
                 else sample.emg
             if self.hill is not None:

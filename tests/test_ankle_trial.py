@@ -47,3 +47,32 @@ def test_lowpass_and_scores():
     st = t < 5
     ph = phase_scores(slow, slow, st)
     assert set(ph) == {"all", "stance", "swing"} and ph["swing"].n == 500
+
+
+def test_emg_in_volts_and_moments_in_n_mm_are_refused(tmp_path):
+    """ux18 3, 4: EMG in volts was predicted as "ok 6097 of 6097"; ankle moments in N mm were
+    fitted (RMSE 36515 "N m") and a parameter file written."""
+    p = bundled_walk36()
+    s = read_storage(p["emg"])
+    volts = tmp_path / "emg_V.sto"
+    write_storage(volts, s.labels, s.time, s.data * 1e-3, name="emg")
+    with pytest.raises(DataFileError) as e:
+        load_trial(volts, p["kinematics"], COORDS)
+    top = float(np.nanmax(np.abs(s.data[:, [s.labels.index(m) for m in
+                                            ("tib_ant_r", "soleus_r", "med_gas_r",
+                                             "lat_gas_r")]]))) * 1e-3
+    assert str(e.value) == (
+        f"{volts}: the EMG envelopes peak at {top:.3g} (every channel below 0.01): no signal, "
+        "or not normalised (volts?); normalise each channel by its maximum (e.g. an MVC) to "
+        "[0, 1]")
+    m = read_storage(p["moments"])
+    nmm = tmp_path / "id_Nmm.sto"
+    write_storage(nmm, m.labels, m.time, m.data * 1e3, name="id")
+    peak = float(np.nanmax(np.abs(m.column("ankle_angle_r_moment")))) * 1e3
+    with pytest.raises(DataFileError) as e:
+        load_trial(p["emg"], p["kinematics"], COORDS, moments=nmm)
+    assert str(e.value) == (
+        f"{nmm}: ankle_angle_r_moment reaches {peak:.6g} N m, above the 1000 N m a leg's "
+        "joint can make: moments in N mm? divide them by 1000")
+    # the bundled files themselves pass
+    assert load_trial(p["emg"], p["kinematics"], COORDS, moments=p["moments"]).moment.size

@@ -102,3 +102,26 @@ def test_identify_with_another_geometry_table(tmp_path, capsys):
                  str(torque)]) == 0
     assert read_storage(torque).labels[0] == "ankle_angle_r_moment"
     assert "subtalar_angle_r_moment" not in read_storage(torque).labels
+
+
+def test_a_negated_moment_is_fitted_with_a_warning_on_its_sign(tmp_path, capsys):
+    """ux18 4: a negated inverse-dynamics moment fitted at r -0.85 without a word."""
+    from limb.ankle.trial import bundled_walk36
+    from limb.io.storage import read_storage, write_storage
+
+    p = bundled_walk36()
+    m = read_storage(p["moments"])
+    neg = tmp_path / "id_neg.sto"
+    write_storage(neg, m.labels, m.time, -m.data, name="id")
+    rc = main(["ankle", "identify", "--emg", str(p["emg"]), "--kinematics",
+               str(p["kinematics"]), "--moments", str(neg), "--grf", str(p["grf"]),
+               "--window", "20:21.5", "--method", "cmaes", "--max-evaluations", "200",
+               "--seed", "2", "-o", str(tmp_path / "neg.json")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    said = [ln for ln in out.splitlines() if ln.startswith("warning: the fitted moment ")]
+    assert len(said) == 1 and "negate the moments column" in said[0], out
+    assert ("is constant" in said[0]) or ("anti-correlates" in said[0])
+    rc = main(["ankle", "identify", "--walk36", "--window", "20:21.5", "--method", "cmaes",
+               "--max-evaluations", "200", "--seed", "2", "-o", str(tmp_path / "ok.json")])
+    assert rc == 0 and "warning: the fitted moment" not in capsys.readouterr().out

@@ -41,6 +41,16 @@ def test_velocities_without_accelerations_are_refused(limb_model) -> None:  # ty
 
 def test_emg_without_an_emg_model_is_refused(limb_model) -> None:  # type: ignore[no-untyped-def]
     est = ForceEstimator(limb_model)
+    # the fix names a loader that exists (ux18 9: it named EmgModel.load, which does not)
+    import limb.emgmodel
+
+    with pytest.raises(InputError) as e:
+        est.step(Q0, F0, P0, emg=np.ones(9))
+    assert "limb.emgmodel.load_emg_model('emg_model.json')" in str(e.value)
+    assert callable(limb.emgmodel.load_emg_model)
+    with pytest.raises(InputError) as e:
+        Session(limb_model, None).tick(Sample(Q0.copy(), F0.copy(), P0.copy(), emg=np.ones(9)))
+    assert "limb.emgmodel.load_emg_model('emg_model.json')" in str(e.value)
     with pytest.raises(InputError, match=r"^emg was given to an estimator without an EMG "
                        r"model: it would change nothing"):
         est.step(Q0, F0, P0, emg=np.ones(9))

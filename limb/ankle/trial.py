@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from limb.conventions import EMG_MIN_PEAK, MAX_JOINT_MOMENT
 from limb.errors import DataFileError, InputError
 from limb.io.coordinates import check_angle_units
 from limb.io.storage import Storage, read_storage
@@ -109,11 +110,24 @@ def load_trial(
         v = _column(sk, name, kinematics)
         cols.append(sign * (np.radians(v) if sk.in_degrees else v))
         labels.append(name)
+    from limb.emgmodel import silent_channels
+
+    silent, top = silent_channels(e, muscles)
+    if silent and len(silent) == len(muscles):  # (ux18 3: predicted as "ok", volts)
+        raise DataFileError(f"{emg}: the EMG envelopes peak at {top:.3g} (every channel below "
+                            f"{EMG_MIN_PEAK:g}): no signal, or not normalised (volts?); "
+                            "normalise each channel by its maximum (e.g. an MVC) to [0, 1]")
     mom = None
     if moments is not None:
         sm = read_storage(moments)
         _same_time(se, emg, sm, moments)
         mom = _column(sm, moment_column, moments)
+        fin = np.abs(mom[np.isfinite(mom)])
+        if fin.size and fin.max() > MAX_JOINT_MOMENT:  # (ux18 4: N mm fitted, RMSE 36515)
+            raise DataFileError(
+                f"{moments}: {moment_column} reaches {fin.max():.6g} N m, above the "
+                f"{MAX_JOINT_MOMENT:g} N m a leg's joint can make: moments in N mm? divide "
+                "them by 1000")
     stance = None
     if grf is not None:
         sg = read_storage(grf)
@@ -159,7 +173,8 @@ class Scores:
 
 
 def scores(measured: ArrayLike, predicted: ArrayLike, mask: ArrayLike | None = None) -> Scores:
-    """:class:`Scores` of ``predicted`` against ``measured`` (on ``mask`` if given)."""
+    """:class:`Scores` of ``predicted`` against ``measured`` (on ``mask`` if given); ``r`` is
+    NaN where either is constant (undefined: e.g. a fit that found no moment at all)."""
     from limb.stats import pearson_r, r2_score, rmse
 
     y = np.asarray(measured, dtype=float)
@@ -169,7 +184,11 @@ def scores(measured: ArrayLike, predicted: ArrayLike, mask: ArrayLike | None = N
         y, p = y[mk], p[mk]
     if y.size < 3:
         return Scores(math.nan, math.nan, math.nan, int(y.size))
-    return Scores(rmse(y, p), r2_score(y, p), pearson_r(y, p), int(y.size))
+    try:
+        r = pearson_r(y, p)
+    except InputError:  # (a constant series: ux18 4's negated moments fitted by nothing)
+        r = math.nan
+    return Scores(rmse(y, p), r2_score(y, p), r, int(y.size))
 
 
 def phase_scores(measured: ArrayLike, predicted: ArrayLike,

@@ -212,7 +212,9 @@ def _identify(args: argparse.Namespace) -> int:
         "score_filter": f"Butterworth order 4, {SCORE_CUTOFF_HZ:g} Hz, zero phase",
         "rate_hz": trial.rate_hz, "emg_max": float(args.emg_max),
         "inputs": {k: str(v) if v is not None else None for k, v in f.items()},
-        "window_scores": {k: vars(v) for k, v in sc_win.items()},
+        "window_scores": {k: {n: None if isinstance(x, float) and math.isnan(x) else x
+                              for n, x in vars(v).items()}  # (JSON: an undefined r)
+                          for k, v in sc_win.items()},
         "names": list(res.names),
     }
     save_params(args.output, res.params, geo, info,
@@ -221,6 +223,14 @@ def _identify(args: argparse.Namespace) -> int:
     print(f"{res.method}: fit RMSE {res.rmse:.3f} N m on {t0:g}-{t1:g} s "
           f"({res.evaluations} evaluations, {res.seconds:.1f} s); wrote {args.output}")
     print("window " + _scores_text(sc_win))
+    fit = sc_win.get("all")
+    if fit is not None and fit.n >= 3 and not fit.r >= 0.0:  # (ux18 4: negated, r -0.85)
+        how = ("is constant (no moment fits it)" if math.isnan(fit.r) else
+               f"anti-correlates with it (r {fit.r:.3f})")
+        print(f"warning: the fitted moment {how} in the window: a Hill model of these muscles "
+              "cannot follow the ID moment; its sign convention may be the opposite of "
+              "OpenSim's (+ dorsiflexion, so walking's push-off is negative): negate the "
+              "moments column")
     print(json.dumps({m.name: {"F0_N": round(m.max_isometric_force, 3),
                                "l0_m": round(m.optimal_fiber_length, 4),
                                "ls_m": round(m.tendon_slack_length, 4),
