@@ -350,6 +350,13 @@ EMG_RAW_CHANGE = 0.2
 low-passed envelopes change 0.8-2.6 % per 10 ms, rectified unfiltered EMG at 1 kHz 41-170 %."""
 
 
+EMG_NEGATIVE_SHARE = 0.25
+"""An EMG channel negative (below ``-EMG_NEGATIVE_TOLERANCE``) in over this share of its
+samples is raw or sign-flipped, not an envelope: warned about and flagged in an estimate
+(:func:`envelopes_on`), refused in a calibration window
+(:func:`offline_tables.emg_calibration.check_calibration_emg`)."""
+
+
 def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[str],
                  time: ArrayLike, source: str = "the EMG"
                  ) -> tuple[FloatArray, list[str], list[str]]:
@@ -414,7 +421,7 @@ def envelopes_on(emg_time: ArrayLike, emg_data: ArrayLike, channels: Sequence[st
             continue
         if np.mean(f > 1.0) > EMG_SATURATED_SHARE:
             sat.append(f"{c} ({100 * np.mean(f > 1.0):.0f} %, peak {f.max():.3g})")
-        if np.mean(f < -EMG_NEGATIVE_TOLERANCE) > 0.25:
+        if np.mean(f < -EMG_NEGATIVE_TOLERANCE) > EMG_NEGATIVE_SHARE:
             neg.append(c)
         if longest[j] >= n_fz:
             frozen.append(f"{c} ({longest[j]} samples)")

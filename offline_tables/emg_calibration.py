@@ -404,13 +404,14 @@ its 39 parameters to 0.6-5.9 N m and predicted the rest of walk36 at 28-33 N m).
 
 def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 0) -> None:
     """Refuse a calibration window whose envelopes ``E`` (T, channels) carry no signal (every
-    channel below :data:`limb.conventions.EMG_MIN_PEAK`: volts, or not normalised), are
-    mostly negative (a sign flipped), saturate (a channel above 1 in more than twice
+    channel below :data:`limb.conventions.EMG_MIN_PEAK`: volts, or not normalised), have a
+    channel negative in over :data:`limb.emgmodel.EMG_NEGATIVE_SHARE` of the samples (raw
+    EMG, a sign flipped), saturate (a channel above 1 in more than twice
     :data:`limb.conventions.EMG_SATURATED_SHARE` of the samples: percent, too small an MVC) or
     hold one value for ``frozen`` samples or more (a flat, stuck or clipped channel): a model
     fitted to them would be useless."""
     from limb.conventions import EMG_MIN_PEAK, EMG_NEGATIVE_TOLERANCE, EMG_SATURATED_SHARE
-    from limb.emgmodel import identical_runs, silent_channels
+    from limb.emgmodel import EMG_NEGATIVE_SHARE, identical_runs, silent_channels
 
     for j, c in enumerate(channels):
         x = E[:, j]
@@ -435,9 +436,11 @@ def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 
                          f"(every channel below {EMG_MIN_PEAK:g}): no signal, or not "
                          "normalised (volts?); normalise each channel by its maximum (e.g. "
                          "an MVC) to [0, 1]")
-    fin = np.isfinite(E)
-    neg = float(np.mean(E[fin] < -EMG_NEGATIVE_TOLERANCE)) if fin.any() else 0.0
-    if neg > 0.5:
-        raise InputError(f"{100 * neg:.0f} % of the EMG envelope values in the calibration "
-                         "window are negative: envelopes are rectified and low-passed "
-                         "(>= 0); check the file's sign")
+    for j, c in enumerate(channels):  # (the estimate's rule: ux18 10 calibrated raw EMG)
+        f = E[np.isfinite(E[:, j]), j]
+        neg = float(np.mean(f < -EMG_NEGATIVE_TOLERANCE)) if f.size else 0.0
+        if neg > EMG_NEGATIVE_SHARE:
+            raise InputError(f"EMG channel {c} is negative in {100 * neg:.0f} % of the "
+                             "calibration window: raw EMG, or a sign flipped? Envelopes are "
+                             "rectified and low-passed (>= 0): rectify and low-pass the EMG "
+                             "(e.g. 6 Hz), or check the file's sign")

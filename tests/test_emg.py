@@ -197,6 +197,7 @@ def test_cli_calibrate_then_estimate(tmp_path, capsys) -> None:  # type: ignore[
     assert re.search(r"ankle_dorsiflexion: RMSE \d+\.\d N m \(uncalibrated \d+\.\d; held out "
                      r"\d+\.\d\)", text), text
     assert "held out: the trial's 21-51 s outside the window, open loop" in text
+    assert "runs past the kinematics" not in text
     info = load_emg_model(out).info or {}
     assert set(info["emg_p95"]) == set(load_emg_model(out).channels)
     assert info["limb_model"]["urdf_sha256"] == LimbModel().urdf_sha256
@@ -341,8 +342,21 @@ def test_envelopes_in_volts_are_flagged_and_refused_by_the_calibration(walk) -> 
     check_calibration_emg(E, model.channels)  # the real envelopes pass
     with pytest.raises(InputError, match="not normalised"):
         check_calibration_emg(E * 1e-3, model.channels)
-    with pytest.raises(InputError, match="are negative"):
+    with pytest.raises(InputError, match=r"^EMG channel tib_ant_r is negative in 97 % of the "
+                       r"calibration window"):
         check_calibration_emg(-E, model.channels)
+    # raw EMG (ux18 10: the envelope times zero-mean noise, calibrated without a word): one
+    # channel negative in over a quarter of the window is refused, as the estimate warns
+    rng = np.random.default_rng(0)
+    raw = E.copy()
+    raw[:, 1] *= rng.standard_normal(E.shape[0])
+    with pytest.raises(InputError) as e:
+        check_calibration_emg(raw, model.channels)
+    assert str(e.value).startswith(f"EMG channel {model.channels[1]} is negative in ")
+    assert "raw EMG, or a sign flipped?" in str(e.value)
+    few = E.copy()
+    few[::10, 1] = -0.05  # a filter's undershoot on 10 % of the samples: calibrated
+    check_calibration_emg(few, model.channels)
 
 
 def test_calibration_drops_gaps_and_counts_saturated_envelopes(walk) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
@@ -522,3 +536,16 @@ def test_an_emg_model_says_when_its_limb_model_or_envelope_scale_is_not_its_cali
     assert note.startswith(f"warning: EMG channel {model.channels[1]} x0.3 against the "
                            "calibration window (95th percentiles)")
     assert calibration_notes(m, me, E * 2.0) == []  # within a factor 3: a faster walk
+
+
+def test_a_window_past_the_trials_end_is_cut_and_said(tmp_path, capsys) -> None:  # type: ignore[no-untyped-def]  # noqa: E501
+    """ux18 15: --window 58:65 on walk36 (ending at 60.96 s) calibrated on 58-60.96 s unsaid."""
+    from limb.cli import main
+
+    args = ["--emg", str(W36 / "emgFilt.sto"), "--kinematics", str(W36 / "ik.sto"),
+            "--external-loads", str(W36 / "XLD.mot")]
+    assert main(["emg", "calibrate", *args, "--window", "59:65", "--evaluations", "50",
+                 "-o", str(tmp_path / "m.json")]) == 0
+    text = capsys.readouterr().out
+    assert ("limb emg calibrate: note: --window 59:65 runs past the kinematics (0-60.96 s): "
+            "calibrated on 59-60.96 s") in text

@@ -115,6 +115,12 @@ def _calibrate(args: argparse.Namespace) -> int:
     sync = emg_timing_note(calibration_timing(data, model.channel_of), str(args.emg))
     if sync:
         print(f"limb emg calibrate: {sync}")
+    if args.window is not None and data.time.size:
+        a, b = args.window  # (ux18 15: 58:65 on a trial ending at 60.96 s, cut unsaid)
+        t0, t1 = float(kin.time[0]), float(kin.time[-1])
+        if a < t0 - 1e-9 or b > t1 + 1e-9:
+            print(f"limb emg calibrate: note: --window {a:g}:{b:g} runs past the kinematics "
+                  f"({t0:g}-{t1:g} s): calibrated on {max(a, t0):g}-{min(b, t1):g} s")
 
     res = calibrate(model, data, max_evaluations=args.evaluations, seed=args.seed,
                     kappa=args.prior_weight,
