@@ -78,7 +78,8 @@ if TYPE_CHECKING:  # pragma: no cover
 FloatArray = NDArray[np.float64]
 
 __all__ = ["TrialResult", "emg_solver", "estimate_trial", "fdm_vs_sgm",
-           "flag_counts", "model_mass_note", "output_notes", "summarise_flags"]
+           "emg_follow_note", "flag_counts", "model_mass_note", "output_notes",
+           "summarise_flags"]
 
 
 def emg_solver(solver: str) -> str:
@@ -401,6 +402,36 @@ def output_notes(time: FloatArray, batch: BatchResult, loads: KneeLoads | None,
     return out
 
 
+def emg_follow_note(batch: BatchResult, muscles: tuple[str, ...], targets: FloatArray,
+                    mode: str, weight: float) -> str | None:
+    """How closely an EMG-informed trial's solution follows its EMG targets (ux18 12: at the
+    default weight hybrid moved the forces by under 7 % whatever the EMG, and nothing said
+    so): the RMS of ``activation - target`` and their correlation per driven muscle line,
+    over the rows both are finite and computed, the medians over the lines, beside the
+    targets' mean. ``None`` without such rows."""
+    idx = [batch.names.index(m) for m in muscles]
+    A = batch.activations[:, idx]
+    T = np.asarray(targets, dtype=float)
+    ok = (np.isfinite(A).all(axis=1) & np.isfinite(T).all(axis=1)
+          & ((batch.flags & _UNCOMPUTED) == 0))
+    if ok.sum() < 3 or not idx:
+        return None
+    A, T = A[ok], T[ok]
+    rms = np.sqrt(np.mean((A - T) ** 2, axis=0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = [float(np.corrcoef(A[:, j], T[:, j])[0, 1]) if np.ptp(A[:, j]) > 0
+             and np.ptp(T[:, j]) > 0 else math.nan for j in range(len(idx))]
+    med_r = float(np.nanmedian(r)) if np.isfinite(r).any() else math.nan
+    gap, mean_t = float(np.median(rms)), float(np.mean(T))
+    text = (f"the EMG-driven muscles' activations follow their targets within RMS {gap:.3f} "
+            f"(median of {len(idx)} muscle lines over {int(ok.sum())} rows; the targets' "
+            f"mean {mean_t:.3f}; correlation {med_r:.2f})")
+    if mode == "hybrid" and gap > 0.5 * mean_t:
+        text += (f": at --emg-weight {weight:g} the solution follows the EMG loosely; a "
+                 "larger weight follows it more closely (or --mode assisted)")
+    return text
+
+
 def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
                    model_dir: str | Path | None = None, lock: Mapping[str, float] | None = None,
                    table: CoefficientTable | None = None, solver: str = "closed-form",
@@ -551,6 +582,10 @@ def estimate_trial(kinematics: Storage, loads: FootLoads | None, *,
     if emg_model is not None and tg is not None:
         # the targets the session used (NaN envelopes held, flagged emg: EmgModel.sanitise)
         acts, _, emg_forces = tg
+        if emg_forces is None:  # (qiu2024's forces are its own, not the solver's targets)
+            follow = emg_follow_note(out, tuple(emg_model.muscles), acts, emg_mode, emg_weight)
+            if follow:
+                emg_notes.append(follow)
         what = (f"soft targets, weight {emg_weight:g}" if emg_mode == "hybrid"
                 else f"bounds within {emg_band:g} of the EMG's")
         how = ("" if emg_forces is None else

@@ -109,3 +109,32 @@ def test_limb_estimate_prints_them_and_writes_them_in_the_header(tmp_path, capsy
     assert lines.index(next(ln for ln in lines if ln.strip() == printed[0])) > flags_at
     st = read_storage(out)
     assert [c for c in st.comments if c.startswith("warning: ")] == printed
+
+
+def test_how_closely_an_emg_informed_solution_follows_its_targets_is_said():
+    """ux18 12: hybrid at the default weight moved the forces by under 7 % whatever the EMG;
+    the note gives the activations' RMS gap to the targets and their correlation."""
+    from online.trial import emg_follow_note
+
+    N = 100
+    T = np.column_stack([np.linspace(0.0, 0.2, N), np.linspace(0.2, 0.0, N)])
+    b = _batch(np.zeros((N, 3)))
+    b.activations[:] = 0.0
+    b.activations[:, 0] = T[:, 0] + 0.08  # soleus_r: offset
+    b.activations[:, 2] = T[:, 1] * 0.5 + 0.15  # vas_lat_r: scaled and offset
+    gaps = np.sqrt(np.mean((b.activations[:, [0, 2]] - T) ** 2, axis=0))
+    note = emg_follow_note(b, ("soleus_r", "vas_lat_r"), T, "assisted", 1.0)
+    assert note == (
+        f"the EMG-driven muscles' activations follow their targets within RMS "
+        f"{np.median(gaps):.3f} (median of 2 muscle lines over 100 rows; the targets' mean "
+        f"{T.mean():.3f}; correlation 1.00)")
+    loose = emg_follow_note(b, ("soleus_r", "vas_lat_r"), T, "hybrid", 1.0)
+    assert loose is not None and loose.endswith(
+        ": at --emg-weight 1 the solution follows the EMG loosely; a larger weight follows it "
+        "more closely (or --mode assisted)")
+    b.activations[:, 2] = T[:, 1]
+    b.activations[:, 0] = T[:, 0]
+    assert "loosely" not in (emg_follow_note(b, ("soleus_r", "vas_lat_r"), T, "hybrid", 1.0)
+                             or "")
+    b.flags[:] = FLAGS["nonfinite"]  # nothing computed: nothing to say
+    assert emg_follow_note(b, ("soleus_r", "vas_lat_r"), T, "hybrid", 1.0) is None
