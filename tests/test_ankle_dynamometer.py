@@ -51,3 +51,20 @@ def test_missing_channel_is_named():
         read_channels(FIX / "Pas_25.mat", ("Force",))
     with pytest.raises(DataFileError, match="not a MATLAB v7.3"):
         read_channels(FIX / "PROVENANCE.md")
+
+
+def test_torques_in_n_mm_are_refused_by_the_passive_fits():
+    """ux18 7: the holds' torques x1000 (N mm) were fitted: ls on its search bound, an offset
+    of -12830 "N m"."""
+    from limb.errors import InputError
+
+    q, m = _passive()
+    peak = float(np.max(np.abs(m))) * 1e3
+    msg = (f"passive fit moments reach {peak:.6g} N m, above the 1000 N m a leg's joint can "
+           "make: a torque in N mm? divide it by 1000")
+    with pytest.raises(InputError) as e:
+        fit_passive_hill(q, m * 1e3, TABLE1.muscle("tib_ant_r"), TA)
+    assert str(e.value) == msg
+    with pytest.raises(InputError) as e:
+        fit_passive_exponential(q, m * 1e3)
+    assert str(e.value) == msg

@@ -102,6 +102,18 @@ def passive_moment(q: NDArray[np.float64], muscle: MuscleParams, path: Polynomia
     return np.asarray(r * muscle.max_isometric_force * fp * cos * (w > 0))
 
 
+def _check_moments(y: NDArray[np.float64]) -> None:
+    """Refuse dynamometer moments beyond :data:`limb.conventions.MAX_JOINT_MOMENT` (ux18 7:
+    torques in N mm were fitted, an offset of -12830 "N m")."""
+    from limb.conventions import MAX_JOINT_MOMENT
+
+    fin = np.abs(y[np.isfinite(y)])
+    if fin.size and fin.max() > MAX_JOINT_MOMENT:
+        raise InputError(f"passive fit moments reach {fin.max():.6g} N m, above the "
+                         f"{MAX_JOINT_MOMENT:g} N m a leg's joint can make: a torque in N mm? "
+                         "divide it by 1000")
+
+
 def fit_passive_hill(q: ArrayLike, moment: ArrayLike, muscle: MuscleParams,
                      path: PolynomialPath, rel_range: float = 0.15) -> PassiveFit:
     """Fit ``ls`` (and ``c0``, ``c1``) of the passive model of the module docstring."""
@@ -112,6 +124,7 @@ def fit_passive_hill(q: ArrayLike, moment: ArrayLike, muscle: MuscleParams,
     if qa.shape != y.shape or qa.size < 3:
         raise InputError(f"passive fit needs >= 3 (angle, moment) pairs, got {qa.shape}, "
                          f"{y.shape}")
+    _check_moments(y)
     lo, hi = path.lower[0], path.upper[0]
     if qa.min() < lo or qa.max() > hi:
         raise InputError(f"passive fit angles {math.degrees(qa.min()):.3g}.."
@@ -142,6 +155,7 @@ def fit_passive_exponential(q: ArrayLike, moment: ArrayLike) -> tuple[float, flo
 
     qa = np.asarray(q, dtype=float).reshape(-1)
     y = np.asarray(moment, dtype=float).reshape(-1)
+    _check_moments(y)
 
     def f(x: NDArray[np.float64], c0: float, a: float, k: float) -> NDArray[np.float64]:
         return c0 + a * np.exp(k * x)
