@@ -76,3 +76,33 @@ def test_emg_in_volts_and_moments_in_n_mm_are_refused(tmp_path):
         "joint can make: moments in N mm? divide them by 1000")
     # the bundled files themselves pass
     assert load_trial(p["emg"], p["kinematics"], COORDS, moments=p["moments"]).moment.size
+
+
+def test_an_emg_spanning_the_kinematics_on_another_clock_is_resampled(tmp_path):
+    """ux18 8: a 1 kHz EMG was refused ("time bases differ"); one that spans the kinematics
+    is interpolated onto their times (the 100 Hz original's values at 100 Hz), said in a
+    note. One that does not span them is still refused, naming both; a time in ms is named."""
+    p = bundled_walk36()
+    s = read_storage(p["emg"])
+    t_hi = np.arange(0.0, s.time[-1] + 1e-9, 0.001)
+    cols = [np.interp(t_hi, s.time, s.data[:, j]) for j in range(s.data.shape[1])]
+    hi = tmp_path / "emg_1k.sto"
+    write_storage(hi, s.labels, t_hi, np.column_stack(cols), name="emg")
+    base = load_trial(p["emg"], p["kinematics"], COORDS, moments=p["moments"], grf=p["grf"])
+    t = load_trial(hi, p["kinematics"], COORDS, moments=p["moments"], grf=p["grf"])
+    assert base.notes == ()
+    assert np.array_equal(t.time, base.time) and t.rate_hz == pytest.approx(100.0)
+    np.testing.assert_allclose(t.emg, base.emg, atol=1e-9)
+    assert t.notes == (f"the EMG ({hi}, 1000 Hz, 0..{t_hi[-1]:.6g} s) linearly resampled onto "
+                       "the kinematics' times (100 Hz, 0..60.96 s)",)
+    part = tmp_path / "emg_part.sto"
+    keep = (s.time >= 20.0) & (s.time <= 30.0)
+    write_storage(part, s.labels, s.time[keep], s.data[keep], name="emg")
+    with pytest.raises(DataFileError, match=r"^time bases differ: .*emg_part\.sto has 1001 "
+                       r"rows 20\.\.30 s, .*resample them to one time column"):
+        load_trial(part, p["kinematics"], COORDS)
+    ms = tmp_path / "emg_ms.sto"
+    write_storage(ms, s.labels, s.time * 1000.0, s.data, name="emg")
+    with pytest.raises(DataFileError, match=r"emg_ms\.sto's time looks like milliseconds: "
+                       r"give it in seconds"):
+        load_trial(ms, p["kinematics"], COORDS)

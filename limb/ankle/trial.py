@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from limb.conventions import EMG_MIN_PEAK, MAX_JOINT_MOMENT
+from limb.conventions import EMG_MIN_PEAK, MAX_JOINT_MOMENT, MIN_EMG_RATE_HZ
 from limb.errors import DataFileError, InputError
 from limb.io.coordinates import check_angle_units
 from limb.io.storage import Storage, read_storage
@@ -47,6 +47,7 @@ class Trial:
             q_labels: the files' column names for them.
         moment: ``(T,)`` measured ankle moment [N m] or ``None``.
         stance: ``(T,)`` bool or ``None``.
+        notes: what was done to the inputs (an EMG resampled onto the kinematics' times).
     """
 
     time: NDArray[np.float64]
@@ -58,6 +59,7 @@ class Trial:
     q_labels: tuple[str, ...]
     moment: NDArray[np.float64] | None
     stance: NDArray[np.bool_] | None
+    notes: tuple[str, ...] = ()
 
     def window(self, start: float, stop: float) -> NDArray[np.bool_]:
         """Mask of ``start <= t <= stop`` [s]."""
@@ -73,11 +75,38 @@ def _column(st: Storage, label: str, path: object) -> NDArray[np.float64]:
 
 def _same_time(a: Storage, pa: object, b: Storage, pb: object) -> None:
     if a.time.shape != b.time.shape or not np.allclose(a.time, b.time, rtol=0, atol=1e-6):
+        sa = float(a.time[-1] - a.time[0]) if a.time.size else 0.0
+        sb = float(b.time[-1] - b.time[0]) if b.time.size else 0.0
+        ms = next((p for p, x, y in ((pa, sa, sb), (pb, sb, sa)) if y > 0 and 500 < x / y < 2000),
+                  None)
         raise DataFileError(
             f"time bases differ: {pa} has {a.time.size} rows {a.time[0]:.6g}..{a.time[-1]:.6g} s, "
-            f"{pb} has {b.time.size} rows {b.time[0]:.6g}..{b.time[-1]:.6g} s; resample them "
-            f"to one time column"
+            f"{pb} has {b.time.size} rows {b.time[0]:.6g}..{b.time[-1]:.6g} s"
+            + (f" ({ms}'s time looks like milliseconds: give it in seconds)" if ms else "")
+            + "; resample them to one time column (an EMG spanning the kinematics is "
+            "resampled onto their times)"
         )
+
+
+def _emg_onto(se: Storage, emg: object, e: NDArray[np.float64], sk: Storage
+              ) -> tuple[NDArray[np.float64], str] | None:
+    """The EMG ``e`` (rows of ``se``) linearly interpolated onto the kinematics' times when
+    it spans them on another time base (ux18 8: a 1 kHz EMG was refused), and the note
+    saying so; ``None`` when the time bases agree or the EMG does not span the kinematics
+    (then :func:`_same_time` refuses, naming both)."""
+    te, tk = np.asarray(se.time, dtype=float), np.asarray(sk.time, dtype=float)
+    if te.shape == tk.shape and np.allclose(te, tk, rtol=0, atol=1e-6):
+        return None
+    if te.size < 2 or tk.size < 2 or te[0] > tk[0] + 1e-6 or te[-1] < tk[-1] - 1e-6:
+        return None
+    fe = 1.0 / float(np.median(np.diff(te)))
+    fk = 1.0 / float(np.median(np.diff(tk)))
+    if not fe >= MIN_EMG_RATE_HZ:  # (a time in ms: refused, named)
+        return None
+    out = np.column_stack([np.interp(tk, te, e[:, j]) for j in range(e.shape[1])])
+    return out, (f"the EMG ({emg}, {fe:.4g} Hz, {te[0]:.6g}..{te[-1]:.6g} s) linearly "
+                 f"resampled onto the kinematics' times ({fk:.4g} Hz, {tk[0]:.6g}.."
+                 f"{tk[-1]:.6g} s)")
 
 
 _OS_NAMES = {"ankle_dorsiflexion": ("ankle_angle_r", 1.0),
@@ -99,8 +128,15 @@ def load_trial(
     sk = read_storage(kinematics)
     if unit_check:
         check_angle_units(sk)
-    _same_time(se, emg, sk, kinematics)
     e = np.stack([_column(se, m, emg) for m in muscles], axis=1)
+    notes: tuple[str, ...] = ()
+    ref, ref_path = se, emg  # (the time base the other files must share)
+    moved = _emg_onto(se, emg, e, sk)
+    if moved is not None:
+        e, note = moved
+        notes = (note,)
+        ref, ref_path = sk, kinematics
+    _same_time(ref, ref_path, sk, kinematics)
     cols, labels = [], []
     for c in coordinates:
         if c not in _OS_NAMES:
@@ -120,7 +156,7 @@ def load_trial(
     mom = None
     if moments is not None:
         sm = read_storage(moments)
-        _same_time(se, emg, sm, moments)
+        _same_time(ref, ref_path, sm, moments)
         mom = _column(sm, moment_column, moments)
         fin = np.abs(mom[np.isfinite(mom)])
         if fin.size and fin.max() > MAX_JOINT_MOMENT:  # (ux18 4: N mm fitted, RMSE 36515)
@@ -131,16 +167,16 @@ def load_trial(
     stance = None
     if grf is not None:
         sg = read_storage(grf)
-        _same_time(se, emg, sg, grf)
+        _same_time(ref, ref_path, sg, grf)
         stance = _column(sg, grf_column, grf) > STANCE_THRESHOLD_N
-    t = np.asarray(se.time, dtype=float)
+    t = np.asarray(ref.time, dtype=float)
     dt = np.diff(t)
     if dt.size == 0 or not np.allclose(dt, dt.mean(), rtol=1e-3, atol=1e-7):
         lo, hi = (float(dt.min()), float(dt.max())) if dt.size else (0.0, 0.0)
-        raise DataFileError(f"{emg}: the time column is not uniformly sampled "
+        raise DataFileError(f"{ref_path}: the time column is not uniformly sampled "
                             f"(dt {lo:.6g}..{hi:.6g} s)")
     return Trial(t, 1.0 / float(dt.mean()), e, tuple(muscles), np.stack(cols, axis=1),
-                 tuple(coordinates), tuple(labels), mom, stance)
+                 tuple(coordinates), tuple(labels), mom, stance, notes)
 
 
 def bundled_walk36() -> dict[str, Path]:

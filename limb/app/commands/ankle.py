@@ -165,6 +165,8 @@ def _identify(args: argparse.Namespace) -> int:
         geo = geometry_from_csv(args.geometry, base.muscle_names)
     trial = load_trial(f["emg"], f["kinematics"], geo.coordinates, base.muscle_names,
                        f["moments"], f["grf"], unit_check=args.unit_check)
+    for n in trial.notes:
+        print(f"note: {n}")
     assert trial.moment is not None
     pred = AnklePredictor(base, geo, trial.rate_hz, args.emg_max)
     if args.strict:
@@ -260,6 +262,8 @@ def _predict(args: argparse.Namespace) -> int:
     f = _files(args, False)
     trial = load_trial(f["emg"], f["kinematics"], geo.coordinates, params.muscle_names,
                        f["moments"], f["grf"], unit_check=args.unit_check)
+    for n in trial.notes:
+        print(f"note: {n}")
     pred = AnklePredictor(params, geo, trial.rate_hz, args.emg_max)
     out = pred.predict(trial.emg, trial.q, trial.time, emg_labels=trial.muscles,
                        q_labels=trial.q_labels, strict=args.strict)
@@ -280,7 +284,7 @@ def _predict(args: argparse.Namespace) -> int:
                                                            FLAG_NAMES.items()) + " (0: ok)",
                             f"flag counts: {summary}",
                             f"geometry fitted over: {ranges} (angles beyond are clamped, "
-                            "flagged angle_out_of_range)"])
+                            "flagged angle_out_of_range)", *trial.notes])
     print(f"inputs: {summary}")
     print(f"wrote {args.output} ({trial.time.size} rows, columns {', '.join(labels)})")
     if trial.moment is not None:
