@@ -105,3 +105,36 @@ def test_a_knee_angle_of_the_other_sign_is_refused() -> None:
     with pytest.raises(DataFileError, match=r"knee_flexion is hyperextended .* positive in "
                        "flexion"):
         check_angle_units(limb_sign)
+
+
+def test_a_file_of_mixed_units_is_refused() -> None:
+    """ux18 13: every angle in radians but pelvis_tilt in degrees, under inDegrees=yes,
+    defeated the all-angles rule (the knee contact came out at 6 BW). walk36 (degrees) and
+    quiet standing in degrees pass."""
+    from limb.errors import DataFileError
+    from limb.io.coordinates import check_angle_units
+    from limb.io.storage import Storage, read_storage
+
+    w36 = read_storage(Path(__file__).resolve().parents[1] / "limb" / "data"
+                       / "ceinmsrt_subj06" / "walk36" / "ik.sto")
+    assert check_angle_units(w36) is None
+    d = w36.data.copy()
+    for j, c in enumerate(w36.labels):
+        if c.endswith(("_angle_r", "_flexion_r", "_adduction_r", "_rotation_r")):
+            d[:, j] = np.radians(d[:, j])
+    mixed = Storage("x", w36.labels, w36.time, d, True, {}, source="ik.sto")
+    knee = d[:, w36.labels.index("knee_angle_r")]
+    tilt = w36.column("pelvis_tilt")
+    peak = tilt.max() if tilt.max() > -tilt.min() else tilt.min()
+    with pytest.raises(DataFileError) as e:
+        check_angle_units(mixed)
+    msg = str(e.value)
+    assert msg.startswith("ik.sto: inDegrees=yes but the leg's angles lie within +-3.20 (")
+    assert f"pelvis_tilt reaches {peak:.4g} (degrees): a file of mixed units?" in msg
+    assert abs(knee).max() < 3.2
+    # quiet standing in degrees: leg angles within a degree or two, the pelvis beyond
+    t = np.arange(200) / 100.0
+    cols = ("pelvis_tilt", "hip_flexion_r", "knee_angle_r", "ankle_angle_r")
+    quiet = np.column_stack([-8.0 + 0.2 * np.sin(t), 2.0 + 0.4 * np.sin(t),
+                             -1.0 - 0.4 * np.sin(t), 1.5 + 0.3 * np.sin(t)])
+    assert check_angle_units(Storage("x", cols, t, quiet, True, {})) is None

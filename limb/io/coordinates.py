@@ -37,6 +37,11 @@ RADIANS_MAX: float = 1.02 * math.pi
 RADIANS_MIN_SPAN: float = 0.35
 """...if one of them moves by at least this much (20 deg read as radians, 0.35 deg as degrees:
 a trial that moves that little is quiet standing, where the rule does not decide)."""
+LEG_RADIANS_MIN_SPAN: float = 1.0
+"""A degree file whose leg angles (hip, knee, ankle) all stay within +-:data:`RADIANS_MAX` while
+one of them moves by at least this much (57 deg read as radians; 1 deg as degrees) and a pelvis
+angle lies beyond: radians in the leg's columns, degrees in the pelvis's (a file of mixed
+units)."""
 DEGREES_MIN: float = 2.0 * math.pi + 0.2
 """A radian file with an angle beyond +-this looks like degrees (no joint turns 360 deg)."""
 
@@ -87,6 +92,18 @@ def check_angle_units(st: Storage) -> str | None:
     span = np.where(np.isfinite(hi - lo), hi - lo, 0.0)
     if st.in_degrees:
         j = int(np.argmax(span))
+        leg = [k for k, c in enumerate(cols) if not c.startswith("pelvis_")]
+        other = [k for k in range(len(cols)) if k not in leg and absmax[k] > RADIANS_MAX]
+        if leg and other and absmax[leg].max() <= RADIANS_MAX:
+            jl = leg[int(np.argmax(span[leg]))]
+            if span[jl] >= LEG_RADIANS_MIN_SPAN:  # (ux18 13: only pelvis_tilt in degrees)
+                o = other[0]
+                raise DataFileError(
+                    f"{st.where}: inDegrees=yes but the leg's angles lie within "
+                    f"+-{RADIANS_MAX:.2f} ({cols[jl]} spans {lo[jl]:.3g}..{hi[jl]:.3g}: "
+                    f"radians) while {cols[o]} reaches {hi[o] if hi[o] > -lo[o] else lo[o]:.4g}"
+                    " (degrees): a file of mixed units? Give every angle in one unit, as its "
+                    "header says, or pass --no-unit-check if they really are degrees")
         if absmax.max() <= RADIANS_MAX and span[j] >= RADIANS_MIN_SPAN:
             raise DataFileError(
                 f"{st.where}: inDegrees=yes but every angle lies within +-{RADIANS_MAX:.2f} "
