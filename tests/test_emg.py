@@ -198,6 +198,12 @@ def test_cli_calibrate_then_estimate(tmp_path, capsys) -> None:  # type: ignore[
                      r"\d+\.\d\)", text), text
     assert "held out: the trial's 21-51 s outside the window, open loop" in text
     assert "runs past the kinematics" not in text
+    # an absolute scale beside the RMSE (ux18 11): the window's torque variance explained
+    m = re.search(r"ankle_dorsiflexion: RMSE (\d+\.\d) N m \(.*\), R\^2 (-?\d\.\d\d) of its "
+                  r"(\d+\.\d) N m SD", text)
+    assert m, text
+    rmse, r2, sd = (float(x) for x in m.groups())
+    assert 0.5 < r2 < 1.0 and r2 == pytest.approx(1.0 - (rmse / sd) ** 2, abs=0.02)
     info = load_emg_model(out).info or {}
     assert set(info["emg_p95"]) == set(load_emg_model(out).channels)
     assert info["limb_model"]["urdf_sha256"] == LimbModel().urdf_sha256

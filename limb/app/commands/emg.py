@@ -137,10 +137,14 @@ def _calibrate(args: argparse.Namespace) -> int:
           f"EMG, coordinate or torque), {data.substituted} with an envelope saturated at 1 or "
           "clipped at 0")
     held = _held_out(res.model, leg, emg, kin, loads, args.window, args.dof_weights)
-    for n in data.coordinates:
+    for j, n in enumerate(data.coordinates):
         extra = "" if held is None else f"; held out {held[1][n]:.1f}"
+        # (ux18 11: a 2x worse fit, of swapped channels, read like a good one) the share of
+        # the window's torque variance the fit explains, an absolute scale
+        sd = float(np.nanstd(data.torques[:, j]))
+        r2 = f", R^2 {1.0 - (res.rmse[n] / sd) ** 2:.2f} of its {sd:.1f} N m SD" if sd > 0 else ""
         print(f"  {n}: RMSE {res.rmse[n]:.1f} N m (uncalibrated {res.rmse_start[n]:.1f}"
-              f"{extra})")
+              f"{extra}){r2}")
     if held is not None:
         a, b = held[0]
         print(f"  held out: the trial's {a:g}-{b:g} s outside the window, open loop (EMG -> "
