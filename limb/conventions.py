@@ -168,6 +168,9 @@ FLAGS: Final[dict[str, int]] = {
     "overload": FLAG_OVERLOAD}
 """Flag names (as in summaries and file headers) and their bits."""
 
+FLAGS_SKIPPED: Final[int] = FLAG_NONFINITE | FLAG_IMPLAUSIBLE
+"""Bits of a row whose inputs the estimator refused (non-finite or implausible): nothing is
+computed for it (its outputs are NaN), so summaries of the outputs leave it out."""
 FLAGS_INFORMATIONAL: Final[int] = FLAG_BOUNDS | FLAG_OUT_OF_BAND
 """Bits that describe a valid result rather than doubt it: ``bounds`` says the closed form's
 (unbounded) forces leave [0, F_max], where a bounded solver would differ; ``out_of_band``

@@ -189,6 +189,19 @@ UNDER_FOOT = 0.1
 :data:`SYNC_COP_DISTANCE`)."""
 
 
+LOADED_BW = 0.2
+"""[body weights] a foot load this large is judged by the load checks that look where it acts
+(:func:`sync_note`'s centre of pressure, :func:`line_off_foot_note`, the stances of
+:func:`unloaded_stance_note`): under it a plate's centre of pressure is noise."""
+
+
+def _axis_point(P: FloatArray, F: FloatArray, M: FloatArray) -> FloatArray:
+    """Row by row, the point of the wrench ``(F, M)`` given about ``P`` on its central axis
+    (its line of action) nearest ``P``: ``P + F x M / |F|^2`` (NaN where ``F`` is 0)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return P + np.cross(F, M) / np.einsum("ij,ij->i", F, F)[:, None]  # type: ignore[no-any-return]
+
+
 def _horizontal(v: FloatArray, up: FloatArray) -> FloatArray:
     """The rows of ``v`` (N, 3) without their component along the unit vector ``up``."""
     return v - np.outer(v @ up, up)
@@ -255,7 +268,7 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, heel: FloatArray,
     with np.errstate(invalid="ignore", divide="ignore"):
         f2 = np.einsum("ij,ij->i", F, F)
         fu = F @ up
-        r0 = P + np.cross(F, M) / f2[:, None]
+        r0 = _axis_point(P, F, M)
         Ps = r0 + (np.einsum("ij,j->i", Hl - r0, up) / fu)[:, None] * F
         dist = np.linalg.norm(P - Hl, axis=1)
         horiz = np.linalg.norm(_horizontal(M, up), axis=1)
@@ -284,9 +297,9 @@ def reexpress_far_loads(loads: FootLoads, time: FloatArray, heel: FloatArray,
 def _cop_distance(F: FloatArray, P: FloatArray, H: FloatArray, T: FloatArray,
                   up: FloatArray, bw: float) -> float:
     """The force-weighted mean horizontal distance [m] of the points ``P`` from the segments
-    ``H``-``T`` over the rows loaded with at least 0.2 body weights (NaN: under 10 such)."""
+    ``H``-``T`` over the rows loaded with at least :data:`LOADED_BW` (NaN: under 10 such)."""
     f = np.linalg.norm(F, axis=1)
-    ok = np.isfinite(f) & (f >= 0.2 * bw) & np.isfinite(H).all(axis=1) \
+    ok = np.isfinite(f) & (f >= LOADED_BW * bw) & np.isfinite(H).all(axis=1) \
         & np.isfinite(P).all(axis=1)
     if ok.sum() < 10:
         return math.nan
@@ -312,9 +325,8 @@ def _line_segment_distance(P: FloatArray, F: FloatArray, M: FloatArray, A: Float
     about ``P`` (its central axis: through ``P + F x M / |F|^2``, along ``F``) and the
     segment ``A``-``B``: ``min_t`` of the distance of ``A + t (B - A)`` from the line,
     ``t`` in [0, 1] (a quadratic in ``t``)."""
-    f2 = np.einsum("ij,ij->i", F, F)
-    u = F / np.sqrt(f2)[:, None]
-    w0 = A - (P + np.cross(F, M) / f2[:, None])
+    u = F / np.linalg.norm(F, axis=1)[:, None]
+    w0 = A - _axis_point(P, F, M)
     v = B - A
     vu = np.einsum("ij,ij->i", v, u)
     den = np.einsum("ij,ij->i", v, v) - vu * vu
@@ -330,14 +342,14 @@ def line_off_foot_note(F: FloatArray, P: FloatArray, M: FloatArray, H: FloatArra
                        T: FloatArray, bw: float) -> str | None:
     """A warning when a trial's foot load does not act through the foot: the median distance
     of its line of action from the heel-toe segment ``H``-``T`` (world positions (N, 3) [m]),
-    over the rows loaded with 0.2 body weights ``bw`` [N] or more (at least 10), exceeds
-    :data:`LINE_OFF_FOOT`. The line, not the point: a load given about another point with
-    its torque about that point is the same load (its line passes through the foot); a point
-    moved without its torque (a plate's centre or origin given as the point with the centre
-    of pressure's free moment, points in another frame, the other foot's loads) is another
-    load, whose knee and hip moments are wrong. ``None``: no sign of it."""
+    over the rows loaded with :data:`LOADED_BW` body weights ``bw`` [N] or more (at least
+    10), exceeds :data:`LINE_OFF_FOOT`. The line, not the point: a load given about another
+    point with its torque about that point is the same load (its line passes through the
+    foot); a point moved without its torque (a plate's centre or origin given as the point
+    with the centre of pressure's free moment, points in another frame, the other foot's
+    loads) is another load, whose knee and hip moments are wrong. ``None``: no sign of it."""
     f = np.linalg.norm(F, axis=1)
-    ok = (np.isfinite(f) & (f >= 0.2 * bw) & np.isfinite(P).all(axis=1)
+    ok = (np.isfinite(f) & (f >= LOADED_BW * bw) & np.isfinite(P).all(axis=1)
           & np.isfinite(M).all(axis=1) & np.isfinite(H).all(axis=1)
           & np.isfinite(T).all(axis=1))
     if ok.sum() < 10:
@@ -347,9 +359,9 @@ def line_off_foot_note(F: FloatArray, P: FloatArray, M: FloatArray, H: FloatArra
     if not med > LINE_OFF_FOOT:
         return None
     return (f"warning: the foot load's line of action passes {med:.3f} m from the foot (the "
-            f"median over {int(ok.sum())} samples loaded with 0.2 body weights or more, from "
-            "the heel-toe segment; a foot's own load passes through its sole, within about "
-            "0.02 m): a point of application off the foot without the torque about it (a "
+            f"median over {int(ok.sum())} samples loaded with {LOADED_BW:g} body weights or "
+            "more, from the heel-toe segment; a foot's own load passes through its sole, within "
+            "about 0.02 m): a point of application off the foot without the torque about it (a "
             "plate's centre or origin given as the point, points in another frame), or "
             "another foot's loads (a left foot on the right leg's model); the knee and hip "
             "loads follow that line: check the point and torque columns")
@@ -463,7 +475,7 @@ def unloaded_stance_note(time: FloatArray, H: FloatArray, T: FloatArray, F: Floa
     (``calcn_r``, ``toes_r``), ``F`` (N, 3) the load [N] at ``time``. ``None``: no such
     time, or fewer than 10 loaded samples to tell the ground's height."""
     v = F @ up
-    loaded = np.isfinite(v) & (v > 0.2 * bw)
+    loaded = np.isfinite(v) & (v > LOADED_BW * bw)
     if time.size < 10 or loaded.sum() < 10:
         return None
     hH, hT = H @ up, T @ up
@@ -1303,7 +1315,7 @@ def prepare_trial(kinematics: Storage, loads: FootLoads | None, leg: LimbModel, 
     body_kg = mass if mass is not None else leg.body_mass
     if loads is not None and body == "calcn_r" and body_kg:
         f = np.linalg.norm(F, axis=1)
-        rows = np.flatnonzero(np.isfinite(f) & (f >= 0.2 * body_kg * GRAVITY))
+        rows = np.flatnonzero(np.isfinite(f) & (f >= LOADED_BW * body_kg * GRAVITY))
         if rows.size > LINE_CHECK_ROWS:
             rows = rows[np.linspace(0, rows.size - 1, LINE_CHECK_ROWS).astype(int)]
         if rows.size >= 10:

@@ -35,6 +35,7 @@ from limb.conventions import (
     FLAG_EMG,
     FLAGS,
     FLAGS_INFORMATIONAL,
+    FLAGS_SKIPPED,
     IN_VIVO_KNEE_PEAK_BW,
     MASS_RATIO_MAX,
     PUSHING_FORCE_N,
@@ -342,9 +343,6 @@ def model_mass_note(mass: float | None, model_mass: float | None) -> str | None:
     return None
 
 
-_UNCOMPUTED = FLAGS["nonfinite"] | FLAGS["implausible"]
-
-
 def output_notes(time: FloatArray, batch: BatchResult, loads: KneeLoads | None,
                  mass_given: bool) -> list[str]:
     """What a trial's outputs say of themselves, for the header and the console (ux16 3, 4):
@@ -370,7 +368,7 @@ def output_notes(time: FloatArray, batch: BatchResult, loads: KneeLoads | None,
     list of str : ``warning: ...`` lines (empty when neither holds).
     """
     out: list[str] = []
-    done = (batch.flags & _UNCOMPUTED) == 0
+    done = (batch.flags & FLAGS_SKIPPED) == 0
     F = np.where(done[:, None], batch.forces, np.nan)
     with np.errstate(invalid="ignore"):
         pushing = np.flatnonzero((F < -PUSHING_FORCE_N).any(axis=1))
@@ -413,7 +411,7 @@ def emg_follow_note(batch: BatchResult, muscles: tuple[str, ...], targets: Float
     A = batch.activations[:, idx]
     T = np.asarray(targets, dtype=float)
     ok = (np.isfinite(A).all(axis=1) & np.isfinite(T).all(axis=1)
-          & ((batch.flags & _UNCOMPUTED) == 0))
+          & ((batch.flags & FLAGS_SKIPPED) == 0))
     if ok.sum() < 3 or not idx:
         return None
     A, T = A[ok], T[ok]

@@ -105,11 +105,12 @@ def passive_moment(q: NDArray[np.float64], muscle: MuscleParams, path: Polynomia
 def _check_moments(y: NDArray[np.float64]) -> None:
     """Refuse dynamometer moments beyond :data:`limb.conventions.MAX_JOINT_MOMENT` (ux18 7:
     torques in N mm were fitted, an offset of -12830 "N m")."""
+    from limb.ankle.trial import moment_beyond_joint
     from limb.conventions import MAX_JOINT_MOMENT
 
-    fin = np.abs(y[np.isfinite(y)])
-    if fin.size and fin.max() > MAX_JOINT_MOMENT:
-        raise InputError(f"passive fit moments reach {fin.max():.6g} N m, above the "
+    peak = moment_beyond_joint(y)
+    if peak is not None:
+        raise InputError(f"passive fit moments reach {peak:.6g} N m, above the "
                          f"{MAX_JOINT_MOMENT:g} N m a leg's joint can make: a torque in N mm? "
                          "divide it by 1000")
 

@@ -88,6 +88,16 @@ def _same_time(a: Storage, pa: object, b: Storage, pb: object) -> None:
         )
 
 
+def moment_beyond_joint(moment: ArrayLike) -> float | None:
+    """The largest ``|moment|`` [N m] when it exceeds :data:`~limb.conventions.
+    MAX_JOINT_MOMENT` (a torque in N mm, or not a leg's), else ``None`` (non-finite values
+    left out): the check of the ID moments here and of the dynamometer's torques."""
+    m = np.asarray(moment, dtype=float)
+    fin = np.abs(m[np.isfinite(m)])
+    peak = float(fin.max()) if fin.size else 0.0
+    return peak if peak > MAX_JOINT_MOMENT else None
+
+
 def _emg_onto(se: Storage, emg: object, e: NDArray[np.float64], sk: Storage
               ) -> tuple[NDArray[np.float64], str] | None:
     """The EMG ``e`` (rows of ``se``) linearly interpolated onto the kinematics' times when
@@ -158,10 +168,10 @@ def load_trial(
         sm = read_storage(moments)
         _same_time(ref, ref_path, sm, moments)
         mom = _column(sm, moment_column, moments)
-        fin = np.abs(mom[np.isfinite(mom)])
-        if fin.size and fin.max() > MAX_JOINT_MOMENT:  # (ux18 4: N mm fitted, RMSE 36515)
+        peak = moment_beyond_joint(mom)
+        if peak is not None:  # (ux18 4: N mm fitted, RMSE 36515)
             raise DataFileError(
-                f"{moments}: {moment_column} reaches {fin.max():.6g} N m, above the "
+                f"{moments}: {moment_column} reaches {peak:.6g} N m, above the "
                 f"{MAX_JOINT_MOMENT:g} N m a leg's joint can make: moments in N mm? divide "
                 "them by 1000")
     stance = None

@@ -59,6 +59,7 @@ from limb.app.commands.args import (
 from limb.conventions import (
     FLAGS,
     FLAGS_INFORMATIONAL,
+    FLAGS_SKIPPED,
     MAX_FOOT_FORCE,
     MAX_FOOT_LOAD_BW,
     MAX_FOOT_TORQUE,
@@ -347,7 +348,7 @@ def _run(args: argparse.Namespace) -> int:
             "legacy Storage (the GUI's plots, opensim.Storage) stops at the first and reads it "
             "as zeros; read it with TimeSeriesTable, or write .csv"))
     # skipped rows (non-finite or implausible inputs) cost ~0
-    computed = (res.batch.flags & (FLAGS["nonfinite"] | FLAGS["implausible"])) == 0
+    computed = (res.batch.flags & FLAGS_SKIPPED) == 0
     tu = res.batch.time_us[computed & np.isfinite(res.batch.time_us)]
     print(f"limb estimate: {res.time.shape[0]} samples, {res.mode}, solver {args.solver}, "
           f"table {table_text}")
