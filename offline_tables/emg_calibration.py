@@ -416,6 +416,12 @@ def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 
     for j, c in enumerate(channels):
         x = E[:, j]
         f = x[np.isfinite(x)]
+        neg = float(np.mean(f < -EMG_NEGATIVE_TOLERANCE)) if f.size else 0.0
+        if neg > EMG_NEGATIVE_SHARE:  # (the estimate's rule: ux18 10 calibrated raw EMG)
+            raise InputError(f"EMG channel {c} is negative in {100 * neg:.0f} % of the "
+                             "calibration window: raw EMG, or a sign flipped? Envelopes are "
+                             "rectified and low-passed (>= 0): rectify and low-pass the EMG "
+                             "(e.g. 6 Hz), or check the file's sign")
         if f.size and np.mean(f > 1.0) > 2 * EMG_SATURATED_SHARE:
             raise InputError(
                 f"EMG channel {c} is above 1 in {100 * np.mean(f > 1.0):.0f} % of the "
@@ -436,11 +442,3 @@ def check_calibration_emg(E: FloatArray, channels: Sequence[str], frozen: int = 
                          f"(every channel below {EMG_MIN_PEAK:g}): no signal, or not "
                          "normalised (volts?); normalise each channel by its maximum (e.g. "
                          "an MVC) to [0, 1]")
-    for j, c in enumerate(channels):  # (the estimate's rule: ux18 10 calibrated raw EMG)
-        f = E[np.isfinite(E[:, j]), j]
-        neg = float(np.mean(f < -EMG_NEGATIVE_TOLERANCE)) if f.size else 0.0
-        if neg > EMG_NEGATIVE_SHARE:
-            raise InputError(f"EMG channel {c} is negative in {100 * neg:.0f} % of the "
-                             "calibration window: raw EMG, or a sign flipped? Envelopes are "
-                             "rectified and low-passed (>= 0): rectify and low-pass the EMG "
-                             "(e.g. 6 Hz), or check the file's sign")
