@@ -54,12 +54,13 @@ def _loop(Q, F, P, M, qv, fv, pv, mv, code, pack, out):  # type: ignore[no-untyp
 @numba.njit(nogil=True)
 def _lookups(Q, t, C, T, L, wk, d, buf, lengths):  # type: ignore[no-untyped-def]
     (kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs, node_grid, grid, cuts,
-     cut_value, cell_row, centres, Mg, gdest, grp, gmono, scale) = t
+     cut_value, cell_row, centres, Mg, gdest, grp, gmono, scale, blend) = t
     served = 0
     for i in range(Q.shape[0]):
         if lookup_kernel(Q[i], kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs,
                          node_grid, grid, cuts, cut_value, cell_row, centres, Mg, gdest, grp,
-                         gmono, scale, C.shape[0] * C.shape[1], C.reshape(-1), T.reshape(-1),
+                         gmono, scale, blend, C.shape[0] * C.shape[1], C.reshape(-1),
+                         T.reshape(-1),
                          L, wk, d, buf, lengths):
             served += 1
     return served
@@ -68,7 +69,7 @@ def _lookups(Q, t, C, T, L, wk, d, buf, lengths):  # type: ignore[no-untyped-def
 def lookup_us(table: CoefficientTable, Q: np.ndarray) -> float:
     """The table lookup alone (coefficients, no lengths) [us per sample, best of five]."""
     ta = table.arrays()
-    t = tuple(ta.args()[:22])
+    t = tuple(ta.args()[:23])
     C, T, L = np.zeros((ta.n, ta.m)), np.zeros((2, ta.m)), np.zeros(ta.m)
     wk, d, buf = np.empty(max(ta.K, 1)), np.empty(ta.n), np.empty(max(ta.P, 1))
     _lookups(Q, t, C, T, L, wk, d, buf, False)

@@ -94,6 +94,7 @@ from limb.model import LimbModel
 from limb.paths import COND_TOL, MusclePaths
 from offline_tables.band import Band, BandUnion, band_members, default_band
 from online.table import (
+    KNEE_INTERPOLATIONS,
     KNEE_TRANSLATION_SCALE,
     TABLE_FORMAT_VERSION,
     TABLE_KIND,
@@ -154,6 +155,13 @@ class BuildSettings:
         ``"float64"``.
     blocks : split the columns into blocks by their support (default); ``False``: one block
         over every coordinate (each cell cut along every band coordinate, as format 2).
+    knee_interpolation : how the lookup uses the knee nodes (stored in the table's meta,
+        :data:`online.table.KNEE_INTERPOLATIONS`): ``"nearest"`` (default) the nearest
+        node's expansion alone, ``"blend"`` the two-node blend ``(1 - t) T_i + t T_{i+1}``
+        (continuous in the knee angle inside a breakpoint piece, ~0.4 us slower per tick on
+        the shipped limb). The expansions are the same: every cell is probed up to half a
+        knee step from its node, the nearest node's domain, so both meet ``node_tolerance``
+        at the probes; the accuracy check measures the chosen one.
 
     Raises
     ------
@@ -173,6 +181,7 @@ class BuildSettings:
     refinements: int = 3
     dtype: str = "float32"
     blocks: bool = True
+    knee_interpolation: str = "nearest"
 
     def __post_init__(self) -> None:
         if self.knee_step is not None and not (0 < self.knee_step < 1.0):
@@ -188,6 +197,9 @@ class BuildSettings:
                 f"axis_tolerance = {self.axis_tolerance} m must be >= 0 and max_subdivisions = "
                 f"{self.max_subdivisions} >= 1"
             )
+        if self.knee_interpolation not in KNEE_INTERPOLATIONS:
+            raise InputError(f"knee_interpolation '{self.knee_interpolation}' is not allowed; "
+                             f"valid: {', '.join(KNEE_INTERPOLATIONS)}")
         if self.dtype not in ("float32", "float64"):
             raise InputError(f"dtype '{self.dtype}' is not allowed; valid: float32, float64")
         if self.check_points < 0:
@@ -1323,9 +1335,11 @@ def build_table(
             "cells": "block b at node i: grid g = node_grid[b, i] (-1: none); lattice index "
                      "sum stride*[q[coord] >= value] over cuts grid_cut_start[g]:...; row = "
                      "cell_row[grid_cell_start[g] + index] (-1: not tabled)",
-            "interpolation": "(1-t) T_i(q) + t T_{i+1}(q), second-order Taylor T per "
-                             "block, node and cell",
+            "interpolation": ("(1-t) T_i(q) + t T_{i+1}(q)" if st.knee_interpolation == "blend"
+                              else "T_i(q) if t < 0.5 else T_{i+1}(q)")
+                             + ", second-order Taylor T per block, node and cell",
         },
+        "knee_interpolation": st.knee_interpolation,
         **_band_meta(members),
         "band": {
             "knee_range": [lo, hi],

@@ -129,7 +129,7 @@ def _solve_one(i, Q, Fe, Pe, Me, TF, V, A, Ci, Ti, w, f_max, lo, hi, knee_index,
 def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb, TG,  # type: ignore[no-untyped-def]
                 t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords,
                 t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row,
-                t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale,
+                t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale, t_blend,
                 q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
                 parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot,
                 gravity,
@@ -251,7 +251,7 @@ def trial_batch(Q, Fe, Pe, Me, TF, V, A, fb_index, Cfb, Tfb, Lfb, TG,  # type: i
                 served = served and lookup_kernel(
                     Q[i], t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk,
                     t_b_coords, t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value,
-                    t_cell_row, t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale,
+                    t_cell_row, t_centres, t_Mg, t_gdest, t_grp, t_gmono, t_scale, t_blend,
                     nm, Cf, Tf, Ls, wk, d, buf, o_physio)
                 if not served:
                     direct = False

@@ -32,13 +32,21 @@ Interpolation
         d = q - x_ic,   j, k in c_b
 
     For ``theta_i <= theta < theta_{i+1}`` (same breakpoint piece) and
-    ``t = (theta - theta_i) / (theta_{i+1} - theta_i)``::
+    ``t = (theta - theta_i) / (theta_{i+1} - theta_i)`` the table's
+    :attr:`~CoefficientTable.knee_interpolation` (chosen at build, in its meta) is::
 
-        f(q) ~= (1 - t) T_ic(q) + t T_{i+1,c'}(q)
+        nearest (default):  f(q) ~= T_ic(q) if t < 1/2 else T_{i+1,c'}(q)
+        blend:              f(q) ~= (1 - t) T_ic(q) + t T_{i+1,c'}(q)
 
-    (a knee-independent block has the same cell at both nodes: ``T_ic(q)``). The lookup is
-    continuous in ``q`` inside a breakpoint piece and a cell (it jumps by about the
-    interpolation error across a cell boundary). ``L`` uses ``dL/dq = -C`` and
+    (a knee-independent block has the same cell at every node: ``T_ic(q)``). The build probes
+    every expansion up to half a knee step from its node, the nearest node's domain, so both
+    meet its tolerance there; on the default table at 20,000 random in-band configurations
+    the largest moment-arm error is 0.0637 mm with either, the 99th percentile 0.0284 against
+    0.0266 mm. The nearest node evaluates one cell and one product per block instead of two
+    (~0.4 us of a ~2.9 us compiled closed-form tick). The lookup is continuous in ``q``
+    inside a cell and, with the blend, inside a breakpoint piece; it jumps by about the
+    interpolation error across a cell boundary and, with the nearest node, at the middle
+    between two nodes (``t = 1/2``). ``L`` uses ``dL/dq = -C`` and
     ``d2L/dq_j dq_k = -(dC_j/dq_k + dC_k/dq_j)/2`` (exact expansion coefficients). In the
     monomial form used here, row ``r`` of the block's ``M[row]`` (K_b x P_b) multiplies
     ``w_r(d)``::
@@ -55,8 +63,8 @@ Cells
     (-1: the cell was not tabled, ``q`` is out of band).
 
 Cost
-    One lookup: a bisection in the knee nodes, the box test, per block its two cells and one
-    (K_b) x P_b product per node (one for a knee-independent block). At load the columns of a
+    One lookup: a bisection in the knee nodes, the box test, per block its cell and one
+    (K_b) x P_b product (the blend: two of each for a block with the knee). At load the columns of a
     block are regrouped by the monomials they use (:func:`group_blocks`); an entry is dropped
     when its largest value times the largest its monomial can be in the band is at most
     ``PRUNE_TOL`` = 1e-9 m (1e-5 of the 0.1 mm accuracy target).
@@ -64,7 +72,8 @@ Cost
 Band membership
     ``q`` is in the band when ``theta_lo <= theta <= theta_hi``, every non-knee coordinate lies
     in the node boxes ``box[i]`` (the hull of the band members' boxes) linearly interpolated in
-    ``theta``, and every block's cell is tabled at both nodes (and ``q`` is finite). Out of
+    ``theta``, and every block's cell is tabled at the node(s) the lookup uses (the nearest;
+    both with the blend) (and ``q`` is finite). Out of
     band, :meth:`CoefficientTable.lookup` returns ``False`` and the caller computes ``C``
     directly (and flags the sample).
 
@@ -96,6 +105,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from limb.model import LimbModel
 
 __all__ = [
+    "KNEE_INTERPOLATIONS",
     "KNEE_TRANSLATION_SCALE",
     "READABLE_FORMATS",
     "TABLE_FORMAT_VERSION",
@@ -120,6 +130,9 @@ READABLE_FORMATS: Final[tuple[int, ...]] = (2, 3)
 KNEE_TRANSLATION_SCALE: Final[float] = 0.05
 """[m]: the knee-translation coefficient rows (dimensionless) are stored times this lever, so
 the build tolerance [m] means a comparable accuracy for them; :meth:`lookup` undoes it."""
+KNEE_INTERPOLATIONS: Final[tuple[str, ...]] = ("nearest", "blend")
+"""How a lookup uses the knee nodes (the table's ``meta["knee_interpolation"]``, chosen at
+build): the nearest node's expansion, or the two-node blend (see the module docstring)."""
 PRUNE_TOL: Final[float] = 1e-9
 """[m] the largest contribution of a dropped (column, monomial) entry, see :func:`group_blocks`."""
 _V3: Final[dict[str, tuple[str, int]]] = {
@@ -245,6 +258,7 @@ class TableArrays(Bundle):
     grp: IntArray = array_field("int64", 2)
     gmono: IntArray = array_field("int64", 2)
     scale: float = scalar_field("float64")
+    blend: int = scalar_field("int64")
     K: int = 0
     P: int = 0
     n: int = 0
@@ -261,7 +275,7 @@ class TableArrays(Bundle):
                    -np.ones((0, 2), np.int64), np.zeros((1, 2), np.int64),
                    np.zeros((0, 3), np.int64), np.zeros(0), i0.copy(), np.zeros((1, n)),
                    np.zeros(1, np.float32), i0.copy(), np.zeros((1, 3), np.int64),
-                   np.zeros((0, 1), np.int64), KNEE_TRANSLATION_SCALE, 1, 1, n, 0)
+                   np.zeros((0, 1), np.int64), KNEE_TRANSLATION_SCALE, 0, 1, 1, n, 0)
 
 
 def _v2_to_v3(a: dict[str, NDArray[Any]], n: int, m: int) -> dict[str, NDArray[Any]]:
@@ -485,6 +499,13 @@ class CoefficientTable:
         n, m = self.n, self.m
         version = meta.get("table_format_version")
         self.format_version = int(version) if isinstance(version, int) else 0
+        mode = meta.get("knee_interpolation", "blend")
+        if mode not in KNEE_INTERPOLATIONS:
+            raise _Bad(f"knee_interpolation {mode!r} is not one of "
+                       f"{', '.join(KNEE_INTERPOLATIONS)}")
+        self.knee_interpolation: str = mode
+        """``"nearest"`` or ``"blend"`` (:data:`KNEE_INTERPOLATIONS`; a table written without
+        the key, before limb had the nearest node, is ``"blend"``)."""
         raw = {k: np.asarray(v) for k, v in arrays.items()}
         a = _v2_to_v3(raw, n, m) if version == 2 else raw
         _check_v3(a, n, m)
@@ -550,7 +571,8 @@ class CoefficientTable:
             np.ascontiguousarray(cuts.reshape(-1, 3)),
             np.array(a["cut_value"], dtype=np.float64), a["cell_row"].astype(i64),
             np.array(a["centres"], dtype=np.float64), g["Mg"], g["gdest"], g["grp"],
-            g["gmono"], KNEE_TRANSLATION_SCALE, Kmax, int(g["gdest"].size), n, m)
+            g["gmono"], KNEE_TRANSLATION_SCALE, int(self.knee_interpolation == "blend"), Kmax,
+            int(g["gdest"].size), n, m)
         self._k_w = np.empty(max(Kmax, 1))
         self._k_d = np.empty(n)
         self._k_buf = np.empty(max(int(g["gdest"].size), 1))
@@ -665,7 +687,8 @@ class CoefficientTable:
 
     def in_band(self, q: ArrayLike) -> bool:
         """Whether ``q`` is inside the tabled band (the box test and every block's cell
-        tabled at both knee nodes; see the module docstring's band membership).
+        tabled at the knee node(s) the lookup uses; see the module docstring's band
+        membership).
 
         Parameters
         ----------
@@ -739,6 +762,8 @@ class CoefficientTable:
         i = int(np.clip(np.searchsorted(self.theta_nodes, th, side="right") - 1, 0,
                         self._N - 2))
         t = (th - self.theta_nodes[i]) * self._inv[i]
+        blend = self.knee_interpolation == "blend"
+        nodes = (i, i + 1) if blend else ((i,) if t < 0.5 else (i + 1,))
         s = self._B[i] + t * self._dB[i]
         qb = qa[self._band]
         nb = self._band.size
@@ -748,7 +773,7 @@ class CoefficientTable:
         vals = np.zeros(self.P)
         for b, coords in enumerate(self.block_coordinates):
             rows = []
-            for k in (i, i + 1):
+            for k in nodes:
                 g = int(a["node_grid"][b, k])
                 if g < 0:
                     return None
@@ -763,7 +788,7 @@ class CoefficientTable:
             pa, pb = block_pairs(len(coords))
             r0 = int(a["block_row_start"][b])
             acc = np.zeros(self.block_columns[b].size)
-            for r, wt in ((rows[0], 1.0 - t), (rows[1], t)) if rows[0] != rows[1] else (
+            for r, wt in ((rows[0], 1.0 - t), (rows[1], t)) if rows[0] != rows[-1] else (
                     (rows[0], 1.0),):
                 d = (qa - a["centres"][r])[list(coords)]
                 w = np.concatenate([[1.0], d, d[pa] * d[pb]])
@@ -911,7 +936,8 @@ class CoefficientTable:
         Returns
         -------
         str : lines: format and limb version; coordinates and muscles; knee span [deg],
-            nodes, expansions, stored values and coefficient size; one line per block; one per
+            nodes, expansions, stored values and coefficient size; the knee interpolation
+            (:attr:`knee_interpolation`); one line per block; one per
             band member (or the fDOF source); the URDF and muscle-set hashes; the measured
             interpolation error [mm] and the build time, when the metadata has them.
         """
@@ -927,6 +953,9 @@ class CoefficientTable:
             f"{self._N} nodes, {self.n_expansions} expansions in {self.n_blocks} block"
             f"{'s' if self.n_blocks > 1 else ''}, {self.columns.size} of {self.P} values "
             f"stored, {a['M'].nbytes / 1e6:.1f} MB of {a['M'].dtype} coefficients",
+            "knee interpolation: " + ("the two-node blend (1 - t) T_i + t T_i+1"
+                                      if self.knee_interpolation == "blend"
+                                      else "the nearest node's expansion"),
         ]
         bstats = meta.get("grid", {}).get("blocks", {})
         for b, coords in enumerate(self.block_coordinates):
@@ -1130,10 +1159,12 @@ def _accumulate(ga, gb, r, rb, w, buf, Mg, grp, gmono, fresh):  # type: ignore[n
 @_jit_inline
 def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs,  # type: ignore[no-untyped-def]  # noqa: E501
                   node_grid, grid, cuts, cut_value, cell_row, centres, Mg, gdest, grp, gmono,
-                  scale, nm, outC, outT, outL, w, d, buf, lengths=True):
+                  scale, blend, nm, outC, outT, outL, w, d, buf, lengths=True):
     """One lookup (see the module documentation); False if out of band or not finite.
     Without ``lengths`` only the coefficient columns are evaluated (``outL`` untouched).
-    The coefficients are grouped as :func:`group_blocks` returns them."""
+    The coefficients are grouped as :func:`group_blocks` returns them. ``blend`` 1: the
+    two-node blend; 0: the nearest node's expansion alone (one cell and one product per
+    block: ~0.4 us less per tick on the shipped limb)."""
     theta = q[kn]
     if not (klo <= theta <= khi):  # also NaN
         return False
@@ -1153,9 +1184,13 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pai
         if not (-(B[i, nb + k] + t * dB[i, nb + k]) <= v <= B[i, k] + t * dB[i, k]):
             return False
     nblk = blk.shape[0]
+    near = i if t < 0.5 else i + 1
     for b in range(nblk):
-        g0 = node_grid[b, i]
-        g1 = node_grid[b, i + 1]
+        if blend:
+            g0 = node_grid[b, i]
+            g1 = node_grid[b, i + 1]
+        else:  # (a knee-independent block has the same grid at every node)
+            g0 = g1 = node_grid[b, near]
         if g0 < 0 or g1 < 0:
             return False
         r0 = _cell(q, g0, grid, cuts, cut_value, cell_row)
@@ -1210,7 +1245,7 @@ def lookup_kernel(q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pai
 @numba.njit(cache=True, nogil=True, parallel=True)
 def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords, b_pairs,  # type: ignore[no-untyped-def]  # noqa: E501
                          node_grid, grid, cuts, cut_value, cell_row, centres, Mg, gdest, grp,
-                         gmono, scale, nm, C, T, L, ok, lengths):
+                         gmono, scale, blend, nm, C, T, L, ok, lengths):
     N, n = Q.shape
     K = max(gmono.shape[1], 1)
     P = max(gdest.shape[0], 1)
@@ -1220,7 +1255,8 @@ def _lookup_batch_kernel(Q, kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords
         buf = np.empty(P)
         good = lookup_kernel(Q[s], kn, klo, khi, nodes, inv, band, B, dB, blk, b_coords,
                              b_pairs, node_grid, grid, cuts, cut_value, cell_row, centres, Mg,
-                             gdest, grp, gmono, scale, nm, C[s], T[s], L[s], w, d, buf, lengths)
+                             gdest, grp, gmono, scale, blend, nm, C[s], T[s], L[s], w, d, buf,
+                             lengths)
         ok[s] = good
         if not good:
             for c in range(C.shape[1]):

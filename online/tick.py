@@ -167,7 +167,7 @@ TICK_SPEC: tuple[tuple[str, Layout], ...] = tuple(
 def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
          t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords, t_b_pairs,
          t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row, t_centres, t_Mg, t_gdest, t_grp,
-         t_gmono, t_scale,
+         t_gmono, t_scale, t_blend,
          q_cols, v_cols, q_locked, lo, hi, knee_index, iq_tx, iq_ty, iv_tx, iv_ty,
          parent, R0, p0, axis, revolute, mass, com, inertia, supports, foot, gravity,
          w, f_max, fb,
@@ -227,7 +227,7 @@ def tick(q, Fe, Pe, Me, solve,  # type: ignore[no-untyped-def]
         served = lookup_kernel(
             q, t_kn, t_klo, t_khi, t_nodes, t_inv, t_band, t_B, t_dB, t_blk, t_b_coords,
             t_b_pairs, t_node_grid, t_grid, t_cuts, t_cut_value, t_cell_row, t_centres, t_Mg,
-            t_gdest, t_grp, t_gmono, t_scale,
+            t_gdest, t_grp, t_gmono, t_scale, t_blend,
             C.shape[0] * C.shape[1], C.reshape(-1), T.reshape(-1), L, wk, d, buf, o_physio)
     if not served:
         if not has_geo:

@@ -39,16 +39,17 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view2(a, s, 16, np.int64),  # t_grp
         view2(a, s, 17, np.int64),  # t_gmono
         sc[3],  # t_scale
+        int(sc[4]),  # t_blend
         view1(a, s, 18, np.int64),  # q_cols
         view1(a, s, 19, np.int64),  # v_cols
         view1(a, s, 20, np.float64),  # q_locked
         view1(a, s, 21, np.float64),  # lo
         view1(a, s, 22, np.float64),  # hi
-        int(sc[4]),  # knee_index
-        int(sc[5]),  # iq_tx
-        int(sc[6]),  # iq_ty
-        int(sc[7]),  # iv_tx
-        int(sc[8]),  # iv_ty
+        int(sc[5]),  # knee_index
+        int(sc[6]),  # iq_tx
+        int(sc[7]),  # iq_ty
+        int(sc[8]),  # iv_tx
+        int(sc[9]),  # iv_ty
         view1(a, s, 23, np.int64),  # parent
         view3(a, s, 24, np.float64),  # R0
         view2(a, s, 25, np.float64),  # p0
@@ -58,7 +59,7 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view2(a, s, 29, np.float64),  # com
         view3(a, s, 30, np.float64),  # inertia
         view2(a, s, 31, np.bool_),  # supports
-        int(sc[9]),  # foot
+        int(sc[10]),  # foot
         view1(a, s, 32, np.float64),  # gravity
         view1(a, s, 33, np.float64),  # w
         view1(a, s, 34, np.float64),  # f_max
@@ -78,13 +79,13 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view2(a, s, 48, np.float64),  # g_mv_b
         view2(a, s, 49, np.float64),  # g_mv_c
         view2(a, s, 50, np.float64),  # g_mv_d
-        int(sc[10]),  # g_mv_vcol
+        int(sc[11]),  # g_mv_vcol
         view2(a, s, 51, np.int64),  # g_wr_int
         view2(a, s, 52, np.float64),  # g_wr_par
         view3(a, s, 53, np.float64),  # g_wr_frame
         view1(a, s, 54, np.int64),  # g_pw_start
         view2(a, s, 55, np.int64),  # g_pw_int
-        int(sc[11]),  # g_wr_nodes
+        int(sc[12]),  # g_wr_nodes
         view2(a, s, 56, np.float64),  # g_P
         view2(a, s, 57, np.float64),  # g_dP
         view1(a, s, 58, np.bool_),  # g_active
@@ -124,20 +125,20 @@ def tick_packed(q, Fe, Pe, Me, solve, a, s, sc):  # type: ignore[no-untyped-def]
         view2(a, s, 92, np.float64),  # d_Nb
         view2(a, s, 93, np.float64),  # o_mp
         view2(a, s, 94, np.float64),  # o_E
-        int(sc[12]),  # o_kind
-        sc[13] != 0.0,  # o_physio
-        sc[14] != 0.0,  # o_vel_given
+        int(sc[13]),  # o_kind
+        sc[14] != 0.0,  # o_physio
+        sc[15] != 0.0,  # o_vel_given
         view2(a, s, 95, np.float64),  # em
         view1(a, s, 96, np.float64),  # ea
         view2(a, s, 97, np.float64),  # eh
         view2(a, s, 98, np.float64),  # es
         view1(a, s, 99, np.float64),  # emg_in
         view1(a, s, 100, np.float64),  # et
-        sc[15] != 0.0,  # e_given
-        sc[16] != 0.0,  # has_table
-        sc[17] != 0.0,  # has_geo
-        sc[18] != 0.0,  # tf_given
-        sc[19] != 0.0,  # dyn_given
+        sc[16] != 0.0,  # e_given
+        sc[17] != 0.0,  # has_table
+        sc[18] != 0.0,  # has_geo
+        sc[19] != 0.0,  # tf_given
+        sc[20] != 0.0,  # dyn_given
     )
 
 
@@ -173,16 +174,17 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview2(p, 16, np.int64),  # t_grp
         tview2(p, 17, np.int64),  # t_gmono
         sc[3],  # t_scale
+        int(sc[4]),  # t_blend
         tview1(p, 18, np.int64),  # q_cols
         tview1(p, 19, np.int64),  # v_cols
         tview1(p, 20, np.float64),  # q_locked
         tview1(p, 21, np.float64),  # lo
         tview1(p, 22, np.float64),  # hi
-        int(sc[4]),  # knee_index
-        int(sc[5]),  # iq_tx
-        int(sc[6]),  # iq_ty
-        int(sc[7]),  # iv_tx
-        int(sc[8]),  # iv_ty
+        int(sc[5]),  # knee_index
+        int(sc[6]),  # iq_tx
+        int(sc[7]),  # iq_ty
+        int(sc[8]),  # iv_tx
+        int(sc[9]),  # iv_ty
         tview1(p, 23, np.int64),  # parent
         tview3(p, 24, np.float64),  # R0
         tview2(p, 25, np.float64),  # p0
@@ -192,7 +194,7 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview2(p, 29, np.float64),  # com
         tview3(p, 30, np.float64),  # inertia
         tview2(p, 31, np.bool_),  # supports
-        int(sc[9]),  # foot
+        int(sc[10]),  # foot
         tview1(p, 32, np.float64),  # gravity
         tview1(p, 33, np.float64),  # w
         tview1(p, 34, np.float64),  # f_max
@@ -212,13 +214,13 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview2(p, 48, np.float64),  # g_mv_b
         tview2(p, 49, np.float64),  # g_mv_c
         tview2(p, 50, np.float64),  # g_mv_d
-        int(sc[10]),  # g_mv_vcol
+        int(sc[11]),  # g_mv_vcol
         tview2(p, 51, np.int64),  # g_wr_int
         tview2(p, 52, np.float64),  # g_wr_par
         tview3(p, 53, np.float64),  # g_wr_frame
         tview1(p, 54, np.int64),  # g_pw_start
         tview2(p, 55, np.int64),  # g_pw_int
-        int(sc[11]),  # g_wr_nodes
+        int(sc[12]),  # g_wr_nodes
         tview2(p, 56, np.float64),  # g_P
         tview2(p, 57, np.float64),  # g_dP
         tview1(p, 58, np.bool_),  # g_active
@@ -258,18 +260,18 @@ def tick_self(solve, p):  # type: ignore[no-untyped-def]
         tview2(p, 92, np.float64),  # d_Nb
         tview2(p, 93, np.float64),  # o_mp
         tview2(p, 94, np.float64),  # o_E
-        int(sc[12]),  # o_kind
-        sc[13] != 0.0,  # o_physio
-        sc[14] != 0.0,  # o_vel_given
+        int(sc[13]),  # o_kind
+        sc[14] != 0.0,  # o_physio
+        sc[15] != 0.0,  # o_vel_given
         tview2(p, 95, np.float64),  # em
         tview1(p, 96, np.float64),  # ea
         tview2(p, 97, np.float64),  # eh
         tview2(p, 98, np.float64),  # es
         tview1(p, 99, np.float64),  # emg_in
         tview1(p, 100, np.float64),  # et
-        sc[15] != 0.0,  # e_given
-        sc[16] != 0.0,  # has_table
-        sc[17] != 0.0,  # has_geo
-        sc[18] != 0.0,  # tf_given
-        sc[19] != 0.0,  # dyn_given
+        sc[16] != 0.0,  # e_given
+        sc[17] != 0.0,  # has_table
+        sc[18] != 0.0,  # has_geo
+        sc[19] != 0.0,  # tf_given
+        sc[20] != 0.0,  # dyn_given
     )

@@ -29,7 +29,7 @@ def test_build_and_info(tmp_path, capsys):
     out = tmp_path / "t.npz"
     rc = main(["tables", "build", "--calibration", str(trial), "--lock",
                "subtalar_inversion=0", "--knee-step-deg", "5", "--check", "30",
-               "--no-progress", "-o", str(out)])
+               "--knee-interpolation", "blend", "--no-progress", "-o", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "hip_flexion" in text and "R2" in text and f"wrote {out}" in text
@@ -37,6 +37,7 @@ def test_build_and_info(tmp_path, capsys):
     model = LimbModel(lock={"subtalar_inversion": 0.0})
     table = CoefficientTable.load(out, model)
     assert table.meta["fdof"]["source"] == "squat.mot"
+    assert table.knee_interpolation == "blend"
     lo, hi = table.knee_range
     assert math.degrees(lo) == pytest.approx(20.0 - 5.0, abs=0.05)
     assert math.degrees(hi) <= 70.0 + 5.0

@@ -99,7 +99,8 @@ def test_streaming_equals_batch_and_fills_in_place(table):
 
 
 def test_continuity_inside_a_knee_piece(table, limb_model):
-    # across a node the two-node blend is continuous: lookups 1e-7 rad apart agree closely
+    # across a node the lookup is continuous (the nearest node is the node itself on both
+    # sides; the blend is continuous): lookups 1e-7 rad apart agree closely
     nodes = table.theta_nodes
     fd = _small_fdof(limb_model)
     oc1 = np.empty((table.n, table.m))
@@ -112,6 +113,59 @@ def test_continuity_inside_a_knee_piece(table, limb_model):
         q2 = fd.mean(x + 1e-7)
         assert table.lookup(q1, oc1, ol) and table.lookup(q2, oc2, ol)
         assert np.abs(oc1 - oc2).max() < 1e-6
+
+
+def _as(built, mode):
+    """The built table read with another ``knee_interpolation`` (the expansions are the same)."""
+    art = load_artefact(built[0], TABLE_KIND)
+    return CoefficientTable(dict(art.arrays), {**art.meta, "knee_interpolation": mode})
+
+
+def test_knee_interpolation_nearest_and_blend(built, table, limb_model):
+    """The default table takes the nearest node's expansion: it jumps at the middle between
+    two nodes by at most twice the build's node tolerance, and the blend does not jump there;
+    both equal the module docstring's formula (lookup_reference) and the direct geometry."""
+    assert table.meta["knee_interpolation"] == "nearest" == table.knee_interpolation
+    assert "knee interpolation: the nearest node's expansion" in table.info()
+    blend = _as(built, "blend")
+    assert blend.knee_interpolation == "blend" and "two-node blend" in blend.info()
+    nodes = table.theta_nodes
+    fd = _small_fdof(limb_model)
+    paths = MusclePaths(limb_model)
+    C1, C2, L = np.empty((table.n, table.m)), np.empty((table.n, table.m)), np.empty(table.m)
+    jumps = []
+    for a, b in zip(nodes[:-1], nodes[1:], strict=True):
+        if b - a < 1e-3:
+            continue  # (a breakpoint's two nodes)
+        mid = 0.5 * (a + b)
+        qa, qb = fd.mean(mid - 1e-7), fd.mean(mid + 1e-7)
+        assert table.lookup(qa, C1, L) and table.lookup(qb, C2, L)
+        jumps.append(float(np.abs(C1 - C2).max()))
+        for q, C in ((qa, C1), (qb, C2)):
+            ref = table.lookup_reference(q)
+            assert ref is not None and np.abs(C - ref[0]).max() < 1e-6
+            assert np.abs(C - paths.at(q, check=False).C).max() < TOL_MM * 1e-3
+        assert blend.lookup(qa, C1, L) and blend.lookup(qb, C2, L)
+        assert np.abs(C1 - C2).max() < 1e-6
+        ref = blend.lookup_reference(qa)
+        assert ref is not None and np.abs(C1 - ref[0]).max() < 1e-6
+    assert len(jumps) >= 5 and max(jumps) > 1e-9  # the nearest node does jump, a little
+    assert max(jumps) <= 2 * SMALL.node_tolerance
+    # the blend's membership needs both nodes' cells: the nearest node's serves at least as
+    # much of the band
+    Q = blend.sample_in_band(np.random.default_rng(3), 300)
+    assert table.in_band_batch(Q).all()
+
+
+def test_a_table_of_an_unknown_knee_interpolation_is_refused(built):
+    art = load_artefact(built[0], TABLE_KIND)
+    with pytest.raises(ArtefactError, match="knee_interpolation 'linear' is not one of "
+                                            "nearest, blend"):
+        CoefficientTable(dict(art.arrays), {**art.meta, "knee_interpolation": "linear"})
+    # a table written before the key (limb <= session 16) is read as the blend it was
+    # measured with
+    meta = {k: v for k, v in art.meta.items() if k != "knee_interpolation"}
+    assert CoefficientTable(dict(art.arrays), meta).knee_interpolation == "blend"
 
 
 def test_out_of_band(table, limb_model):
@@ -254,6 +308,9 @@ def test_bad_settings():
         BuildSettings(dtype="float16")
     with pytest.raises(InputError, match=r"^corner_dims = -1 must be >= 0$"):
         BuildSettings(corner_dims=-1)
+    with pytest.raises(InputError, match=r"^knee_interpolation 'linear' is not allowed; "
+                                         r"valid: nearest, blend$"):
+        BuildSettings(knee_interpolation="linear")
 
 
 def test_knee_translation_rows_and_estimator_with_table(table, limb_model):

@@ -73,6 +73,9 @@ def register(subparsers: Any) -> None:
                    help="random in-band configurations for the accuracy check (default 2000)")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--float64", action="store_true", help="store coefficients as float64")
+    b.add_argument("--knee-interpolation", choices=("nearest", "blend"), default="nearest",
+                   help="the lookup uses the nearest knee node's expansion (default, the "
+                        "quicker) or blends the two nodes' (continuous in the knee angle)")
     b.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: the number of CPUs; 1: this process); "
                         "the table does not depend on it")
@@ -130,6 +133,7 @@ def _build(args: argparse.Namespace) -> int:
         knee_step=None if args.knee_step_deg is None else math.radians(args.knee_step_deg),
         check_points=args.check, seed=args.seed,
         dtype="float64" if args.float64 else "float32",
+        knee_interpolation=args.knee_interpolation,
     )
     t0 = time.perf_counter()
     rep = build_table(model, band, args.output, settings=settings,
