@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from limb import kernel_cache as _kernel_cache
 from limb.errors import (
     ArtefactError,
     CoordinateRangeError,
@@ -28,6 +29,8 @@ from limb.errors import (
 )
 
 __version__ = "0.1.0"
+
+_kernel_cache.configure()  # before any kernel is compiled: numba's cache per source state
 
 _LAZY: dict[str, str] = {
     "LimbModel": "limb.model", "Configuration": "limb.model", "ModelIndex": "limb.model",

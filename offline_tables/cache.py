@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, Generic, TypeVar, overload
 
 from limb.errors import ArtefactError, InputError
+from limb.kernel_cache import cache_root
 
 try:
     import fcntl
@@ -135,8 +136,7 @@ def cache_dir() -> Path:
     Path
         The folder (not created here; :func:`artefact` creates it when it builds).
     """
-    env = os.environ.get("LIMB_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "limb"
+    return cache_root()
 
 
 def _check_key(key: str) -> str:

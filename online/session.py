@@ -520,8 +520,7 @@ class Session:
                 if watched:  # the monitors and sinks see the tick (as the method)
                     st.time_us = (clock() - t0) * 1e6  # (the monitor's overrun check)
                     return finish(r, sample, t0, False)
-                r.alarms = 0
-                r.time = sample.time
+                r.time = sample.time  # (alarms stay 0: no monitor)
                 st.time_us = r.time_us = (clock() - t0) * 1e6
                 return r
             if sample is own:

@@ -12,8 +12,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 
 
 def pytest_sessionstart(session):  # type: ignore[no-untyped-def]
-    """numba's caches are keyed on each function's own file: clear them when a kernel module
-    changed, so a stale inlined kernel never runs (tools/clear_kernel_cache.py)."""
+    """numba's caches of other states of the sources are deleted (limb.kernel_cache keeps
+    one folder per state, so a stale inlined kernel never loads; tools/clear_kernel_cache.py
+    keeps the disk from filling with the old ones)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -22,7 +23,7 @@ def pytest_sessionstart(session):  # type: ignore[no-untyped-def]
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    mod.clear_if_stale()
+    mod.clear_stale()
 
 FIXTURES = Path(__file__).parent / "fixtures"
 
