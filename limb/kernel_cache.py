@@ -6,11 +6,13 @@ the closed form, ...) is loaded stale after that other file changed, and compute
 old code without a word (a ``git pull`` into an editable install, an edited kernel). So
 limb gives numba a cache folder of its own per state of its three packages' sources::
 
-    <cache root>/numba/<stamp>,   stamp = sha256 of (path, mtime [ns], size) of every .py
-                                  file of limb, online and offline_tables, 16 hex digits
+    <kernel root>/numba/<stamp>,   stamp = sha256 of (path, mtime [ns], size) of every .py
+                                   file of limb, online and offline_tables, 16 hex digits
 
-(the cache root is ``$LIMB_CACHE`` when set and not empty, else ``~/.cache/limb``: where
-:mod:`offline_tables.cache` keeps the tables). Any change of any source gives a new folder,
+(the kernel root is ``$LIMB_KERNEL_CACHE`` when set and not empty, else ``~/.cache/limb``,
+where :mod:`offline_tables.cache` keeps the tables by default. It does not follow
+``$LIMB_CACHE``: a process given its own artefact cache, as the tests and a cohort's workers
+are, still finds the kernels compiled). Any change of any source gives a new folder,
 and the kernels are compiled again on first use (``limb warmup``); a folder of an older state
 stays until it is removed by hand. :func:`configure` runs when :mod:`limb` is imported, before
 any kernel is compiled, without importing numba: it sets ``NUMBA_CACHE_DIR`` (or, when numba
@@ -27,7 +29,7 @@ import os
 import sys
 from pathlib import Path
 
-__all__ = ["PACKAGES", "cache_root", "configure", "kernel_cache_dir", "source_stamp"]
+__all__ = ["PACKAGES", "configure", "kernel_cache_dir", "kernel_root", "source_stamp"]
 
 _MARK = "LIMB_NUMBA_CACHE_DIR"
 """Set beside ``NUMBA_CACHE_DIR`` when limb set it, so that a subprocess tells limb's setting
@@ -36,10 +38,10 @@ PACKAGES = ("limb", "online", "offline_tables")
 """The packages whose sources the stamp covers (siblings of :mod:`limb`'s folder)."""
 
 
-def cache_root() -> Path:
-    """limb's cache folder: ``$LIMB_CACHE`` when set and not empty, else ``~/.cache/limb``
-    (not created here)."""
-    env = os.environ.get("LIMB_CACHE")
+def kernel_root() -> Path:
+    """The compiled kernels' root: ``$LIMB_KERNEL_CACHE`` when set and not empty, else
+    ``~/.cache/limb`` (not created here)."""
+    env = os.environ.get("LIMB_KERNEL_CACHE")
     return Path(env) if env else Path.home() / ".cache" / "limb"
 
 
@@ -65,7 +67,7 @@ def source_stamp(base: Path | None = None) -> str:
 
 def kernel_cache_dir() -> Path:
     """numba's cache folder for this state of the sources (see the module docstring)."""
-    return cache_root() / "numba" / source_stamp()
+    return kernel_root() / "numba" / source_stamp()
 
 
 def configure() -> str | None:

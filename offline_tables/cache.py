@@ -51,7 +51,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, Generic, TypeVar, overload
 
 from limb.errors import ArtefactError, InputError
-from limb.kernel_cache import cache_root
 
 try:
     import fcntl
@@ -136,7 +135,8 @@ def cache_dir() -> Path:
     Path
         The folder (not created here; :func:`artefact` creates it when it builds).
     """
-    return cache_root()
+    env = os.environ.get("LIMB_CACHE")
+    return Path(env) if env else Path.home() / ".cache" / "limb"
 
 
 def _check_key(key: str) -> str:

@@ -40,7 +40,8 @@ def test_the_stamp_changes_with_any_source_of_the_three_packages(tmp_path):
 
 
 def test_configure_sets_numba_s_folder_and_leaves_the_user_s(monkeypatch, tmp_path):
-    monkeypatch.setenv("LIMB_CACHE", str(tmp_path))
+    monkeypatch.setenv("LIMB_KERNEL_CACHE", str(tmp_path))
+    monkeypatch.setenv("LIMB_CACHE", str(tmp_path / "artefacts"))  # (not followed)
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.delenv("LIMB_NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)
@@ -48,7 +49,7 @@ def test_configure_sets_numba_s_folder_and_leaves_the_user_s(monkeypatch, tmp_pa
     assert folder == str(tmp_path / "numba" / source_stamp())
     assert os.environ["NUMBA_CACHE_DIR"] == folder == numba.config.CACHE_DIR
     # limb's own setting, inherited (a subprocess): computed again
-    monkeypatch.setenv("LIMB_CACHE", str(tmp_path / "other"))
+    monkeypatch.setenv("LIMB_KERNEL_CACHE", str(tmp_path / "other"))
     assert configure() == str(tmp_path / "other" / "numba" / source_stamp())
     # the user's setting stands
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
@@ -59,7 +60,7 @@ def test_configure_sets_numba_s_folder_and_leaves_the_user_s(monkeypatch, tmp_pa
 def test_a_fresh_process_caches_limb_s_kernels_in_the_stamped_folder(tmp_path):
     env = {k: v for k, v in os.environ.items()
            if k not in ("NUMBA_CACHE_DIR", "LIMB_NUMBA_CACHE_DIR")}
-    env["LIMB_CACHE"] = str(tmp_path)
+    env["LIMB_KERNEL_CACHE"] = str(tmp_path)
     code = ("import limb\n"
             "from limb.thelen import thelen_max_force\n"
             "from online.tick_packed import tick_self\n"
@@ -80,7 +81,7 @@ def test_the_tool_deletes_the_folders_of_other_states(monkeypatch, tmp_path):
     assert spec is not None and spec.loader is not None
     tool = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tool)
-    monkeypatch.setenv("LIMB_CACHE", str(tmp_path))
+    monkeypatch.setenv("LIMB_KERNEL_CACHE", str(tmp_path))
     root = tmp_path / "tree"
     _tree(root)
     (root / "online" / "__pycache__" / "old.f-1.py311.nbi").write_bytes(b"x")

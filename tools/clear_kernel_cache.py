@@ -1,7 +1,7 @@
 """Delete numba's caches of limb's kernels that belong to other states of the sources.
 
 numba keys a cached function on *its own* source file only, so limb keeps its kernels in one
-folder per state of its sources (:mod:`limb.kernel_cache`: ``<cache root>/numba/<stamp>``) and
+folder per state of its sources (:mod:`limb.kernel_cache`: ``<kernel root>/numba/<stamp>``) and
 a stale inlined kernel never loads. The folders of earlier states stay on disk; this removes
 them (and the in-tree ``.nbi``/``.nbc`` files of limb before that folder existed):
 
@@ -22,16 +22,16 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from limb.kernel_cache import PACKAGES, cache_root, source_stamp  # noqa: E402
+from limb.kernel_cache import PACKAGES, kernel_root, source_stamp  # noqa: E402
 
 
 def clear_stale(root: Path = ROOT, *, keep_current: bool = True) -> int:
-    """Delete the other states' folders under ``<cache root>/numba`` (with ``keep_current``
+    """Delete the other states' folders under ``<kernel root>/numba`` (with ``keep_current``
     False, the current one too) and the in-tree ``.nbi``/``.nbc`` files under ``root``'s
     packages; returns how many folders and files were deleted (what cannot be deleted is
     skipped)."""
     n = 0
-    base = cache_root() / "numba"
+    base = kernel_root() / "numba"
     current = source_stamp(root)
     if base.is_dir():
         for d in base.iterdir():
