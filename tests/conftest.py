@@ -11,10 +11,8 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def pytest_sessionstart(session):  # type: ignore[no-untyped-def]
-    """numba's caches of other states of the sources are deleted (limb.kernel_cache keeps
-    one folder per state, so a stale inlined kernel never loads; tools/clear_kernel_cache.py
-    keeps the disk from filling with the old ones)."""
+def kernel_cache_tool():  # type: ignore[no-untyped-def]
+    """``tools/clear_kernel_cache.py`` loaded as a module (the tools are scripts)."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location(
@@ -23,7 +21,19 @@ def pytest_sessionstart(session):  # type: ignore[no-untyped-def]
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
-    mod.clear_stale()
+    return mod
+
+
+def pytest_sessionstart(session):  # type: ignore[no-untyped-def]
+    """numba's caches of other states of the sources are deleted (limb.kernel_cache keeps
+    one folder per state, so a stale inlined kernel never loads; tools/clear_kernel_cache.py
+    keeps the disk from filling with the old ones)."""
+    kernel_cache_tool().clear_stale()
+
+
+@pytest.fixture
+def clear_kernel_cache_tool():  # type: ignore[no-untyped-def]
+    return kernel_cache_tool()
 
 FIXTURES = Path(__file__).parent / "fixtures"
 

@@ -72,15 +72,9 @@ def test_a_fresh_process_caches_limb_s_kernels_in_the_stamped_folder(tmp_path):
     assert len(out) == 2 and all(p.startswith(folder + os.sep) for p in out), out
 
 
-def test_the_tool_deletes_the_folders_of_other_states(monkeypatch, tmp_path):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(
-        "clear_kernel_cache", Path(__file__).resolve().parents[1] / "tools" /
-        "clear_kernel_cache.py")
-    assert spec is not None and spec.loader is not None
-    tool = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tool)
+def test_the_tool_deletes_the_folders_of_other_states(monkeypatch, tmp_path,
+                                                     clear_kernel_cache_tool):
+    tool = clear_kernel_cache_tool
     monkeypatch.setenv("LIMB_KERNEL_CACHE", str(tmp_path))
     root = tmp_path / "tree"
     _tree(root)
