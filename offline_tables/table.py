@@ -36,7 +36,8 @@ Cells
     with the cube of the distance), turned into a cell width and divided into the grid's
     width. Then every tabled cell is checked against direct computation at one random corner
     (every corner in a block of at most ``corner_dims`` coordinates; with the knee half a knee
-    step away: the largest offset of the two-node blend's error) and at ``probes`` random
+    step away: the edge of the nearest node's domain, and the largest offset of the two-node
+    blend's error) and at ``probes`` random
     points; while the worst error exceeds ``node_tolerance``, the
     coordinate whose offset contributes most to it gets more slices (``refinements`` times).
 
