@@ -231,7 +231,9 @@ class TableArrays(Bundle):
     the expansion centres. The grouped coefficients (:func:`group_blocks`): ``Mg`` (float32),
     ``gdest`` each position's value index in ``[C (n*m); C_txy (2*m); L (m)]``, ``grp``
     (G+1, 3) ``[first position, monomials, offset in Mg]``, ``gmono`` (G, K) the monomials;
-    ``scale`` [m] the knee-translation rows' lever (:data:`KNEE_TRANSLATION_SCALE`). Plain:
+    ``scale`` [m] the knee-translation rows' lever (:data:`KNEE_TRANSLATION_SCALE`);
+    ``blend`` 1 for the two-node blend, 0 for the nearest node
+    (:attr:`CoefficientTable.knee_interpolation`). Plain:
     ``K`` the largest block's monomials, ``P`` stored positions, ``n`` coordinates, ``m``
     muscles."""
 
